@@ -1,0 +1,173 @@
+"""From a scenario to an :class:`~dsd.environment.Environment` and the robots' start cells."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .decision import default_margin
+from .density import Density, Gaussian, Mixture, density_grid
+from .environment import Environment
+from .errors import DsdError, MapError, ScenarioError
+from .grid import discretise
+from .gvd import compute_gvd
+from .maps import OccupancyMap, load_image, load_ros_map
+from .scenario import Scenario
+
+__all__ = ["build_environment", "load_occupancy", "margin", "start_cells"]
+
+
+def load_occupancy(scenario: Scenario) -> OccupancyMap:
+    """Read the scenario's map; errors name the scenario file and the ``map`` key."""
+    spec = scenario.map
+    try:
+        if spec.ros:
+            return load_ros_map(spec.path, speckle_px=spec.speckle_px)
+        assert spec.resolution is not None  # guaranteed by the loader
+        return load_image(
+            spec.path,
+            resolution=spec.resolution,
+            negate=spec.negate,
+            occupied_thresh=spec.occupied_thresh,
+            free_thresh=spec.free_thresh,
+            mode=spec.mode,
+            speckle_px=spec.speckle_px,
+        )
+    except MapError as err:
+        raise ScenarioError(
+            str(err), file=scenario.file, key="map.ros" if spec.ros else "map.image"
+        ) from err
+
+
+def _scale_density(d: Density, f: float) -> Density:
+    if isinstance(d, Gaussian):
+        return Gaussian(d.amplitude, d.x0 * f, d.y0 * f, d.sigma_x * f, d.sigma_y * f)
+    if isinstance(d, Mixture):
+        return Mixture(tuple(_scale_density(c, f) for c in d.components))  # type: ignore[misc]
+    return d
+
+
+def build_environment(scenario: Scenario) -> Environment:
+    """Map -> GVD (image resolution) -> grid graph and VGVD -> density -> Environment.
+
+    Raises
+    ------
+    ScenarioError
+        If the map cannot be read or holds no space for a robot, naming file and key.
+    """
+    occ = load_occupancy(scenario)
+    res = occ.resolution
+    p = scenario.grid.cell_px
+    cell = p * res
+    radius_px = scenario.robots.radius / res
+    prune_m = scenario.gvd.prune_length if scenario.gvd.prune_length is not None else 4 * cell
+    sep = scenario.gvd.min_separation_px
+    if sep is None:
+        sep = max(3.0, radius_px)
+    gvd = compute_gvd(
+        occ.free, robot_radius_px=radius_px, min_separation_px=sep, prune_px=prune_m / res
+    )
+    if not gvd.safe.any():
+        raise ScenarioError(
+            f"no free space in the map can hold a robot of radius {scenario.robots.radius} m "
+            f"(largest clearance {float(gvd.edt.max()) * res:.3f} m)",
+            file=scenario.file,
+            key="robots.radius",
+        )
+    cg = discretise(occ.free, gvd.safe, gvd.mask, gvd.edt, p)
+    if not cg.free.any():
+        raise ScenarioError(
+            f"no grid cell is free for a robot of radius {scenario.robots.radius} m with "
+            f"cells of {cell:.3f} m; use smaller cells or a smaller robot",
+            file=scenario.file,
+            key="grid.cell_px",
+        )
+    R, C = cg.free.shape
+    dens = scenario.density.density
+    if scenario.units == "cells":
+        dens = _scale_density(dens, cell)
+    try:
+        phi = density_grid(dens, R, C, cell, cell_px=p, map_shape=occ.shape)
+    except MapError as err:
+        raise ScenarioError(str(err), file=scenario.file, key="density") from err
+    if not np.any(phi[cg.free] > 0):
+        raise ScenarioError(
+            "the density is zero on every free cell: nothing to cover",
+            file=scenario.file,
+            key="density",
+        )
+    try:
+        return Environment(
+            free=cg.free,
+            vgvd=cg.vgvd,
+            density=phi,
+            w1=scenario.metric.w1,
+            w2=scenario.metric.w2,
+            cell_size=cell,
+            edges=cg.edges,
+            clearance=cg.clearance_px * res,
+            occupancy=occ,
+            gvd=gvd,
+            cell_px=p,
+        )
+    except DsdError as err:
+        raise ScenarioError(str(err), file=scenario.file, key="metric") from err
+
+
+def start_cells(scenario: Scenario, env: Environment) -> list[tuple[int, int]]:
+    """The robots' start cells, checked: free, distinct and discs not overlapping.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``robots.positions[i]`` (or ``robots.cells[i]``).
+    """
+    key = "robots.cells" if scenario.robots.starts[0][0] == "cell" else "robots.positions"
+    R, C = env.shape
+    cells: list[tuple[int, int]] = []
+    f = env.cell_size if scenario.units == "cells" else 1.0
+    for i, (kind, val) in enumerate(scenario.robots.starts):
+        k = f"{key}[{i}]"
+        if kind == "cell":
+            r, c = int(val[0]), int(val[1])
+            if not (0 <= r < R and 0 <= c < C):
+                raise ScenarioError(
+                    f"cell {(r, c)} is outside the {R} x {C} grid", file=scenario.file, key=k
+                )
+        else:
+            x, y = val[0] * f, val[1] * f
+            if not (0 <= x < C * env.cell_size and 0 <= y < R * env.cell_size):
+                raise ScenarioError(
+                    f"point ({val[0]}, {val[1]}) {scenario.units} is outside the map "
+                    f"({C} x {R} cells, {C * env.cell_size:.2f} x {R * env.cell_size:.2f} m)",
+                    file=scenario.file,
+                    key=k,
+                )
+            r, c = env.cell_of((x, y))
+        if not env.free[r, c]:
+            why = (
+                "inside an obstacle"
+                if env.clearance[r, c] <= 0
+                else f"too close to an obstacle for a robot of radius {scenario.robots.radius} m"
+            )
+            raise ScenarioError(
+                f"start cell {(r, c)} is not free ({why})", file=scenario.file, key=k
+            )
+        cells.append((r, c))
+    centres = env.centres(cells)
+    for i in range(len(cells)):
+        for j in range(i):
+            d = float(np.hypot(*(centres[i] - centres[j])))
+            if d < 2 * scenario.robots.radius:
+                raise ScenarioError(
+                    f"robot {i} at {cells[i]} overlaps robot {j} at {cells[j]} "
+                    f"({d:.3f} m apart, discs need {2 * scenario.robots.radius:.3f} m)",
+                    file=scenario.file,
+                    key=f"{key}[{i}]",
+                )
+    return cells
+
+
+def margin(scenario: Scenario, env: Environment) -> float:
+    """The collision-rule margin: the scenario's, or twice the longest step."""
+    m = scenario.robots.margin
+    return default_margin(env.cell_size) if m is None else m

@@ -1,0 +1,116 @@
+"""The deployment functional H* (eq. 11) and the full tessellation GGVD*.
+
+``H* = sum_i sum_{q in GGVD*_i} d*(q, p_i)^2 phi(q) w_bar`` with ``w_bar`` the cell area
+in m^2 and d* in cost units (W times metres). Cells no robot can reach do not count.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .dijkstra import search, source_ranks
+from .environment import Environment
+from .errors import GraphError
+
+__all__ = ["Tessellation", "cell_costs", "deployment_cost", "tessellate"]
+
+
+@dataclass(frozen=True, eq=False)
+class Tessellation:
+    """GGVD* of a set of robots, from one multi-source search.
+
+    Attributes
+    ----------
+    owner : ndarray of int, shape (rows, cols)
+        Index of each cell's robot, -1 where no robot can reach it.
+    distance : ndarray of float, shape (rows, cols)
+        d* to the owner, ``inf`` where unreachable.
+    first : ndarray of int, shape (rows * cols,)
+        Flat first vertex of each cell's shortest path (-1 at robots and unreachable cells).
+    gradients : ndarray of float, shape (n, 2)
+        Every robot's ``I_i`` (Algorithm 2, line 17), as ``(x, y)``.
+    costs : ndarray of float, shape (n,)
+        Each robot's share of H*.
+    cost : float
+        H*.
+    """
+
+    owner: NDArray[np.int64]
+    distance: NDArray[np.float64]
+    first: NDArray[np.int64]
+    gradients: NDArray[np.float64]
+    costs: NDArray[np.float64]
+    cost: float
+
+
+def _cells(env: Environment, cells: Sequence[tuple[int, int]]) -> list[tuple[int, int]]:
+    if len(cells) == 0:
+        raise GraphError("no robot cells given")
+    out = [env.check_cell(c, f"cells[{i}]") for i, c in enumerate(cells)]
+    for i, c in enumerate(out):
+        if not env.free[c]:
+            raise GraphError(f"cells[{i}] = {c} is not a free cell")
+    return out
+
+
+def tessellate(
+    env: Environment, cells: Sequence[tuple[int, int]], ids: Sequence[int] | None = None
+) -> Tessellation:
+    """Owners, distances, first vertices, every robot's gradient and H* in one search."""
+    cl = _cells(env, cells)
+    n = len(cl)
+    res = search(env, cl, ranks=source_ranks(env, cl, ids))
+    R, C = env.shape
+    reach = res.owner >= 0
+    d = np.where(reach, res.dist.astype(np.float64) * env.tick, np.inf)
+    phi = env.density.ravel()
+    own = res.owner.astype(np.int64)
+    idx = np.flatnonzero(reach)
+    dv = d[idx]
+    costs = np.bincount(own[idx], weights=dv * dv * phi[idx], minlength=n) * env.cell_area
+    g = idx[res.first[idx] >= 0]
+    f = res.first[g]
+    src = np.array([env.flat(c) for c in cl], dtype=np.int64)
+    o = own[g]
+    w = phi[g] * d[g]
+    s = env.cell_size
+    dx = ((f % C) - (src[o] % C)) * s
+    dy = -((f // C) - (src[o] // C)) * s
+    grads = np.stack(
+        [np.bincount(o, weights=w * dx, minlength=n), np.bincount(o, weights=w * dy, minlength=n)],
+        axis=1,
+    )
+    return Tessellation(
+        owner=np.where(reach, own, -1).reshape(R, C),
+        distance=d.reshape(R, C),
+        first=np.where(reach, res.first, -1),
+        gradients=grads,
+        costs=costs,
+        cost=float(costs.sum()),
+    )
+
+
+def deployment_cost(env: Environment, cells: Sequence[tuple[int, int]]) -> float:
+    """H* (eq. 11) of robots standing at ``cells``."""
+    return tessellate(env, cells).cost
+
+
+def cell_costs(env: Environment, source: tuple[int, int], region: NDArray[np.bool_]) -> float:
+    """``sum_{q in region} phi(q) d*(q, source)^2 w_bar`` with d* from ``source`` alone.
+
+    The search stops once every cell of ``region`` is settled; unreachable region cells
+    make the cost infinite.
+    """
+    from . import _kernels as K
+
+    res = search(env, [source], mode=K.MODE_SETTLE_TARGETS, target=region)
+    idx = np.flatnonzero(region.ravel())
+    dt = res.dist[idx]
+    if np.any(dt == np.iinfo(np.int64).max):
+        return float("inf")
+    dv = dt.astype(np.float64) * env.tick
+    return float(np.dot(dv * dv, env.density.ravel()[idx]) * env.cell_area)

@@ -1,0 +1,209 @@
+"""The per-robot decision rule (Algorithm 1), as a pure function.
+
+``decide(env, me, neighbours, rule)`` returns where robot ``me`` goes next from what it knows:
+
+1. **Off the VGVD**: one step along the shortest path to the nearest VGVD cell that no known
+   robot occupies (one search from the robot, stopped at the first such cell).
+2. **On the VGVD**: the modified Dijkstra (Algorithm 2) from the robot and the known
+   neighbours that stand on the VGVD, stopped early once the robot's own cell is settled;
+   the proposal is line 25's next cell.
+3. **Dead-band** (``deadband="descent"``, the default). The paper's argmax always moves, so
+   at the optimum robots would oscillate between two cells. A gradient step is taken only if
+   it lowers the cost of the robot's *current* cell:
+   ``sum_{q in GGVD*_i} phi(q) d*(q, p')^2 < sum_{q in GGVD*_i} phi(q) d*(q, p)^2``.
+   Holding the partition fixed, every such step lowers H*, and re-partitioning can only
+   lower it further (Lloyd's argument), so when every robot knows every VGVD neighbour, H*
+   never increases under gradient steps and the robots come to rest in finitely many
+   iterations. ``deadband="none"`` is the paper's rule as written.
+4. **Collision rule** (Sect. 5.2): if another robot is closer than ``2 r + margin`` (plus its
+   position uncertainty), the move is allowed only if its direction has a non-positive
+   projection onto the segment toward that robot; otherwise the robot stops. With moves of at
+   most one cell per iteration a margin of at least twice the longest step (``2 sqrt(2) s``)
+   guarantees no two discs ever overlap in synchronous rounds.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _kernels as K
+from .cost import cell_costs
+from .dijkstra import modified_dijkstra, search
+from .environment import Environment
+from .errors import GraphError
+
+__all__ = ["Decision", "DecisionRule", "RobotView", "decide", "default_margin"]
+
+Mode = Literal["to_vgvd", "gradient", "rest", "blocked", "stuck"]
+
+
+def default_margin(cell_size: float) -> float:
+    """Twice the longest one-iteration step: ``2 * sqrt(2) * cell_size``."""
+    return 2.0 * math.sqrt(2.0) * cell_size
+
+
+@dataclass(frozen=True)
+class RobotView:
+    """What a robot knows of one robot (itself or a neighbour).
+
+    Attributes
+    ----------
+    id : int
+        Robot id (also the tie-break key of the tessellation).
+    cell : tuple of int
+        ``(row, col)`` of the robot's cell.
+    position : tuple of float or None
+        ``(x, y)`` metres; ``None`` means the centre of ``cell``.
+    uncertainty : float
+        Metres the robot may have moved since this was known (stale information): its disc
+        is inflated by this much in the collision rule.
+    """
+
+    id: int
+    cell: tuple[int, int]
+    position: tuple[float, float] | None = None
+    uncertainty: float = 0.0
+
+
+@dataclass(frozen=True)
+class DecisionRule:
+    """Parameters of :func:`decide`.
+
+    Attributes
+    ----------
+    radius : float
+        Robot radius r in metres.
+    margin : float
+        Extra distance beyond ``2 r`` at which the collision rule engages, metres.
+    deadband : {"descent", "none"}
+        See the module docstring.
+    """
+
+    radius: float
+    margin: float
+    deadband: Literal["descent", "none"] = "descent"
+
+    def __post_init__(self) -> None:
+        if self.deadband not in ("descent", "none"):
+            raise GraphError(f"`deadband` must be 'descent' or 'none', got {self.deadband!r}")
+        if not (math.isfinite(self.radius) and self.radius > 0):
+            raise GraphError(f"`radius` must be a positive number of metres, got {self.radius!r}")
+        if not (math.isfinite(self.margin) and self.margin >= 0):
+            raise GraphError(f"`margin` must be a non-negative number, got {self.margin!r}")
+
+
+@dataclass(frozen=True)
+class Decision:
+    """Outcome of :func:`decide`.
+
+    Attributes
+    ----------
+    target : tuple of int
+        The cell to move to (the robot's own cell when it stays).
+    mode : str
+        ``to_vgvd``, ``gradient`` (moving), ``rest`` (dead-band), ``blocked`` (collision
+        rule), ``stuck`` (nowhere to go).
+    proposed : tuple of int or None
+        The move before the dead-band and collision rule.
+    gradient : ndarray or None
+        ``I_i`` when the modified Dijkstra ran.
+    blocked_by : int or None
+        Id of the robot that blocked the move.
+    cell_size : int
+        Number of cells in the robot's own GGVD* cell (0 off the VGVD).
+    """
+
+    target: tuple[int, int]
+    mode: Mode
+    proposed: tuple[int, int] | None = None
+    gradient: NDArray[np.float64] | None = field(default=None, compare=False)
+    blocked_by: int | None = None
+    cell_size: int = 0
+
+    @property
+    def moves(self) -> bool:
+        return self.mode in ("to_vgvd", "gradient")
+
+
+def _pos(env: Environment, view: RobotView) -> NDArray[np.float64]:
+    if view.position is None:
+        return env.centre(view.cell)
+    return np.asarray(view.position, dtype=np.float64)
+
+
+def _blocker(
+    env: Environment,
+    me: RobotView,
+    neighbours: Sequence[RobotView],
+    step: tuple[int, int],
+    rule: DecisionRule,
+) -> int | None:
+    p = _pos(env, me)
+    delta = env.centre(step) - p
+    reach = 2.0 * rule.radius + rule.margin
+    for nb in neighbours:
+        q = _pos(env, nb) - p
+        if float(np.hypot(q[0], q[1])) < reach + nb.uncertainty + me.uncertainty:
+            if float(np.dot(delta, q)) > 0.0:
+                return nb.id
+    return None
+
+
+def decide(
+    env: Environment, me: RobotView, neighbours: Sequence[RobotView], rule: DecisionRule
+) -> Decision:
+    """Algorithm 1 for one robot: where to go from what it knows (see module docstring)."""
+    cell = env.check_cell(me.cell, "own cell")
+    if not env.free[cell]:
+        raise GraphError(f"robot {me.id} stands in {cell}, which is not a free cell")
+    others = [nb for nb in neighbours if nb.id != me.id]
+    if not env.vgvd[cell]:
+        target = env.vgvd.copy()
+        for nb in others:
+            r, c = nb.cell
+            if 0 <= r < target.shape[0] and 0 <= c < target.shape[1]:
+                target[r, c] = False
+        res = search(env, [cell], mode=K.MODE_FIRST_TARGET, target=target)
+        if res.hit < 0:
+            return Decision(target=cell, mode="stuck")
+        step = env.unflat(int(res.first[res.hit]))
+        mode: Mode = "to_vgvd"
+        grad = None
+        size = 0
+    else:
+        on = [nb for nb in others if env.vgvd[env.check_cell(nb.cell, f"robot {nb.id} cell")]]
+        sources = [cell] + [nb.cell for nb in on]
+        ids = [me.id] + [nb.id for nb in on]
+        res_md = modified_dijkstra(env, sources, 0, ids=ids, early_stop=True)
+        grad = res_md.gradient
+        own = res_md.cell_mask()
+        size = int(own.sum())
+        if res_md.next_cell is None:
+            return Decision(target=cell, mode="stuck", gradient=grad, cell_size=size)
+        step = res_md.next_cell
+        mode = "gradient"
+        if rule.deadband == "descent":
+            d = res_md.distance[own]
+            here = float(np.dot(d * d, env.density[own]) * env.cell_area)
+            there = cell_costs(env, step, own)
+            if not there < here * (1.0 - 1e-12):
+                return Decision(
+                    target=cell, mode="rest", proposed=step, gradient=grad, cell_size=size
+                )
+    blocker = _blocker(env, me, others, step, rule)
+    if blocker is not None:
+        return Decision(
+            target=cell,
+            mode="blocked",
+            proposed=step,
+            gradient=grad,
+            blocked_by=blocker,
+            cell_size=size,
+        )
+    return Decision(target=step, mode=mode, proposed=step, gradient=grad, cell_size=size)

@@ -1,0 +1,323 @@
+"""The modified Dijkstra of Algorithm 2, and the one search engine behind it.
+
+:func:`modified_dijkstra` runs one multi-source wavefront from a robot and the neighbours it
+knows, and returns the owner of every cell (the GGVD*), its distance d*, the first vertex of
+its shortest path, the robot's gradient ``I_i`` (line 17) and its next cell (line 25).
+
+Two implementations give identical owners, distances and first vertices:
+
+* ``method="fast"`` — the compiled kernel of :mod:`dsd._kernels`; with ``early_stop=True``
+  it stops as soon as no heap entry belongs to the robot, so its cost scales with the
+  robot's cell, not with the map;
+* ``method="plain"`` — a line-by-line transcription of Algorithm 2 in Python, kept as the
+  reference for tests.
+
+Deviations from the paper's pseudo-code, both deliberate:
+
+* Line 9 seeds ``eta(q) = q`` for the neighbours of *every* source and line 24 copies
+  ``eta`` only when it is set, which gives a wrong first vertex when two sources are
+  adjacent (the neighbour source's ``eta`` is itself). Here the first vertex of ``w`` reached
+  from ``q`` is ``w`` if ``q`` is a source and ``eta(q)`` otherwise — the intent of lines 9-24.
+* Ties (equal d*) are broken canonically: the source of smaller rank wins (rank = order by
+  cell, then robot id), then the smaller first vertex, then the smaller predecessor. Edge
+  costs are integers (see :class:`~dsd.environment.Environment`), so ties are exact and two
+  robots that know the same sources compute the same cells.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _kernels as K
+from .environment import Environment
+from .errors import GraphError
+
+__all__ = [
+    "DijkstraResult",
+    "SearchResult",
+    "modified_dijkstra",
+    "search",
+    "source_ranks",
+]
+
+_INF = np.iinfo(np.int64).max
+
+
+@dataclass(frozen=True, eq=False)
+class SearchResult:
+    """Raw output of the search core, flat arrays over ``rows * cols`` vertices.
+
+    ``dist`` is in integer ticks (``INT64_MAX`` where not settled); ``order[:n_settled]``
+    lists the settled vertices in settling order.
+    """
+
+    dist: NDArray[np.int64]
+    owner: NDArray[np.int32]
+    first: NDArray[np.int64]
+    pred: NDArray[np.int64]
+    order: NDArray[np.int64]
+    n_settled: int
+    hit: int
+
+    @property
+    def settled(self) -> NDArray[np.int64]:
+        return self.order[: self.n_settled]
+
+
+def source_ranks(
+    env: Environment, cells: Sequence[tuple[int, int]], ids: Sequence[int] | None
+) -> NDArray[np.int64]:
+    """Tie-break ranks: sources ordered by (flat cell, id)."""
+    n = len(cells)
+    idv = list(range(n)) if ids is None else [int(i) for i in ids]
+    if len(idv) != n:
+        raise GraphError(f"got {len(idv)} ids for {n} sources")
+    if len(set(idv)) != n:
+        raise GraphError(f"source ids must be distinct, got {idv}")
+    keys = sorted(range(n), key=lambda i: (env.flat(cells[i]), idv[i]))
+    rank = np.empty(n, dtype=np.int64)
+    rank[keys] = np.arange(n)
+    return rank
+
+
+def search(
+    env: Environment,
+    sources: Sequence[tuple[int, int]],
+    *,
+    ranks: NDArray[np.int64] | None = None,
+    me: int = -1,
+    mode: int = K.MODE_FULL,
+    target: NDArray[np.bool_] | None = None,
+) -> SearchResult:
+    """Run the search core on ``env`` (see :mod:`dsd._kernels` for the modes)."""
+    R, C = env.shape
+    V = R * C
+    src = np.array([env.flat(c) for c in sources], dtype=np.int64)
+    rk = np.arange(len(src), dtype=np.int64) if ranks is None else ranks
+    dist = np.full(V, _INF, np.int64)
+    owner = np.full(V, -1, np.int32)
+    first = np.full(V, -1, np.int64)
+    pred = np.full(V, -1, np.int64)
+    order = np.empty(V, np.int64)
+    tgt = np.zeros(0, np.bool_) if target is None else np.ascontiguousarray(target.ravel())
+    n_settled, hit = K.dijkstra_grid(
+        R,
+        C,
+        env.edges.ravel(),
+        env.vgvd.ravel(),
+        env.ticks,
+        src,
+        rk,
+        int(me),
+        int(mode),
+        tgt,
+        dist,
+        owner,
+        first,
+        pred,
+        order,
+    )
+    return SearchResult(dist, owner, first, pred, order, int(n_settled), int(hit))
+
+
+@dataclass(frozen=True, eq=False)
+class DijkstraResult:
+    """Output of :func:`modified_dijkstra` for robot ``me``.
+
+    Attributes
+    ----------
+    owner : ndarray of int, shape (rows, cols)
+        Index into ``sources`` of each cell's owner; -1 where unreachable (or, with
+        ``early_stop``, not settled before the stop — see ``settled``).
+    distance : ndarray of float, shape (rows, cols)
+        d* (cost units: W times metres); ``inf`` where unreachable / not settled.
+    first_vertex : ndarray of int, shape (rows, cols, 2)
+        ``(row, col)`` of the first vertex after the owner on each cell's shortest path;
+        -1 at sources and unsettled cells.
+    gradient : ndarray of float, shape (2,)
+        ``I_me`` of line 17, an ``(x, y)`` vector.
+    next_cell : tuple of int or None
+        Line 25's choice before any dead-band, or None if the robot has no VGVD neighbour.
+    settled : ndarray of bool, shape (rows, cols)
+        Cells whose labels are final. Without ``early_stop`` all reachable cells.
+    complete : bool
+        False when the search stopped early.
+    """
+
+    owner: NDArray[np.int64]
+    distance: NDArray[np.float64]
+    first_vertex: NDArray[np.int64]
+    gradient: NDArray[np.float64]
+    next_cell: tuple[int, int] | None
+    settled: NDArray[np.bool_]
+    complete: bool
+    me: int
+
+    def cell_mask(self) -> NDArray[np.bool_]:
+        """The robot's own cell GGVD*_me as a boolean image."""
+        return self.owner == self.me
+
+
+def _check_sources(env: Environment, sources: Sequence[object], me: int) -> list[tuple[int, int]]:
+    if len(sources) == 0:
+        raise GraphError("`sources` is empty")
+    cells = [env.check_cell(s, f"sources[{i}]") for i, s in enumerate(sources)]
+    for i, c in enumerate(cells):
+        if not env.free[c]:
+            raise GraphError(f"sources[{i}] = {c} is not a free cell")
+    if not 0 <= int(me) < len(cells):
+        raise GraphError(f"`me` must index `sources` (0..{len(cells) - 1}), got {me!r}")
+    return cells
+
+
+def gradient_and_next(
+    env: Environment,
+    me_cell: tuple[int, int],
+    owned: NDArray[np.int64],
+    first: NDArray[np.int64],
+    dist_ticks: NDArray[np.int64],
+) -> tuple[NDArray[np.float64], tuple[int, int] | None]:
+    """Lines 17 and 25 from the vertices ``owned`` by the robot (flat indices) and their
+    first vertices and distances (flat arrays)."""
+    _R, C = env.shape
+    s = env.cell_size
+    v = owned[first[owned] >= 0]
+    f = first[v]
+    w = env.density.ravel()[v] * (dist_ticks[v].astype(np.float64) * env.tick)
+    dx = ((f % C) - me_cell[1]) * s
+    dy = -((f // C) - me_cell[0]) * s
+    grad = np.array([float(np.dot(w, dx)), float(np.dot(w, dy))])
+    best: tuple[int, int] | None = None
+    best_val = -np.inf
+    for u in env.neighbours(me_cell):
+        if not env.vgvd[u]:
+            continue
+        ux = (u[1] - me_cell[1]) * s
+        uy = -(u[0] - me_cell[0]) * s
+        val = (ux * grad[0] + uy * grad[1]) / float(np.hypot(ux, uy))
+        if val > best_val:
+            best_val = val
+            best = u
+    return grad, best
+
+
+def modified_dijkstra(
+    env: Environment,
+    sources: Sequence[tuple[int, int]],
+    me: int,
+    *,
+    ids: Sequence[int] | None = None,
+    method: Literal["fast", "plain"] = "fast",
+    early_stop: bool = False,
+) -> DijkstraResult:
+    """Algorithm 2 for robot ``sources[me]``.
+
+    Parameters
+    ----------
+    env
+        The environment.
+    sources
+        ``(row, col)`` cells: the robot and the neighbours it knows on the VGVD.
+    me
+        Index of the robot in ``sources``.
+    ids
+        Robot ids for tie-breaking (default: positions in ``sources``). Give them when
+        several robots must agree on their common boundaries.
+    method
+        ``"fast"`` (compiled) or ``"plain"`` (the Python reference).
+    early_stop
+        Fast method only: stop once the robot's own cell is settled.
+    """
+    if method not in ("fast", "plain"):
+        raise GraphError(f"`method` must be 'fast' or 'plain', got {method!r}")
+    cells = _check_sources(env, sources, me)
+    ranks = source_ranks(env, cells, ids)
+    R, C = env.shape
+    if method == "fast":
+        mode = K.MODE_OWN_CELL if early_stop else K.MODE_FULL
+        res = search(env, cells, ranks=ranks, me=int(me), mode=mode)
+        dist, owner, first, settled_idx = res.dist, res.owner, res.first, res.settled
+    else:
+        if early_stop:
+            raise GraphError("`early_stop` is only available with method='fast'")
+        dist, owner, first, settled_idx = _plain(env, cells, ranks)
+    settled = np.zeros(R * C, dtype=bool)
+    settled[settled_idx] = True
+    own_flat = np.where(settled, owner, -1).astype(np.int64)
+    owned = settled_idx[owner[settled_idx] == me]
+    grad, nxt = gradient_and_next(env, cells[me], owned, first, dist)
+    distance = np.where(settled, dist.astype(np.float64) * env.tick, np.inf)
+    fv = np.where(settled & (first >= 0), first, -1)
+    first_rc = np.stack([np.where(fv >= 0, fv // C, -1), np.where(fv >= 0, fv % C, -1)], axis=-1)
+    return DijkstraResult(
+        owner=own_flat.reshape(R, C),
+        distance=distance.reshape(R, C),
+        first_vertex=first_rc.reshape(R, C, 2),
+        gradient=grad,
+        next_cell=nxt,
+        settled=settled.reshape(R, C),
+        complete=not early_stop,
+        me=int(me),
+    )
+
+
+def _plain(
+    env: Environment, cells: list[tuple[int, int]], rank: NDArray[np.int64]
+) -> tuple[NDArray[np.int64], NDArray[np.int32], NDArray[np.int64], NDArray[np.int64]]:
+    """Algorithm 2, lines 1-24, in plain Python (with the two documented deviations)."""
+    R, C = env.shape
+    V = R * C
+    d = [_INF] * V  # line 1
+    o = [-1] * V  # line 2
+    eta = [-1] * V  # line 3
+    pred = [-1] * V
+    ticks = [int(t) for t in env.ticks]
+    vg = env.vgvd.ravel().tolist()
+    nbrs = [
+        [env.flat(u) for u in env.neighbours(env.unflat(v))] if env.free.ravel()[v] else []
+        for v in range(V)
+    ]
+    for i, c in enumerate(cells):  # lines 5-7
+        v = env.flat(c)
+        if d[v] == 0 and rank[o[v]] <= rank[i]:
+            continue
+        d[v] = 0
+        o[v] = i
+    heap = [(0, env.flat(c)) for i, c in enumerate(cells) if o[env.flat(c)] == i]  # line 10
+    heapq.heapify(heap)
+    done = [False] * V
+    order: list[int] = []
+    while heap:  # line 11
+        dq, q = heapq.heappop(heap)  # lines 12-13
+        if done[q] or dq != d[q]:
+            continue
+        done[q] = True
+        order.append(q)
+        k = o[q]  # line 14
+        s = eta[q]  # line 15
+        for w in nbrs[q]:  # line 18
+            if done[w]:
+                continue
+            diag = (w - q) not in (1, -1, C, -C)
+            d2 = dq + ticks[int(diag) + 2 * int(vg[q] and vg[w])]  # line 19
+            f_new = w if dq == 0 else s
+            key_new = (d2, int(rank[k]), f_new, q)
+            key_old = (d[w], int(rank[o[w]]) if o[w] >= 0 else -1, eta[w], pred[w])
+            if key_new < key_old or d[w] == _INF:  # line 20, with canonical ties
+                d[w] = d2  # line 21
+                o[w] = k  # line 22
+                eta[w] = f_new  # lines 23-24
+                pred[w] = q
+                heapq.heappush(heap, (d2, w))
+    return (
+        np.array(d, dtype=np.int64),
+        np.array(o, dtype=np.int32),
+        np.array(eta, dtype=np.int64),
+        np.array(order, dtype=np.int64),
+    )

@@ -1,0 +1,510 @@
+"""Generalized Voronoi Diagram of the obstacles, at image resolution.
+
+The rule works on nearest obstacle *points*, not on labelled obstacle components, so it is
+right on building maps whose walls all touch the border (one single obstacle component, for
+which a component-based GVD is empty). It follows the dynamic-Voronoi rule of Lau, Sprunk and
+Burgard (2013): a free pixel is on the GVD when a 4-neighbour's nearest obstacle pixel lies
+more than ``min_separation_px`` away from its own. Then:
+
+1. *clearance cut*: only "robot-safe" pixels are kept, those every point of which lies at
+   least ``robot_radius`` from every obstacle pixel (``edt - sqrt(2) >= radius`` in pixels,
+   a conservative bound: the pixel's own half-diagonal plus the obstacle pixel's);
+2. *thinning* to one pixel (Guo-Hall, topology preserving; identical to
+   :func:`skimage.morphology.thin`, restricted to the GVD band so it costs little);
+3. *repair*: within each 8-connected component of robot-safe pixels ("a free-space
+   component that can hold a robot") the GVD is made one component — fragments smaller than
+   a spur beside a larger piece are digitisation noise and dropped, remaining gaps are
+   bridged by shortest paths inside the component, and a component with no GVD pixel gets
+   its pixel of largest clearance;
+4. *spur pruning*: dead-end branches from an end point to a junction shorter than
+   ``prune_px`` are removed. Only branches that end in a junction are removed, and only their
+   pixels of at most two neighbours, so pruning never disconnects the GVD nor deletes a
+   component.
+
+Pixels outside the image count as obstacles (the map's outer wall).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+from numpy.typing import NDArray
+from scipy import ndimage as ndi
+
+from . import _kernels as K
+from .errors import MapError
+
+__all__ = ["GvdResult", "compute_gvd", "obstacle_distance"]
+
+_SQRT2 = math.sqrt(2.0)
+
+
+def _thin_luts() -> tuple[NDArray[np.uint8], NDArray[np.uint8], NDArray[np.uint8]]:
+    """Guo-Hall lookup tables (as in scikit-image) and the simple-point table G1."""
+
+    def bits(n: int) -> list[bool]:
+        return [bool(n >> i & 1) for i in range(8)]
+
+    def g1(n: int) -> bool:
+        b = bits(n)
+        return sum(1 for i in (0, 2, 4, 6) if not b[i] and (b[i + 1] or b[(i + 2) % 8])) == 1
+
+    def g2(n: int) -> bool:
+        b = bits(n)
+        n1 = sum(1 for k in (1, 3, 5, 7) if b[k] or b[k - 1])
+        n2 = sum(1 for k in (1, 3, 5, 7) if b[k] or b[(k + 1) % 8])
+        return min(n1, n2) in (2, 3)
+
+    def g3(n: int) -> bool:
+        b = bits(n)
+        return not ((b[1] or b[2] or not b[7]) and b[0])
+
+    def g3p(n: int) -> bool:
+        b = bits(n)
+        return not ((b[5] or b[6] or not b[3]) and b[4])
+
+    lut1 = np.array([g1(n) and g2(n) and g3(n) for n in range(256)], dtype=np.uint8)
+    lut2 = np.array([g1(n) and g2(n) and g3p(n) for n in range(256)], dtype=np.uint8)
+    simple = np.array([g1(n) for n in range(256)], dtype=np.uint8)
+    return lut1, lut2, simple
+
+
+_LUT1, _LUT2, _SIMPLE = _thin_luts()
+
+
+@njit(cache=True, inline="always")
+def _code(img, r, c):
+    return (
+        img[r, c + 1]
+        | (img[r - 1, c + 1] << 1)
+        | (img[r - 1, c] << 2)
+        | (img[r - 1, c - 1] << 3)
+        | (img[r, c - 1] << 4)
+        | (img[r + 1, c - 1] << 5)
+        | (img[r + 1, c] << 6)
+        | (img[r + 1, c + 1] << 7)
+    )
+
+
+@njit(cache=True, parallel=True)
+def _mark(fr, fc, min_edt, sep_sq, out):
+    """Mark robot-safe pixels whose nearest obstacle point differs from a 4-neighbour's.
+
+    ``fr, fc`` is the feature transform of the padded image (obstacle border of one pixel),
+    ``out`` a zeroed uint8 image of the same shape.
+    """
+    R, C = fr.shape
+    for r in prange(1, R - 1):
+        for c in range(1, C - 1):
+            orr = fr[r, c]
+            occ = fc[r, c]
+            d2 = (r - orr) * (r - orr) + (c - occ) * (c - occ)
+            if d2 == 0 or math.sqrt(d2) < min_edt:
+                continue
+            for k in range(4):
+                nr = r + (0, -1, 0, 1)[k]
+                nc = c + (1, 0, -1, 0)[k]
+                a = fr[nr, nc]
+                b = fc[nr, nc]
+                if a == nr and b == nc:
+                    continue
+                if (a - orr) * (a - orr) + (b - occ) * (b - occ) > sep_sq:
+                    out[r, c] = 1
+                    break
+
+
+@njit(cache=True)
+def _band(img):
+    """List the set pixels of a padded image (row and column arrays)."""
+    R, C = img.shape
+    n = 0
+    for r in range(1, R - 1):
+        for c in range(1, C - 1):
+            if img[r, c]:
+                n += 1
+    rr = np.empty(n, np.int64)
+    cc = np.empty(n, np.int64)
+    i = 0
+    for r in range(1, R - 1):
+        for c in range(1, C - 1):
+            if img[r, c]:
+                rr[i] = r
+                cc[i] = c
+                i += 1
+    return rr, cc
+
+
+@njit(cache=True)
+def _thin(img, rr, cc, lut1, lut2, simple):
+    """Guo-Hall thinning restricted to the listed pixels, then an 8-thinning sweep."""
+    n = rr.shape[0]
+    dels = np.empty(n, np.int64)
+    changed = True
+    while changed:
+        changed = False
+        for sub in range(2):
+            lut = lut1 if sub == 0 else lut2
+            k = 0
+            for i in range(n):
+                r = rr[i]
+                c = cc[i]
+                if img[r, c] and lut[_code(img, r, c)]:
+                    dels[k] = i
+                    k += 1
+            for j in range(k):
+                img[rr[dels[j]], cc[dels[j]]] = 0
+            if k > 0:
+                changed = True
+    # Sequential sweep: drop staircase corners (simple points with two perpendicular
+    # 4-neighbours) so that line pixels have exactly two neighbours.
+    for i in range(n):
+        r = rr[i]
+        c = cc[i]
+        if not img[r, c]:
+            continue
+        e = img[r, c + 1]
+        nn = img[r - 1, c]
+        w = img[r, c - 1]
+        s = img[r + 1, c]
+        if (e and nn) or (nn and w) or (w and s) or (s and e):
+            code = _code(img, r, c)
+            cnt = 0
+            for b in range(8):
+                cnt += (code >> b) & 1
+            if cnt >= 2 and simple[code]:
+                img[r, c] = 0
+
+
+@njit(cache=True, inline="always")
+def _degree(img, r, c):
+    return (
+        img[r, c + 1]
+        + img[r - 1, c + 1]
+        + img[r - 1, c]
+        + img[r - 1, c - 1]
+        + img[r, c - 1]
+        + img[r + 1, c - 1]
+        + img[r + 1, c]
+        + img[r + 1, c + 1]
+    )
+
+
+@njit(cache=True)
+def _prune(img, rr, cc, max_len):
+    """Remove end-point-to-junction branches shorter than ``max_len`` pixels. Returns count."""
+    n = rr.shape[0]
+    path_r = np.empty(n + 1, np.int64)
+    path_c = np.empty(n + 1, np.int64)
+    removed = 0
+    for _ in range(64):
+        removed_pass = 0
+        for i in range(n):
+            r0 = rr[i]
+            c0 = cc[i]
+            if not img[r0, c0] or _degree(img, r0, c0) != 1:
+                continue
+            m = 0
+            pr = -1
+            pc = -1
+            r = r0
+            c = c0
+            length = 0.0
+            ok = False
+            while True:
+                path_r[m] = r
+                path_c[m] = c
+                m += 1
+                # the one neighbour that is not where we came from
+                nr = -1
+                nc = -1
+                for k in range(8):
+                    ar = r + (0, -1, -1, -1, 0, 1, 1, 1)[k]
+                    ac = c + (1, 1, 0, -1, -1, -1, 0, 1)[k]
+                    if img[ar, ac] and not (ar == pr and ac == pc):
+                        nr = ar
+                        nc = ac
+                        break
+                if nr < 0:
+                    break  # an isolated line: never delete a whole component
+                length += 1.0 if (nr == r or nc == c) else 1.4142135623730951
+                if length > max_len:
+                    break
+                dg = _degree(img, nr, nc)
+                if dg >= 3:
+                    ok = True
+                    break
+                if dg == 1:
+                    break  # reached the other end of a simple path
+                pr = r
+                pc = c
+                r = nr
+                c = nc
+            if ok:
+                for j in range(m):
+                    img[path_r[j], path_c[j]] = 0
+                removed_pass += m
+        removed += removed_pass
+        if removed_pass == 0:
+            break
+    return removed
+
+
+@dataclass(frozen=True, eq=False)
+class GvdResult:
+    """The GVD of a free-space image.
+
+    Attributes
+    ----------
+    mask : ndarray of bool, shape (rows, cols)
+        One-pixel-wide GVD.
+    edt : ndarray of float32, shape (rows, cols)
+        Distance in pixels from each pixel centre to the nearest obstacle pixel centre
+        (0 on obstacles), the image border counting as obstacle.
+    safe : ndarray of bool, shape (rows, cols)
+        Robot-safe pixels: every point of them is at least the robot radius from every
+        obstacle pixel.
+    components : int
+        Number of 8-connected components of ``safe``; the GVD has exactly one per component.
+    bridged : int
+        GVD components joined by the repair step (0 on most maps).
+    seeded : int
+        Safe components that had no GVD pixel and got their point of largest clearance.
+    pruned_px : int
+        Pixels removed by spur pruning, including isolated fragments smaller than a spur
+        that lie beside a larger GVD piece of the same safe component.
+    """
+
+    mask: NDArray[np.bool_]
+    edt: NDArray[np.float32]
+    safe: NDArray[np.bool_]
+    components: int
+    bridged: int
+    seeded: int
+    pruned_px: int
+
+
+def obstacle_distance(free: NDArray[np.bool_]) -> tuple[NDArray[np.float32], NDArray[np.int32]]:
+    """Euclidean distance (pixels) to the nearest obstacle pixel and the feature transform.
+
+    Returns ``(edt, features)`` for the image padded by one obstacle pixel on each side:
+    ``edt`` has shape ``(rows + 2, cols + 2)``, ``features`` shape ``(2, rows + 2, cols + 2)``
+    (row and column of the nearest obstacle pixel, padded coordinates).
+    """
+    padded = np.zeros((free.shape[0] + 2, free.shape[1] + 2), dtype=bool)
+    padded[1:-1, 1:-1] = free
+    feat = np.empty((2, *padded.shape), dtype=np.int32)
+    ndi.distance_transform_edt(padded, return_distances=False, return_indices=True, indices=feat)
+    edt = _edt_from_features(feat[0], feat[1])
+    return edt, feat
+
+
+@njit(cache=True, parallel=True)
+def _edt_from_features(fr, fc):
+    R, C = fr.shape
+    out = np.empty((R, C), np.float32)
+    for r in prange(R):
+        for c in range(C):
+            dr = r - fr[r, c]
+            dc = c - fc[r, c]
+            out[r, c] = math.sqrt(dr * dr + dc * dc)
+    return out
+
+
+def _grid_edges_px(ok: NDArray[np.bool_]) -> NDArray[np.uint8]:
+    """8-connected edge masks between True pixels (diagonals need both side pixels)."""
+    R, C = ok.shape
+    p = np.zeros((R + 2, C + 2), dtype=bool)
+    p[1:-1, 1:-1] = ok
+    edges = np.zeros((R, C), dtype=np.uint8)
+    for k in range(8):
+        dr, dc = int(K.DIR_DR[k]), int(K.DIR_DC[k])
+        nb = p[1 + dr : R + 1 + dr, 1 + dc : C + 1 + dc]
+        e = ok & nb
+        if k & 1:
+            e &= p[1 + dr : R + 1 + dr, 1 : C + 1] & p[1 : R + 1, 1 + dc : C + 1 + dc]
+        edges |= (e.astype(np.uint8) << k).astype(np.uint8)
+    return edges
+
+
+def _bridge(
+    gvd: NDArray[np.uint8],
+    safe: NDArray[np.bool_],
+    labels_safe: NDArray[np.int32],
+    comp: int,
+    slc: tuple[slice, slice],
+) -> int:
+    """Join the GVD components inside safe component ``comp`` by shortest safe paths.
+
+    One multi-source search from every GVD pixel labels each safe pixel with its nearest
+    GVD component; the cheapest boundary crossing between two components (a Kruskal
+    spanning tree over them) is turned into a GVD path. Returns the number of joins.
+    """
+    sub_safe = (labels_safe[slc] == comp) & safe[slc]
+    sub_gvd = gvd[slc].astype(bool) & sub_safe
+    glab, ng = ndi.label(sub_gvd, structure=np.ones((3, 3), dtype=bool))
+    if ng <= 1:
+        return 0
+    R, C = sub_safe.shape
+    edges = _grid_edges_px(sub_safe).ravel()
+    src = np.flatnonzero(sub_gvd).astype(np.int64)
+    V = R * C
+    dist = np.full(V, np.iinfo(np.int64).max, np.int64)
+    owner = np.full(V, -1, np.int32)
+    first = np.full(V, -1, np.int64)
+    pred = np.full(V, -1, np.int64)
+    order = np.empty(V, np.int64)
+    ticks = np.array([1 << 20, round((1 << 20) * _SQRT2)] * 2, dtype=np.int64)
+    K.dijkstra_grid(
+        R,
+        C,
+        edges,
+        np.zeros(V, np.bool_),
+        ticks,
+        src,
+        src.copy(),
+        -1,
+        K.MODE_FULL,
+        np.zeros(0, np.bool_),
+        dist,
+        owner,
+        first,
+        pred,
+        order,
+    )
+    src_lab = glab.ravel()[src]
+    lab = np.where(owner >= 0, src_lab[np.maximum(owner, 0)], 0)
+    cands: list[tuple[int, int, int]] = []
+    for k in range(4):  # each undirected edge once: E, NE, N, NW
+        dr, dc = int(K.DIR_DR[k]), int(K.DIR_DC[k])
+        u = np.flatnonzero((edges >> k) & 1)
+        v = u + dr * C + dc
+        diff = (lab[u] != lab[v]) & (lab[u] > 0) & (lab[v] > 0)
+        for a, b in zip(u[diff].tolist(), v[diff].tolist(), strict=True):
+            cands.append((int(dist[a] + dist[b]), a, b))
+    cands.sort()
+    parent = list(range(ng + 1))
+
+    def find(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    joins = 0
+    sub = gvd[slc]
+    for _, a, b in cands:
+        ra, rb = find(int(lab[a])), find(int(lab[b]))
+        if ra == rb:
+            continue
+        parent[ra] = rb
+        joins += 1
+        for x in (a, b):
+            while x >= 0:
+                sub[x // C, x % C] = 1
+                x = int(pred[x])
+        if joins == ng - 1:
+            break
+    return joins
+
+
+def compute_gvd(
+    free: NDArray[np.bool_],
+    *,
+    robot_radius_px: float,
+    min_separation_px: float = 3.0,
+    prune_px: float = 20.0,
+) -> GvdResult:
+    """Compute the GVD of ``free`` at image resolution.
+
+    Parameters
+    ----------
+    free : ndarray of bool, shape (rows, cols)
+        True where the map is free.
+    robot_radius_px : float
+        Robot radius in pixels; no GVD pixel is closer than this to an obstacle.
+    min_separation_px : float
+        Two neighbouring pixels lie on the GVD when their nearest obstacle pixels are more
+        than this many pixels apart (a lambda-medial axis). Larger values ignore rougher
+        walls and the staircase of slanted digital walls, whose nearest pixels jump by a
+        few pixels. Any GVD point that joins two sides of a passage a robot can use has
+        its nearest points at least ``2 * robot_radius_px`` apart, so values up to that
+        never cut a passage; :func:`dsd.build_environment` uses ``max(3, robot_radius_px)``.
+    prune_px : float
+        Dead-end branches shorter than this (pixels, along the branch) are removed.
+
+    Returns
+    -------
+    GvdResult
+    """
+    free = np.asarray(free, dtype=bool)
+    if free.ndim != 2:
+        raise MapError(f"`free` must be a 2-D boolean image, got shape {free.shape}")
+    if not (math.isfinite(robot_radius_px) and robot_radius_px >= 0):
+        raise MapError(f"`robot_radius_px` must be a non-negative number, got {robot_radius_px!r}")
+    if not (math.isfinite(min_separation_px) and min_separation_px >= 1):
+        raise MapError(f"`min_separation_px` must be at least 1, got {min_separation_px!r}")
+    if not (math.isfinite(prune_px) and prune_px >= 0):
+        raise MapError(f"`prune_px` must be a non-negative number, got {prune_px!r}")
+    edt_p, feat = obstacle_distance(free)
+    min_edt = float(robot_radius_px) + _SQRT2
+    safe_p = edt_p >= min_edt
+    band = np.zeros(edt_p.shape, dtype=np.uint8)
+    _mark(feat[0], feat[1], min_edt, float(min_separation_px) ** 2, band)
+    del feat
+    rr, cc = _band(band)
+    _thin(band, rr, cc, _LUT1, _LUT2, _SIMPLE)
+
+    safe = safe_p[1:-1, 1:-1]
+    labels, ncomp = ndi.label(safe, structure=np.ones((3, 3), dtype=bool))
+    gvd = band[1:-1, 1:-1]
+    gvd &= safe.astype(np.uint8)
+    bridged = 0
+    seeded = 0
+    dropped = 0
+    if ncomp:
+        gmask = gvd.astype(bool)
+        gl, ngl = ndi.label(gmask, structure=np.ones((3, 3), dtype=bool))
+        gsize = np.bincount(gl.ravel(), minlength=ngl + 1)
+        # Each GVD component lies inside one safe component (GVD pixels are safe).
+        g_comp = np.zeros(ngl + 1, dtype=np.int64)
+        g_comp[gl[gmask]] = labels[gmask]
+        # Fragments shorter than a spur, beside a larger GVD piece of the same safe
+        # component, are digitisation noise: drop them instead of bridging them in.
+        best = np.zeros(ncomp + 1, dtype=np.int64)
+        np.maximum.at(best, g_comp[1:], gsize[1:])
+        small = (gsize < max(prune_px, 2.0)) & (gsize < best[g_comp])
+        small[0] = False
+        if small.any():
+            kill = small[gl]
+            gvd[kill] = 0
+            dropped = int(kill.sum())
+        kept = np.flatnonzero(~small[1:]) + 1
+        per_comp = np.bincount(g_comp[kept], minlength=ncomp + 1)
+        slices = ndi.find_objects(labels)
+        edt = edt_p[1:-1, 1:-1]
+        for comp in range(1, ncomp + 1):
+            if per_comp[comp] == 0:
+                slc = slices[comp - 1]
+                sub = np.where(labels[slc] == comp, edt[slc], -1.0)
+                r, c = np.unravel_index(int(np.argmax(sub)), sub.shape)
+                gvd[slc[0].start + r, slc[1].start + c] = 1
+                seeded += 1
+            elif per_comp[comp] > 1:
+                bridged += _bridge(gvd, safe, labels, comp, slices[comp - 1])
+    if bridged:
+        rr, cc = _band(band)
+        _thin(band, rr, cc, _LUT1, _LUT2, _SIMPLE)
+    rr, cc = _band(band)
+    pruned = _prune(band, rr, cc, float(prune_px))
+    return GvdResult(
+        mask=band[1:-1, 1:-1].astype(bool),
+        edt=edt_p[1:-1, 1:-1],
+        safe=safe,
+        components=int(ncomp),
+        bridged=int(bridged),
+        seeded=int(seeded),
+        pruned_px=int(pruned) + dropped,
+    )

@@ -1,0 +1,199 @@
+"""Figures of environments and runs (matplotlib, headless Agg backend).
+
+All plots are in world coordinates: x along columns, y up, metres, origin lower-left.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .environment import Environment
+
+__all__ = ["plot_cost", "plot_environment", "plot_tessellation", "plot_trajectories"]
+
+
+def _mpl():  # type: ignore[no-untyped-def]
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _extent(env: Environment) -> tuple[float, float, float, float]:
+    R, C = env.shape
+    return (0.0, C * env.cell_size, 0.0, R * env.cell_size)
+
+
+def _background(ax, env: Environment, *, vgvd: bool = True, density: bool = True) -> None:  # type: ignore[no-untyped-def]
+    R, C = env.shape
+    if env.occupancy is not None:
+        occ = env.occupancy
+        H, W = occ.shape
+        ax.imshow(
+            np.where(occ.free, 1.0, 0.25),
+            cmap="gray",
+            vmin=0,
+            vmax=1,
+            extent=(0, W * occ.resolution, 0, H * occ.resolution),
+            interpolation="nearest",
+            zorder=0,
+        )
+    else:
+        ax.imshow(
+            np.where(env.free, 1.0, 0.25),
+            cmap="gray",
+            vmin=0,
+            vmax=1,
+            extent=_extent(env),
+            interpolation="nearest",
+            zorder=0,
+        )
+    if vgvd:
+        rgba = np.zeros((R, C, 4))
+        rgba[env.vgvd] = (0.2, 0.6, 1.0, 0.35)
+        ax.imshow(rgba, extent=_extent(env), interpolation="nearest", zorder=1)
+    if env.gvd is not None and env.occupancy is not None:
+        rr, cc = np.nonzero(env.gvd.mask)
+        res = env.occupancy.resolution
+        H = env.occupancy.shape[0]
+        ax.scatter(
+            (cc + 0.5) * res,
+            (H - rr - 0.5) * res,
+            s=0.3,
+            c="red",
+            marker=".",
+            linewidths=0,
+            zorder=2,
+        )
+    if density and float(env.density.max()) > float(env.density.min()):
+        s = env.cell_size
+        x = (np.arange(C) + 0.5) * s
+        y = (R - np.arange(R) - 0.5) * s
+        ax.contour(x, y, env.density, levels=6, colors="darkorange", linewidths=0.7, zorder=3)
+    ax.set_xlim(0, C * env.cell_size)
+    ax.set_ylim(0, R * env.cell_size)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+
+
+def _robots(
+    ax,
+    points: NDArray[np.float64],
+    radius: float,
+    colors: Sequence | None = None,  # type: ignore[no-untyped-def]
+    labels: bool = True,
+) -> None:
+    from matplotlib.patches import Circle
+
+    for i, (x, y) in enumerate(points):
+        col = colors[i] if colors is not None else "black"
+        ax.add_patch(Circle((x, y), radius, facecolor=col, edgecolor="black", lw=0.8, zorder=5))
+        if labels:
+            ax.annotate(
+                str(i), (x, y), xytext=(3, 3), textcoords="offset points", fontsize=7, zorder=6
+            )
+
+
+def _fig(env: Environment):  # type: ignore[no-untyped-def]
+    plt = _mpl()
+    R, C = env.shape
+    w = 8.0
+    h = max(3.0, min(14.0, w * R / C + 0.8))
+    return plt, plt.figure(figsize=(w, h))
+
+
+def plot_environment(
+    env: Environment,
+    path: Path,
+    *,
+    cells: Sequence[tuple[int, int]] = (),
+    radius: float = 0.0,
+    title: str = "",
+) -> None:
+    """Map, GVD (red), VGVD (blue cells), density contours and robots."""
+    plt, fig = _fig(env)
+    ax = fig.add_subplot(111)
+    _background(ax, env)
+    if cells:
+        _robots(ax, env.centres(cells), radius or env.cell_size / 2)
+    ax.set_title(title or "map, GVD, VGVD and density")
+    fig.savefig(path, dpi=130, bbox_inches="tight")
+    plt.close(fig)
+
+
+def _palette(n: int) -> NDArray[np.float64]:
+    plt = _mpl()
+    cmap = plt.get_cmap("tab10" if n <= 10 else "tab20")
+    return np.array([cmap(i % cmap.N) for i in range(n)])
+
+
+def plot_tessellation(
+    env: Environment,
+    path: Path,
+    *,
+    owner: NDArray[np.int64],
+    cells: Sequence[tuple[int, int]],
+    radius: float,
+    title: str = "",
+) -> None:
+    """GGVD* cells coloured per robot over the map, with GVD, density and robots."""
+    plt, fig = _fig(env)
+    ax = fig.add_subplot(111)
+    _background(ax, env, vgvd=False)
+    n = len(cells)
+    pal = _palette(n)
+    rgba = np.zeros((*env.shape, 4))
+    ok = owner >= 0
+    rgba[ok] = pal[owner[ok]]
+    rgba[ok, 3] = 0.45
+    ax.imshow(rgba, extent=_extent(env), interpolation="nearest", zorder=1)
+    _robots(ax, env.centres(cells), radius, colors=list(pal))
+    ax.set_title(title)
+    fig.savefig(path, dpi=130, bbox_inches="tight")
+    plt.close(fig)
+
+
+def plot_cost(
+    H: Sequence[float], path: Path, *, title: str = "", converged_at: int | None = None
+) -> None:
+    """H* against iteration."""
+    plt = _mpl()
+    fig = plt.figure(figsize=(6, 3.5))
+    ax = fig.add_subplot(111)
+    ax.plot(np.arange(len(H)), H, lw=1.5)
+    if converged_at is not None:
+        ax.axvline(
+            converged_at, color="gray", ls="--", lw=0.8, label=f"at rest after {converged_at}"
+        )
+        ax.legend()
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("H*")
+    ax.set_title(title or "deployment functional H*")
+    ax.grid(alpha=0.3)
+    fig.savefig(path, dpi=130, bbox_inches="tight")
+    plt.close(fig)
+
+
+def plot_trajectories(
+    env: Environment, path: Path, *, positions: ArrayLike, radius: float, title: str = ""
+) -> None:
+    """Robot trajectories (``positions`` of shape (iterations, n, 2), metres)."""
+    pos = np.asarray(positions, dtype=np.float64)
+    plt, fig = _fig(env)
+    ax = fig.add_subplot(111)
+    _background(ax, env)
+    pal = _palette(pos.shape[1])
+    for i in range(pos.shape[1]):
+        ax.plot(pos[:, i, 0], pos[:, i, 1], color=pal[i], lw=1.4, zorder=4)
+        ax.plot(pos[0, i, 0], pos[0, i, 1], "x", color=pal[i], ms=6, zorder=4)
+    _robots(ax, pos[-1], radius, colors=list(pal))
+    ax.set_title(title or "trajectories (x: start)")
+    fig.savefig(path, dpi=130, bbox_inches="tight")
+    plt.close(fig)

@@ -1,0 +1,228 @@
+"""Recording a run and writing its results folder.
+
+A :class:`RunRecorder` takes one sample per iteration (robot positions in metres and H*), keeps
+the safety metrics up to date, and streams ``trajectories.csv`` to disk as it goes (flushed each
+iteration), so an interrupted run loses nothing already computed. :meth:`RunRecorder.finish`
+writes ``summary.json``; it is also what a Ctrl-C handler calls, with ``finished=False``.
+
+The same recorder serves the reference simulator and the distributed runtime's world process.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .environment import Environment
+
+__all__ = ["RunRecorder", "Summary", "segment_min_distance"]
+
+
+def segment_min_distance(
+    a0: NDArray[np.float64],
+    a1: NDArray[np.float64],
+    b0: NDArray[np.float64],
+    b1: NDArray[np.float64],
+) -> float:
+    """Smallest distance between two points moving linearly from a0->a1 and b0->b1 over the
+    same time interval."""
+    d0 = b0 - a0
+    dv = (b1 - b0) - (a1 - a0)
+    vv = float(np.dot(dv, dv))
+    t = 0.0 if vv == 0.0 else min(max(-float(np.dot(d0, dv)) / vv, 0.0), 1.0)
+    p = d0 + t * dv
+    return float(math.hypot(p[0], p[1]))
+
+
+@dataclass
+class Summary:
+    """The fields of ``summary.json`` (see the README for their meaning)."""
+
+    scenario: str
+    engine: str
+    robots: int
+    iterations: int = 0
+    converged: bool = False
+    iterations_to_converge: int | None = None
+    H: list[float] = field(default_factory=list)
+    H_final: float | None = None
+    collisions: int = 0
+    interferences: int = 0
+    min_pair_distance_m: float = math.inf
+    min_clearance_m: float = math.inf
+    on_vgvd_fraction: float = 0.0
+    on_vgvd_final: float = 0.0
+    path_length_m: list[float] = field(default_factory=list)
+    wall_s: float = 0.0
+    finished: bool = False
+    stop_reason: str = ""
+    seed: int = 0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        d = {k: v for k, v in self.__dict__.items() if k != "extra"}
+        d.update(self.extra)
+        for k, v in list(d.items()):
+            if isinstance(v, float) and not math.isfinite(v):
+                d[k] = None
+        return d
+
+
+class RunRecorder:
+    """Accumulates per-iteration samples and writes results to ``out`` (if given).
+
+    Parameters
+    ----------
+    env
+        The environment (for clearance and VGVD membership).
+    scenario_name, engine
+        Written to the summary.
+    radius
+        Robot radius in metres (a collision is two centres closer than ``2 * radius``).
+    ids
+        Robot ids, in the order positions are given.
+    out
+        Results folder, created if needed; ``None`` keeps everything in memory.
+    """
+
+    def __init__(
+        self,
+        env: Environment,
+        *,
+        scenario_name: str,
+        engine: str,
+        radius: float,
+        ids: Sequence[int],
+        out: Path | None = None,
+        seed: int = 0,
+    ) -> None:
+        self.env = env
+        self.radius = float(radius)
+        self.ids = list(ids)
+        self.n = len(self.ids)
+        self.summary = Summary(
+            scenario=scenario_name,
+            engine=engine,
+            robots=self.n,
+            seed=seed,
+            path_length_m=[0.0] * self.n,
+        )
+        self.positions: list[NDArray[np.float64]] = []
+        self.times: list[float] = []
+        self._on_vgvd = 0
+        self._samples = 0
+        self._t0 = time.perf_counter()
+        self.out = out
+        self._csv = None
+        self._writer: Any = None
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            self._csv = open(out / "trajectories.csv", "w", newline="", encoding="utf-8")
+            self._writer = csv.writer(self._csv)
+            self._writer.writerow(
+                ["iteration", "t", "robot", "x", "y", "row", "col", "on_vgvd", "H"]
+            )
+
+    # -- samples ----------------------------------------------------------------------
+    def sample(
+        self,
+        iteration: int,
+        points: ArrayLike,
+        H: float,
+        *,
+        t: float | None = None,
+        alive: Sequence[bool] | None = None,
+    ) -> None:
+        """Record robot positions (``(n, 2)`` metres) and H* after ``iteration``."""
+        pts = np.asarray(points, dtype=np.float64).reshape(self.n, 2)
+        live = np.ones(self.n, bool) if alive is None else np.asarray(alive, bool)
+        s = self.summary
+        prev = self.positions[-1] if self.positions else None
+        cells = [self.env.cell_of(p) for p in pts]
+        for i in range(self.n):
+            if not live[i]:
+                continue
+            cl = float(self.env.clearance[cells[i]])
+            s.min_clearance_m = min(s.min_clearance_m, cl)
+            on = bool(self.env.vgvd[cells[i]])
+            self._on_vgvd += on
+            self._samples += 1
+            if prev is not None:
+                s.path_length_m[i] += float(math.hypot(*(pts[i] - prev[i])))
+        idx = np.flatnonzero(live)
+        for a_i, a in enumerate(idx):
+            for b in idx[a_i + 1 :]:
+                d_now = float(math.hypot(*(pts[a] - pts[b])))
+                d = (
+                    d_now
+                    if prev is None
+                    else segment_min_distance(prev[a], pts[a], prev[b], pts[b])
+                )
+                s.min_pair_distance_m = min(s.min_pair_distance_m, d)
+                if d < 2.0 * self.radius - 1e-9:
+                    s.collisions += 1
+        s.H.append(float(H))
+        s.iterations = iteration
+        on_now = [bool(self.env.vgvd[cells[i]]) for i in idx]
+        s.on_vgvd_final = float(np.mean(on_now)) if on_now else 0.0
+        self.positions.append(pts.copy())
+        tt = float(iteration) if t is None else float(t)
+        self.times.append(tt)
+        if self._writer is not None:
+            for i in range(self.n):
+                self._writer.writerow(
+                    [
+                        iteration,
+                        f"{tt:.6f}",
+                        self.ids[i],
+                        f"{pts[i, 0]:.6f}",
+                        f"{pts[i, 1]:.6f}",
+                        cells[i][0],
+                        cells[i][1],
+                        int(self.env.vgvd[cells[i]]),
+                        f"{H:.9g}",
+                    ]
+                )
+            assert self._csv is not None
+            self._csv.flush()
+
+    # -- end ----------------------------------------------------------------------------
+    def finish(
+        self,
+        *,
+        converged: bool,
+        iterations_to_converge: int | None,
+        finished: bool,
+        stop_reason: str,
+        extra: dict[str, Any] | None = None,
+    ) -> Summary:
+        """Complete the summary and write ``summary.json`` (atomically)."""
+        s = self.summary
+        s.converged = bool(converged)
+        s.iterations_to_converge = iterations_to_converge
+        s.finished = bool(finished)
+        s.stop_reason = stop_reason
+        s.H_final = s.H[-1] if s.H else None
+        s.on_vgvd_fraction = self._on_vgvd / self._samples if self._samples else 0.0
+        s.wall_s = time.perf_counter() - self._t0
+        if extra:
+            s.extra.update(extra)
+        if self._csv is not None:
+            self._csv.flush()
+            self._csv.close()
+            self._csv = None
+        if self.out is not None:
+            tmp = self.out / "summary.json.tmp"
+            tmp.write_text(json.dumps(s.to_json(), indent=2) + "\n", encoding="utf-8")
+            os.replace(tmp, self.out / "summary.json")
+        return s

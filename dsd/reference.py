@@ -1,0 +1,193 @@
+"""The reference simulator: synchronous rounds with perfect information.
+
+Every iteration, every robot decides from the same snapshot of all positions (each robot
+knows every other robot) with :func:`~dsd.decision.decide`, then all move at once, one cell at
+most. It is the ground truth the distributed runtime must reproduce in lockstep mode without
+faults, and the fault-free baseline of every experiment.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .build import build_environment, margin, start_cells
+from .cost import tessellate
+from .decision import Decision, DecisionRule, RobotView, decide
+from .environment import Environment
+from .record import RunRecorder, Summary
+from .scenario import Scenario
+
+__all__ = ["ReferenceRun", "decide_all", "run_reference", "run_scenario_reference"]
+
+
+@dataclass
+class ReferenceRun:
+    """History of a reference run.
+
+    Attributes
+    ----------
+    cells : list of list of (row, col)
+        Robot cells after each iteration; ``cells[0]`` is the start.
+    H : list of float
+        H* after each iteration (``H[0]`` at the start).
+    decisions : list of list of Decision
+        ``decisions[k]`` are the decisions taken in iteration ``k + 1``.
+    converged : bool
+        Positions stayed unchanged for ``convergence_window`` iterations.
+    iterations_to_converge : int or None
+        The last iteration in which a robot moved (when converged).
+    """
+
+    cells: list[list[tuple[int, int]]] = field(default_factory=list)
+    H: list[float] = field(default_factory=list)
+    decisions: list[list[Decision]] = field(default_factory=list)
+    converged: bool = False
+    iterations_to_converge: int | None = None
+
+    @property
+    def iterations(self) -> int:
+        return len(self.cells) - 1
+
+
+def decide_all(
+    env: Environment, cells: Sequence[tuple[int, int]], ids: Sequence[int], rule: DecisionRule
+) -> list[Decision]:
+    """Every robot's decision from one snapshot with perfect information."""
+    views = [RobotView(int(i), tuple(c)) for i, c in zip(ids, cells, strict=True)]  # type: ignore[arg-type]
+    return [decide(env, v, views[:k] + views[k + 1 :], rule) for k, v in enumerate(views)]
+
+
+def run_reference(
+    env: Environment,
+    starts: Sequence[tuple[int, int]],
+    rule: DecisionRule,
+    *,
+    ids: Sequence[int] | None = None,
+    max_iterations: int = 500,
+    convergence_window: int = 3,
+    recorder: RunRecorder | None = None,
+    on_iteration: Callable[[int, list[tuple[int, int]], float], None] | None = None,
+) -> ReferenceRun:
+    """Run synchronous rounds until the robots rest or ``max_iterations``.
+
+    ``recorder`` (if given) gets one sample per iteration; ``on_iteration(k, cells, H)`` is
+    called after each.
+    """
+    idv = list(range(len(starts))) if ids is None else [int(i) for i in ids]
+    cells = [tuple(c) for c in starts]
+    run = ReferenceRun()
+    H = tessellate(env, cells, idv).cost  # type: ignore[arg-type]
+    run.cells.append(list(cells))  # type: ignore[arg-type]
+    run.H.append(H)
+    if recorder is not None:
+        recorder.sample(0, env.centres(cells), H)
+    still = 0
+    last_move = 0
+    for it in range(1, max_iterations + 1):
+        decisions = decide_all(env, cells, idv, rule)  # type: ignore[arg-type]
+        new = [d.target for d in decisions]
+        moved = any(a != b for a, b in zip(new, cells, strict=True))
+        cells = new  # type: ignore[assignment]
+        H = tessellate(env, cells, idv).cost  # type: ignore[arg-type]
+        run.cells.append(list(cells))  # type: ignore[arg-type]
+        run.H.append(H)
+        run.decisions.append(decisions)
+        if recorder is not None:
+            recorder.sample(it, env.centres(cells), H)
+        if on_iteration is not None:
+            on_iteration(it, list(cells), H)  # type: ignore[arg-type]
+        if moved:
+            still = 0
+            last_move = it
+        else:
+            still += 1
+            if still >= convergence_window:
+                run.converged = True
+                run.iterations_to_converge = last_move
+                break
+    return run
+
+
+def run_scenario_reference(
+    scenario: Scenario, out: Path | None = None
+) -> tuple[Summary, ReferenceRun, Environment]:
+    """Build the scenario, run the reference simulator, write results to ``out``.
+
+    On KeyboardInterrupt the results gathered so far are written (``finished: false``) and
+    the interrupt is re-raised.
+    """
+    env = build_environment(scenario)
+    starts = start_cells(scenario, env)
+    rule = DecisionRule(
+        radius=scenario.robots.radius, margin=margin(scenario, env), deadband=scenario.run.deadband
+    )
+    ids = list(range(len(starts)))
+    rec = RunRecorder(
+        env,
+        scenario_name=scenario.name,
+        engine="reference",
+        radius=scenario.robots.radius,
+        ids=ids,
+        out=out,
+        seed=scenario.seed,
+    )
+    run = ReferenceRun()
+    try:
+        run = run_reference(
+            env,
+            starts,
+            rule,
+            ids=ids,
+            max_iterations=scenario.run.max_iterations,
+            convergence_window=scenario.run.convergence_window,
+            recorder=rec,
+        )
+    except KeyboardInterrupt:
+        rec.finish(
+            converged=False, iterations_to_converge=None, finished=False, stop_reason="interrupted"
+        )
+        raise
+    reason = "converged" if run.converged else "max_iterations"
+    summary = rec.finish(
+        converged=run.converged,
+        iterations_to_converge=run.iterations_to_converge,
+        finished=True,
+        stop_reason=reason,
+        extra={"graph": graph_stats(env)},
+    )
+    return summary, run, env
+
+
+def graph_stats(env: Environment) -> dict[str, object]:
+    """Sizes of the grid graph, for summaries and ``dsd inspect``."""
+    import numpy as np
+
+    R, C = env.shape
+    n_edges = int(np.unpackbits(env.edges).sum()) // 2
+    out: dict[str, object] = {
+        "rows": R,
+        "cols": C,
+        "cell_size_m": env.cell_size,
+        "free_cells": int(env.free.sum()),
+        "vgvd_cells": int(env.vgvd.sum()),
+        "edges": n_edges,
+        "w1": env.w1,
+        "w2": env.w2,
+    }
+    if env.gvd is not None:
+        out.update(
+            gvd_pixels=int(env.gvd.mask.sum()),
+            safe_components=env.gvd.components,
+            gvd_bridged=env.gvd.bridged,
+            gvd_seeded=env.gvd.seeded,
+            gvd_pruned_px=env.gvd.pruned_px,
+        )
+    if env.occupancy is not None:
+        out.update(
+            map_px=list(env.occupancy.shape),
+            resolution_m=env.occupancy.resolution,
+            speckles_removed_px=env.occupancy.speckles_removed,
+        )
+    return out

@@ -1,0 +1,456 @@
+"""Scenario files: a strict YAML loader into frozen dataclasses.
+
+Every error is a :class:`~dsd.errors.ScenarioError` naming the file and the dotted key at
+fault; unknown keys are errors with a did-you-mean suggestion; numbers are range-checked
+(NaN and infinities refused); file paths resolve relative to the scenario file.
+
+See ``scenarios/README.md`` (and the project README) for the schema.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from ._yaml import did_you_mean, load_yaml
+from .density import Density, Gaussian, ImageDensity, Mixture, Uniform
+from .errors import ScenarioError
+
+__all__ = [
+    "DensitySpec",
+    "GridSpec",
+    "GvdSpec",
+    "MapSpec",
+    "MetricSpec",
+    "RobotsSpec",
+    "RunSpec",
+    "Scenario",
+    "load_scenario",
+    "parse_scenario",
+]
+
+Units = Literal["cells", "m"]
+_MISSING = object()
+
+
+class _Section:
+    """Reads one mapping, remembering which keys were used."""
+
+    def __init__(self, data: Any, file: Path | None, key: str) -> None:
+        self.file = file
+        self.key = key
+        if not isinstance(data, dict):
+            raise ScenarioError(f"must be a mapping, got {_kind(data)}", file=file, key=key or None)
+        for k in data:
+            if not isinstance(k, str):
+                raise ScenarioError(f"keys must be strings, got {k!r}", file=file, key=key or None)
+        self.data: dict[str, Any] = data
+        self.used: set[str] = set()
+
+    def _k(self, name: str) -> str:
+        return f"{self.key}.{name}" if self.key else name
+
+    def err(self, name: str, message: str) -> ScenarioError:
+        return ScenarioError(message, file=self.file, key=self._k(name))
+
+    def has(self, name: str) -> bool:
+        self.used.add(name)
+        return name in self.data
+
+    def raw(self, name: str, default: Any = _MISSING) -> Any:
+        self.used.add(name)
+        if name in self.data:
+            return self.data[name]
+        if default is _MISSING:
+            raise ScenarioError("missing required key", file=self.file, key=self._k(name))
+        return default
+
+    def section(self, name: str, *, required: bool = True) -> _Section:
+        val = self.raw(name, _MISSING if required else {})
+        if val is None and not required:
+            val = {}
+        return _Section(val, self.file, self._k(name))
+
+    def number(
+        self,
+        name: str,
+        default: Any = _MISSING,
+        *,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+        integer: bool = False,
+        allow_none: bool = False,
+    ) -> Any:
+        val = self.raw(name, default)
+        if val is None and allow_none:
+            return None
+        return _number(
+            val, self.file, self._k(name), lo=lo, hi=hi, lo_open=lo_open, integer=integer
+        )
+
+    def boolean(self, name: str, default: Any = _MISSING) -> bool:
+        val = self.raw(name, default)
+        if val in (0, 1) and not isinstance(val, float):
+            return bool(val)
+        raise self.err(name, f"must be true or false, got {val!r}")
+
+    def choice(self, name: str, choices: tuple[str, ...], default: Any = _MISSING) -> str:
+        val = self.raw(name, default)
+        if not isinstance(val, str) or val not in choices:
+            opts = ", ".join(repr(c) for c in choices)
+            hint = did_you_mean(val, choices) if isinstance(val, str) else ""
+            raise self.err(name, f"must be one of {opts}, got {val!r}{hint}")
+        return val
+
+    def string(self, name: str, default: Any = _MISSING, *, max_len: int = 200) -> str:
+        val = self.raw(name, default)
+        if not isinstance(val, str) or not val.strip() or len(val) > max_len:
+            raise self.err(
+                name,
+                f"must be a non-empty string of at most {max_len} characters, got {_short(val)}",
+            )
+        return val
+
+    def path(self, name: str, default: Any = _MISSING, *, must_exist: bool = True) -> Path:
+        val = self.raw(name, default)
+        if not isinstance(val, str) or not val or "\x00" in val:
+            raise self.err(name, f"must be a file path, got {_short(val)}")
+        base = self.file.parent if self.file is not None else Path.cwd()
+        p = (base / val).resolve()
+        if must_exist and not p.is_file():
+            raise self.err(name, f"file {p} does not exist")
+        return p
+
+    def pair(self, val: Any, key: str, *, integer: bool = False) -> tuple[float, float]:
+        if not isinstance(val, list | tuple) or len(val) != 2:
+            raise ScenarioError(
+                f"must be a pair [a, b], got {_short(val)}", file=self.file, key=key
+            )
+        a = _number(val[0], self.file, f"{key}[0]", integer=integer)
+        b = _number(val[1], self.file, f"{key}[1]", integer=integer)
+        return (a, b)
+
+    def done(self) -> None:
+        extra = [k for k in self.data if k not in self.used]
+        if extra:
+            k = extra[0]
+            hint = did_you_mean(k, [c for c in self.used if c not in self.data] or self.used)
+            raise ScenarioError(f"unknown key{hint}", file=self.file, key=self._k(k))
+
+
+def _kind(v: Any) -> str:
+    return "null" if v is None else type(v).__name__
+
+
+def _short(v: Any) -> str:
+    s = repr(v)
+    return s if len(s) <= 60 else s[:57] + "..."
+
+
+def _number(
+    val: Any,
+    file: Path | None,
+    key: str,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    integer: bool = False,
+) -> Any:
+    if isinstance(val, bool) or not isinstance(val, int | float):
+        raise ScenarioError(f"must be a number, got {_kind(val)} {_short(val)}", file=file, key=key)
+    if isinstance(val, float) and not math.isfinite(val):
+        raise ScenarioError(f"must be a finite number, got {val!r}", file=file, key=key)
+    if integer:
+        if isinstance(val, float):
+            if not val.is_integer():
+                raise ScenarioError(f"must be a whole number, got {val!r}", file=file, key=key)
+            val = int(val)
+    else:
+        val = float(val)
+    if abs(val) > 1e12:
+        raise ScenarioError(f"is out of range ({val!r})", file=file, key=key)
+    if lo is not None and (val < lo or (lo_open and val == lo)):
+        rel = ">" if lo_open else ">="
+        raise ScenarioError(f"must be {rel} {lo:g}, got {val!r}", file=file, key=key)
+    if hi is not None and val > hi:
+        raise ScenarioError(f"must be <= {hi:g}, got {val!r}", file=file, key=key)
+    return val
+
+
+@dataclass(frozen=True)
+class MapSpec:
+    """``map:`` — the occupancy image (``image``) or a ROS map YAML (``ros``)."""
+
+    path: Path
+    ros: bool
+    resolution: float | None = None
+    negate: bool = False
+    occupied_thresh: float = 0.65
+    free_thresh: float = 0.25
+    mode: Literal["trinary", "scale", "raw"] = "trinary"
+    speckle_px: int = 4
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """``grid:`` — ``cell_px`` image pixels per cell (the paper: 10)."""
+
+    cell_px: int = 10
+
+
+@dataclass(frozen=True)
+class GvdSpec:
+    """``gvd:`` — separation rule and spur pruning (metres)."""
+
+    min_separation_px: float | None = None  # default: the robot radius in pixels, >= 3
+    prune_length: float | None = None  # metres; default 4 cells
+
+
+@dataclass(frozen=True)
+class MetricSpec:
+    """``metric:`` — eq. 9 weights, ``w1 >= w2 > 0``."""
+
+    w1: float = 10.0
+    w2: float = 1.0
+
+
+@dataclass(frozen=True)
+class DensitySpec:
+    """``density:`` — phi, in the scenario's ``units`` (converted when the environment is
+    built)."""
+
+    density: Density
+
+
+@dataclass(frozen=True)
+class RobotsSpec:
+    """``robots:`` — radius and margin in metres; starts as cells or points in ``units``."""
+
+    radius: float
+    margin: float | None
+    starts: tuple[tuple[Literal["cell", "point"], tuple[float, float]], ...]
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """``run:`` — iteration limits, convergence test and dead-band."""
+
+    max_iterations: int = 500
+    convergence_window: int = 3
+    deadband: Literal["descent", "none"] = "descent"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A loaded scenario. ``file`` is None for one parsed from memory."""
+
+    name: str
+    file: Path | None
+    seed: int
+    units: Units
+    map: MapSpec
+    grid: GridSpec
+    gvd: GvdSpec
+    metric: MetricSpec
+    density: DensitySpec
+    robots: RobotsSpec
+    run: RunSpec
+    description: str = ""
+    extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def n_robots(self) -> int:
+        return len(self.robots.starts)
+
+
+def _read_density(sec: _Section) -> Density:
+    kind = sec.choice("kind", ("gaussian", "uniform", "mixture", "image"))
+    if kind == "uniform":
+        d: Density = Uniform(sec.number("value", 1.0, lo=0.0))
+    elif kind == "gaussian":
+        d = _read_gaussian(sec)
+    elif kind == "mixture":
+        comps = sec.raw("components")
+        if not isinstance(comps, list) or not comps:
+            raise sec.err("components", "must be a non-empty list of gaussian/uniform entries")
+        parts: list[Gaussian | Uniform] = []
+        for i, c in enumerate(comps):
+            sub = _Section(c, sec.file, f"{sec._k('components')}[{i}]")
+            k = sub.choice("kind", ("gaussian", "uniform"))
+            parts.append(
+                _read_gaussian(sub)
+                if k == "gaussian"
+                else Uniform(sub.number("value", 1.0, lo=0.0))
+            )
+            sub.done()
+        d = Mixture(tuple(parts))
+    else:
+        d = ImageDensity(sec.path("image"), sec.number("scale", 1.0, lo=0.0))
+    sec.done()
+    return d
+
+
+def _read_gaussian(sec: _Section) -> Gaussian:
+    amp = sec.number("amplitude", 1.0, lo=0.0)
+    x0, y0 = sec.pair(sec.raw("center"), sec._k("center"))
+    has_sigma, has_var = sec.has("sigma"), sec.has("variance")
+    if has_sigma and has_var:
+        raise sec.err("variance", "give either `sigma` or `variance`, not both")
+    if has_var:
+        sx = sy = math.sqrt(sec.number("variance", lo=0.0, lo_open=True))
+    else:
+        val = sec.raw("sigma")
+        if isinstance(val, list):
+            sx, sy = sec.pair(val, sec._k("sigma"))
+            if sx <= 0 or sy <= 0:
+                raise sec.err("sigma", f"must be positive, got {val!r}")
+        else:
+            sx = sy = sec.number("sigma", lo=0.0, lo_open=True)
+    return Gaussian(amp, x0, y0, sx, sy)
+
+
+def _read_map(sec: _Section) -> MapSpec:
+    if sec.has("image") == sec.has("ros"):
+        raise ScenarioError(
+            "give exactly one of `image` (a PNG/PGM) or `ros` (a map_server YAML)",
+            file=sec.file,
+            key=sec.key,
+        )
+    if sec.has("ros"):
+        spec = MapSpec(
+            path=sec.path("ros"),
+            ros=True,
+            speckle_px=sec.number("speckle_px", 4, lo=0, integer=True),
+        )
+        for k in ("resolution", "negate", "occupied_thresh", "free_thresh", "mode"):
+            if sec.has(k):
+                raise sec.err(k, "comes from the ROS map file; do not set it here")
+    else:
+        occ = sec.number("occupied_thresh", 0.65, lo=0.0, hi=1.0)
+        fre = sec.number("free_thresh", 0.25, lo=0.0, hi=1.0)
+        if fre > occ:
+            raise sec.err("free_thresh", f"must not exceed occupied_thresh ({occ}), got {fre}")
+        spec = MapSpec(
+            path=sec.path("image"),
+            ros=False,
+            resolution=sec.number("resolution", lo=0.0, lo_open=True, hi=100.0),
+            negate=sec.boolean("negate", False),
+            occupied_thresh=occ,
+            free_thresh=fre,
+            mode=sec.choice("mode", ("trinary", "scale", "raw"), "trinary"),  # type: ignore[arg-type]
+            speckle_px=sec.number("speckle_px", 4, lo=0, integer=True),
+        )
+    sec.done()
+    return spec
+
+
+def _read_robots(sec: _Section) -> RobotsSpec:
+    radius = sec.number("radius", lo=0.0, lo_open=True, hi=100.0)
+    margin = sec.number("margin", None, lo=0.0, allow_none=True)
+    if sec.has("positions") == sec.has("cells"):
+        raise ScenarioError(
+            "give exactly one of `positions` ([x, y] in `units`) or `cells` ([row, col])",
+            file=sec.file,
+            key=sec.key,
+        )
+    name = "positions" if sec.has("positions") else "cells"
+    items = sec.raw(name)
+    if not isinstance(items, list) or not items:
+        raise sec.err(name, "must be a non-empty list of pairs")
+    if len(items) > 10_000:
+        raise sec.err(name, f"at most 10000 robots, got {len(items)}")
+    starts: list[tuple[Literal["cell", "point"], tuple[float, float]]] = []
+    for i, it in enumerate(items):
+        key = f"{sec._k(name)}[{i}]"
+        if name == "cells":
+            r, c = sec.pair(it, key, integer=True)
+            if r < 0 or c < 0:
+                raise ScenarioError(f"must be non-negative, got {it!r}", file=sec.file, key=key)
+            starts.append(("cell", (r, c)))
+        else:
+            starts.append(("point", sec.pair(it, key)))
+    sec.done()
+    return RobotsSpec(radius=radius, margin=margin, starts=tuple(starts))
+
+
+_TOP = (
+    "name",
+    "description",
+    "seed",
+    "units",
+    "map",
+    "grid",
+    "gvd",
+    "metric",
+    "density",
+    "robots",
+    "run",
+)
+
+
+def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
+    """Validate a scenario document (already parsed from YAML)."""
+    top = _Section(doc, file, "")
+    name = top.string("name", file.stem if file is not None else "scenario")
+    description = top.raw("description", "")
+    if not isinstance(description, str):
+        raise top.err("description", "must be a string")
+    seed = top.number("seed", 0, lo=0, hi=2**63 - 1, integer=True)
+    units = top.choice("units", ("cells", "m"))
+    map_spec = _read_map(top.section("map"))
+    gs = top.section("grid", required=False)
+    grid = GridSpec(cell_px=gs.number("cell_px", 10, lo=1, hi=1000, integer=True))
+    gs.done()
+    gv = top.section("gvd", required=False)
+    gvd = GvdSpec(
+        min_separation_px=gv.number("min_separation_px", None, lo=1.0, hi=1e6, allow_none=True),
+        prune_length=gv.number("prune_length", None, lo=0.0, allow_none=True),
+    )
+    gv.done()
+    ms = top.section("metric", required=False)
+    w1 = ms.number("w1", 10.0, lo=0.0, lo_open=True, hi=1e9)
+    w2 = ms.number("w2", 1.0, lo=0.0, lo_open=True, hi=1e9)
+    if w1 < w2:
+        raise ms.err("w1", f"must be at least w2 ({w2}), the paper takes W1 >> W2; got {w1}")
+    ms.done()
+    density = DensitySpec(_read_density(top.section("density")))
+    robots = _read_robots(top.section("robots"))
+    rs = top.section("run", required=False)
+    run = RunSpec(
+        max_iterations=rs.number("max_iterations", 500, lo=1, hi=1_000_000, integer=True),
+        convergence_window=rs.number("convergence_window", 3, lo=1, hi=10_000, integer=True),
+        deadband=rs.choice("deadband", ("descent", "none"), "descent"),  # type: ignore[arg-type]
+    )
+    rs.done()
+    top.done()
+    return Scenario(
+        name=name,
+        file=file,
+        seed=seed,
+        units=units,
+        map=map_spec,
+        grid=grid,  # type: ignore[arg-type]
+        gvd=gvd,
+        metric=MetricSpec(w1, w2),
+        density=density,
+        robots=robots,
+        run=run,
+        description=description,
+    )
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load and validate a scenario YAML file.
+
+    Raises
+    ------
+    ScenarioError
+        On any problem, naming the file and the key.
+    """
+    p = Path(path)
+    doc = load_yaml(p, ScenarioError)
+    return parse_scenario(doc, p)
