@@ -1,0 +1,142 @@
+"""The ``dsd`` command line.
+
+    dsd inspect SCENARIO [--out DIR]
+    dsd run SCENARIO [--engine reference] [--out DIR] [--force]
+
+Errors in files or arguments print one line naming the file and key and exit with status 2;
+Ctrl-C during a run writes the results gathered so far and exits with status 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from .errors import DsdError
+
+__all__ = ["main"]
+
+_RESULT_FILES = ("summary.json", "trajectories.csv")
+
+
+def _prepare_out(out: Path, force: bool) -> None:
+    """Create ``out``; refuse one that holds a previous run unless ``force``."""
+    if out.exists() and not out.is_dir():
+        raise DsdError(f"{out}: output path exists and is not a folder")
+    old = [f for f in _RESULT_FILES if (out / f).exists()]
+    if old and not force:
+        raise DsdError(
+            f"{out}: holds a previous run ({', '.join(old)}); choose another --out "
+            "or pass --force to overwrite it"
+        )
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".dsd-write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as err:
+        raise DsdError(f"{out}: cannot write results there ({err.strerror or err})") from err
+
+
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    from .build import build_environment, start_cells
+    from .plotting import plot_environment
+    from .reference import graph_stats
+    from .scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    env = build_environment(sc)
+    cells = start_cells(sc, env)
+    out = Path(args.out) if args.out else Path("runs") / sc.name
+    out.mkdir(parents=True, exist_ok=True)
+    png = out / "inspect.png"
+    plot_environment(
+        env,
+        png,
+        cells=cells,
+        radius=sc.robots.radius,
+        title=f"{sc.name}: map, GVD (red), VGVD (blue), density, robots",
+    )
+    stats = graph_stats(env)
+    stats["robots"] = len(cells)
+    stats["robots_on_vgvd"] = int(sum(bool(env.vgvd[c]) for c in cells))
+    print(json.dumps(stats, indent=2))
+    print(f"wrote {png}")
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .reference import run_scenario_reference
+    from .results import write_figures
+    from .scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    out = Path(args.out) if args.out else Path("runs") / sc.name
+    _prepare_out(out, args.force)
+    print(
+        f"dsd: running {sc.name} ({sc.n_robots} robots) with the {args.engine} engine into {out}/",
+        flush=True,
+    )
+    summary, run, env = run_scenario_reference(sc, out)
+    write_figures(env, out, summary, [env.centres(c) for c in run.cells], sc.robots.radius)
+    state = (
+        f"at rest after {summary.iterations_to_converge} iterations"
+        if summary.converged
+        else f"not at rest after {summary.iterations} iterations"
+    )
+    print(
+        f"dsd: {state}; H* {summary.H[0]:.4g} -> {summary.H_final:.4g}; "
+        f"collisions {summary.collisions}; min clearance {summary.min_clearance_m:.3f} m"
+    )
+    print(
+        f"dsd: results in {out}/ (summary.json, trajectories.csv, cost.png, "
+        "tessellation_initial.png, tessellation_final.png, trajectories.png)"
+    )
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="dsd",
+        description="Distributed safe deployment of robot "
+        "networks on the Generalized Voronoi Diagram.",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    pi = sub.add_parser("inspect", help="draw a scenario's map, GVD, VGVD, density and robots")
+    pi.add_argument("scenario", help="scenario YAML file")
+    pi.add_argument("--out", help="folder for inspect.png (default runs/NAME)")
+    pi.set_defaults(func=_cmd_inspect)
+    pr = sub.add_parser("run", help="run a scenario and write its results folder")
+    pr.add_argument("scenario", help="scenario YAML file")
+    pr.add_argument(
+        "--engine",
+        choices=["reference"],
+        default="reference",
+        help="reference: synchronous rounds, perfect information",
+    )
+    pr.add_argument("--out", help="results folder (default runs/NAME)")
+    pr.add_argument(
+        "--force", action="store_true", help="overwrite a results folder that holds a previous run"
+    )
+    pr.set_defaults(func=_cmd_run)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``dsd`` console script."""
+    args = _parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except DsdError as err:
+        print(f"dsd: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("dsd: interrupted; results gathered so far were written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

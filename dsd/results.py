@@ -1,0 +1,44 @@
+"""Figures of a finished (or interrupted) run, written beside ``summary.json``."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .cost import tessellate
+from .environment import Environment
+from .plotting import plot_cost, plot_tessellation, plot_trajectories
+from .record import Summary
+
+__all__ = ["RUN_FIGURES", "write_figures"]
+
+#: Figure files every run writes.
+RUN_FIGURES = ("cost.png", "tessellation_initial.png", "tessellation_final.png", "trajectories.png")
+
+
+def write_figures(
+    env: Environment, out: Path, summary: Summary, positions: Sequence[np.ndarray], radius: float
+) -> list[Path]:
+    """Write :data:`RUN_FIGURES` from the recorded positions (metres); returns their paths."""
+    pos = np.asarray(positions, dtype=np.float64)
+    title = summary.scenario
+    conv = summary.iterations_to_converge if summary.converged else None
+    plot_cost(summary.H, out / "cost.png", title=f"{title}: H*", converged_at=conv)
+    for name, k in (("tessellation_initial.png", 0), ("tessellation_final.png", -1)):
+        cells = [env.cell_of(p) for p in pos[k]]
+        tess = tessellate(env, cells)
+        it = 0 if k == 0 else len(pos) - 1
+        plot_tessellation(
+            env,
+            out / name,
+            owner=tess.owner,
+            cells=cells,
+            radius=radius,
+            title=f"{title}: GGVD* at iteration {it} (H* = {tess.cost:.4g})",
+        )
+    plot_trajectories(
+        env, out / "trajectories.png", positions=pos, radius=radius, title=f"{title}: trajectories"
+    )
+    return [out / f for f in RUN_FIGURES]
