@@ -117,6 +117,7 @@ def dijkstra_grid(
     me,
     mode,
     target,
+    blocked,
     dist,
     owner,
     first,
@@ -143,6 +144,8 @@ def dijkstra_grid(
         One of the ``MODE_*`` constants.
     target : bool[V] or bool[0]
         Targets for the two target modes.
+    blocked : bool[V] or bool[0]
+        Vertices the search never enters (e.g. cells occupied by other robots).
     dist, owner, first, pred : arrays of size V, outputs
         Must arrive filled with ``INT64_MAX``, -1, -1, -1.
     order : int64[V], output
@@ -156,6 +159,8 @@ def dijkstra_grid(
     """
     V = rows * cols
     settled = np.zeros(V, np.bool_)
+    if blocked.shape[0] == V:
+        settled[:] = blocked
     cap = 1024
     hk = np.empty(cap, np.int64)
     hv = np.empty(cap, np.int64)

@@ -88,8 +88,8 @@ def tessellate(
         owner=np.where(reach, own, -1).reshape(R, C),
         distance=d.reshape(R, C),
         first=np.where(reach, res.first, -1),
-        gradients=grads,
-        costs=costs,
+        gradients=np.asarray(grads, dtype=np.float64),
+        costs=np.asarray(costs, dtype=np.float64),
         cost=float(costs.sum()),
     )
 

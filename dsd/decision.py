@@ -3,7 +3,8 @@
 ``decide(env, me, neighbours, rule)`` returns where robot ``me`` goes next from what it knows:
 
 1. **Off the VGVD**: one step along the shortest path to the nearest VGVD cell that no known
-   robot occupies (one search from the robot, stopped at the first such cell).
+   robot occupies, the path avoiding occupied cells (one search from the robot, stopped at
+   the first such cell).
 2. **On the VGVD**: the modified Dijkstra (Algorithm 2) from the robot and the known
    neighbours that stand on the VGVD, stopped early once the robot's own cell is settled;
    the proposal is line 25's next cell.
@@ -164,12 +165,15 @@ def decide(
         raise GraphError(f"robot {me.id} stands in {cell}, which is not a free cell")
     others = [nb for nb in neighbours if nb.id != me.id]
     if not env.vgvd[cell]:
-        target = env.vgvd.copy()
+        occupied = np.zeros(env.shape, dtype=bool)
         for nb in others:
             r, c = nb.cell
-            if 0 <= r < target.shape[0] and 0 <= c < target.shape[1]:
-                target[r, c] = False
-        res = search(env, [cell], mode=K.MODE_FIRST_TARGET, target=target)
+            if 0 <= r < occupied.shape[0] and 0 <= c < occupied.shape[1]:
+                occupied[r, c] = True
+        # The path must not run through another robot, nor end in its cell.
+        res = search(
+            env, [cell], mode=K.MODE_FIRST_TARGET, target=env.vgvd & ~occupied, blocked=occupied
+        )
         if res.hit < 0:
             return Decision(target=cell, mode="stuck")
         step = env.unflat(int(res.first[res.hit]))

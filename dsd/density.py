@@ -35,7 +35,7 @@ class Gaussian:
     sigma_x: float
     sigma_y: float
 
-    def __call__(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+    def __call__(self, x: NDArray[np.floating], y: NDArray[np.floating]) -> NDArray[np.float64]:
         return self.amplitude * np.exp(
             -((x - self.x0) ** 2) / (2 * self.sigma_x**2)
             - (y - self.y0) ** 2 / (2 * self.sigma_y**2)
@@ -48,7 +48,7 @@ class Uniform:
 
     value: float = 1.0
 
-    def __call__(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+    def __call__(self, x: NDArray[np.floating], y: NDArray[np.floating]) -> NDArray[np.float64]:
         return np.full(np.broadcast(x, y).shape, float(self.value))
 
 
@@ -58,7 +58,7 @@ class Mixture:
 
     components: tuple[Gaussian | Uniform, ...]
 
-    def __call__(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+    def __call__(self, x: NDArray[np.floating], y: NDArray[np.floating]) -> NDArray[np.float64]:
         out = np.zeros(np.broadcast(x, y).shape)
         for comp in self.components:
             out = out + comp(x, y)

@@ -94,8 +94,11 @@ def search(
     me: int = -1,
     mode: int = K.MODE_FULL,
     target: NDArray[np.bool_] | None = None,
+    blocked: NDArray[np.bool_] | None = None,
 ) -> SearchResult:
-    """Run the search core on ``env`` (see :mod:`dsd._kernels` for the modes)."""
+    """Run the search core on ``env`` (see :mod:`dsd._kernels` for the modes).
+
+    ``blocked`` cells are never entered (sources are entered even when blocked)."""
     R, C = env.shape
     V = R * C
     src = np.array([env.flat(c) for c in sources], dtype=np.int64)
@@ -106,6 +109,10 @@ def search(
     pred = np.full(V, -1, np.int64)
     order = np.empty(V, np.int64)
     tgt = np.zeros(0, np.bool_) if target is None else np.ascontiguousarray(target.ravel())
+    blk = np.zeros(0, np.bool_)
+    if blocked is not None:
+        blk = np.array(blocked, dtype=bool).ravel()
+        blk[src] = False
     n_settled, hit = K.dijkstra_grid(
         R,
         C,
@@ -117,6 +124,7 @@ def search(
         int(me),
         int(mode),
         tgt,
+        blk,
         dist,
         owner,
         first,

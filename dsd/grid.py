@@ -142,6 +142,7 @@ def connect_special(
         -1,
         K.MODE_FULL,
         np.zeros(0, np.bool_),
+        np.zeros(0, np.bool_),
         dist,
         owner,
         first,
@@ -149,7 +150,7 @@ def connect_special(
         order,
     )
     lab = np.where(owner >= 0, spec_comp[src[np.maximum(owner, 0)]], -1)
-    cands = []
+    cands: list[tuple[int, int, int]] = []
     for k in range(4):
         u = np.flatnonzero((flat_edges >> k) & 1)
         v = u + int(K.DIR_DR[k]) * C + int(K.DIR_DC[k])

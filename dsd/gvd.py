@@ -138,8 +138,9 @@ def _band(img):
 
 
 @njit(cache=True)
-def _thin(img, rr, cc, lut1, lut2, simple):
-    """Guo-Hall thinning restricted to the listed pixels, then an 8-thinning sweep."""
+def _thin(img, rr, cc, lut1, lut2):
+    """Guo-Hall thinning restricted to the listed pixels (same result as skimage's ``thin``
+    when the list holds every set pixel)."""
     n = rr.shape[0]
     dels = np.empty(n, np.int64)
     changed = True
@@ -158,9 +159,13 @@ def _thin(img, rr, cc, lut1, lut2, simple):
                 img[rr[dels[j]], cc[dels[j]]] = 0
             if k > 0:
                 changed = True
-    # Sequential sweep: drop staircase corners (simple points with two perpendicular
-    # 4-neighbours) so that line pixels have exactly two neighbours.
-    for i in range(n):
+
+
+@njit(cache=True)
+def _unstair(img, rr, cc, simple):
+    """Sequential sweep: drop staircase corners (simple points with two perpendicular
+    4-neighbours) so that the pixels of a line have exactly two neighbours."""
+    for i in range(rr.shape[0]):
         r = rr[i]
         c = cc[i]
         if not img[r, c]:
@@ -176,6 +181,12 @@ def _thin(img, rr, cc, lut1, lut2, simple):
                 cnt += (code >> b) & 1
             if cnt >= 2 and simple[code]:
                 img[r, c] = 0
+
+
+def _skeletonise(band: NDArray[np.uint8]) -> None:
+    rr, cc = _band(band)
+    _thin(band, rr, cc, _LUT1, _LUT2)
+    _unstair(band, rr, cc, _SIMPLE)
 
 
 @njit(cache=True, inline="always")
@@ -368,6 +379,7 @@ def _bridge(
         -1,
         K.MODE_FULL,
         np.zeros(0, np.bool_),
+        np.zeros(0, np.bool_),
         dist,
         owner,
         first,
@@ -454,8 +466,7 @@ def compute_gvd(
     band = np.zeros(edt_p.shape, dtype=np.uint8)
     _mark(feat[0], feat[1], min_edt, float(min_separation_px) ** 2, band)
     del feat
-    rr, cc = _band(band)
-    _thin(band, rr, cc, _LUT1, _LUT2, _SIMPLE)
+    _skeletonise(band)
 
     safe = safe_p[1:-1, 1:-1]
     labels, ncomp = ndi.label(safe, structure=np.ones((3, 3), dtype=bool))
@@ -495,8 +506,7 @@ def compute_gvd(
             elif per_comp[comp] > 1:
                 bridged += _bridge(gvd, safe, labels, comp, slices[comp - 1])
     if bridged:
-        rr, cc = _band(band)
-        _thin(band, rr, cc, _LUT1, _LUT2, _SIMPLE)
+        _skeletonise(band)
     rr, cc = _band(band)
     pruned = _prune(band, rr, cc, float(prune_px))
     return GvdResult(

@@ -14,6 +14,11 @@ is ``(255 - v) / 255`` (``v / 255`` with ``negate``), ``v`` the grey value (the 
 of the colour channels); it is occupied above ``occupied_thresh``, free below
 ``free_thresh`` and unknown in between. Unknown and transparent pixels are **not
 free**: a robot never plans through space nobody has seen.
+
+One deliberate deviation: in ``trinary`` mode a grey value of exactly 205 — what
+``map_saver`` writes for unknown cells — is unknown whatever the thresholds. Nav2's own
+``depot.yaml`` sets ``free_thresh: 0.25``, under which ``map_server`` would read 205
+(occupancy 0.196) as free and let robots plan through the unseen space outside the walls.
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ DEFAULT_SPECKLE_PX = 4
 MapMode = Literal["trinary", "scale", "raw"]
 _ROS_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode")
 _MAX_PIXELS = 64_000_000
+_SAVER_UNKNOWN = 205.0  # grey value map_saver writes for unknown cells
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,7 +94,8 @@ def _read_pixels(path: Path) -> tuple[NDArray[np.float64], NDArray[np.bool_] | N
     from PIL import Image, UnidentifiedImageError
 
     try:
-        with Image.open(path) as img:
+        with Image.open(path) as src:
+            img: Image.Image = src
             if img.width * img.height > _MAX_PIXELS:
                 raise MapError(
                     f"{path}: {img.width} x {img.height} pixels is more than {_MAX_PIXELS}"
@@ -129,33 +136,44 @@ def classify_pixels(
     free_thresh: float = 0.25,
     mode: MapMode = "trinary",
     transparent: NDArray[np.bool_] | None = None,
-) -> NDArray[np.bool_]:
-    """Classify grey values (0-255) as free, the way ROS ``map_server`` does.
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Classify grey values (0-255) the way ROS ``map_server`` does.
 
     Returns
     -------
-    ndarray of bool
-        True where the pixel is free; occupied and unknown pixels are False.
+    (free, occupied) : ndarrays of bool
+        Pixels neither free nor occupied are unknown.
     """
     if mode not in ("trinary", "scale", "raw"):
         raise MapError(f"`mode` must be 'trinary', 'scale' or 'raw', got {mode!r}")
+    unknown = None
+    if mode == "trinary" and not negate:
+        unknown = grey == _SAVER_UNKNOWN
     if mode == "raw":
-        # Raw maps store occupancy 0..100 directly; anything else is unknown.
+        # Raw maps store occupancy 0..100 directly; anything above 100 is unknown.
         free = grey <= free_thresh * 100.0
+        occupied = (grey >= occupied_thresh * 100.0) & (grey <= 100.0)
     else:
         occ = grey / 255.0 if negate else (255.0 - grey) / 255.0
         free = occ < free_thresh
+        occupied = occ > occupied_thresh
+    if unknown is not None:
+        free &= ~unknown
     if transparent is not None:
         free &= ~transparent
-    return np.asarray(free, dtype=bool)
+        occupied &= ~transparent
+    return np.asarray(free, dtype=bool), np.asarray(occupied, dtype=bool)
 
 
-def remove_speckles(free: NDArray[np.bool_], max_px: int) -> tuple[NDArray[np.bool_], int]:
-    """Turn isolated non-free blobs of at most ``max_px`` pixels into free space.
+def remove_speckles(
+    free: NDArray[np.bool_], max_px: int, occupied: NDArray[np.bool_] | None = None
+) -> tuple[NDArray[np.bool_], int]:
+    """Turn isolated occupied blobs of at most ``max_px`` pixels into free space.
 
     A blob is an 8-connected component of non-free pixels that does not touch the
-    image border (the border stands for the map's outer wall). Scan noise in real
-    maps leaves such specks in the middle of rooms; each would grow its own GVD
+    image border (the border stands for the map's outer wall) and, when ``occupied``
+    is given, holds only occupied pixels (unknown space is never made free). Scan noise
+    in real maps leaves such specks in the middle of rooms; each would grow its own GVD
     loop and a cell-sized hole in the graph.
 
     Returns
@@ -173,6 +191,9 @@ def remove_speckles(free: NDArray[np.bool_], max_px: int) -> tuple[NDArray[np.bo
     small[0] = False
     border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
     small[border] = False
+    if occupied is not None:
+        has_unknown = np.bincount(labels[~free & ~occupied], minlength=n + 1) > 0
+        small &= ~has_unknown
     kill = small[labels]
     out = free | kill
     return out, int(kill.sum())
@@ -225,7 +246,7 @@ def load_image(
     grey, transparent = _read_pixels(path)
     if grey.size == 0 or grey.shape[0] < 2 or grey.shape[1] < 2:
         raise MapError(f"{path}: image is empty ({grey.shape[1]} x {grey.shape[0]} pixels)")
-    free = classify_pixels(
+    free, occupied = classify_pixels(
         grey,
         negate=negate,
         occupied_thresh=occupied_thresh,
@@ -233,7 +254,7 @@ def load_image(
         mode=mode,
         transparent=transparent,
     )
-    free, removed = remove_speckles(free, int(speckle_px))
+    free, removed = remove_speckles(free, int(speckle_px), occupied)
     if not free.any():
         raise MapError(f"{path}: no free pixel in the map (all occupied or unknown)")
     return OccupancyMap(

@@ -16,7 +16,7 @@ from .environment import Environment
 __all__ = ["plot_cost", "plot_environment", "plot_tessellation", "plot_trajectories"]
 
 
-def _mpl():  # type: ignore[no-untyped-def]
+def _mpl():
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -30,7 +30,7 @@ def _extent(env: Environment) -> tuple[float, float, float, float]:
     return (0.0, C * env.cell_size, 0.0, R * env.cell_size)
 
 
-def _background(ax, env: Environment, *, vgvd: bool = True, density: bool = True) -> None:  # type: ignore[no-untyped-def]
+def _background(ax, env: Environment, *, vgvd: bool = True, density: bool = True) -> None:
     R, C = env.shape
     if env.occupancy is not None:
         occ = env.occupancy
@@ -87,7 +87,7 @@ def _robots(
     ax,
     points: NDArray[np.float64],
     radius: float,
-    colors: Sequence | None = None,  # type: ignore[no-untyped-def]
+    colors: Sequence | None = None,
     labels: bool = True,
 ) -> None:
     from matplotlib.patches import Circle
@@ -101,7 +101,7 @@ def _robots(
             )
 
 
-def _fig(env: Environment):  # type: ignore[no-untyped-def]
+def _fig(env: Environment):
     plt = _mpl()
     R, C = env.shape
     w = 8.0

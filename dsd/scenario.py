@@ -64,7 +64,13 @@ class _Section:
         if name in self.data:
             return self.data[name]
         if default is _MISSING:
-            raise ScenarioError("missing required key", file=self.file, key=self._k(name))
+            import difflib
+
+            close = difflib.get_close_matches(
+                name, [k for k in self.data if k != name], n=1, cutoff=0.6
+            )
+            hint = f" (found unknown key '{close[0]}': did you mean '{name}'?)" if close else ""
+            raise ScenarioError(f"missing required key{hint}", file=self.file, key=self._k(name))
         return default
 
     def section(self, name: str, *, required: bool = True) -> _Section:
@@ -137,7 +143,7 @@ class _Section:
         extra = [k for k in self.data if k not in self.used]
         if extra:
             k = extra[0]
-            hint = did_you_mean(k, [c for c in self.used if c not in self.data] or self.used)
+            hint = did_you_mean(k, sorted(self.used))
             raise ScenarioError(f"unknown key{hint}", file=self.file, key=self._k(k))
 
 
@@ -400,7 +406,7 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
     if not isinstance(description, str):
         raise top.err("description", "must be a string")
     seed = top.number("seed", 0, lo=0, hi=2**63 - 1, integer=True)
-    units = top.choice("units", ("cells", "m"))
+    units: Units = top.choice("units", ("cells", "m"))  # type: ignore[assignment]
     map_spec = _read_map(top.section("map"))
     gs = top.section("grid", required=False)
     grid = GridSpec(cell_px=gs.number("cell_px", 10, lo=1, hi=1000, integer=True))
@@ -433,7 +439,7 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
         seed=seed,
         units=units,
         map=map_spec,
-        grid=grid,  # type: ignore[arg-type]
+        grid=grid,
         gvd=gvd,
         metric=MetricSpec(w1, w2),
         density=density,

@@ -1,0 +1,135 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.sparse.csgraph import dijkstra as sp_dijkstra
+
+from dsd import Environment, GraphError, modified_dijkstra, tessellate
+from tests.dsd.helpers import graph_csr, random_env, random_sources
+
+
+def corridor_env(n: int = 5, vgvd: bool = True) -> Environment:
+    free = np.ones((1, n), bool)
+    return Environment.from_arrays(free, free & vgvd, 1.0, w1=10, w2=1, cell_size=0.5)
+
+
+def test_hand_checked_corridor() -> None:
+    env = corridor_env(5)
+    res = modified_dijkstra(env, [(0, 0), (0, 4)], 0)
+    # the middle cell is a tie; source 0 has the smaller cell, so it wins
+    assert res.owner.tolist() == [[0, 0, 0, 1, 1]]
+    assert np.allclose(res.distance, [[0, 0.5, 1.0, 0.5, 0]])
+    assert res.first_vertex[0, :, 1].tolist() == [-1, 1, 1, 3, -1]
+    # I = sum phi d (P(s) - P(p)): cells 1 and 2 have s = cell 1, 0.5 m east of the robot
+    assert np.allclose(res.gradient, [(0.5 + 1.0) * 0.5, 0.0])
+    assert res.next_cell == (0, 1)
+
+
+def test_w1_off_the_vgvd() -> None:
+    free = np.ones((1, 4), bool)
+    vgvd = np.array([[True, True, False, False]])
+    env = Environment.from_arrays(free, vgvd, 1.0, w1=10, w2=1, cell_size=1.0)
+    res = modified_dijkstra(env, [(0, 0)], 0)
+    # VGVD-VGVD edge costs W2 * 1, the others W1 * 1
+    assert np.allclose(res.distance, [[0, 1, 11, 21]])
+
+
+def test_adjacent_sources_first_vertex() -> None:
+    # The paper's line 9/24 would label cells behind source B with first vertex B itself.
+    env = corridor_env(6)
+    res = modified_dijkstra(env, [(0, 0), (0, 1)], 0)
+    assert res.owner.tolist() == [[0, 1, 1, 1, 1, 1]]
+    assert res.first_vertex[0, 2:, 1].tolist() == [2, 2, 2, 2]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10**6), st.integers(1, 6))
+def test_fast_equals_plain_and_scipy(seed: int, n: int) -> None:
+    env = random_env(seed)
+    sources = random_sources(env, seed, n)
+    me = seed % len(sources)
+    fast = modified_dijkstra(env, sources, me)
+    plain = modified_dijkstra(env, sources, me, method="plain")
+    assert np.array_equal(fast.owner, plain.owner)
+    assert np.array_equal(fast.distance, plain.distance)
+    assert np.array_equal(fast.first_vertex, plain.first_vertex)
+    assert np.allclose(fast.gradient, plain.gradient, rtol=1e-12, atol=1e-9)
+    assert fast.next_cell == plain.next_cell
+    # distances against an independent solver on an explicit graph with float costs
+    g = graph_csr(env.edges, env.free, (env.w1, env.w2, env.cell_size), env.vgvd)
+    flat = [r * env.shape[1] + c for r, c in sources]
+    ref = sp_dijkstra(g, indices=flat, min_only=True).reshape(env.shape)
+    assert np.allclose(
+        np.where(np.isinf(ref), -1, ref),
+        np.where(np.isinf(fast.distance), -1, fast.distance),
+        rtol=1e-9,
+        atol=1e-9,
+    )
+    # every reachable cell has exactly one owner, the unreachable ones none
+    assert np.array_equal(fast.owner >= 0, np.isfinite(ref))
+    # owners are the argmin source where there is no tie
+    each = sp_dijkstra(g, indices=flat).reshape(len(flat), *env.shape)
+    srt = np.sort(np.where(np.isinf(each), 1e300, each), axis=0)
+    gap = srt[1] - srt[0] if len(flat) > 1 else np.full(env.shape, np.inf)
+    clear = (srt[0] < 1e300) & (gap > 1e-6)
+    assert np.array_equal(fast.owner[clear], np.argmin(each, axis=0)[clear])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10**6), st.integers(1, 8))
+def test_early_stop_gives_the_same_cell_gradient_and_next_cell(seed: int, n: int) -> None:
+    env = random_env(seed, 40, 50)
+    sources = random_sources(env, seed, n)
+    full = modified_dijkstra(env, sources, 0)
+    early = modified_dijkstra(env, sources, 0, early_stop=True)
+    mine = full.owner == 0
+    assert np.array_equal(early.owner == 0, mine)
+    assert np.array_equal(early.distance[mine], full.distance[mine])
+    assert np.array_equal(early.gradient, full.gradient)
+    assert early.next_cell == full.next_cell
+    assert not early.complete and early.settled.sum() <= full.settled.sum()
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10**6), st.integers(2, 7))
+def test_labels_do_not_depend_on_source_order(seed: int, n: int) -> None:
+    env = random_env(seed, p_vgvd=1.0)  # all W2 edges: many exact ties
+    sources = random_sources(env, seed, n)
+    ids = list(range(len(sources)))
+    perm = np.random.default_rng(seed).permutation(len(sources))
+    a = modified_dijkstra(env, sources, 0, ids=ids)
+    b = modified_dijkstra(
+        env,
+        [sources[i] for i in perm],
+        int(np.flatnonzero(perm == 0)[0]),
+        ids=[ids[i] for i in perm],
+    )
+    ids_a = np.where(a.owner >= 0, np.array(ids)[a.owner], -1)
+    ids_b = np.where(b.owner >= 0, np.array([ids[i] for i in perm])[b.owner], -1)
+    assert np.array_equal(ids_a, ids_b)
+    assert np.array_equal(a.first_vertex, b.first_vertex)
+    assert np.allclose(a.gradient, b.gradient)
+
+
+def test_tessellation_matches_each_robots_own_dijkstra() -> None:
+    env = random_env(11, 30, 40)
+    cells = random_sources(env, 11, 5)
+    t = tessellate(env, cells)
+    for i in range(len(cells)):
+        r = modified_dijkstra(env, cells, i)
+        assert np.array_equal(r.owner, t.owner)
+        assert np.allclose(r.gradient, t.gradients[i])
+    d = np.where(t.owner >= 0, t.distance, 0.0)
+    assert t.cost == pytest.approx(float((d**2 * env.density).sum() * env.cell_area))
+
+
+def test_errors() -> None:
+    env = corridor_env(3)
+    with pytest.raises(GraphError, match="empty"):
+        modified_dijkstra(env, [], 0)
+    with pytest.raises(GraphError, match="outside"):
+        modified_dijkstra(env, [(5, 5)], 0)
+    with pytest.raises(GraphError, match="method"):
+        modified_dijkstra(env, [(0, 0)], 0, method="slow")  # type: ignore[arg-type]
