@@ -29,6 +29,7 @@ __all__ = [
     "MODE_FULL",
     "MODE_OWN_CELL",
     "MODE_SETTLE_TARGETS",
+    "accumulate",
     "dijkstra_grid",
 ]
 
@@ -36,73 +37,18 @@ DIR_DR = np.array([0, -1, -1, -1, 0, 1, 1, 1], dtype=np.int64)
 DIR_DC = np.array([1, 1, 0, -1, -1, -1, 0, 1], dtype=np.int64)
 
 MODE_FULL = 0  # settle every reachable vertex
-MODE_OWN_CELL = 1  # stop once no heap entry belongs to source `me`
+MODE_OWN_CELL = 1  # stop once no unsettled vertex is labelled `me`
+
+INF = np.iinfo(np.int64).max
 MODE_FIRST_TARGET = 2  # stop at the first settled target vertex
 MODE_SETTLE_TARGETS = 3  # stop once every target vertex is settled
 
-_INF = np.iinfo(np.int64).max
-
-
-@njit(cache=True, inline="always")
-def _less(ka, va, kb, vb):
-    return ka < kb or (ka == kb and va < vb)
-
 
 @njit(cache=True)
-def _push(hk, hv, ho, n, key, vert, own):
-    """Push onto the binary min-heap (hk, hv, ho) of size n; returns arrays, new size."""
-    if n == hk.shape[0]:
-        cap = 2 * n
-        nk = np.empty(cap, np.int64)
-        nv = np.empty(cap, np.int64)
-        no = np.empty(cap, np.int32)
-        nk[:n] = hk
-        nv[:n] = hv
-        no[:n] = ho
-        hk, hv, ho = nk, nv, no
-    i = n
-    while i > 0:
-        p = (i - 1) >> 1
-        if _less(key, vert, hk[p], hv[p]):
-            hk[i] = hk[p]
-            hv[i] = hv[p]
-            ho[i] = ho[p]
-            i = p
-        else:
-            break
-    hk[i] = key
-    hv[i] = vert
-    ho[i] = own
-    return hk, hv, ho, n + 1
-
-
-@njit(cache=True)
-def _pop(hk, hv, ho, n):
-    """Remove the root; caller reads it first. Returns new size."""
-    n -= 1
-    if n == 0:
-        return 0
-    key = hk[n]
-    vert = hv[n]
-    own = ho[n]
-    i = 0
-    while True:
-        c = 2 * i + 1
-        if c >= n:
-            break
-        if c + 1 < n and _less(hk[c + 1], hv[c + 1], hk[c], hv[c]):
-            c += 1
-        if _less(hk[c], hv[c], key, vert):
-            hk[i] = hk[c]
-            hv[i] = hv[c]
-            ho[i] = ho[c]
-            i = c
-        else:
-            break
-    hk[i] = key
-    hv[i] = vert
-    ho[i] = own
-    return n
+def _grow(a, n):
+    b = np.empty(max(2 * a.shape[0], n + 1), a.dtype)
+    b[: a.shape[0]] = a
+    return b
 
 
 @njit(cache=True)
@@ -123,6 +69,7 @@ def dijkstra_grid(
     first,
     pred,
     order,
+    settled,
 ):
     """Multi-source Dijkstra with canonical labels on the implicit grid.
 
@@ -150,6 +97,8 @@ def dijkstra_grid(
         Must arrive filled with ``INT64_MAX``, -1, -1, -1.
     order : int64[V], output
         Settled vertices in settling order.
+    settled : bool[V], output
+        Must arrive all False; True where a vertex was settled (or blocked).
 
     Returns
     -------
@@ -158,15 +107,36 @@ def dijkstra_grid(
         The target reached in ``MODE_FIRST_TARGET`` (-1 if none).
     """
     V = rows * cols
-    settled = np.zeros(V, np.bool_)
+    # Blocked vertices carry distance -1: no candidate (always > 0) can improve them.
+    n_blocked = 0
     if blocked.shape[0] == V:
-        settled[:] = blocked
-    cap = 1024
-    hk = np.empty(cap, np.int64)
-    hv = np.empty(cap, np.int64)
-    ho = np.empty(cap, np.int32)
-    n = 0
-    cnt_me = 0
+        for v in range(V):
+            if blocked[v]:
+                dist[v] = -1
+                n_blocked += 1
+    # Bucket queue of width 2**shift <= the smallest edge cost. Relaxing an edge adds at
+    # least that much, so no vertex can improve another vertex of its own bucket: a bucket
+    # is final when it is reached, its vertices settle at their current distance, in any
+    # order. Pending keys span less than (largest edge + width): B circular buckets suffice.
+    delta = ticks[0]
+    tmax = ticks[0]
+    for i in range(4):
+        delta = min(delta, ticks[i])
+        tmax = max(tmax, ticks[i])
+    shift = 0
+    while (np.int64(2) << shift) <= delta:
+        shift += 1
+    B = 1
+    while B < (tmax >> shift) + 2:
+        B *= 2
+    mask = B - 1
+    head = np.full(B, -1, np.int32)
+    e_vert = np.empty(4096, np.int32)  # entries: a vertex and the next entry of its bucket
+    e_next = np.empty(4096, np.int32)
+    free = -1  # free list of entry slots, linked through e_next
+    n_used = 0
+    live = 0
+    cnt_me = 0  # unsettled vertices tentatively labelled `me`
     remaining = 0
     if mode == MODE_SETTLE_TARGETS:
         for v in range(target.shape[0]):
@@ -174,6 +144,9 @@ def dijkstra_grid(
                 remaining += 1
         if remaining == 0:
             return 0, -1
+    offs = np.empty(8, np.int64)
+    for k in range(8):
+        offs[k] = DIR_DR[k] * cols + DIR_DC[k]
     # Seed: a vertex holding several sources goes to the one of smallest rank.
     for s in range(src.shape[0]):
         v = src[s]
@@ -186,68 +159,128 @@ def dijkstra_grid(
     for s in range(src.shape[0]):
         v = src[s]
         if owner[v] == s:
-            hk, hv, ho, n = _push(hk, hv, ho, n, 0, v, s)
+            if n_used == e_vert.shape[0]:
+                e_vert = _grow(e_vert, n_used)
+                e_next = _grow(e_next, n_used)
+            e = n_used
+            n_used += 1
+            e_vert[e] = v
+            e_next[e] = head[0]
+            head[0] = e
+            live += 1
             if s == me:
                 cnt_me += 1
     n_settled = 0
     hit = -1
     if mode == MODE_OWN_CELL and cnt_me == 0:
         return 0, -1
-    while n > 0:
-        key = hk[0]
-        q = hv[0]
-        own_entry = ho[0]
-        n = _pop(hk, hv, ho, n)
-        if own_entry == me:
-            cnt_me -= 1
-        if settled[q] or key != dist[q]:
-            if mode == MODE_OWN_CELL and cnt_me == 0:
-                break
+    cur = 0  # current bucket number (absolute); its slot is cur & mask
+    while live > 0:
+        slot = cur & mask
+        e = head[slot]
+        if e < 0:
+            if mode == MODE_FIRST_TARGET and hit >= 0:
+                break  # the bucket that held the first target is done
+            cur += 1
             continue
+        head[slot] = e_next[e]
+        q = np.int64(e_vert[e])
+        e_next[e] = free
+        free = e
+        live -= 1
+        if settled[q]:
+            continue  # a duplicate entry: q was relabelled since
         settled[q] = True
+        key = dist[q]
         order[n_settled] = q
         n_settled += 1
+        k_own = owner[q]
+        if k_own == me:
+            cnt_me -= 1
         if mode == MODE_FIRST_TARGET and target[q]:
-            hit = q
-            break
+            # Every target of this bucket is final; keep the one of smallest (key, vertex).
+            if hit < 0 or key < dist[hit] or (key == dist[hit] and q < hit):
+                hit = q
         if mode == MODE_SETTLE_TARGETS and target[q]:
             remaining -= 1
             if remaining == 0:
                 break
-        k_own = owner[q]
         r_own = rank[k_own]
         f_q = first[q]
-        is_src = dist[q] == 0
-        e = edges[q]
+        is_src = key == 0
+        ed = edges[q]
         sq = special[q]
-        qr = q // cols
-        qc = q - qr * cols
         for k in range(8):
-            if not (e >> k) & 1:
+            if not (ed >> k) & 1:
                 continue
-            w = (qr + DIR_DR[k]) * cols + (qc + DIR_DC[k])
-            if settled[w]:
-                continue
-            t = ticks[(k & 1) + 2 * (1 if (sq and special[w]) else 0)]
-            d2 = key + t
-            f_new = w if is_src else f_q
+            w = q + offs[k]
+            d2 = key + ticks[(k & 1) + (2 if (sq and special[w]) else 0)]
             dw = dist[w]
-            better = d2 < dw
-            if not better and d2 == dw:
+            if d2 > dw:
+                continue  # also every settled and every blocked vertex
+            f_new = w if is_src else f_q
+            if d2 == dw:
                 ro = rank[owner[w]]
-                if r_own < ro:
-                    better = True
-                elif r_own == ro:
-                    if f_new < first[w] or (f_new == first[w] and q < pred[w]):
-                        better = True
-            if better:
-                dist[w] = d2
-                owner[w] = k_own
-                first[w] = f_new
-                pred[w] = q
-                hk, hv, ho, n = _push(hk, hv, ho, n, d2, w, k_own)
-                if k_own == me:
-                    cnt_me += 1
+                if r_own > ro or (
+                    r_own == ro and (f_new > first[w] or (f_new == first[w] and q >= pred[w]))
+                ):
+                    continue
+            if dw != INF and owner[w] == me:
+                cnt_me -= 1  # w leaves the robot's tentative cell
+            if k_own == me:
+                cnt_me += 1
+            dist[w] = d2
+            owner[w] = k_own
+            first[w] = f_new
+            pred[w] = q
+            if free >= 0:
+                e2 = free
+                free = e_next[e2]
+            else:
+                if n_used == e_vert.shape[0]:
+                    e_vert = _grow(e_vert, n_used)
+                    e_next = _grow(e_next, n_used)
+                e2 = n_used
+                n_used += 1
+            b2 = (d2 >> shift) & mask
+            e_vert[e2] = w
+            e_next[e2] = head[b2]
+            head[b2] = e2
+            live += 1
         if mode == MODE_OWN_CELL and cnt_me == 0:
             break
+    if n_blocked:
+        for v in range(V):
+            if blocked[v]:
+                dist[v] = INF
+                settled[v] = True
     return n_settled, hit
+
+
+@njit(cache=True)
+def accumulate(cols, settled, owner, first, dist, phi, src, tick, cell_size, n_src):
+    """Per-source H* share and gradient I (Algorithm 2, line 17) over settled vertices.
+
+    Sums run in flat-index order, so any two searches with equal labels give bit-equal
+    results. Returns ``(costs[n_src], grads[n_src, 2])`` with ``costs`` not yet multiplied by
+    the cell area.
+    """
+    costs = np.zeros(n_src)
+    grads = np.zeros((n_src, 2))
+    for v in range(settled.shape[0]):
+        if not settled[v]:
+            continue
+        o = owner[v]
+        if o < 0:
+            continue
+        d = dist[v] * tick
+        wv = phi[v] * d
+        costs[o] += wv * d
+        f = first[v]
+        if f >= 0:
+            p = src[o]
+            fr = f // cols
+            pr = p // cols
+            grads[o, 0] += wv * ((f - fr * cols) - (p - pr * cols)) * cell_size
+            grads[o, 1] -= wv * (fr - pr) * cell_size
+    return costs, grads

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from . import _kernels as K
 from .dijkstra import search, source_ranks
 from .environment import Environment
 from .errors import GraphError
@@ -25,7 +26,7 @@ class Tessellation:
 
     Attributes
     ----------
-    owner : ndarray of int, shape (rows, cols)
+    owner : ndarray of int32, shape (rows, cols)
         Index of each cell's robot, -1 where no robot can reach it.
     distance : ndarray of float, shape (rows, cols)
         d* to the owner, ``inf`` where unreachable.
@@ -65,31 +66,27 @@ def tessellate(
     n = len(cl)
     res = search(env, cl, ranks=source_ranks(env, cl, ids))
     R, C = env.shape
-    reach = res.owner >= 0
-    d = np.where(reach, res.dist.astype(np.float64) * env.tick, np.inf)
-    phi = env.density.ravel()
-    own = res.owner.astype(np.int64)
-    idx = np.flatnonzero(reach)
-    dv = d[idx]
-    costs = np.bincount(own[idx], weights=dv * dv * phi[idx], minlength=n) * env.cell_area
-    g = idx[res.first[idx] >= 0]
-    f = res.first[g]
     src = np.array([env.flat(c) for c in cl], dtype=np.int64)
-    o = own[g]
-    w = phi[g] * d[g]
-    s = env.cell_size
-    dx = ((f % C) - (src[o] % C)) * s
-    dy = -((f // C) - (src[o] // C)) * s
-    grads = np.stack(
-        [np.bincount(o, weights=w * dx, minlength=n), np.bincount(o, weights=w * dy, minlength=n)],
-        axis=1,
+    costs, grads = K.accumulate(
+        C,
+        res.done,
+        res.owner,
+        res.first,
+        res.dist,
+        env.density.ravel(),
+        src,
+        env.tick,
+        env.cell_size,
+        n,
     )
+    costs = costs * env.cell_area
+    reach = res.owner >= 0
     return Tessellation(
-        owner=np.where(reach, own, -1).reshape(R, C),
-        distance=d.reshape(R, C),
-        first=np.where(reach, res.first, -1),
-        gradients=np.asarray(grads, dtype=np.float64),
-        costs=np.asarray(costs, dtype=np.float64),
+        owner=res.owner.reshape(R, C),
+        distance=np.where(reach, res.dist * env.tick, np.inf).reshape(R, C),
+        first=res.first,
+        gradients=grads,
+        costs=costs,
         cost=float(costs.sum()),
     )
 
@@ -105,8 +102,6 @@ def cell_costs(env: Environment, source: tuple[int, int], region: NDArray[np.boo
     The search stops once every cell of ``region`` is settled; unreachable region cells
     make the cost infinite.
     """
-    from . import _kernels as K
-
     res = search(env, [source], mode=K.MODE_SETTLE_TARGETS, target=region)
     idx = np.flatnonzero(region.ravel())
     dt = res.dist[idx]

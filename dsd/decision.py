@@ -193,8 +193,7 @@ def decide(
         step = res_md.next_cell
         mode = "gradient"
         if rule.deadband == "descent":
-            d = res_md.distance[own]
-            here = float(np.dot(d * d, env.density[own]) * env.cell_area)
+            here = res_md.cell_cost
             there = cell_costs(env, step, own)
             if not there < here * (1.0 - 1e-12):
                 return Decision(

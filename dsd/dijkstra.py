@@ -29,6 +29,7 @@ from __future__ import annotations
 import heapq
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -64,9 +65,11 @@ class SearchResult:
     order: NDArray[np.int64]
     n_settled: int
     hit: int
+    done: NDArray[np.bool_]
 
     @property
     def settled(self) -> NDArray[np.int64]:
+        """Settled vertices in settling order."""
         return self.order[: self.n_settled]
 
 
@@ -108,6 +111,7 @@ def search(
     first = np.full(V, -1, np.int64)
     pred = np.full(V, -1, np.int64)
     order = np.empty(V, np.int64)
+    done = np.zeros(V, np.bool_)
     tgt = np.zeros(0, np.bool_) if target is None else np.ascontiguousarray(target.ravel())
     blk = np.zeros(0, np.bool_)
     if blocked is not None:
@@ -130,13 +134,18 @@ def search(
         first,
         pred,
         order,
+        done,
     )
-    return SearchResult(dist, owner, first, pred, order, int(n_settled), int(hit))
+    if blocked is not None:
+        done &= owner >= 0
+    return SearchResult(dist, owner, first, pred, order, int(n_settled), int(hit), done)
 
 
-@dataclass(frozen=True, eq=False)
 class DijkstraResult:
     """Output of :func:`modified_dijkstra` for robot ``me``.
+
+    The per-cell arrays are built on first access, so a robot that only needs its gradient
+    and next cell pays nothing for them.
 
     Attributes
     ----------
@@ -156,20 +165,65 @@ class DijkstraResult:
         Cells whose labels are final. Without ``early_stop`` all reachable cells.
     complete : bool
         False when the search stopped early.
+    cell_cost : float
+        ``sum phi d*^2 w_bar`` over the robot's own cell.
     """
 
-    owner: NDArray[np.int64]
-    distance: NDArray[np.float64]
-    first_vertex: NDArray[np.int64]
-    gradient: NDArray[np.float64]
-    next_cell: tuple[int, int] | None
-    settled: NDArray[np.bool_]
-    complete: bool
-    me: int
+    def __init__(
+        self,
+        env: Environment,
+        flat_dist: NDArray[np.int64],
+        flat_owner: NDArray[np.int32],
+        flat_first: NDArray[np.int64],
+        done: NDArray[np.bool_],
+        gradient: NDArray[np.float64],
+        next_cell: tuple[int, int] | None,
+        cell_cost: float,
+        complete: bool,
+        me: int,
+    ) -> None:
+        self._env = env
+        self._dist = flat_dist
+        self._owner = flat_owner
+        self._first = flat_first
+        self._done = done
+        self.gradient = gradient
+        self.next_cell = next_cell
+        self.cell_cost = cell_cost
+        self.complete = complete
+        self.me = me
+
+    @cached_property
+    def settled(self) -> NDArray[np.bool_]:
+        return self._done.reshape(self._env.shape)
+
+    @cached_property
+    def owner(self) -> NDArray[np.int64]:
+        return np.where(self._done, self._owner, -1).astype(np.int64).reshape(self._env.shape)
+
+    @cached_property
+    def distance(self) -> NDArray[np.float64]:
+        d = np.where(self._done, self._dist.astype(np.float64) * self._env.tick, np.inf)
+        return d.reshape(self._env.shape)
+
+    @cached_property
+    def first_vertex(self) -> NDArray[np.int64]:
+        C = self._env.shape[1]
+        fv = np.where(self._done & (self._first >= 0), self._first, -1)
+        rc = np.stack([np.where(fv >= 0, fv // C, -1), np.where(fv >= 0, fv % C, -1)], axis=-1)
+        return rc.reshape(*self._env.shape, 2)
 
     def cell_mask(self) -> NDArray[np.bool_]:
         """The robot's own cell GGVD*_me as a boolean image."""
-        return self.owner == self.me
+        return ((self._owner == self.me) & self._done).reshape(self._env.shape)
+
+    def cell_vertices(self) -> NDArray[np.int64]:
+        """Flat indices of the robot's own cell."""
+        return np.flatnonzero((self._owner == self.me) & self._done)
+
+    def distances_of(self, flat: NDArray[np.int64]) -> NDArray[np.float64]:
+        """d* of the given flat vertices."""
+        return self._dist[flat].astype(np.float64) * self._env.tick
 
 
 def _check_sources(env: Environment, sources: Sequence[object], me: int) -> list[tuple[int, int]]:
@@ -184,23 +238,11 @@ def _check_sources(env: Environment, sources: Sequence[object], me: int) -> list
     return cells
 
 
-def gradient_and_next(
-    env: Environment,
-    me_cell: tuple[int, int],
-    owned: NDArray[np.int64],
-    first: NDArray[np.int64],
-    dist_ticks: NDArray[np.int64],
-) -> tuple[NDArray[np.float64], tuple[int, int] | None]:
-    """Lines 17 and 25 from the vertices ``owned`` by the robot (flat indices) and their
-    first vertices and distances (flat arrays)."""
-    _R, C = env.shape
+def line_25(
+    env: Environment, me_cell: tuple[int, int], grad: NDArray[np.float64]
+) -> tuple[int, int] | None:
+    """The VGVD neighbour of ``me_cell`` best aligned with ``grad`` (first on ties)."""
     s = env.cell_size
-    v = owned[first[owned] >= 0]
-    f = first[v]
-    w = env.density.ravel()[v] * (dist_ticks[v].astype(np.float64) * env.tick)
-    dx = ((f % C) - me_cell[1]) * s
-    dy = -((f // C) - me_cell[0]) * s
-    grad = np.array([float(np.dot(w, dx)), float(np.dot(w, dy))])
     best: tuple[int, int] | None = None
     best_val = -np.inf
     for u in env.neighbours(me_cell):
@@ -212,7 +254,7 @@ def gradient_and_next(
         if val > best_val:
             best_val = val
             best = u
-    return grad, best
+    return best
 
 
 def modified_dijkstra(
@@ -246,38 +288,45 @@ def modified_dijkstra(
         raise GraphError(f"`method` must be 'fast' or 'plain', got {method!r}")
     cells = _check_sources(env, sources, me)
     ranks = source_ranks(env, cells, ids)
-    R, C = env.shape
     if method == "fast":
         mode = K.MODE_OWN_CELL if early_stop else K.MODE_FULL
         res = search(env, cells, ranks=ranks, me=int(me), mode=mode)
-        dist, owner, first, settled_idx = res.dist, res.owner, res.first, res.settled
+        dist, owner, first, done = res.dist, res.owner, res.first, res.done
     else:
         if early_stop:
             raise GraphError("`early_stop` is only available with method='fast'")
-        dist, owner, first, settled_idx = _plain(env, cells, ranks)
-    settled = np.zeros(R * C, dtype=bool)
-    settled[settled_idx] = True
-    own_flat = np.where(settled, owner, -1).astype(np.int64)
-    owned = settled_idx[owner[settled_idx] == me]
-    grad, nxt = gradient_and_next(env, cells[me], owned, first, dist)
-    distance = np.where(settled, dist.astype(np.float64) * env.tick, np.inf)
-    fv = np.where(settled & (first >= 0), first, -1)
-    first_rc = np.stack([np.where(fv >= 0, fv // C, -1), np.where(fv >= 0, fv % C, -1)], axis=-1)
+        dist, owner, first, done = _plain(env, cells, ranks)
+    src = np.array([env.flat(c) for c in cells], dtype=np.int64)
+    costs, grads = K.accumulate(
+        env.shape[1],
+        done,
+        owner,
+        first,
+        dist,
+        env.density.ravel(),
+        src,
+        env.tick,
+        env.cell_size,
+        len(cells),
+    )
+    grad = np.array(grads[me])
     return DijkstraResult(
-        owner=own_flat.reshape(R, C),
-        distance=distance.reshape(R, C),
-        first_vertex=first_rc.reshape(R, C, 2),
-        gradient=grad,
-        next_cell=nxt,
-        settled=settled.reshape(R, C),
-        complete=not early_stop,
-        me=int(me),
+        env,
+        dist,
+        owner,
+        first,
+        done,
+        grad,
+        line_25(env, cells[me], grad),
+        float(costs[me]) * env.cell_area,
+        not early_stop,
+        int(me),
     )
 
 
 def _plain(
     env: Environment, cells: list[tuple[int, int]], rank: NDArray[np.int64]
-) -> tuple[NDArray[np.int64], NDArray[np.int32], NDArray[np.int64], NDArray[np.int64]]:
+) -> tuple[NDArray[np.int64], NDArray[np.int32], NDArray[np.int64], NDArray[np.bool_]]:
     """Algorithm 2, lines 1-24, in plain Python (with the two documented deviations)."""
     R, C = env.shape
     V = R * C
@@ -323,9 +372,11 @@ def _plain(
                 eta[w] = f_new  # lines 23-24
                 pred[w] = q
                 heapq.heappush(heap, (d2, w))
+    done = np.zeros(V, dtype=bool)
+    done[np.array(order, dtype=np.int64)] = True
     return (
         np.array(d, dtype=np.int64),
         np.array(o, dtype=np.int32),
         np.array(eta, dtype=np.int64),
-        np.array(order, dtype=np.int64),
+        done,
     )

@@ -148,6 +148,7 @@ def connect_special(
         first,
         pred,
         order,
+        np.zeros(V, np.bool_),
     )
     lab = np.where(owner >= 0, spec_comp[src[np.maximum(owner, 0)]], -1)
     cands: list[tuple[int, int, int]] = []

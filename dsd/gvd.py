@@ -385,6 +385,7 @@ def _bridge(
         first,
         pred,
         order,
+        np.zeros(V, np.bool_),
     )
     src_lab = glab.ravel()[src]
     lab = np.where(owner >= 0, src_lab[np.maximum(owner, 0)], 0)
