@@ -184,7 +184,7 @@ def dijkstra_grid(
             cur += 1
             continue
         head[slot] = e_next[e]
-        q = np.int64(e_vert[e])
+        q = e_vert[e] + np.int64(0)  # widen for index arithmetic
         e_next[e] = free
         free = e
         live -= 1

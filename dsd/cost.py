@@ -40,7 +40,7 @@ class Tessellation:
         H*.
     """
 
-    owner: NDArray[np.int64]
+    owner: NDArray[np.int32]
     distance: NDArray[np.float64]
     first: NDArray[np.int64]
     gradients: NDArray[np.float64]

@@ -372,11 +372,11 @@ def _plain(
                 eta[w] = f_new  # lines 23-24
                 pred[w] = q
                 heapq.heappush(heap, (d2, w))
-    done = np.zeros(V, dtype=bool)
-    done[np.array(order, dtype=np.int64)] = True
+    done_mask = np.zeros(V, dtype=bool)
+    done_mask[np.array(order, dtype=np.int64)] = True
     return (
         np.array(d, dtype=np.int64),
         np.array(o, dtype=np.int32),
         np.array(eta, dtype=np.int64),
-        done,
+        done_mask,
     )

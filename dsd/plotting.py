@@ -138,7 +138,7 @@ def plot_tessellation(
     env: Environment,
     path: Path,
     *,
-    owner: NDArray[np.int64],
+    owner: NDArray[np.integer],
     cells: Sequence[tuple[int, int]],
     radius: float,
     title: str = "",
