@@ -7,7 +7,9 @@
    the first such cell).
 2. **On the VGVD**: the modified Dijkstra (Algorithm 2) from the robot and the known
    neighbours that stand on the VGVD, stopped early once the robot's own cell is settled;
-   the proposal is line 25's next cell.
+   the proposal is line 25's next cell. Only the neighbours that could claim part of the
+   robot's cell are passed (:mod:`dsd.neighbours`, an exact filter), so a decision costs the
+   robot's neighbourhood, not the map, however many robots it knows.
 3. **Dead-band** (``deadband="descent"``, the default). The paper's argmax always moves, so
    at the optimum robots would oscillate between two cells. A gradient step is taken only if
    it lowers the cost of the robot's *current* cell:
@@ -35,9 +37,10 @@ from numpy.typing import NDArray
 
 from . import _kernels as K
 from .cost import cell_costs
-from .dijkstra import modified_dijkstra, search
+from .dijkstra import search
 from .environment import Environment
 from .errors import GraphError
+from .neighbours import relevant_sources
 
 __all__ = ["Decision", "DecisionRule", "RobotView", "decide", "default_margin"]
 
@@ -182,9 +185,7 @@ def decide(
         size = 0
     else:
         on = [nb for nb in others if env.vgvd[env.check_cell(nb.cell, f"robot {nb.id} cell")]]
-        sources = [cell] + [nb.cell for nb in on]
-        ids = [me.id] + [nb.id for nb in on]
-        res_md = modified_dijkstra(env, sources, 0, ids=ids, early_stop=True)
+        res_md, _ = relevant_sources(env, cell, me.id, [(nb.id, nb.cell) for nb in on])
         grad = res_md.gradient
         own = res_md.cell_mask()
         size = int(own.sum())

@@ -103,3 +103,25 @@ def test_reference_run_rests_and_is_deterministic() -> None:
         pts = env.centres(cells)
         dd = np.hypot(*(pts[:, None] - pts[None]).transpose(2, 0, 1))
         assert dd[~np.eye(len(cells), dtype=bool)].min() >= 2 * rule.radius
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10**6), st.integers(2, 30))
+def test_neighbour_filter_is_exact(seed: int, n: int) -> None:
+    from dsd.dijkstra import modified_dijkstra
+    from dsd.neighbours import relevant_sources
+
+    env = random_env(seed, 40, 60, p_vgvd=0.35, w1=float(1 + seed % 20))
+    cells = [c for c in random_sources(env, seed, n) if env.vgvd[c]] or [
+        tuple(int(v) for v in np.argwhere(env.vgvd)[0])
+    ]
+    me, others = cells[0], [(i, c) for i, c in enumerate(cells[1:], start=1)]
+    full = modified_dijkstra(env, cells, 0, ids=list(range(len(cells))), early_stop=True)
+    res, ids = relevant_sources(env, me, 0, others, first=2)
+    assert np.array_equal(res.cell_mask(), full.cell_mask())
+    own = full.cell_mask()
+    assert np.array_equal(res.distance[own], full.distance[own])
+    assert np.array_equal(res.first_vertex[own], full.first_vertex[own])
+    assert np.array_equal(res.gradient, full.gradient)
+    assert res.next_cell == full.next_cell
+    assert ids[0] == 0 and len(ids) <= len(cells)

@@ -1,0 +1,109 @@
+"""Which known robots can matter to a robot's own cell: an exact filter.
+
+A robot's modified Dijkstra needs as sources only the neighbours that could claim part of its
+cell; passing every robot it has heard of makes each decision cost the whole map. The filter
+is exact (the robot's cell, distances, gradient and next cell are the same as with every
+candidate) because of a lower bound on the metric of eq. 9:
+
+    any path from a robot j standing on the VGVD to a cell x costs at least
+    ``W2 |p_j - x| + (W1 - W2) h(x)``
+
+where ``h(x)`` is the Euclidean distance from x to the nearest VGVD cell centre: after the
+path last leaves the VGVD at some cell v every edge costs W1, so the cost is at least
+``W2 |p_j - v| + W1 |v - x| >= W2 |p_j - x| + (W1 - W2) |v - x|``.
+
+If that bound exceeds ``d*_me(x)`` for every cell x of the robot's cell computed *without* j
+(a superset of its true cell), j cannot own or tie any of it, so leaving j out changes
+nothing. :func:`relevant_sources` starts from the nearest candidates and adds any that fail
+the test until none does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage as ndi
+
+from .dijkstra import DijkstraResult, modified_dijkstra
+from .environment import Environment
+
+__all__ = ["claim_possible", "relevant_sources", "vgvd_distance"]
+
+
+def vgvd_distance(env: Environment) -> NDArray[np.float64]:
+    """``h``: metres from each cell centre to the nearest VGVD cell centre (cached)."""
+    cache = env.__dict__.setdefault("_cache", {})
+    h = cache.get("vgvd_distance")
+    if h is None:
+        if env.vgvd.any():
+            h = ndi.distance_transform_edt(~env.vgvd) * env.cell_size
+        else:
+            h = np.full(env.shape, np.inf)
+        h.setflags(write=False)
+        cache["vgvd_distance"] = h
+    return h
+
+
+def claim_possible(
+    env: Environment, res: DijkstraResult, candidates: Sequence[tuple[int, int]]
+) -> NDArray[np.bool_]:
+    """For each candidate cell, whether a robot there might claim part of ``res``'s cell."""
+    if not candidates:
+        return np.zeros(0, dtype=bool)
+    cells = res.cell_vertices()
+    R, C = env.shape
+    s = env.cell_size
+    x = ((cells % C) + 0.5) * s
+    y = (R - cells // C - 0.5) * s
+    slack = res.distances_of(cells) - (env.w1 - env.w2) * vgvd_distance(env).ravel()[cells]
+    pts = env.centres(candidates)
+    out = np.zeros(len(candidates), dtype=bool)
+    for k, (px, py) in enumerate(pts):
+        lb = env.w2 * np.hypot(x - px, y - py)
+        # claimable where the lower bound does not exceed d*_me (with a relative guard)
+        out[k] = bool(np.any(lb <= slack * (1 + 1e-9) + 1e-12))
+    return out
+
+
+def relevant_sources(
+    env: Environment,
+    me_cell: tuple[int, int],
+    me_id: int,
+    others: Sequence[tuple[int, tuple[int, int]]],
+    *,
+    first: int = 8,
+) -> tuple[DijkstraResult, list[int]]:
+    """The robot's early-stopped modified Dijkstra with only the neighbours that matter.
+
+    Parameters
+    ----------
+    others
+        ``(id, cell)`` of the known robots standing on the VGVD.
+    first
+        How many of the nearest candidates to start with.
+
+    Returns
+    -------
+    (result, ids)
+        The result (source 0 is the robot) and the ids used as sources, in order.
+    """
+    if not others:
+        return modified_dijkstra(env, [me_cell], 0, ids=[me_id], early_stop=True), [me_id]
+    p = env.centre(me_cell)
+    pts = env.centres([c for _, c in others])
+    near = np.argsort(np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]), kind="stable")
+    chosen = [int(i) for i in near[:first]]
+    rest = [int(i) for i in near[first:]]
+    while True:
+        ids = [me_id] + [others[i][0] for i in chosen]
+        cells = [me_cell] + [others[i][1] for i in chosen]
+        res = modified_dijkstra(env, cells, 0, ids=ids, early_stop=True)
+        if not rest:
+            return res, ids
+        need = claim_possible(env, res, [others[i][1] for i in rest])
+        if not need.any():
+            return res, ids
+        chosen += [i for i, n in zip(rest, need, strict=True) if n]
+        rest = [i for i, n in zip(rest, need, strict=True) if not n]
