@@ -19,13 +19,16 @@ from .density import Density, Gaussian, ImageDensity, Mixture, Uniform
 from .errors import ScenarioError
 
 __all__ = [
+    "DelaySpec",
     "DensitySpec",
+    "FaultsSpec",
     "GridSpec",
     "GvdSpec",
     "MapSpec",
     "MetricSpec",
     "RobotsSpec",
     "RunSpec",
+    "RuntimeSpec",
     "Scenario",
     "load_scenario",
     "parse_scenario",
@@ -251,6 +254,52 @@ class RunSpec:
 
 
 @dataclass(frozen=True)
+class RuntimeSpec:
+    """``runtime:`` — the distributed runtime (``dsd run --engine zenoh``).
+
+    Times are iterations under the lockstep clock and seconds under the realtime clock.
+    """
+
+    clock: Literal["lockstep", "realtime"] = "lockstep"
+    world_hz: float = 20.0  # realtime: kinematics integration rate
+    agent_hz: float = 10.0  # realtime: each agent's decision rate
+    agent_jitter: float = 0.2  # realtime: +- this fraction of the agent period, uniform
+    speed: float | None = None  # realtime: m/s; default two cells per second
+    neighbour_timeout: float | None = None  # forget a neighbour not heard for this long
+    settle_time: float = 3.0  # realtime: at rest this many seconds = converged
+    max_time: float = 600.0  # realtime: seconds before giving up
+    step_timeout: float = 10.0  # seconds to wait for a live robot's message in a phase
+    join_timeout: float = 60.0  # seconds to wait for every agent to join
+
+
+@dataclass(frozen=True)
+class DelaySpec:
+    """Per-message link delay: ``fixed`` plus a jitter draw (in the clock's unit)."""
+
+    fixed: float = 0.0
+    jitter: Literal["none", "uniform", "exponential", "lognormal"] = "none"
+    low: float = 0.0  # uniform
+    high: float = 0.0  # uniform
+    mean: float = 0.0  # exponential
+    mu: float = 0.0  # lognormal (of the underlying normal)
+    sigma: float = 0.0  # lognormal
+
+
+@dataclass(frozen=True)
+class FaultsSpec:
+    """``faults:`` — the channel model applied by the world to every directed link."""
+
+    delay: DelaySpec = field(default_factory=DelaySpec)
+    loss: float = 0.0  # Bernoulli loss probability per message and link
+    range: float | None = None  # metres; robots farther apart do not hear each other
+
+    @property
+    def any(self) -> bool:
+        d = self.delay
+        return bool(self.loss > 0 or self.range is not None or d.fixed > 0 or d.jitter != "none")
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A loaded scenario. ``file`` is None for one parsed from memory."""
 
@@ -265,6 +314,8 @@ class Scenario:
     density: DensitySpec
     robots: RobotsSpec
     run: RunSpec
+    runtime: RuntimeSpec = field(default_factory=RuntimeSpec)
+    faults: FaultsSpec = field(default_factory=FaultsSpec)
     description: str = ""
     extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
@@ -395,7 +446,52 @@ _TOP = (
     "density",
     "robots",
     "run",
+    "runtime",
+    "faults",
 )
+
+
+def _read_runtime(sec: _Section) -> RuntimeSpec:
+    spec = RuntimeSpec(
+        clock=sec.choice("clock", ("lockstep", "realtime"), "lockstep"),  # type: ignore[arg-type]
+        world_hz=sec.number("world_hz", 20.0, lo=1.0, hi=1000.0),
+        agent_hz=sec.number("agent_hz", 10.0, lo=0.1, hi=1000.0),
+        agent_jitter=sec.number("agent_jitter", 0.2, lo=0.0, hi=0.9),
+        speed=sec.number("speed", None, lo=0.0, lo_open=True, hi=100.0, allow_none=True),
+        neighbour_timeout=sec.number(
+            "neighbour_timeout", None, lo=0.0, lo_open=True, hi=1e6, allow_none=True
+        ),
+        settle_time=sec.number("settle_time", 3.0, lo=0.0, lo_open=True, hi=1e5),
+        max_time=sec.number("max_time", 600.0, lo=0.0, lo_open=True, hi=1e6),
+        step_timeout=sec.number("step_timeout", 10.0, lo=0.0, lo_open=True, hi=3600.0),
+        join_timeout=sec.number("join_timeout", 60.0, lo=0.0, lo_open=True, hi=3600.0),
+    )
+    sec.done()
+    return spec
+
+
+def _read_faults(sec: _Section) -> FaultsSpec:
+    ds = sec.section("delay", required=False)
+    jitter = ds.choice("jitter", ("none", "uniform", "exponential", "lognormal"), "none")
+    delay = DelaySpec(
+        fixed=ds.number("fixed", 0.0, lo=0.0, hi=1e6),
+        jitter=jitter,  # type: ignore[arg-type]
+        low=ds.number("low", 0.0, lo=0.0, hi=1e6) if jitter == "uniform" else 0.0,
+        high=ds.number("high", 0.0, lo=0.0, hi=1e6) if jitter == "uniform" else 0.0,
+        mean=ds.number("mean", lo=0.0, lo_open=True, hi=1e6) if jitter == "exponential" else 0.0,
+        mu=ds.number("mu", 0.0, lo=-1e3, hi=1e3) if jitter == "lognormal" else 0.0,
+        sigma=ds.number("sigma", lo=0.0, lo_open=True, hi=10.0) if jitter == "lognormal" else 0.0,
+    )
+    if delay.high < delay.low:
+        raise ds.err("high", f"must be at least low ({delay.low}), got {delay.high}")
+    ds.done()
+    spec = FaultsSpec(
+        delay=delay,
+        loss=sec.number("loss", 0.0, lo=0.0, hi=1.0),
+        range=sec.number("range", None, lo=0.0, lo_open=True, hi=1e6, allow_none=True),
+    )
+    sec.done()
+    return spec
 
 
 def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
@@ -432,6 +528,8 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
         deadband=rs.choice("deadband", ("descent", "none"), "descent"),  # type: ignore[arg-type]
     )
     rs.done()
+    runtime = _read_runtime(top.section("runtime", required=False))
+    faults = _read_faults(top.section("faults", required=False))
     top.done()
     return Scenario(
         name=name,
@@ -445,6 +543,8 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
         density=density,
         robots=robots,
         run=run,
+        runtime=runtime,
+        faults=faults,
         description=description,
     )
 

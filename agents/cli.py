@@ -1,0 +1,215 @@
+"""The full ``dsd`` command line: the library's commands plus the distributed runtime.
+
+dsd run SCENARIO [--engine zenoh|reference] [--clock lockstep|realtime]
+                 [--agents tasks|processes] [--seed N] [--out DIR] [--force]
+dsd world SCENARIO --listen ENDPOINT [--clock ...] [--run-id ID] [--out DIR]
+dsd agent --connect ENDPOINT --robot ID [--run ID]
+dsd inspect SCENARIO [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from dsd import cli as core_cli
+from dsd.errors import DsdError
+
+__all__ = ["main"]
+
+
+def _zenoh_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--zenoh-config",
+        type=Path,
+        default=None,
+        help="a Zenoh JSON5 configuration to start from (TLS, auth, ACL, ...)",
+    )
+
+
+def _print_result(summary, out: Path) -> None:  # type: ignore[no-untyped-def]
+    state = (
+        f"at rest after {summary.iterations_to_converge} iterations"
+        if summary.converged and summary.iterations_to_converge is not None
+        else ("at rest" if summary.converged else f"not at rest ({summary.stop_reason})")
+    )
+    msgs = summary.extra.get("messages", {})
+    print(
+        f"dsd: {state}; H* {summary.H[0]:.4g} -> {summary.H_final:.4g}; collisions "
+        f"{summary.collisions}; interferences {summary.interferences}; messages sent "
+        f"{msgs.get('sent', 0)}, delivered {msgs.get('delivered', 0)}, lost "
+        f"{msgs.get('lost', 0)}"
+    )
+    print(f"dsd: results in {out}/")
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from dsd.results import write_figures
+    from dsd.scenario import load_scenario
+
+    if args.engine == "reference":
+        return core_cli._cmd_run(args)
+    from .launch import run_distributed
+
+    sc = load_scenario(args.scenario)
+    out = Path(args.out) if args.out else Path("runs") / sc.name
+    core_cli._prepare_out(out, args.force)
+    clock = args.clock or sc.runtime.clock
+    print(
+        f"dsd: running {sc.name} ({sc.n_robots} robots) over Zenoh, {clock} clock, agents "
+        f"as {args.agents}, into {out}/",
+        flush=True,
+    )
+    summary, world = asyncio.run(
+        run_distributed(
+            sc,
+            out=out,
+            clock=clock,
+            agents=args.agents,
+            seed=args.seed,
+            listen=args.listen,
+            zenoh_config=args.zenoh_config,
+            run_id=args.run_id,
+        )
+    )
+    write_figures(world.env, out, summary, world.recorder.positions, sc.robots.radius)
+    _print_result(summary, out)
+    return 0 if summary.finished else 1
+
+
+def _cmd_world(args: argparse.Namespace) -> int:
+    from dsd.results import write_figures
+    from dsd.scenario import load_scenario
+
+    from .launch import run_distributed
+
+    sc = load_scenario(args.scenario)
+    out = Path(args.out) if args.out else Path("runs") / sc.name
+    core_cli._prepare_out(out, args.force)
+    clock = args.clock or sc.runtime.clock
+
+    def ready(world) -> None:  # type: ignore[no-untyped-def]
+        print(
+            f"dsd: world of run {world.run_id} listening on {' '.join(world.endpoint)}; "
+            f"waiting for {world.n} agents:",
+            flush=True,
+        )
+        for i in range(world.n):
+            print(
+                f"  dsd agent --connect {world.endpoint[0]} --run {world.run_id} --robot {i}",
+                flush=True,
+            )
+
+    summary, world = asyncio.run(
+        run_distributed(
+            sc,
+            out=out,
+            clock=clock,
+            agents="external",
+            seed=args.seed,
+            listen=args.listen,
+            zenoh_config=args.zenoh_config,
+            run_id=args.run_id,
+            on_ready=ready,
+        )
+    )
+    write_figures(world.env, out, summary, world.recorder.positions, sc.robots.radius)
+    _print_result(summary, out)
+    return 0 if summary.finished else 1
+
+
+def _cmd_agent(args: argparse.Namespace) -> int:
+    from .launch import agent_main
+
+    if not args.run:
+        raise DsdError("--run RUN_ID is required (the world prints it when it starts)")
+    stats = asyncio.run(
+        agent_main(
+            connect=args.connect,
+            run=args.run,
+            robot=args.robot,
+            zenoh_config=args.zenoh_config,
+            bootstrap_timeout=args.timeout,
+        )
+    )
+    print(f"dsd: agent {args.robot} done: {stats}", flush=True)
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = core_cli._parser()
+    sub = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    pr = sub.choices["run"]
+    for act in pr._actions:
+        if act.dest == "engine":
+            act.choices = ["zenoh", "reference"]
+            act.default = "zenoh"
+            act.help = (
+                "zenoh (default): world and agents over Zenoh; reference: synchronous "
+                "rounds, perfect information"
+            )
+    pr.add_argument(
+        "--clock",
+        choices=["lockstep", "realtime"],
+        default=None,
+        help="default: the scenario's runtime.clock (lockstep)",
+    )
+    pr.add_argument(
+        "--agents",
+        choices=["tasks", "processes"],
+        default="tasks",
+        help="agents as asyncio tasks in this process, or one OS process each",
+    )
+    pr.add_argument("--seed", type=int, default=None, help="default: the scenario's seed")
+    pr.add_argument(
+        "--listen",
+        default="tcp/127.0.0.1:0",
+        help="the world's endpoint (default: loopback, any free port)",
+    )
+    pr.add_argument("--run-id", default=None, help="default: a random id")
+    _zenoh_args(pr)
+    pr.set_defaults(func=_cmd_run)
+    pw = sub.add_parser("world", help="run the world alone; agents join from elsewhere")
+    pw.add_argument("scenario")
+    pw.add_argument("--listen", required=True, help="e.g. tcp/10.0.0.1:7447")
+    pw.add_argument("--clock", choices=["lockstep", "realtime"], default=None)
+    pw.add_argument("--seed", type=int, default=None)
+    pw.add_argument("--run-id", default=None)
+    pw.add_argument("--out", default=None)
+    pw.add_argument("--force", action="store_true")
+    _zenoh_args(pw)
+    pw.set_defaults(func=_cmd_world)
+    pa = sub.add_parser("agent", help="run one robot agent against a world")
+    pa.add_argument("--connect", action="append", required=True, help="the world's endpoint")
+    pa.add_argument("--robot", type=int, required=True)
+    pa.add_argument("--run", default=None, help="the run id the world printed")
+    pa.add_argument(
+        "--timeout", type=float, default=60.0, help="seconds to wait for the world to answer"
+    )
+    _zenoh_args(pa)
+    pa.set_defaults(func=_cmd_agent)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    args = _parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except DsdError as err:
+        print(f"dsd: error: {err}", file=sys.stderr)
+        return 2
+    except ValueError as err:
+        print(f"dsd: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("dsd: interrupted; results gathered so far were written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

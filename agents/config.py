@@ -1,0 +1,146 @@
+"""What an agent needs to run, and its wire form (the reply to the bootstrap query).
+
+The reply carries the environment exactly (grid, VGVD, density as float64, edge masks,
+weights), so an agent on another machine builds a bit-identical
+:class:`~dsd.environment.Environment` and reads no file.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from dsd.build import margin as scenario_margin
+from dsd.environment import Environment
+from dsd.scenario import Scenario
+
+from .messages import SCHEMA_VERSION, MessageError
+
+__all__ = ["RunConfig", "decode_bootstrap", "encode_bootstrap", "run_config"]
+
+MAX_BOOTSTRAP_BYTES = 512 << 20
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Run parameters shared by the world and every agent (times in the clock's unit)."""
+
+    run: str
+    scenario: str
+    clock: str  # "lockstep" | "realtime"
+    n_robots: int
+    radius: float
+    margin: float
+    deadband: str
+    seed: int
+    agent_hz: float
+    agent_jitter: float
+    speed: float  # m/s (realtime)
+    neighbour_timeout: float  # iterations (lockstep) or seconds (realtime)
+    world_hz: float
+
+
+def run_config(
+    scenario: Scenario, env: Environment, *, run: str, clock: str, seed: int
+) -> RunConfig:
+    rt = scenario.runtime
+    speed = rt.speed if rt.speed is not None else 2.0 * env.cell_size
+    if rt.neighbour_timeout is not None:
+        timeout = rt.neighbour_timeout
+    else:
+        timeout = 1e9 if clock == "lockstep" else 3.0
+    return RunConfig(
+        run=run,
+        scenario=scenario.name,
+        clock=clock,
+        n_robots=scenario.n_robots,
+        radius=scenario.robots.radius,
+        margin=scenario_margin(scenario, env),
+        deadband=scenario.run.deadband,
+        seed=seed,
+        agent_hz=rt.agent_hz,
+        agent_jitter=rt.agent_jitter,
+        speed=speed,
+        neighbour_timeout=timeout,
+        world_hz=rt.world_hz,
+    )
+
+
+def _arr(a: np.ndarray) -> dict[str, Any]:
+    return {
+        "dtype": a.dtype.str,
+        "shape": list(a.shape),
+        "data": zlib.compress(np.ascontiguousarray(a).tobytes(), 1),
+    }
+
+
+def _unarr(d: Any, name: str, dtype: str, shape: tuple[int, int]) -> np.ndarray:
+    if not isinstance(d, dict) or d.get("dtype") != dtype or tuple(d.get("shape", ())) != shape:
+        raise MessageError(f"bootstrap field '{name}' must be a {dtype} array of shape {shape}")
+    try:
+        raw = zlib.decompress(d["data"], bufsize=int(np.prod(shape)) * np.dtype(dtype).itemsize)
+    except (zlib.error, KeyError, TypeError) as err:
+        raise MessageError(f"bootstrap field '{name}' is corrupt") from err
+    a = np.frombuffer(raw, dtype=dtype)
+    if a.size != int(np.prod(shape)):
+        raise MessageError(
+            f"bootstrap field '{name}' has {a.size} values, expected {int(np.prod(shape))}"
+        )
+    return a.reshape(shape).copy()
+
+
+def encode_bootstrap(env: Environment, cfg: RunConfig) -> bytes:
+    d = {
+        "v": SCHEMA_VERSION,
+        "t": "bootstrap",
+        "config": asdict(cfg),
+        "shape": list(env.shape),
+        "w1": env.w1,
+        "w2": env.w2,
+        "cell_size": env.cell_size,
+        "free": _arr(env.free),
+        "vgvd": _arr(env.vgvd),
+        "density": _arr(env.density),
+        "edges": _arr(env.edges),
+        "clearance": _arr(env.clearance.astype(np.float64)),
+    }
+    return msgpack.packb(d, use_bin_type=True)
+
+
+def decode_bootstrap(payload: bytes) -> tuple[Environment, RunConfig]:
+    """Rebuild the environment and run parameters; :class:`MessageError` if malformed."""
+    if len(payload) > MAX_BOOTSTRAP_BYTES:
+        raise MessageError("bootstrap reply too large")
+    try:
+        d = msgpack.unpackb(payload, raw=False, strict_map_key=True, max_array_len=1 << 16)
+    except Exception as err:
+        raise MessageError(f"bootstrap reply is not msgpack: {type(err).__name__}") from err
+    if not isinstance(d, dict) or d.get("v") != SCHEMA_VERSION or d.get("t") != "bootstrap":
+        raise MessageError("not a bootstrap reply of this schema version")
+    try:
+        shape = (int(d["shape"][0]), int(d["shape"][1]))
+        cfgd = dict(d["config"])
+        cfg = RunConfig(**cfgd)
+        w1, w2, cell = float(d["w1"]), float(d["w2"]), float(d["cell_size"])
+    except (KeyError, TypeError, ValueError, IndexError) as err:
+        raise MessageError(f"bootstrap reply is missing or has bad fields ({err})") from err
+    if not (0 < shape[0] <= 1 << 15 and 0 < shape[1] <= 1 << 15) or not all(
+        math.isfinite(v) for v in (w1, w2, cell)
+    ):
+        raise MessageError("bootstrap reply has a bad shape or weights")
+    env = Environment(
+        free=_unarr(d.get("free"), "free", "|b1", shape),
+        vgvd=_unarr(d.get("vgvd"), "vgvd", "|b1", shape),
+        density=_unarr(d.get("density"), "density", "<f8", shape),
+        w1=w1,
+        w2=w2,
+        cell_size=cell,
+        edges=_unarr(d.get("edges"), "edges", "|u1", shape),
+        clearance=_unarr(d.get("clearance"), "clearance", "<f8", shape),
+    )
+    return env, cfg

@@ -1,0 +1,71 @@
+"""Handing samples from the bus's threads to the asyncio loop, bounded.
+
+:meth:`Mailbox.put` is safe to call from any thread and never blocks: it appends to a
+bounded deque (when full, the *oldest* item is dropped and counted — the freshest pose is
+the one worth keeping) and wakes the loop with ``call_soon_threadsafe`` only when the box
+goes from empty to non-empty, so a stalled loop cannot make the loop's own queue grow.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+from collections import deque
+from typing import Generic, TypeVar
+
+__all__ = ["Mailbox"]
+
+T = TypeVar("T")
+
+
+class Mailbox(Generic[T]):
+    """A bounded multi-producer, single-consumer box (consumer: one asyncio task)."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, maxlen: int = 4096) -> None:
+        self._loop = loop
+        self._items: deque[T] = deque()
+        self._maxlen = int(maxlen)
+        self._lock = threading.Lock()
+        self._event = asyncio.Event()
+        self.dropped = 0
+        self.received = 0
+        self.high_water = 0
+
+    def put(self, item: T) -> None:
+        """Add ``item`` (any thread)."""
+        with self._lock:
+            self.received += 1
+            if len(self._items) >= self._maxlen:
+                self._items.popleft()
+                self.dropped += 1
+            self._items.append(item)
+            self.high_water = max(self.high_water, len(self._items))
+            wake = len(self._items) == 1
+        if wake:
+            try:
+                self._loop.call_soon_threadsafe(self._event.set)
+            except RuntimeError:
+                pass  # the loop is closed: the run is over
+
+    def drain(self) -> list[T]:
+        """Take everything queued now (loop thread)."""
+        with self._lock:
+            items = list(self._items)
+            self._items.clear()
+            self._event.clear()
+        return items
+
+    async def get_all(self, timeout: float | None = None) -> list[T]:
+        """Wait until something is queued (or ``timeout``), then take it all."""
+        items = self.drain()
+        if items:
+            return items
+        try:
+            await asyncio.wait_for(self._event.wait(), timeout)
+        except TimeoutError:
+            return []
+        return self.drain()
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._items)

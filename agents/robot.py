@@ -1,0 +1,233 @@
+"""A robot agent: one independent decision maker that knows only what it has received.
+
+Lifecycle: ``bootstrap`` (query the world for the environment and run parameters — it reads
+no file), ``ready`` (subscribed to its own down key, liveliness token declared, ``hello``
+sent), ``run`` (react to ticks and deliveries, decide with :func:`dsd.decide`), ``stop``
+(on the world's ``stop``: answer ``bye`` with its counters).
+
+It learns its own true position only from the world's ``tick`` (its localisation) and its
+neighbours' positions only from ``deliver`` messages; a neighbour not heard from for
+``neighbour_timeout`` (iterations or seconds) is forgotten.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from dsd.decision import DecisionRule, RobotView, decide
+from dsd.environment import Environment
+from dsd.errors import DsdError
+
+from . import keys
+from .bus import Bus
+from .config import RunConfig, decode_bootstrap
+from .mailbox import Mailbox
+from .messages import Bye, Command, Deliver, Hello, MessageError, Pose, Stop, Tick, decode, encode
+
+__all__ = ["AgentError", "RobotAgent"]
+
+log = logging.getLogger("dsd.agent")
+
+
+class AgentError(DsdError):
+    """The agent could not join its run."""
+
+
+@dataclass
+class _Known:
+    cell: tuple[int, int]
+    xy: tuple[float, float]
+    seq: int
+    k_sent: int
+    time_sent: float
+
+
+class RobotAgent:
+    """Robot ``robot`` of run ``run`` on ``bus``. ``await run()`` returns its counters."""
+
+    def __init__(self, bus: Bus, *, run: str, robot: int, bootstrap_timeout: float = 60.0) -> None:
+        self.bus = bus
+        self.run_id = keys.check_run_id(run)
+        self.robot = int(robot)
+        self.bootstrap_timeout = bootstrap_timeout
+        self.env: Environment | None = None
+        self.cfg: RunConfig | None = None
+        self.known: dict[int, _Known] = {}
+        self.stats = {
+            "sent": 0,
+            "received": 0,
+            "malformed": 0,
+            "decisions": 0,
+            "moves": 0,
+            "expired": 0,
+            "stale": 0,
+        }
+        self.k = 0
+        self.now = 0.0
+        self.cell: tuple[int, int] | None = None
+        self.xy: tuple[float, float] | None = None
+        self.seq = 0
+        self.ready = asyncio.Event()
+        self.stop_reason: str | None = None
+
+    # -- plumbing -------------------------------------------------------------------------
+    def _up(self, msg: Hello | Pose | Command | Bye) -> None:
+        self.bus.publish(keys.up(self.run_id, self.robot), encode(msg))
+        self.stats["sent"] += 1 if isinstance(msg, Pose) else 0
+
+    async def bootstrap(self) -> None:
+        deadline = time.monotonic() + self.bootstrap_timeout
+        key = keys.env(self.run_id)
+        while True:
+            replies = await asyncio.to_thread(self.bus.query, key, timeout=2.0)
+            for data in replies:
+                try:
+                    self.env, self.cfg = decode_bootstrap(data)
+                    return
+                except MessageError as err:
+                    log.warning("robot %d: bad bootstrap reply: %s", self.robot, err)
+            if time.monotonic() > deadline:
+                raise AgentError(
+                    f"robot {self.robot}: no world answered on {key} within "
+                    f"{self.bootstrap_timeout:g} s"
+                )
+            await asyncio.sleep(0.2)  # retry: the world may not be up yet (not a sync)
+
+    async def run(self) -> dict[str, int]:
+        await self.bootstrap()
+        assert self.cfg is not None
+        if not 0 <= self.robot < self.cfg.n_robots:
+            raise AgentError(
+                f"robot {self.robot} is not in run {self.run_id} ({self.cfg.n_robots} robots)"
+            )
+        loop = asyncio.get_running_loop()
+        box: Mailbox[bytes] = Mailbox(loop, maxlen=4096)
+        self.box = box
+        sub = self.bus.subscribe(keys.down(self.run_id, self.robot), lambda k, b: box.put(b))
+        tok = self.bus.token(keys.alive(self.run_id, self.robot))
+        try:
+            self._up(Hello(self.robot))
+            self.ready.set()
+            if self.cfg.clock == "lockstep":
+                await self._lockstep(box)
+            else:
+                await self._realtime(box)
+            self._up(Bye(self.robot, {**self.stats, "mailbox_dropped": box.dropped}))
+        finally:
+            sub.undeclare()
+            tok.undeclare()
+        return self.stats
+
+    def _rule(self) -> DecisionRule:
+        assert self.cfg is not None
+        return DecisionRule(
+            radius=self.cfg.radius, margin=self.cfg.margin, deadband=self.cfg.deadband
+        )  # type: ignore[arg-type]
+
+    def _take(self, data: bytes) -> Any:
+        self.stats["received"] += 1
+        try:
+            return decode(data)
+        except MessageError as err:
+            self.stats["malformed"] += 1
+            if self.stats["malformed"] in (1, 10, 100, 1000):
+                log.warning("robot %d: dropped malformed message: %s", self.robot, err)
+            return None
+
+    def _learn(self, msg: Deliver) -> None:
+        assert self.env is not None
+        R, C = self.env.shape
+        for src, seq, k_sent, t_sent, cell, xy in msg.poses:
+            if src == self.robot or not (0 <= cell[0] < R and 0 <= cell[1] < C):
+                continue
+            old = self.known.get(src)
+            if old is not None and old.seq >= seq:
+                self.stats["stale"] += 1  # reordered: an older pose than the one we have
+                continue
+            self.known[src] = _Known(cell, xy, seq, k_sent, t_sent)
+
+    def _expire(self, now_k: int, now_t: float) -> None:
+        assert self.cfg is not None
+        lim = self.cfg.neighbour_timeout
+        for src in list(self.known):
+            kn = self.known[src]
+            age = (now_k - kn.k_sent) if self.cfg.clock == "lockstep" else (now_t - kn.time_sent)
+            if age > lim:
+                del self.known[src]
+                self.stats["expired"] += 1
+
+    def _views(self) -> tuple[RobotView, list[RobotView]]:
+        assert self.cell is not None and self.xy is not None and self.env is not None
+        me = RobotView(self.robot, self.cell, position=self.xy)
+        nbs = [
+            RobotView(src, kn.cell, position=kn.xy)
+            for src, kn in sorted(self.known.items())
+            if self.env.free[kn.cell]
+        ]
+        return me, nbs
+
+    def _decide(self) -> Command:
+        assert self.env is not None
+        me, nbs = self._views()
+        d = decide(self.env, me, nbs, self._rule())
+        self.stats["decisions"] += 1
+        self.stats["moves"] += int(d.moves)
+        self.seq += 1
+        return Command(self.robot, self.seq, self.k, d.target, d.mode)
+
+    def _on_tick(self, msg: Tick) -> None:
+        self.k = msg.k
+        self.now = msg.time
+        self.cell = msg.cell
+        self.xy = msg.xy
+
+    # -- clocks ---------------------------------------------------------------------------
+    async def _lockstep(self, box: Mailbox[bytes]) -> None:
+        while True:
+            for data in await box.get_all():
+                msg = self._take(data)
+                if isinstance(msg, Tick):
+                    self._on_tick(msg)
+                    self.seq += 1
+                    assert self.cell is not None and self.xy is not None
+                    self._up(Pose(self.robot, self.seq, msg.k, msg.time, self.cell, self.xy))
+                elif isinstance(msg, Deliver):
+                    self._learn(msg)
+                    if msg.k == self.k and self.cell is not None:
+                        self._expire(self.k, self.now)
+                        self._up(self._decide())
+                elif isinstance(msg, Stop):
+                    self.stop_reason = msg.reason
+                    return
+
+    async def _realtime(self, box: Mailbox[bytes]) -> None:
+        assert self.cfg is not None
+        loop = asyncio.get_running_loop()
+        rng = np.random.default_rng([self.cfg.seed, self.robot, 0xA6E7])
+        period = 1.0 / self.cfg.agent_hz
+        nxt = loop.time() + period * float(rng.uniform(0, 1))
+        while True:
+            while (left := nxt - loop.time()) > 0:
+                for data in await box.get_all(left):
+                    msg = self._take(data)
+                    if isinstance(msg, Tick):
+                        self._on_tick(msg)
+                    elif isinstance(msg, Deliver):
+                        self._learn(msg)
+                    elif isinstance(msg, Stop):
+                        self.stop_reason = msg.reason
+                        return
+            nxt += period * (1.0 + self.cfg.agent_jitter * float(rng.uniform(-1, 1)))
+            if self.cell is None or self.xy is None:
+                continue
+            self.seq += 1
+            self._up(Pose(self.robot, self.seq, self.k, self.now, self.cell, self.xy))
+            self._expire(self.k, self.now)
+            cmd = await asyncio.to_thread(self._decide)
+            self._up(cmd)

@@ -1,0 +1,201 @@
+"""The Zenoh adapter: the only module that imports zenoh.
+
+Facts this module is built around (zenoh-python 1.10, measured on this kind of machine):
+
+* callbacks run on Zenoh's threads; they must not block or call Zenoh, so every callback
+  here only hands bytes to the caller's function (the runtime passes a Mailbox ``put``);
+* a callback subscriber, queryable or liveliness subscriber whose session is never closed
+  hangs the interpreter at exit — :meth:`ZenohBus.close` undeclares everything and closes the
+  session, and the runtime always calls it;
+* a forked process with an open session hangs: agent processes are spawned, never forked;
+* multicast scouting is off and nothing listens beyond what the caller asks for (default
+  loopback, port chosen by the OS); the actual listening endpoint is read back from the
+  session's admin space;
+* ``transport/link/tx/lease`` 1000 ms makes a frozen peer's liveliness vanish in about a
+  second (a killed one is seen in milliseconds).
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Literal
+
+import zenoh
+
+from dsd.errors import DsdError
+
+from .bus import Handle, QueryHandler
+
+__all__ = ["TransportError", "ZenohBus", "open_bus"]
+
+Mode = Literal["peer", "client", "router"]
+
+
+class TransportError(DsdError):
+    """The Zenoh session could not be opened or used."""
+
+
+def _config(
+    mode: Mode, listen: list[str], connect: list[str], config_file: Path | None, lease_ms: int
+) -> zenoh.Config:
+    try:
+        cfg = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    except Exception as err:
+        raise TransportError(f"{config_file}: not a valid Zenoh configuration ({err})") from err
+    cfg.insert_json5("mode", json.dumps(mode))
+    cfg.insert_json5("listen/endpoints", json.dumps(listen))
+    cfg.insert_json5("connect/endpoints", json.dumps(connect))
+    if config_file is None or cfg.get_json("scouting/multicast/enabled") is None:
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("scouting/delay", "0")
+    cfg.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
+    cfg.insert_json5("transport/link/tx/keep_alive", "4")
+    cfg.insert_json5("adminspace/enabled", "true")
+    if mode == "client":
+        # keep retrying to reach the world; a run does not start before it is up
+        cfg.insert_json5("connect/timeout_ms", "-1" if not connect else "30000")
+    return cfg
+
+
+class _Decl:
+    def __init__(self, obj: Any, owner: ZenohBus) -> None:
+        self._obj = obj
+        self._owner = owner
+
+    def undeclare(self) -> None:
+        obj, self._obj = self._obj, None
+        if obj is not None:
+            self._owner._forget(self)
+            try:
+                obj.undeclare()
+            except Exception:  # already gone with a closed session
+                pass
+
+
+class ZenohBus:
+    """A :class:`agents.bus.Bus` over one Zenoh session."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.session = session
+        self._decls: list[_Decl] = []
+        self._lock = threading.Lock()
+        self._pubs: dict[str, Any] = {}
+        self.closed = False
+
+    # -- bookkeeping --------------------------------------------------------------------
+    def _keep(self, obj: Any) -> _Decl:
+        d = _Decl(obj, self)
+        with self._lock:
+            self._decls.append(d)
+        return d
+
+    def _forget(self, d: _Decl) -> None:
+        with self._lock:
+            if d in self._decls:
+                self._decls.remove(d)
+
+    # -- Bus ----------------------------------------------------------------------------
+    def publish(self, key: str, payload: bytes) -> None:
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(
+                key,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE,
+            )
+            self._pubs[key] = pub
+        pub.put(payload)
+
+    def subscribe(self, key: str, on_sample: Callable[[str, bytes], None]) -> Handle:
+        def cb(sample: zenoh.Sample) -> None:
+            on_sample(str(sample.key_expr), sample.payload.to_bytes())
+
+        return self._keep(self.session.declare_subscriber(key, cb))
+
+    def serve(self, key: str, on_query: QueryHandler) -> Handle:
+        def cb(query: zenoh.Query) -> None:
+            payload = query.payload.to_bytes() if query.payload is not None else None
+            qkey = str(query.key_expr)
+
+            def reply(data: bytes) -> None:
+                try:
+                    query.reply(qkey, data)
+                finally:
+                    query.drop()
+
+            on_query(qkey, payload, reply)
+
+        return self._keep(self.session.declare_queryable(key, cb))
+
+    def query(self, key: str, *, timeout: float) -> list[bytes]:
+        out = []
+        for rep in self.session.get(key, timeout=timeout):
+            if rep.ok is not None:
+                out.append(rep.ok.payload.to_bytes())
+        return out
+
+    def token(self, key: str) -> Handle:
+        return self._keep(self.session.liveliness().declare_token(key))
+
+    def watch_tokens(
+        self, key: str, on_join: Callable[[str], None], on_leave: Callable[[str], None]
+    ) -> Handle:
+        def cb(sample: zenoh.Sample) -> None:
+            k = str(sample.key_expr)
+            if sample.kind == zenoh.SampleKind.PUT:
+                on_join(k)
+            else:
+                on_leave(k)
+
+        return self._keep(self.session.liveliness().declare_subscriber(key, cb, history=True))
+
+    def close(self) -> None:
+        """Undeclare everything, then close the session (idempotent)."""
+        if self.closed:
+            return
+        self.closed = True
+        with self._lock:
+            decls = list(reversed(self._decls))
+        for d in decls:
+            d.undeclare()
+        for pub in self._pubs.values():
+            try:
+                pub.undeclare()
+            except Exception:
+                pass
+        self._pubs.clear()
+        self.session.close()
+
+    # -- extras ---------------------------------------------------------------------------
+    def locators(self) -> list[str]:
+        """Endpoints this session listens on (from its admin space)."""
+        zid = str(self.session.zid())
+        for sel in (f"@/{zid}/router", f"@/{zid}/peer"):
+            for rep in self.session.get(sel, timeout=2.0):
+                if rep.ok is not None:
+                    info = json.loads(rep.ok.payload.to_bytes())
+                    return [str(x) for x in info.get("locators", [])]
+        return []
+
+    def zid(self) -> str:
+        return str(self.session.zid())
+
+
+def open_bus(
+    *,
+    mode: Mode,
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+    config_file: Path | None = None,
+    lease_ms: int = 1000,
+) -> ZenohBus:
+    """Open a Zenoh session (scouting off; loopback unless told otherwise)."""
+    cfg = _config(mode, list(listen or []), list(connect or []), config_file, lease_ms)
+    try:
+        return ZenohBus(zenoh.open(cfg))
+    except Exception as err:
+        where = ", ".join(listen or connect or []) or "no endpoint"
+        raise TransportError(f"cannot open a Zenoh {mode} session ({where}): {err}") from err
