@@ -117,8 +117,13 @@ class MemoryBus:
             qs = [cb for pat, cb in self.net.queryables if _matches(pat, key)]
         out: list[bytes] = []
         done = threading.Event()
+
+        def reply(b: bytes) -> None:
+            out.append(bytes(b))
+            done.set()
+
         for cb in qs:
-            cb(key, None, lambda b: (out.append(bytes(b)), done.set()))
+            cb(key, None, reply)
         if qs:
             done.wait(timeout)
         return out

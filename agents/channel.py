@@ -62,7 +62,7 @@ class Channel:
 
     def _delays(self, n: int) -> NDArray[np.float64]:
         d = self.faults.delay
-        base = np.full(n, d.fixed)
+        base = np.full(n, float(d.fixed))
         if d.jitter == "uniform":
             base += self.rng.uniform(d.low, d.high, n)
         elif d.jitter == "exponential":

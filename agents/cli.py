@@ -15,9 +15,14 @@ import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dsd import cli as core_cli
 from dsd.errors import DsdError
+from dsd.record import Summary
+
+if TYPE_CHECKING:
+    from .world import World
 
 __all__ = ["main"]
 
@@ -31,7 +36,7 @@ def _zenoh_args(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _print_result(summary, out: Path) -> None:  # type: ignore[no-untyped-def]
+def _print_result(summary: Summary, out: Path) -> None:
     state = (
         f"at rest after {summary.iterations_to_converge} iterations"
         if summary.converged and summary.iterations_to_converge is not None
@@ -92,7 +97,7 @@ def _cmd_world(args: argparse.Namespace) -> int:
     core_cli._prepare_out(out, args.force)
     clock = args.clock or sc.runtime.clock
 
-    def ready(world) -> None:  # type: ignore[no-untyped-def]
+    def ready(world: World) -> None:
         print(
             f"dsd: world of run {world.run_id} listening on {' '.join(world.endpoint)}; "
             f"waiting for {world.n} agents:",

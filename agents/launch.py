@@ -74,14 +74,19 @@ async def run_distributed(
     zenoh_config: Path | None = None,
     run_id: str | None = None,
     on_ready: object = None,
+    world_connect: list[str] | None = None,
 ) -> tuple[Summary, World]:
-    """Run ``scenario`` over Zenoh; returns the summary and the world (for its recorder)."""
+    """Run ``scenario`` over Zenoh; returns the summary and the world (for its recorder).
+
+    ``world_connect`` joins the world's router to an existing Zenoh network (other routers),
+    e.g. to put several runs on one network or to let observers elsewhere watch.
+    """
     if agents not in ("tasks", "processes", "external"):
         raise ValueError(f"`agents` must be 'tasks', 'processes' or 'external', got {agents!r}")
     run = run_id or new_run_id()
     sd = scenario.seed if seed is None else int(seed)
     wbus = await asyncio.to_thread(
-        open_bus, mode="router", listen=[listen], config_file=zenoh_config
+        open_bus, mode="router", listen=[listen], connect=world_connect, config_file=zenoh_config
     )
     procs: list[asyncio.subprocess.Process] = []
     try:

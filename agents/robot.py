@@ -16,7 +16,7 @@ import asyncio
 import logging
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -126,9 +126,8 @@ class RobotAgent:
 
     def _rule(self) -> DecisionRule:
         assert self.cfg is not None
-        return DecisionRule(
-            radius=self.cfg.radius, margin=self.cfg.margin, deadband=self.cfg.deadband
-        )  # type: ignore[arg-type]
+        deadband: Literal["descent", "none"] = "none" if self.cfg.deadband == "none" else "descent"
+        return DecisionRule(radius=self.cfg.radius, margin=self.cfg.margin, deadband=deadband)
 
     def _take(self, data: bytes) -> Any:
         self.stats["received"] += 1

@@ -130,7 +130,7 @@ class World:
         self.cfg = run_config(scenario, self.env, run=run, clock=clock, seed=self.seed)
         self.boot = encode_bootstrap(self.env, self.cfg)
         self.radius = scenario.robots.radius
-        self.cells = [tuple(c) for c in self.starts]
+        self.cells: list[tuple[int, int]] = [(int(r), int(c)) for r, c in self.starts]
         self.xy = self.env.centres(self.cells)
         self.alive = [True] * self.n
         self.hello: set[int] = set()
@@ -230,6 +230,14 @@ class World:
     def _live(self) -> list[int]:
         return [i for i in range(self.n) if self.alive[i]]
 
+    def _deliver(self, j: int, k: int, now: float, *, always: bool) -> None:
+        """Send robot ``j`` every pose copy due by ``now`` (an empty one too if ``always``)."""
+        due: list[Pose] = self.channel.due(j, now)  # type: ignore[assignment]
+        if due or always:
+            self._send(
+                j, Deliver(k, now, tuple((p.robot, p.seq, p.k, p.time, p.cell, p.xy) for p in due))
+            )
+
     def _send(self, robot: int, msg: Tick | Deliver | Stop) -> None:
         self.bus.publish(keys.down(self.run_id, robot), encode(msg))
 
@@ -288,7 +296,7 @@ class World:
         finally:
             try:
                 await asyncio.shield(self._stop_agents(reason))
-            except BaseException:  # noqa: BLE001 - finishing the results matters more
+            except BaseException:
                 pass
             self.summary = self._finish(
                 converged, itc, finished, reason, time.perf_counter() - t_start
@@ -445,13 +453,7 @@ class World:
                 if p is not None and p.k == k:
                     self.channel.send(i, p, float(k), live, self.xy)
             for j in live:
-                due = self.channel.due(j, float(k))
-                self._send(
-                    j,
-                    Deliver(
-                        k, float(k), tuple((p.robot, p.seq, p.k, p.time, p.cell, p.xy) for p in due)
-                    ),
-                )  # type: ignore[attr-defined]
+                self._deliver(j, k, float(k), always=True)
             await self._collect(self.cmds, k)
             targets: dict[int, tuple[int, int]] = {}
             for i in self._live():
@@ -485,14 +487,14 @@ class World:
         loop = asyncio.get_running_loop()
         dt = 1.0 / rt.world_hz
         speed = self.cfg.speed
-        at = list(self.cells)
-        goal = list(self.cells)
+        at: list[tuple[int, int]] = list(self.cells)
+        goal: list[tuple[int, int]] = list(self.cells)
         pending: list[tuple[int, int] | None] = [None] * self.n
         was_blocked = [False] * self.n
         t0 = loop.time()
         last_activity = 0.0
         tick = 0
-        sample_every = max(1, int(round(rt.world_hz / 10.0)))
+        sample_every = max(1, round(rt.world_hz / 10.0))
         while True:
             tick += 1
             deadline = t0 + tick * dt
@@ -552,16 +554,7 @@ class World:
             for i in self._live():
                 self.cells[i] = goal[i] if goal[i] != at[i] else at[i]
             for j in self._live():
-                due = self.channel.due(j, self.now)
-                if due:
-                    self._send(
-                        j,
-                        Deliver(
-                            tick,
-                            self.now,
-                            tuple((p.robot, p.seq, p.k, p.time, p.cell, p.xy) for p in due),
-                        ),
-                    )  # type: ignore[attr-defined]
+                self._deliver(j, tick, self.now, always=False)
                 self._send(
                     j,
                     Tick(

@@ -1,0 +1,73 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agents.channel import Channel
+from dsd.scenario import DelaySpec, FaultsSpec
+
+
+def flood(ch: Channel, n_msgs: int, receivers: int = 2) -> None:
+    pos = np.zeros((receivers + 1, 2))
+    for k in range(n_msgs):
+        ch.send(0, k, float(k), list(range(receivers + 1)), pos)
+
+
+def test_bernoulli_loss_rate_within_binomial_bound() -> None:
+    p, n = 0.3, 10_000
+    ch = Channel(FaultsSpec(loss=p), lockstep=False, seed=1)
+    flood(ch, n, receivers=1)
+    copies = ch.stats.copies
+    sd = math.sqrt(copies * p * (1 - p))
+    assert abs(ch.stats.lost - copies * p) < 4 * sd
+    assert ch.stats.lost + len(ch.stats.delays) == copies
+
+
+@pytest.mark.parametrize(
+    "jitter",
+    [
+        DelaySpec(fixed=0.2, jitter="uniform", low=0.0, high=0.4),
+        DelaySpec(fixed=0.1, jitter="exponential", mean=0.3),
+        DelaySpec(fixed=0.05, jitter="lognormal", mu=-2.0, sigma=0.5),
+    ],
+)
+def test_delay_never_shorter_than_its_minimum(jitter: DelaySpec) -> None:
+    ch = Channel(FaultsSpec(delay=jitter), lockstep=False, seed=2)
+    flood(ch, 5000, receivers=1)
+    d = np.array(ch.stats.delays)
+    assert d.min() >= jitter.fixed
+    if jitter.jitter == "uniform":
+        assert d.max() <= jitter.fixed + jitter.high
+        assert abs(d.mean() - (jitter.fixed + 0.2)) < 0.01
+    if jitter.jitter == "exponential":
+        assert abs(d.mean() - (jitter.fixed + 0.3)) < 0.02
+
+
+def test_jitter_reorders_and_due_returns_in_delivery_order() -> None:
+    ch = Channel(
+        FaultsSpec(delay=DelaySpec(jitter="uniform", low=0, high=5)), lockstep=False, seed=3
+    )
+    pos = np.zeros((2, 2))
+    for k in range(200):
+        ch.send(0, k, k * 0.1, [0, 1], pos)
+    got = ch.due(1, 1e9)
+    assert sorted(got) == list(range(200)) and got != list(range(200))
+
+
+def test_lockstep_delays_are_whole_iterations_and_seeded() -> None:
+    spec = FaultsSpec(delay=DelaySpec(fixed=1, jitter="uniform", low=0, high=2), loss=0.2)
+    a, b = (Channel(spec, lockstep=True, seed=7) for _ in range(2))
+    flood(a, 300)
+    flood(b, 300)
+    assert a.stats.delays == b.stats.delays and a.stats.lost == b.stats.lost
+    assert all(float(d).is_integer() and 1 <= d <= 3 for d in a.stats.delays)
+
+
+def test_range_cuts_links() -> None:
+    ch = Channel(FaultsSpec(range=5.0), lockstep=True, seed=0)
+    pos = np.array([[0.0, 0.0], [3.0, 4.0], [3.0, 4.1]])
+    ch.send(0, "x", 0.0, [0, 1, 2], pos)
+    assert ch.due(1, 0.0) == ["x"] and ch.due(2, 0.0) == []
+    assert ch.stats.out_of_range == 1

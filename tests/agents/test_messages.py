@@ -1,0 +1,131 @@
+from __future__ import annotations
+
+import math
+
+import msgpack
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from agents.messages import (
+    Bye,
+    Command,
+    Deliver,
+    Hello,
+    MessageError,
+    Pose,
+    State,
+    Stop,
+    Tick,
+    decode,
+    encode,
+)
+
+ids = st.integers(0, 10_000)
+ks = st.integers(0, 2**40)
+fin = st.floats(-1e6, 1e6, allow_nan=False)
+cells = st.tuples(st.integers(0, 5000), st.integers(0, 5000))
+xys = st.tuples(fin, fin)
+
+messages = st.one_of(
+    st.builds(Hello, ids),
+    st.builds(Pose, ids, ks, ks, fin, cells, xys),
+    st.builds(Command, ids, ks, ks, cells, st.sampled_from(["gradient", "rest", "to_vgvd"])),
+    st.builds(Bye, ids, st.dictionaries(st.text(max_size=10), st.integers(0, 10**9), max_size=5)),
+    st.builds(Tick, ks, fin, cells, xys),
+    st.builds(
+        Deliver, ks, fin, st.lists(st.tuples(ids, ks, ks, fin, cells, xys), max_size=20).map(tuple)
+    ),
+    st.builds(Stop, st.text(max_size=50)),
+    st.integers(0, 8).flatmap(
+        lambda n: st.builds(
+            State,
+            ks,
+            fin,
+            st.lists(cells, min_size=n, max_size=n).map(tuple),
+            st.lists(xys, min_size=n, max_size=n).map(tuple),
+            st.lists(st.booleans(), min_size=n, max_size=n).map(tuple),
+            fin,
+        )
+    ),
+)
+
+
+@given(messages)
+def test_round_trip(msg: object) -> None:
+    assert decode(encode(msg)) == msg  # type: ignore[arg-type]
+
+
+@given(st.binary(max_size=200))
+def test_garbage_never_escapes_as_anything_but_message_error(data: bytes) -> None:
+    try:
+        decode(data)
+    except MessageError:
+        pass
+
+
+@given(messages, st.integers(1, 40))
+def test_truncated_messages_are_rejected(msg: object, cut: int) -> None:
+    data = encode(msg)  # type: ignore[arg-type]
+    if cut < len(data):
+        with pytest.raises(MessageError):
+            decode(data[: len(data) - cut])
+
+
+@pytest.mark.parametrize(
+    ("doc", "match"),
+    [
+        ({"v": 2, "t": "hello", "robot": 1}, "schema version"),
+        ({"v": 1, "t": "nope"}, "unknown message type"),
+        (
+            {
+                "v": 1,
+                "t": "pose",
+                "robot": 1,
+                "seq": 1,
+                "k": 1,
+                "time": math.nan,
+                "cell": [1, 1],
+                "xy": [0, 0],
+            },
+            "finite",
+        ),
+        (
+            {
+                "v": 1,
+                "t": "pose",
+                "robot": 1,
+                "seq": 1,
+                "k": 1,
+                "time": 0,
+                "cell": [1, 1],
+                "xy": [math.inf, 0],
+            },
+            "finite",
+        ),
+        (
+            {
+                "v": 1,
+                "t": "pose",
+                "robot": -1,
+                "seq": 1,
+                "k": 1,
+                "time": 0,
+                "cell": [1, 1],
+                "xy": [0, 0],
+            },
+            "robot",
+        ),
+        ({"v": 1, "t": "cmd", "robot": 1, "seq": 1, "k": 1, "target": [1], "mode": "x"}, "target"),
+        ({"v": 1, "t": "hello", "robot": True}, "robot"),
+        ([1, 2, 3], "map"),
+    ],
+)
+def test_invalid_fields_are_named(doc: object, match: str) -> None:
+    with pytest.raises(MessageError, match=match):
+        decode(msgpack.packb(doc))
+
+
+def test_oversized_payload_rejected_before_parsing() -> None:
+    with pytest.raises(MessageError, match="exceeds"):
+        decode(b"\x00" * (2 << 20))

@@ -1,0 +1,189 @@
+"""The distributed runtime end to end: real Zenoh sessions on loopback, real processes."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents import keys
+from agents.bus import MemoryNetwork
+from agents.launch import run_distributed
+from agents.messages import State, decode
+from agents.robot import RobotAgent
+from agents.transport import open_bus
+from agents.world import World
+from dsd import DecisionRule, load_scenario, run_reference, run_scenario_reference
+from dsd.build import build_environment, margin
+from tests.agents.helpers import variant
+from tests.conftest import SCENARIOS
+
+
+def reference(name: str):  # type: ignore[no-untyped-def]
+    summary, run, _ = run_scenario_reference(load_scenario(SCENARIOS / f"{name}.yaml"), None)
+    return summary, run
+
+
+def cells_per_iteration(world: World) -> list[list[tuple[int, int]]]:
+    return [[world.env.cell_of(p) for p in pts] for pts in world.recorder.positions]
+
+
+@pytest.mark.asyncio
+async def test_world_and_agents_on_the_in_memory_bus() -> None:
+    sc = load_scenario(SCENARIOS / "maze.yaml")
+    net = MemoryNetwork()
+    world = World(sc, net.bus(), run="mem", clock="lockstep", out=None, seed=0)
+    world.declare()
+    agents = [RobotAgent(net.bus(), run="mem", robot=i) for i in range(world.n)]
+    async with asyncio.TaskGroup() as tg:
+        wt = tg.create_task(world.run())
+        for a in agents:
+            tg.create_task(a.run())
+    summary = wt.result()
+    ref, run = reference("maze")
+    assert summary.H == ref.H
+    assert cells_per_iteration(world) == run.cells
+    assert sorted(summary.extra["byes"]) == list(range(world.n))
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+@pytest.mark.parametrize("name", ["paper_simple_room", "paper_office"])
+async def test_lockstep_reproduces_the_reference_exactly(name: str, tmp_path: Path) -> None:
+    sc = load_scenario(SCENARIOS / f"{name}.yaml")
+    summary, world = await run_distributed(sc, out=tmp_path / "run", clock="lockstep")
+    ref, run = reference(name)
+    assert summary.converged and summary.iterations_to_converge == ref.iterations_to_converge
+    assert summary.H == ref.H
+    assert cells_per_iteration(world) == run.cells
+    assert summary.collisions == 0 and summary.interferences == 0
+    msgs = summary.extra["messages"]
+    assert msgs["delivered"] == msgs["copies"] == msgs["sent"] * (world.n - 1)
+    data = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert data["finished"] and data["messages"]["lost"] == 0
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_agents_as_processes(tmp_path: Path) -> None:
+    sc = load_scenario(SCENARIOS / "maze.yaml")
+    summary, world = await run_distributed(sc, out=tmp_path, clock="lockstep", agents="processes")
+    ref, run = reference("maze")
+    assert summary.H == ref.H
+    assert cells_per_iteration(world) == run.cells
+    assert all(p.returncode == 0 for p in world.processes)  # type: ignore[attr-defined]
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_realtime_paper_simple_room_converges(tmp_path: Path) -> None:
+    sc = load_scenario(SCENARIOS / "paper_simple_room.yaml")
+    summary, _world = await run_distributed(sc, out=tmp_path, clock="realtime")
+    ref, _ = reference("paper_simple_room")
+    assert summary.converged, summary.stop_reason
+    assert summary.collisions == 0 and summary.interferences == 0
+    assert summary.H_final < 1.10 * ref.H_final
+    lag = summary.extra["tick_lag_s"]
+    assert lag["p99"] < lag["period"]
+    assert summary.extra["messages"]["delivered"] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_sigkilled_agent_is_seen_and_survivors_recover_its_area(tmp_path: Path) -> None:
+    sc = variant(tmp_path, "paper_simple_room", runtime={"neighbour_timeout": 3})
+    victim, kill_at = 2, 25
+    killed = asyncio.Event()
+
+    async def killer(world: World) -> None:
+        while world.k < kill_at:
+            await asyncio.sleep(0.01)
+        os.kill(world.processes[victim].pid, signal.SIGKILL)  # type: ignore[attr-defined]
+        killed.set()
+
+    tasks = []
+    summary, world = await run_distributed(
+        sc,
+        out=tmp_path / "run",
+        clock="lockstep",
+        agents="processes",
+        on_ready=lambda w: tasks.append(asyncio.create_task(killer(w))),
+    )
+    assert killed.is_set()
+    crashes = summary.extra["crashes"]
+    assert [c["robot"] for c in crashes] == [victim]
+    seen_at = crashes[0]["iteration"]
+    assert kill_at <= seen_at <= kill_at + 3
+    assert summary.converged and summary.collisions == 0 and summary.interferences == 0
+    # The survivors re-cover: from their positions when the crash was seen, a reference run
+    # of the four survivors ends at (about) the same cost.
+    env = build_environment(sc)
+    survivors = [i for i in range(world.n) if i != victim]
+    at_crash = [env.cell_of(world.recorder.positions[seen_at][i]) for i in survivors]
+    rule = DecisionRule(radius=sc.robots.radius, margin=margin(sc, env))
+    ref = run_reference(env, at_crash, rule, ids=survivors, max_iterations=500)
+    assert ref.converged
+    assert summary.H_final == pytest.approx(ref.H[-1], rel=0.05)
+    data = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert data["crashes"][0]["robot"] == victim
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_two_runs_on_one_network_do_not_cross_talk(tmp_path: Path) -> None:
+    sc = load_scenario(SCENARIOS / "maze.yaml")
+    # One network: a router that outlives both runs; both worlds join it, and so does an
+    # observer that subscribes to every run's state.
+    net = open_bus(mode="router", listen=["tcp/127.0.0.1:0"])
+    obs = None
+    try:
+        ep = net.locators()
+        obs = open_bus(mode="client", connect=ep)
+        seen: dict[str, set[str]] = {}
+        obs.subscribe("dsd/*/state", lambda k, b: seen.setdefault(k.split("/")[1], set()).add(k))
+        (sa, wa), (sb, wb) = await asyncio.gather(
+            *(
+                run_distributed(
+                    sc, out=tmp_path / rid, clock="lockstep", run_id=rid, world_connect=ep
+                )
+                for rid in ("runA", "runB")
+            )
+        )
+    finally:
+        if obs is not None:
+            obs.close()
+        net.close()
+    ref, run = reference("maze")
+    for s, w in ((sa, wa), (sb, wb)):
+        assert s.H == ref.H
+        assert cells_per_iteration(w) == run.cells
+        assert s.extra["messages"]["world_dropped"] == {}
+        assert s.extra["messages"]["delivered"] == s.extra["messages"]["copies"]
+    assert seen == {"runA": {keys.state("runA")}, "runB": {keys.state("runB")}}
+
+
+def test_state_messages_describe_the_run(tmp_path: Path) -> None:
+    sc = load_scenario(SCENARIOS / "maze.yaml")
+    states: list[State] = []
+    net = MemoryNetwork()
+    obs = net.bus()
+    obs.subscribe(keys.state("obs"), lambda k, b: states.append(decode(b)))  # type: ignore[arg-type]
+
+    async def go() -> None:
+        world = World(sc, net.bus(), run="obs", clock="lockstep", out=None, seed=0)
+        world.declare()
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(world.run())
+            for i in range(world.n):
+                tg.create_task(RobotAgent(net.bus(), run="obs", robot=i).run())
+
+    asyncio.run(go())
+    ref, run = reference("maze")
+    assert [s.k for s in states] == list(range(len(run.cells)))
+    assert [list(s.cells) for s in states] == run.cells
+    assert np.allclose([s.H for s in states], ref.H)
