@@ -162,6 +162,7 @@ class World:
         self._decls: list[Any] = []
         self.summary: Summary | None = None
         self.stopping = False
+        self.loop_s = 0.0  # seconds in the clock loop (start-up and shutdown excluded)
 
     # -- inbound --------------------------------------------------------------------------
     def _on_up(self, key: str, payload: bytes) -> None:
@@ -289,6 +290,7 @@ class World:
                 converged, itc, reason = await self._lockstep()
             else:
                 converged, itc, reason = await self._realtime()
+            self.loop_s = time.perf_counter() - t_start
             finished = True
         except WorldError as err:
             reason = f"error: {err}"
@@ -333,8 +335,9 @@ class World:
                 "agent_sent": sent,
                 "agent_malformed": agent_malformed,
                 "world_dropped": dict(self.drop.counts),
-                "world_mailbox_dropped": self.box.dropped if self.box else 0,
-                "world_mailbox_high_water": self.box.high_water if self.box else 0,
+                "world_mailbox_dropped": self.box.dropped if self.box is not None else 0,
+                "world_mailbox_high_water": self.box.high_water if self.box is not None else 0,
+                "world_received": self.box.received if self.box is not None else 0,
             },
             "interferences": self.interferences,
             "invalid_commands": self.invalid_commands,
@@ -342,6 +345,7 @@ class World:
             "crashes": self.crashes,
             "byes": sorted(self.byes),
             "run_s": run_s,
+            "loop_s": self.loop_s,
             "graph": graph_stats(self.env),
         }
         if lags.size:

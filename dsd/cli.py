@@ -10,9 +10,12 @@ Ctrl-C during a run writes the results gathered so far and exits with status 130
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from .errors import DsdError
@@ -20,6 +23,28 @@ from .errors import DsdError
 __all__ = ["main"]
 
 _RESULT_FILES = ("summary.json", "trajectories.csv")
+
+
+@contextlib.contextmanager
+def interrupt_flag() -> Iterator[threading.Event]:
+    """While inside, Ctrl-C (SIGINT) only sets the yielded flag: the run stops at the next
+    iteration and writes what it has, instead of a KeyboardInterrupt landing anywhere
+    (inside a compiled kernel's loader, say). A second Ctrl-C interrupts as usual."""
+    flag = threading.Event()
+
+    def handler(signum: int, frame: object) -> None:
+        if flag.is_set():
+            raise KeyboardInterrupt
+        flag.set()
+
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+    old = signal.signal(signal.SIGINT, handler)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def _prepare_out(out: Path, force: bool) -> None:
@@ -80,8 +105,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"dsd: running {sc.name} ({sc.n_robots} robots) with the {args.engine} engine into {out}/",
         flush=True,
     )
-    summary, run, env = run_scenario_reference(sc, out)
+    with interrupt_flag() as stop:
+        summary, run, env = run_scenario_reference(sc, out, should_stop=stop.is_set)
     write_figures(env, out, summary, [env.centres(c) for c in run.cells], sc.robots.radius)
+    if not summary.finished:
+        print(
+            f"dsd: interrupted after {summary.iterations} iterations; results so far in {out}/",
+            file=sys.stderr,
+        )
+        return 130
     state = (
         f"at rest after {summary.iterations_to_converge} iterations"
         if summary.converged

@@ -45,6 +45,7 @@ class ReferenceRun:
     decisions: list[list[Decision]] = field(default_factory=list)
     converged: bool = False
     iterations_to_converge: int | None = None
+    interrupted: bool = False
 
     @property
     def iterations(self) -> int:
@@ -69,6 +70,7 @@ def run_reference(
     convergence_window: int = 3,
     recorder: RunRecorder | None = None,
     on_iteration: Callable[[int, list[tuple[int, int]], float], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> ReferenceRun:
     """Run synchronous rounds until the robots rest or ``max_iterations``.
 
@@ -86,6 +88,9 @@ def run_reference(
     still = 0
     last_move = 0
     for it in range(1, max_iterations + 1):
+        if should_stop is not None and should_stop():
+            run.interrupted = True
+            break
         decisions = decide_all(env, cells, idv, rule)  # type: ignore[arg-type]
         new = [d.target for d in decisions]
         moved = any(a != b for a, b in zip(new, cells, strict=True))
@@ -111,7 +116,7 @@ def run_reference(
 
 
 def run_scenario_reference(
-    scenario: Scenario, out: Path | None = None
+    scenario: Scenario, out: Path | None = None, *, should_stop: Callable[[], bool] | None = None
 ) -> tuple[Summary, ReferenceRun, Environment]:
     """Build the scenario, run the reference simulator, write results to ``out``.
 
@@ -143,6 +148,7 @@ def run_scenario_reference(
             max_iterations=scenario.run.max_iterations,
             convergence_window=scenario.run.convergence_window,
             recorder=rec,
+            should_stop=should_stop,
         )
     except KeyboardInterrupt:
         rec.finish(
@@ -150,10 +156,12 @@ def run_scenario_reference(
         )
         raise
     reason = "converged" if run.converged else "max_iterations"
+    if run.interrupted:
+        reason = "interrupted"
     summary = rec.finish(
         converged=run.converged,
         iterations_to_converge=run.iterations_to_converge,
-        finished=True,
+        finished=not run.interrupted,
         stop_reason=reason,
         extra={"graph": graph_stats(env)},
     )

@@ -1,0 +1,208 @@
+"""Runtime benchmarks: the cost of the Zenoh runtime against the reference engine, and scale.
+
+    python bench/bench_runtime.py                 # both parts
+    python bench/bench_runtime.py --only lockstep
+    python bench/bench_runtime.py --only scale [--agents 100] [--seconds 20]
+
+lockstep: ``paper_simple_room`` in the reference engine and in the Zenoh runtime (lockstep,
+agents as tasks), same iterations; start-up and shutdown excluded (the world's clock loop
+only). Target: ratio <= 2.
+
+scale: N agents as tasks, realtime at 10 Hz (world at 20 Hz) on a 200 x 200-cell map, no
+faults, for a fixed time: world tick lag p50/p99 (target p99 < one tick), share of pose copies
+delivered (target >= 99 %), messages per second, queue high-water marks, CPU seconds and
+resident memory per agent. Then 20 agents as *processes* on the same map must converge.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import resource
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+from PIL import Image
+from scipy import ndimage as ndi
+
+from agents.launch import run_distributed
+from dsd import build_environment, load_scenario, parse_scenario, run_scenario_reference
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def lockstep(repeat: int) -> dict:
+    sc = load_scenario(ROOT / "scenarios" / "paper_simple_room.yaml")
+    run_scenario_reference(sc, None)  # warm-up (compilation)
+    ref, zen = [], []
+    iters = None
+    for _ in range(repeat):
+        s, _run, _ = run_scenario_reference(sc, None)
+        ref.append(s.wall_s)
+        z, _w = asyncio.run(run_distributed(sc, out=None, clock="lockstep"))
+        zen.append(z.extra["loop_s"])
+        assert z.H == s.H, "lockstep run differs from the reference"
+        iters = s.iterations
+    r, zz = statistics.median(ref), statistics.median(zen)
+    print(f"\nlockstep paper_simple_room, {iters} iterations, median of {repeat}")
+    print(f"  reference engine (loop)          {r:8.3f} s   1.00")
+    print(
+        f"  zenoh runtime (world clock loop) {zz:8.3f} s   {zz / r:.2f}   target <= 2 "
+        f"{'ok' if zz / r <= 2 else 'MISSED'}"
+    )
+    print(f"  per iteration: reference {1000 * r / iters:.2f} ms, zenoh {1000 * zz / iters:.2f} ms")
+    return {"reference_s": r, "zenoh_s": zz, "ratio": zz / r, "iterations": iters}
+
+
+def scale_scenario(tmp: Path, n: int, seconds: float, seed: int = 0) -> Path:
+    """A 200 x 200-cell open floor with pillars, n robots on a jittered lattice."""
+    rng = np.random.default_rng(seed)
+    px = 1000  # 5 px per cell
+    free = np.ones((px, px), bool)
+    free[:4, :] = free[-4:, :] = free[:, :4] = free[:, -4:] = False
+    for _ in range(60):
+        r, c = rng.integers(20, px - 40, 2)
+        free[r : r + rng.integers(10, 30), c : c + rng.integers(10, 30)] = False
+    Image.fromarray(np.where(free, 255, 0).astype(np.uint8)).save(tmp / "floor.png")
+    side = int(np.ceil(np.sqrt(n)))
+    xs = np.linspace(8, 192, side)
+    pts = [[float(x), float(y)] for y in xs for x in xs][:n]
+    doc0 = {
+        "units": "cells",
+        "map": {"image": str(tmp / "floor.png"), "resolution": 0.05},
+        "grid": {"cell_px": 5},
+        "density": {"kind": "uniform"},
+        "robots": {"radius": 0.08, "positions": [[100.0, 100.0]]},
+    }
+    env = build_environment(parse_scenario(doc0))
+    # snap every lattice point to the nearest free cell (robots must start in free cells)
+    _, (ir, ic) = ndi.distance_transform_edt(~env.free, return_indices=True)
+    R = env.shape[0]
+    cells = []
+    for x, y in pts:
+        r, c = R - 1 - int(y), int(x)
+        cells.append([int(ir[r, c]), int(ic[r, c])])
+    doc = {
+        "name": f"scale_{n}",
+        "units": "cells",
+        "map": {"image": str(tmp / "floor.png"), "resolution": 0.05},
+        "grid": {"cell_px": 5},
+        "density": {"kind": "gaussian", "amplitude": 5, "center": [140, 60], "sigma": 50},
+        "robots": {"radius": 0.08, "cells": cells},
+        "runtime": {
+            "clock": "realtime",
+            "world_hz": 20,
+            "agent_hz": 10,
+            "max_time": seconds,
+            "settle_time": 5.0,
+            "join_timeout": 300,
+        },
+    }
+    p = tmp / "scale.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    return p
+
+
+def scale(n: int, seconds: float, n_proc: int) -> dict:
+    out: dict = {}
+    with tempfile.TemporaryDirectory() as td:
+        tmp = Path(td)
+        sc = load_scenario(scale_scenario(tmp, n, seconds))
+        ru0 = resource.getrusage(resource.RUSAGE_SELF)
+        t0 = time.perf_counter()
+        s, _w = asyncio.run(run_distributed(sc, out=None, clock="realtime", agents="tasks"))
+        wall = time.perf_counter() - t0
+        ru1 = resource.getrusage(resource.RUSAGE_SELF)
+        msgs = s.extra["messages"]
+        lag = s.extra["tick_lag_s"]
+        cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+        loop_s = s.extra["loop_s"]
+        # share of the copies that should have arrived by the end: not lost (no faults are
+        # configured), not addressed to a robot that died, not still in flight at the stop
+        due = msgs["copies"] - msgs["dead_receiver"]
+        delivered = msgs["delivered"] / max(due, 1)
+        # up: what the world received; down: one tick and at most one deliver per robot per tick
+        n_msgs = msgs["world_received"] + 2 * lag["ticks"] * n
+        print(f"\nrealtime, {n} agents as tasks, 200 x 200 cells, {loop_s:.1f} s of world time")
+        print(
+            f"  world tick lag p50 {1000 * lag['p50']:.2f} ms, p99 {1000 * lag['p99']:.2f} ms, "
+            f"max {1000 * lag['max']:.1f} ms (one tick = {1000 * lag['period']:.0f} ms): "
+            f"{'ok' if lag['p99'] < lag['period'] else 'MISSED'}"
+        )
+        print(
+            f"  pose copies delivered {100 * delivered:.2f} % of {msgs['copies']} "
+            f"({'ok' if delivered >= 0.99 else 'MISSED'} >= 99 %)"
+        )
+        print(
+            f"  messages/s through the world, at most {n_msgs / loop_s:.0f} (poses from agents "
+            f"{msgs['agent_sent']}, pose copies routed {msgs['copies']}); "
+            f"world mailbox high-water {msgs['world_mailbox_high_water']}, dropped "
+            f"{msgs['world_mailbox_dropped']}"
+        )
+        print(
+            f"  CPU {cpu:.1f} s over {wall:.1f} s wall = {cpu / n:.3f} s per agent; peak RSS "
+            f"{ru1.ru_maxrss / 1024:.0f} MiB = {ru1.ru_maxrss / 1024 / n:.1f} MiB per agent "
+            f"(whole process)"
+        )
+        print(
+            f"  collisions {s.collisions}, interferences {s.interferences}, converged "
+            f"{s.converged} ({s.stop_reason})"
+        )
+        out["tasks"] = {
+            "agents": n,
+            "lag": lag,
+            "delivered": delivered,
+            "cpu_s": cpu,
+            "rss_mib": ru1.ru_maxrss / 1024,
+            "collisions": s.collisions,
+            "interferences": s.interferences,
+            "converged": s.converged,
+        }
+        if n_proc:
+            scp = load_scenario(scale_scenario(tmp, n_proc, 600.0))
+            t0 = time.perf_counter()
+            sp, _ = asyncio.run(
+                run_distributed(scp, out=None, clock="realtime", agents="processes")
+            )
+            print(
+                f"\nrealtime, {n_proc} agents as processes: converged {sp.converged} "
+                f"({sp.stop_reason}) after {sp.extra['loop_s']:.1f} s, H* {sp.H[0]:.4g} -> "
+                f"{sp.H_final:.4g}, collisions {sp.collisions}, interferences "
+                f"{sp.interferences}, wall {time.perf_counter() - t0:.1f} s"
+            )
+            out["processes"] = {
+                "agents": n_proc,
+                "converged": sp.converged,
+                "seconds": sp.extra["loop_s"],
+                "collisions": sp.collisions,
+            }
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", choices=["lockstep", "scale"])
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--agents", type=int, default=100)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--processes", type=int, default=20)
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "runtime.json"))
+    args = ap.parse_args()
+    res: dict = {}
+    if args.only in (None, "lockstep"):
+        res["lockstep"] = lockstep(args.repeat)
+    if args.only in (None, "scale"):
+        res["scale"] = scale(args.agents, args.seconds, args.processes)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(res, indent=2, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
