@@ -52,33 +52,34 @@ def _print_result(summary: Summary, out: Path) -> None:
     print(f"dsd: results in {out}/")
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
+def _distributed(args: argparse.Namespace, agents: str, on_ready: object = None) -> int:
+    """Load, run over Zenoh, write figures, print the outcome (``dsd run`` and ``dsd world``)."""
     from dsd.results import write_figures
     from dsd.scenario import load_scenario
 
-    if args.engine == "reference":
-        return core_cli._cmd_run(args)
     from .launch import run_distributed
 
     sc = load_scenario(args.scenario)
     out = Path(args.out) if args.out else Path("runs") / sc.name
     core_cli._prepare_out(out, args.force)
     clock = args.clock or sc.runtime.clock
-    print(
-        f"dsd: running {sc.name} ({sc.n_robots} robots) over Zenoh, {clock} clock, agents "
-        f"as {args.agents}, into {out}/",
-        flush=True,
-    )
+    if agents != "external":
+        print(
+            f"dsd: running {sc.name} ({sc.n_robots} robots) over Zenoh, {clock} clock, "
+            f"agents as {agents}, into {out}/",
+            flush=True,
+        )
     summary, world = asyncio.run(
         run_distributed(
             sc,
             out=out,
             clock=clock,
-            agents=args.agents,
+            agents=agents,
             seed=args.seed,
             listen=args.listen,
             zenoh_config=args.zenoh_config,
             run_id=args.run_id,
+            on_ready=on_ready,
         )
     )
     write_figures(world.env, out, summary, world.recorder.positions, sc.robots.radius)
@@ -86,17 +87,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0 if summary.finished else 1
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    if args.engine == "reference":
+        return core_cli._cmd_run(args)
+    return _distributed(args, args.agents)
+
+
 def _cmd_world(args: argparse.Namespace) -> int:
-    from dsd.results import write_figures
-    from dsd.scenario import load_scenario
-
-    from .launch import run_distributed
-
-    sc = load_scenario(args.scenario)
-    out = Path(args.out) if args.out else Path("runs") / sc.name
-    core_cli._prepare_out(out, args.force)
-    clock = args.clock or sc.runtime.clock
-
     def ready(world: World) -> None:
         print(
             f"dsd: world of run {world.run_id} listening on {' '.join(world.endpoint)}; "
@@ -109,22 +106,7 @@ def _cmd_world(args: argparse.Namespace) -> int:
                 flush=True,
             )
 
-    summary, world = asyncio.run(
-        run_distributed(
-            sc,
-            out=out,
-            clock=clock,
-            agents="external",
-            seed=args.seed,
-            listen=args.listen,
-            zenoh_config=args.zenoh_config,
-            run_id=args.run_id,
-            on_ready=ready,
-        )
-    )
-    write_figures(world.env, out, summary, world.recorder.positions, sc.robots.radius)
-    _print_result(summary, out)
-    return 0 if summary.finished else 1
+    return _distributed(args, "external", ready)
 
 
 def _cmd_agent(args: argparse.Namespace) -> int:
@@ -201,19 +183,9 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``dsd`` console script."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    args = _parser().parse_args(argv)
-    try:
-        return int(args.func(args))
-    except DsdError as err:
-        print(f"dsd: error: {err}", file=sys.stderr)
-        return 2
-    except ValueError as err:
-        print(f"dsd: error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("dsd: interrupted; results gathered so far were written", file=sys.stderr)
-        return 130
+    return core_cli.main(argv, parser=_parser())
 
 
 if __name__ == "__main__":

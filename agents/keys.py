@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import re
 
+from dsd.errors import DsdError
+
 __all__ = [
     "alive",
     "alive_all",
@@ -39,7 +41,7 @@ ROOT = "dsd"
 def check_run_id(run: str) -> str:
     """A run id is 1-64 characters of ``[A-Za-z0-9_-]`` (no key-expression syntax)."""
     if not isinstance(run, str) or not _RUN_RE.match(run):
-        raise ValueError(f"run id must match [A-Za-z0-9_-]{{1,64}}, got {run!r}")
+        raise DsdError(f"run id must match [A-Za-z0-9_-]{{1,64}}, got {run!r}")
     return run
 
 

@@ -157,9 +157,11 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``dsd`` console script."""
-    args = _parser().parse_args(argv)
+def main(
+    argv: Sequence[str] | None = None, *, parser: argparse.ArgumentParser | None = None
+) -> int:
+    """Entry point: parse, run, and turn user errors into one line and exit status 2."""
+    args = (parser or _parser()).parse_args(argv)
     try:
         return int(args.func(args))
     except DsdError as err:
