@@ -283,8 +283,9 @@ class World:
         itc: int | None = None
         try:
             await self._wait_join()
-            self.recorder.sample(0, self.xy, tessellate(self.env, self.cells).cost)
-            self._publish_state(tessellate(self.env, self.cells).cost)
+            H0 = self._H()
+            self.recorder.sample(0, self.xy, H0)
+            self._publish_state(H0)
             t_start = time.perf_counter()
             if self.clock == "lockstep":
                 converged, itc, reason = await self._lockstep()

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._kernels import DIR_DC, DIR_DR
 from .errors import GraphError
 from .grid import grid_edges
 
@@ -166,8 +167,6 @@ class Environment:
 
     def neighbours(self, cell: tuple[int, int]) -> list[tuple[int, int]]:
         """Graph neighbours of ``cell`` in direction order E, NE, N, NW, W, SW, S, SE."""
-        from ._kernels import DIR_DC, DIR_DR
-
         r, c = cell
         e = int(self.edges[r, c])
         return [(r + int(DIR_DR[k]), c + int(DIR_DC[k])) for k in range(8) if (e >> k) & 1]

@@ -26,7 +26,14 @@ from numpy.typing import NDArray
 
 from . import _kernels as K
 
-__all__ = ["CellGrid", "connect_special", "discretise", "grid_edges", "segment_offsets"]
+__all__ = [
+    "CellGrid",
+    "bridge_groups",
+    "connect_special",
+    "discretise",
+    "grid_edges",
+    "segment_offsets",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,7 +115,6 @@ def connect_special(
     special = special & free
     out = special.copy()
     # Components of the free graph, by its own edges (not just pixel adjacency).
-    V = R * C
     flat_edges = edges.ravel()
     comp = _graph_components(R, C, flat_edges, free.ravel())
     added = 0
@@ -125,15 +131,42 @@ def connect_special(
     if nspec <= ncomp:
         return out, added
     src = np.flatnonzero(out.ravel()).astype(np.int64)
+    flat_out = out.ravel()
+    for path in bridge_groups(R, C, flat_edges, src, spec_comp[src], nspec):
+        for x in path:
+            if not flat_out[x]:
+                flat_out[x] = True
+                added += 1
+    return out, added
+
+
+def bridge_groups(
+    rows: int,
+    cols: int,
+    flat_edges: NDArray[np.uint8],
+    src: NDArray[np.int64],
+    group: NDArray[np.int64],
+    n_groups: int,
+) -> list[list[int]]:
+    """Shortest paths that join groups of source vertices into one connected set.
+
+    One multi-source search (edge lengths 1 and sqrt 2) labels every reachable vertex with
+    the group of its nearest source; the cheapest edges between two groups are taken in
+    Kruskal order, and each gives a path: from both ends of the edge back to their sources.
+    ``group[i]`` in ``0 .. n_groups - 1`` is the group of ``src[i]``. Returns one path of flat
+    vertices (sources included) per join, at most ``n_groups - 1``.
+    """
+    V = rows * cols
     dist = np.full(V, np.iinfo(np.int64).max, np.int64)
     owner = np.full(V, -1, np.int32)
     first = np.full(V, -1, np.int64)
     pred = np.full(V, -1, np.int64)
     order = np.empty(V, np.int64)
     ticks = np.array([1 << 20, round((1 << 20) * math.sqrt(2.0))] * 2, dtype=np.int64)
+    none = np.zeros(0, np.bool_)
     K.dijkstra_grid(
-        R,
-        C,
+        rows,
+        cols,
         flat_edges,
         np.zeros(V, np.bool_),
         ticks,
@@ -141,8 +174,8 @@ def connect_special(
         src.copy(),
         -1,
         K.MODE_FULL,
-        np.zeros(0, np.bool_),
-        np.zeros(0, np.bool_),
+        none,
+        none,
         dist,
         owner,
         first,
@@ -150,11 +183,11 @@ def connect_special(
         order,
         np.zeros(V, np.bool_),
     )
-    lab = np.where(owner >= 0, spec_comp[src[np.maximum(owner, 0)]], -1)
+    lab = np.where(owner >= 0, group[np.maximum(owner, 0)], -1)
     cands: list[tuple[int, int, int]] = []
-    for k in range(4):
+    for k in range(4):  # each undirected edge once: E, NE, N, NW
         u = np.flatnonzero((flat_edges >> k) & 1)
-        v = u + int(K.DIR_DR[k]) * C + int(K.DIR_DC[k])
+        v = u + int(K.DIR_DR[k]) * cols + int(K.DIR_DC[k])
         diff = (lab[u] != lab[v]) & (lab[u] >= 0) & (lab[v] >= 0)
         cands.extend(
             zip(
@@ -165,7 +198,7 @@ def connect_special(
             )
         )
     cands.sort()
-    parent = list(range(nspec))
+    parent = list(range(n_groups))
 
     def find(x: int) -> int:
         while parent[x] != x:
@@ -173,19 +206,21 @@ def connect_special(
             x = parent[x]
         return x
 
-    flat_out = out.ravel()
+    paths: list[list[int]] = []
     for _, a, b in cands:
         ra, rb = find(int(lab[a])), find(int(lab[b]))
         if ra == rb:
             continue
         parent[ra] = rb
+        path: list[int] = []
         for x in (a, b):
-            while x >= 0 and not (flat_out[x] and dist[x] == 0):
-                if not flat_out[x]:
-                    flat_out[x] = True
-                    added += 1
+            while x >= 0:
+                path.append(x)
                 x = int(pred[x])
-    return out, added
+        paths.append(path)
+        if len(paths) == n_groups - 1:
+            break
+    return paths
 
 
 def _restrict_edges(

@@ -34,8 +34,8 @@ from numba import njit, prange
 from numpy.typing import NDArray
 from scipy import ndimage as ndi
 
-from . import _kernels as K
 from .errors import MapError
+from .grid import bridge_groups, grid_edges
 
 __all__ = ["GvdResult", "compute_gvd", "obstacle_distance"]
 
@@ -324,22 +324,6 @@ def _edt_from_features(fr, fc):
     return out
 
 
-def _grid_edges_px(ok: NDArray[np.bool_]) -> NDArray[np.uint8]:
-    """8-connected edge masks between True pixels (diagonals need both side pixels)."""
-    R, C = ok.shape
-    p = np.zeros((R + 2, C + 2), dtype=bool)
-    p[1:-1, 1:-1] = ok
-    edges = np.zeros((R, C), dtype=np.uint8)
-    for k in range(8):
-        dr, dc = int(K.DIR_DR[k]), int(K.DIR_DC[k])
-        nb = p[1 + dr : R + 1 + dr, 1 + dc : C + 1 + dc]
-        e = ok & nb
-        if k & 1:
-            e &= p[1 + dr : R + 1 + dr, 1 : C + 1] & p[1 : R + 1, 1 + dc : C + 1 + dc]
-        edges |= (e.astype(np.uint8) << k).astype(np.uint8)
-    return edges
-
-
 def _bridge(
     gvd: NDArray[np.uint8],
     safe: NDArray[np.bool_],
@@ -347,80 +331,23 @@ def _bridge(
     comp: int,
     slc: tuple[slice, slice],
 ) -> int:
-    """Join the GVD components inside safe component ``comp`` by shortest safe paths.
-
-    One multi-source search from every GVD pixel labels each safe pixel with its nearest
-    GVD component; the cheapest boundary crossing between two components (a Kruskal
-    spanning tree over them) is turned into a GVD path. Returns the number of joins.
-    """
+    """Join the GVD components inside safe component ``comp`` by shortest safe paths
+    (:func:`dsd.grid.bridge_groups` on the pixel graph). Returns the number of joins."""
     sub_safe = (labels_safe[slc] == comp) & safe[slc]
     sub_gvd = gvd[slc].astype(bool) & sub_safe
     glab, ng = ndi.label(sub_gvd, structure=np.ones((3, 3), dtype=bool))
     if ng <= 1:
         return 0
     R, C = sub_safe.shape
-    edges = _grid_edges_px(sub_safe).ravel()
     src = np.flatnonzero(sub_gvd).astype(np.int64)
-    V = R * C
-    dist = np.full(V, np.iinfo(np.int64).max, np.int64)
-    owner = np.full(V, -1, np.int32)
-    first = np.full(V, -1, np.int64)
-    pred = np.full(V, -1, np.int64)
-    order = np.empty(V, np.int64)
-    ticks = np.array([1 << 20, round((1 << 20) * _SQRT2)] * 2, dtype=np.int64)
-    K.dijkstra_grid(
-        R,
-        C,
-        edges,
-        np.zeros(V, np.bool_),
-        ticks,
-        src,
-        src.copy(),
-        -1,
-        K.MODE_FULL,
-        np.zeros(0, np.bool_),
-        np.zeros(0, np.bool_),
-        dist,
-        owner,
-        first,
-        pred,
-        order,
-        np.zeros(V, np.bool_),
+    paths = bridge_groups(
+        R, C, grid_edges(sub_safe).ravel(), src, glab.ravel()[src].astype(np.int64) - 1, ng
     )
-    src_lab = glab.ravel()[src]
-    lab = np.where(owner >= 0, src_lab[np.maximum(owner, 0)], 0)
-    cands: list[tuple[int, int, int]] = []
-    for k in range(4):  # each undirected edge once: E, NE, N, NW
-        dr, dc = int(K.DIR_DR[k]), int(K.DIR_DC[k])
-        u = np.flatnonzero((edges >> k) & 1)
-        v = u + dr * C + dc
-        diff = (lab[u] != lab[v]) & (lab[u] > 0) & (lab[v] > 0)
-        for a, b in zip(u[diff].tolist(), v[diff].tolist(), strict=True):
-            cands.append((int(dist[a] + dist[b]), a, b))
-    cands.sort()
-    parent = list(range(ng + 1))
-
-    def find(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
-    joins = 0
     sub = gvd[slc]
-    for _, a, b in cands:
-        ra, rb = find(int(lab[a])), find(int(lab[b]))
-        if ra == rb:
-            continue
-        parent[ra] = rb
-        joins += 1
-        for x in (a, b):
-            while x >= 0:
-                sub[x // C, x % C] = 1
-                x = int(pred[x])
-        if joins == ng - 1:
-            break
-    return joins
+    for path in paths:
+        for x in path:
+            sub[x // C, x % C] = 1
+    return len(paths)
 
 
 def compute_gvd(
