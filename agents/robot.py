@@ -14,13 +14,15 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 
-from dsd.decision import DecisionRule, RobotView, decide
+from dsd.decision import DecisionRule, PlanCache, RobotView, decide
 from dsd.environment import Environment
 from dsd.errors import DsdError
 
@@ -37,6 +39,24 @@ log = logging.getLogger("dsd.agent")
 
 class AgentError(DsdError):
     """The agent could not join its run."""
+
+
+_DECIDER: ThreadPoolExecutor | None = None
+_DECIDER_LOCK = threading.Lock()
+
+
+def _decider() -> ThreadPoolExecutor:
+    """One thread per process runs every agent's decisions, off the event loop.
+
+    The search kernels release the GIL, so a decision overlaps the loop's messaging (and
+    the world's clock when agents are tasks of the world's process); one thread, not a
+    pool, keeps decisions from contending with the loop for the GIL.
+    """
+    global _DECIDER
+    with _DECIDER_LOCK:
+        if _DECIDER is None:
+            _DECIDER = ThreadPoolExecutor(1, thread_name_prefix="dsd-decide")
+        return _DECIDER
 
 
 @dataclass
@@ -75,6 +95,7 @@ class RobotAgent:
         self.seq = 0
         self.ready = asyncio.Event()
         self.stop_reason: str | None = None
+        self.plans = PlanCache()
 
     # -- plumbing -------------------------------------------------------------------------
     def _up(self, msg: Hello | Pose | Command | Bye) -> None:
@@ -118,6 +139,7 @@ class RobotAgent:
                 await self._lockstep(box)
             else:
                 await self._realtime(box)
+            self.stats["plan_reused"] = self.plans.hits
             self._up(Bye(self.robot, {**self.stats, "mailbox_dropped": box.dropped}))
         finally:
             sub.undeclare()
@@ -174,7 +196,7 @@ class RobotAgent:
     def _decide(self) -> Command:
         assert self.env is not None
         me, nbs = self._views()
-        d = decide(self.env, me, nbs, self._rule())
+        d = decide(self.env, me, nbs, self._rule(), self.plans)
         self.stats["decisions"] += 1
         self.stats["moves"] += int(d.moves)
         self.seq += 1
@@ -212,8 +234,11 @@ class RobotAgent:
         period = 1.0 / self.cfg.agent_hz
         nxt = loop.time() + period * float(rng.uniform(0, 1))
         while True:
-            while (left := nxt - loop.time()) > 0:
-                for data in await box.get_all(left):
+            # Always read what has arrived, even when running late (a decision took longer
+            # than a period): deciding from an undrained mailbox would use stale poses.
+            while True:
+                left = nxt - loop.time()
+                for data in await box.get_all(max(left, 0.0)):
                     msg = self._take(data)
                     if isinstance(msg, Tick):
                         self._on_tick(msg)
@@ -222,11 +247,15 @@ class RobotAgent:
                     elif isinstance(msg, Stop):
                         self.stop_reason = msg.reason
                         return
+                if left <= 0:
+                    break
+            # A late agent does not try to catch up with decisions it missed.
+            nxt = max(nxt, loop.time())
             nxt += period * (1.0 + self.cfg.agent_jitter * float(rng.uniform(-1, 1)))
             if self.cell is None or self.xy is None:
                 continue
             self.seq += 1
             self._up(Pose(self.robot, self.seq, self.k, self.now, self.cell, self.xy))
             self._expire(self.k, self.now)
-            cmd = await asyncio.to_thread(self._decide)
+            cmd = await loop.run_in_executor(_decider(), self._decide)
             self._up(cmd)

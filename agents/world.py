@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from dsd.build import build_environment, start_cells
 from dsd.cost import tessellate
@@ -487,6 +488,38 @@ class World:
         return False, None, "max_iterations"
 
     # -- realtime -------------------------------------------------------------------------
+    def _clear_of_all(
+        self,
+        live: list[int],
+        movers: list[int],
+        prop: dict[int, tuple[NDArray[np.float64], float, float]],
+    ) -> dict[int, bool]:
+        """Movers whose proposed position is clear of every other robot's old and new one."""
+        if not movers:
+            return {}
+        lim = 2 * self.radius - 1e-9
+        old = self.xy[live]
+        new = old.copy()
+        pos = {r: k for k, r in enumerate(live)}
+        for i in movers:
+            new[pos[i]] = prop[i][0]
+        q = new[[pos[i] for i in movers]]
+        d_old = np.hypot(q[:, None, 0] - old[None, :, 0], q[:, None, 1] - old[None, :, 1])
+        d_new = np.hypot(q[:, None, 0] - new[None, :, 0], q[:, None, 1] - new[None, :, 1])
+        near: NDArray[np.bool_] = (d_old < lim) | (d_new < lim)
+        for m, i in enumerate(movers):
+            near[m, pos[i]] = False  # not against itself
+        ok = np.logical_not(near.any(axis=1)).reshape(-1)
+        return {i: bool(ok[m]) for m, i in enumerate(movers)}
+
+    def _clashes(self, i: int, q: NDArray[np.float64], live: list[int]) -> bool:
+        for j in live:
+            if j != i:
+                e = q - self.xy[j]
+                if math.hypot(e[0], e[1]) < 2 * self.radius - 1e-9:
+                    return True
+        return False
+
     async def _realtime(self) -> tuple[bool, int | None, str]:
         rt = self.sc.runtime
         loop = asyncio.get_running_loop()
@@ -525,23 +558,22 @@ class World:
                 else:
                     pending[i] = cmd.target
             moved_any = False
-            for i in self._live():
-                if goal[i] == at[i]:
-                    continue
+            live = self._live()
+            movers = [i for i in live if goal[i] != at[i]]
+            prop: dict[int, tuple[NDArray[np.float64], float, float]] = {}
+            for i in movers:
                 g = self.env.centre(goal[i])
-                p = self.xy[i]
-                d = g - p
+                d = g - self.xy[i]
                 dist = float(math.hypot(d[0], d[1]))
                 step = min(speed * dt, dist)
-                q = p + (d / dist * step if dist > 0 else 0.0)
-                clash = False
-                for j in self._live():
-                    if j != i:
-                        e = q - self.xy[j]
-                        if math.hypot(e[0], e[1]) < 2 * self.radius - 1e-9:
-                            clash = True
-                            break
-                if clash:
+                prop[i] = (self.xy[i] + (d / dist * step if dist > 0 else 0.0), step, dist)
+            # Robots move in id order, each checked against the others where they stand
+            # at that moment. A mover clear of every other robot's old *and* new position
+            # is clear whatever the order; only the rest need the sequential check.
+            sure = self._clear_of_all(live, movers, prop)
+            for i in movers:
+                q, step, dist = prop[i]
+                if not sure[i] and self._clashes(i, q, live):
                     if not was_blocked[i]:
                         self.interferences += 1
                     was_blocked[i] = True
@@ -550,7 +582,7 @@ class World:
                 self.xy[i] = q
                 moved_any = True
                 if step >= dist - 1e-12:
-                    self.xy[i] = g
+                    self.xy[i] = self.env.centre(goal[i])
                     at[i] = goal[i]
                     nxt = pending[i]
                     pending[i] = None

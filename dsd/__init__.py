@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from .build import build_environment, load_occupancy, start_cells
 from .cost import Tessellation, cell_costs, deployment_cost, tessellate
-from .decision import Decision, DecisionRule, RobotView, decide, default_margin
+from .decision import Decision, DecisionRule, PlanCache, RobotView, decide, default_margin
 from .density import Gaussian, ImageDensity, Mixture, Uniform, density_grid
 from .dijkstra import DijkstraResult, modified_dijkstra
 from .environment import Environment
@@ -35,6 +35,7 @@ __all__ = [
     "MapError",
     "Mixture",
     "OccupancyMap",
+    "PlanCache",
     "ReferenceRun",
     "RobotView",
     "RunRecorder",

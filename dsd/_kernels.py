@@ -51,7 +51,7 @@ def _grow(a, n):
     return b
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def dijkstra_grid(
     rows,
     cols,
@@ -257,7 +257,7 @@ def dijkstra_grid(
     return n_settled, hit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def accumulate(cols, settled, owner, first, dist, phi, src, tick, cell_size, n_src):
     """Per-source H* share and gradient I (Algorithm 2, line 17) over settled vertices.
 

@@ -42,7 +42,7 @@ from .environment import Environment
 from .errors import GraphError
 from .neighbours import relevant_sources
 
-__all__ = ["Decision", "DecisionRule", "RobotView", "decide", "default_margin"]
+__all__ = ["Decision", "DecisionRule", "PlanCache", "RobotView", "decide", "default_margin"]
 
 Mode = Literal["to_vgvd", "gradient", "rest", "blocked", "stuck"]
 
@@ -159,14 +159,37 @@ def _blocker(
     return None
 
 
-def decide(
-    env: Environment, me: RobotView, neighbours: Sequence[RobotView], rule: DecisionRule
-) -> Decision:
-    """Algorithm 1 for one robot: where to go from what it knows (see module docstring)."""
-    cell = env.check_cell(me.cell, "own cell")
-    if not env.free[cell]:
-        raise GraphError(f"robot {me.id} stands in {cell}, which is not a free cell")
-    others = [nb for nb in neighbours if nb.id != me.id]
+@dataclass(frozen=True)
+class _Plan:
+    """The graph part of a decision: a pure function of the cells (no positions)."""
+
+    step: tuple[int, int] | None  # None: stay (``mode`` says why)
+    mode: Mode
+    proposed: tuple[int, int] | None
+    gradient: NDArray[np.float64] | None
+    cell_size: int
+
+
+class PlanCache:
+    """Remembers a robot's last plan, keyed by its cell and the cells it took into account.
+
+    The plan (modified Dijkstra, dead-band) depends only on cells, so while neither the
+    robot nor any neighbour it considered has changed cell, the previous plan is the plan:
+    re-using it is exact. Only the collision rule, which uses positions, runs every time.
+    One cache per robot.
+    """
+
+    def __init__(self) -> None:
+        self.key: tuple[object, ...] | None = None
+        self.plan: _Plan | None = None
+        self.hits = 0
+        self.misses = 0
+
+
+def _plan(
+    env: Environment, me: RobotView, others: Sequence[RobotView], rule: DecisionRule
+) -> _Plan:
+    cell = me.cell
     if not env.vgvd[cell]:
         occupied = np.zeros(env.shape, dtype=bool)
         for nb in others:
@@ -178,28 +201,73 @@ def decide(
             env, [cell], mode=K.MODE_FIRST_TARGET, target=env.vgvd & ~occupied, blocked=occupied
         )
         if res.hit < 0:
-            return Decision(target=cell, mode="stuck")
+            return _Plan(None, "stuck", None, None, 0)
         step = env.unflat(int(res.first[res.hit]))
-        mode: Mode = "to_vgvd"
-        grad = None
-        size = 0
+        return _Plan(step, "to_vgvd", step, None, 0)
+    on = [nb for nb in others if env.vgvd[nb.cell]]
+    res_md, _ = relevant_sources(env, cell, me.id, [(nb.id, nb.cell) for nb in on])
+    grad = res_md.gradient
+    own = res_md.cell_mask()
+    size = int(own.sum())
+    if res_md.next_cell is None:
+        return _Plan(None, "stuck", None, grad, size)
+    step = res_md.next_cell
+    if rule.deadband == "descent":
+        here = res_md.cell_cost
+        there = cell_costs(env, step, own)
+        if not there < here * (1.0 - 1e-12):
+            return _Plan(None, "rest", step, grad, size)
+    return _Plan(step, "gradient", step, grad, size)
+
+
+def _plan_key(
+    env: Environment, me: RobotView, others: Sequence[RobotView], rule: DecisionRule
+) -> tuple[object, ...]:
+    seen: tuple[object, ...]
+    if env.vgvd[me.cell]:
+        # only the robots on the VGVD enter the modified Dijkstra
+        seen = tuple(sorted((nb.id, nb.cell) for nb in others if env.vgvd[nb.cell]))
     else:
-        on = [nb for nb in others if env.vgvd[env.check_cell(nb.cell, f"robot {nb.id} cell")]]
-        res_md, _ = relevant_sources(env, cell, me.id, [(nb.id, nb.cell) for nb in on])
-        grad = res_md.gradient
-        own = res_md.cell_mask()
-        size = int(own.sum())
-        if res_md.next_cell is None:
-            return Decision(target=cell, mode="stuck", gradient=grad, cell_size=size)
-        step = res_md.next_cell
-        mode = "gradient"
-        if rule.deadband == "descent":
-            here = res_md.cell_cost
-            there = cell_costs(env, step, own)
-            if not there < here * (1.0 - 1e-12):
-                return Decision(
-                    target=cell, mode="rest", proposed=step, gradient=grad, cell_size=size
-                )
+        seen = tuple(sorted({nb.cell for nb in others}))
+    return (me.id, me.cell, rule.deadband, seen)
+
+
+def decide(
+    env: Environment,
+    me: RobotView,
+    neighbours: Sequence[RobotView],
+    rule: DecisionRule,
+    cache: PlanCache | None = None,
+) -> Decision:
+    """Algorithm 1 for one robot: where to go from what it knows (see module docstring).
+
+    With a ``cache`` (one per robot) the graph part is re-used while no cell it depends on
+    has changed; the result is the same as without one.
+    """
+    cell = env.check_cell(me.cell, "own cell")
+    if not env.free[cell]:
+        raise GraphError(f"robot {me.id} stands in {cell}, which is not a free cell")
+    me = me if me.cell == cell else RobotView(me.id, cell, me.position, me.uncertainty)
+    others = [nb for nb in neighbours if nb.id != me.id]
+    for nb in others:
+        env.check_cell(nb.cell, f"robot {nb.id} cell")
+    if cache is None:
+        plan = _plan(env, me, others, rule)
+    else:
+        key = _plan_key(env, me, others, rule)
+        if key == cache.key and cache.plan is not None:
+            cache.hits += 1
+            plan = cache.plan
+        else:
+            cache.misses += 1
+            plan = _plan(env, me, others, rule)
+            cache.key, cache.plan = key, plan
+    grad, size = plan.gradient, plan.cell_size
+    if plan.step is None:
+        return Decision(
+            target=cell, mode=plan.mode, proposed=plan.proposed, gradient=grad, cell_size=size
+        )
+    step = plan.step
     blocker = _blocker(env, me, others, step, rule)
     if blocker is not None:
         return Decision(
@@ -210,4 +278,4 @@ def decide(
             blocked_by=blocker,
             cell_size=size,
         )
-    return Decision(target=step, mode=mode, proposed=step, gradient=grad, cell_size=size)
+    return Decision(target=step, mode=plan.mode, proposed=step, gradient=grad, cell_size=size)

@@ -60,10 +60,18 @@ def claim_possible(
     slack = res.distances_of(cells) - (env.w1 - env.w2) * vgvd_distance(env).ravel()[cells]
     pts = env.centres(candidates)
     out = np.zeros(len(candidates), dtype=bool)
-    for k, (px, py) in enumerate(pts):
-        lb = env.w2 * np.hypot(x - px, y - py)
-        # claimable where the lower bound does not exceed d*_me (with a relative guard)
-        out[k] = bool(np.any(lb <= slack * (1 + 1e-9) + 1e-12))
+    if cells.size == 0:
+        return out
+    # claimable where the lower bound does not exceed d*_me (with a relative guard)
+    bound = slack * (1 + 1e-9) + 1e-12
+    # Prefilter, exact: the distance to the cell's bounding box is a lower bound of the
+    # distance to any of its centres, so a candidate too far from the box cannot claim.
+    gx = np.maximum(np.maximum(x.min() - pts[:, 0], pts[:, 0] - x.max()), 0.0)
+    gy = np.maximum(np.maximum(y.min() - pts[:, 1], pts[:, 1] - y.max()), 0.0)
+    maybe = np.flatnonzero(env.w2 * np.hypot(gx, gy) <= bound.max())
+    for k in maybe:
+        lb = env.w2 * np.hypot(x - pts[k, 0], y - pts[k, 1])
+        out[k] = bool(np.any(lb <= bound))
     return out
 
 

@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .environment import Environment
 
-__all__ = ["RunRecorder", "Summary", "segment_min_distance"]
+__all__ = ["RunRecorder", "Summary", "pair_min_distances", "segment_min_distance"]
 
 
 def segment_min_distance(
@@ -42,6 +42,22 @@ def segment_min_distance(
     t = 0.0 if vv == 0.0 else min(max(-float(np.dot(d0, dv)) / vv, 0.0), 1.0)
     p = d0 + t * dv
     return float(math.hypot(p[0], p[1]))
+
+
+def pair_min_distances(p0: NDArray[np.float64], p1: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`segment_min_distance` for every pair ``a < b`` of points moving p0 -> p1.
+
+    Returns the condensed vector (pairs in ``np.triu_indices(n, 1)`` order).
+    """
+    a, b = np.triu_indices(p0.shape[0], 1)
+    d0 = p0[b] - p0[a]
+    dv = (p1[b] - p0[b]) - (p1[a] - p0[a])
+    vv = np.einsum("ij,ij->i", dv, dv)
+    num = -np.einsum("ij,ij->i", d0, dv)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(vv > 0.0, np.clip(num / np.where(vv > 0.0, vv, 1.0), 0.0, 1.0), 0.0)
+    q = d0 + t[:, None] * dv
+    return np.hypot(q[:, 0], q[:, 1])
 
 
 @dataclass
@@ -160,17 +176,10 @@ class RunRecorder:
             if prev is not None:
                 s.path_length_m[i] += float(math.hypot(*(pts[i] - prev[i])))
         idx = np.flatnonzero(live)
-        for a_i, a in enumerate(idx):
-            for b in idx[a_i + 1 :]:
-                d_now = float(math.hypot(*(pts[a] - pts[b])))
-                d = (
-                    d_now
-                    if prev is None
-                    else segment_min_distance(prev[a], pts[a], prev[b], pts[b])
-                )
-                s.min_pair_distance_m = min(s.min_pair_distance_m, d)
-                if d < 2.0 * self.radius - 1e-9:
-                    s.collisions += 1
+        if idx.size >= 2:
+            d = pair_min_distances(pts[idx] if prev is None else prev[idx], pts[idx])
+            s.min_pair_distance_m = min(s.min_pair_distance_m, float(d.min()))
+            s.collisions += int(np.count_nonzero(d < 2.0 * self.radius - 1e-9))
         s.H.append(float(H))
         s.iterations = iteration
         on_now = [bool(self.env.vgvd[cells[i]]) for i in idx]

@@ -125,3 +125,28 @@ def test_neighbour_filter_is_exact(seed: int, n: int) -> None:
     assert np.array_equal(res.gradient, full.gradient)
     assert res.next_cell == full.next_cell
     assert ids[0] == 0 and len(ids) <= len(cells)
+
+
+def test_plan_cache_changes_no_decision() -> None:
+    """Along a whole run, each robot deciding with its own cache decides exactly as without."""
+    from dsd import PlanCache
+
+    env = random_env(11, 24, 30, p_vgvd=0.5)
+    starts = random_sources(env, 11, 6)
+    rule = DecisionRule(radius=0.1, margin=2 * 2**0.5 * env.cell_size)
+    run = run_reference(env, starts, rule, max_iterations=200)
+    caches = [PlanCache() for _ in starts]
+    for cells in run.cells:
+        views = [RobotView(i, c) for i, c in enumerate(cells)]
+        for _ in range(2):  # the second round re-uses every plan
+            for k, v in enumerate(views):
+                others = views[:k] + views[k + 1 :]
+                plain = decide(env, v, others, rule)
+                cached = decide(env, v, others, rule, caches[k])
+                assert (cached.target, cached.mode, cached.proposed, cached.blocked_by) == (
+                    plain.target,
+                    plain.mode,
+                    plain.proposed,
+                    plain.blocked_by,
+                )
+    assert sum(c.hits for c in caches) >= len(run.cells) * len(starts)
