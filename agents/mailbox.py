@@ -26,7 +26,7 @@ class Mailbox(Generic[T]):
         self._items: deque[T] = deque()
         self._maxlen = int(maxlen)
         self._lock = threading.Lock()
-        self._event = asyncio.Event()
+        self._waiter: asyncio.Future[None] | None = None
         self.dropped = 0
         self.received = 0
         self.high_water = 0
@@ -43,28 +43,46 @@ class Mailbox(Generic[T]):
             wake = len(self._items) == 1
         if wake:
             try:
-                self._loop.call_soon_threadsafe(self._event.set)
+                self._loop.call_soon_threadsafe(self._wake)
             except RuntimeError:
                 pass  # the loop is closed: the run is over
+
+    def _wake(self) -> None:  # loop thread
+        w = self._waiter
+        if w is not None and not w.done():
+            w.set_result(None)
 
     def drain(self) -> list[T]:
         """Take everything queued now (loop thread)."""
         with self._lock:
             items = list(self._items)
             self._items.clear()
-            self._event.clear()
         return items
 
     async def get_all(self, timeout: float | None = None) -> list[T]:
-        """Wait until something is queued (or ``timeout``), then take it all."""
+        """Wait until something is queued (or ``timeout``), then take it all.
+
+        ``timeout=0`` takes what is there without waiting. (A plain future and a timer,
+        not ``wait_for``, which costs a task per call: this is the hot path of a run.)
+        """
         items = self.drain()
-        if items:
+        if items or (timeout is not None and timeout <= 0):
             return items
+        fut: asyncio.Future[None] = self._loop.create_future()
+        self._waiter = fut
+        timer = None if timeout is None else self._loop.call_later(timeout, self._expire, fut)
         try:
-            await asyncio.wait_for(self._event.wait(), timeout)
-        except TimeoutError:
-            return []
+            await fut
+        finally:
+            self._waiter = None
+            if timer is not None:
+                timer.cancel()
         return self.drain()
+
+    @staticmethod
+    def _expire(fut: asyncio.Future[None]) -> None:
+        if not fut.done():
+            fut.set_result(None)
 
     def __len__(self) -> int:
         with self._lock:

@@ -146,6 +146,11 @@ def scale(n: int, seconds: float, n_proc: int) -> dict:
             f"{msgs['world_mailbox_dropped']}"
         )
         print(
+            f"  decisions per agent per second {msgs['agent_sent'] / n / loop_s:.2f} (asked: "
+            f"{sc.runtime.agent_hz:g}; one decision thread per process, so with every agent "
+            f"in one process the agents share it)"
+        )
+        print(
             f"  CPU {cpu:.1f} s over {wall:.1f} s wall = {cpu / n:.3f} s per agent; peak RSS "
             f"{ru1.ru_maxrss / 1024:.0f} MiB = {ru1.ru_maxrss / 1024 / n:.1f} MiB per agent "
             f"(whole process)"

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from .build import build_environment, margin, start_cells
 from .cost import tessellate
-from .decision import Decision, DecisionRule, RobotView, decide
+from .decision import Decision, DecisionRule, PlanCache, RobotView, decide
 from .environment import Environment
 from .record import RunRecorder, Summary
 from .scenario import Scenario
@@ -53,11 +53,22 @@ class ReferenceRun:
 
 
 def decide_all(
-    env: Environment, cells: Sequence[tuple[int, int]], ids: Sequence[int], rule: DecisionRule
+    env: Environment,
+    cells: Sequence[tuple[int, int]],
+    ids: Sequence[int],
+    rule: DecisionRule,
+    caches: Sequence[PlanCache] | None = None,
 ) -> list[Decision]:
-    """Every robot's decision from one snapshot with perfect information."""
+    """Every robot's decision from one snapshot with perfect information.
+
+    ``caches`` (one :class:`PlanCache` per robot) make the result no different, only faster
+    once robots rest; the runtime's agents use them too.
+    """
     views = [RobotView(int(i), tuple(c)) for i, c in zip(ids, cells, strict=True)]  # type: ignore[arg-type]
-    return [decide(env, v, views[:k] + views[k + 1 :], rule) for k, v in enumerate(views)]
+    return [
+        decide(env, v, views[:k] + views[k + 1 :], rule, None if caches is None else caches[k])
+        for k, v in enumerate(views)
+    ]
 
 
 def run_reference(
@@ -87,11 +98,12 @@ def run_reference(
         recorder.sample(0, env.centres(cells), H)
     still = 0
     last_move = 0
+    caches = [PlanCache() for _ in idv]
     for it in range(1, max_iterations + 1):
         if should_stop is not None and should_stop():
             run.interrupted = True
             break
-        decisions = decide_all(env, cells, idv, rule)  # type: ignore[arg-type]
+        decisions = decide_all(env, cells, idv, rule, caches)  # type: ignore[arg-type]
         new = [d.target for d in decisions]
         moved = any(a != b for a, b in zip(new, cells, strict=True))
         cells = new  # type: ignore[assignment]
