@@ -1,8 +1,18 @@
 """The channel model: what happens to a pose between two robots (owned by the world).
 
 Every pose a robot sends goes up to the world; for each other live robot (each directed
-link) the world decides, with its own seeded generator, whether the copy is lost, out of
-range, and how long it takes. Reordering follows from jitter and is allowed to happen.
+link) the world decides, with its own seeded generator, whether the copy gets through and
+when. In order, a copy is dropped when:
+
+1. a scheduled partition separates the two robots (``partitioned``);
+2. they are farther apart than the communication range (``out_of_range``);
+3. a wall stands between their cells, with ``line_of_sight`` on (``no_line_of_sight``);
+4. the loss model loses it (``lost``): Bernoulli, or a Gilbert-Elliott chain per directed
+   link stepped once per copy on that link.
+
+A copy that gets through is delayed by ``fixed`` plus a jitter draw, and with probability
+``duplicate`` arrives a second time with its own delay (``duplicated``). Reordering follows
+from jitter and is allowed to happen; receivers keep the newest pose per source.
 
 Units follow the clock: iterations under lockstep (a drawn delay is rounded to the nearest
 whole iteration; 0 means "before this iteration's decisions"), seconds under realtime.
@@ -15,10 +25,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from skimage.draw import line as draw_line
 
+from dsd.environment import Environment
 from dsd.scenario import FaultsSpec
 
 __all__ = ["Channel", "ChannelStats"]
+
+_KEEP_DELAYS = 100_000  # delays kept for the tests and the summary; the rest only counted
 
 
 @dataclass
@@ -27,9 +41,12 @@ class ChannelStats:
 
     sent: int = 0  # poses received from robots
     copies: int = 0  # link copies considered (sent x live receivers)
-    delivered: int = 0
+    delivered: int = 0  # copies handed to a receiver (duplicates included)
     lost: int = 0
+    partitioned: int = 0
     out_of_range: int = 0
+    no_line_of_sight: int = 0
+    duplicated: int = 0  # extra copies created by duplication
     delayed: int = 0  # copies delivered later than the same iteration / instant
     dead_receiver: int = 0  # copies whose receiver died before delivery
     delays: list[float] = field(default_factory=list, repr=False)
@@ -39,7 +56,7 @@ class ChannelStats:
 
 
 class Channel:
-    """Per-directed-link delay, loss and range, applied by the world.
+    """Per-directed-link partitions, range, line of sight, loss, delay and duplication.
 
     Parameters
     ----------
@@ -49,9 +66,21 @@ class Channel:
         True under the lockstep clock (integer delays).
     seed
         Seed of the channel's generator (distinct stream from everything else).
+    n
+        Number of robots (sizes the per-link loss state).
+    env
+        The environment; needed for ``line_of_sight``.
     """
 
-    def __init__(self, faults: FaultsSpec, *, lockstep: bool, seed: int) -> None:
+    def __init__(
+        self,
+        faults: FaultsSpec,
+        *,
+        lockstep: bool,
+        seed: int,
+        n: int = 0,
+        env: Environment | None = None,
+    ) -> None:
         self.faults = faults
         self.lockstep = lockstep
         self.rng = np.random.default_rng([int(seed), 0xC0FFEE])
@@ -59,7 +88,17 @@ class Channel:
         # per receiver: heap of (deliver_at, order, payload)
         self._queues: dict[int, list[tuple[float, int, object]]] = {}
         self._order = 0
+        self._bad = np.zeros((max(n, 1), max(n, 1)), dtype=bool)  # Gilbert-Elliott state
+        if faults.line_of_sight and env is None:
+            raise ValueError("line_of_sight needs the environment")
+        self._env = env
+        self._opaque: NDArray[np.bool_] | None = None
+        if env is not None and faults.line_of_sight:
+            cl = env.clearance
+            self._opaque = (cl <= 0.0) if np.isfinite(cl).all() else ~env.free
+        self._los: dict[tuple[tuple[int, int], tuple[int, int]], bool] = {}
 
+    # -- draws ----------------------------------------------------------------------------
     def _delays(self, n: int) -> NDArray[np.float64]:
         d = self.faults.delay
         base = np.full(n, float(d.fixed))
@@ -73,6 +112,46 @@ class Channel:
             base = np.floor(base + 0.5)
         return base
 
+    def _losses(self, src: int, rec: list[int]) -> NDArray[np.bool_]:
+        ls = self.faults.loss
+        u = self.rng.random(len(rec))
+        if ls.model == "bernoulli":
+            return u < ls.p
+        idx = np.asarray(rec)
+        bad = self._bad[src, idx]
+        flip = self.rng.random(len(rec))
+        bad = np.where(bad, flip >= ls.p_bad_good, flip < ls.p_good_bad)
+        self._bad[src, idx] = bad
+        return u < np.where(bad, ls.loss_bad, ls.loss_good)
+
+    def line_of_sight(self, a: tuple[int, int], b: tuple[int, int]) -> bool:
+        """Whether no opaque cell lies on the digital line between cells ``a`` and ``b``."""
+        assert self._opaque is not None
+        key = (a, b) if a <= b else (b, a)
+        hit = self._los.get(key)
+        if hit is None:
+            rr, cc = draw_line(key[0][0], key[0][1], key[1][0], key[1][1])
+            hit = not bool(self._opaque[rr, cc].any())
+            if len(self._los) > 1_000_000:
+                self._los.clear()
+            self._los[key] = hit
+        return hit
+
+    def _separated(self, src: int, dst: int, now: float) -> bool:
+        for part in self.faults.partitions:
+            if not part.active(now):
+                continue
+            gs = gd = -1
+            for g, grp in enumerate(part.groups):
+                if src in grp:
+                    gs = g
+                if dst in grp:
+                    gd = g
+            if gs >= 0 and gd >= 0 and gs != gd:
+                return True
+        return False
+
+    # -- routing --------------------------------------------------------------------------
     def send(
         self,
         src: int,
@@ -82,29 +161,49 @@ class Channel:
         positions: NDArray[np.float64],
     ) -> None:
         """Route one pose from ``src`` to every robot in ``receivers`` (sorted ids)."""
+        f = self.faults
         self.stats.sent += 1
         rec = [r for r in receivers if r != src]
         if not rec:
             return
-        n = len(rec)
-        self.stats.copies += n
-        lost = self.rng.random(n) < self.faults.loss
-        delays = self._delays(n)
+        self.stats.copies += len(rec)
+        if f.partitions:
+            keep = [r for r in rec if not self._separated(src, r, now)]
+            self.stats.partitioned += len(rec) - len(keep)
+            rec = keep
+        if f.range is not None and rec:
+            gap = positions[rec] - positions[src]
+            near = np.hypot(gap[:, 0], gap[:, 1]) <= f.range
+            self.stats.out_of_range += int((~near).sum())
+            rec = [r for r, ok in zip(rec, near, strict=True) if ok]
+        if self._opaque is not None and rec:
+            assert self._env is not None
+            here = self._env.cell_of(positions[src])
+            keep = [r for r in rec if self.line_of_sight(here, self._env.cell_of(positions[r]))]
+            self.stats.no_line_of_sight += len(rec) - len(keep)
+            rec = keep
+        if not rec:
+            return
+        lost = self._losses(src, rec)
+        delays = self._delays(len(rec))
+        dup = self.rng.random(len(rec)) < f.duplicate if f.duplicate > 0 else None
         for i, dst in enumerate(rec):
-            if self.faults.range is not None:
-                gap = positions[dst] - positions[src]
-                if float(np.hypot(gap[0], gap[1])) > self.faults.range:
-                    self.stats.out_of_range += 1
-                    continue
             if lost[i]:
                 self.stats.lost += 1
                 continue
-            at = now + float(delays[i])
-            self._order += 1
-            heapq.heappush(self._queues.setdefault(dst, []), (at, self._order, payload))
-            if delays[i] > 0:
-                self.stats.delayed += 1
-            self.stats.delays.append(float(delays[i]))
+            self._push(dst, now + float(delays[i]), payload, float(delays[i]))
+            if dup is not None and dup[i]:
+                self.stats.duplicated += 1
+                d2 = float(self._delays(1)[0])
+                self._push(dst, now + d2, payload, d2)
+
+    def _push(self, dst: int, at: float, payload: object, delay: float) -> None:
+        self._order += 1
+        heapq.heappush(self._queues.setdefault(dst, []), (at, self._order, payload))
+        if delay > 0:
+            self.stats.delayed += 1
+        if len(self.stats.delays) < _KEEP_DELAYS:
+            self.stats.delays.append(delay)
 
     def due(self, dst: int, now: float) -> list[object]:
         """Pop every copy for ``dst`` due at or before ``now``, in delivery order."""
@@ -114,6 +213,10 @@ class Channel:
             out.append(heapq.heappop(q)[2])
         self.stats.delivered += len(out)
         return out
+
+    def in_flight(self) -> int:
+        """Copies queued and not yet due."""
+        return sum(len(q) for q in self._queues.values())
 
     def drop_receiver(self, dst: int) -> None:
         """A dead robot receives nothing more."""

@@ -17,11 +17,11 @@ import numpy as np
 
 from dsd.build import margin as scenario_margin
 from dsd.environment import Environment
-from dsd.scenario import Scenario
+from dsd.scenario import DelaySpec, Scenario
 
 from .messages import SCHEMA_VERSION, MessageError
 
-__all__ = ["RunConfig", "decode_bootstrap", "encode_bootstrap", "run_config"]
+__all__ = ["RunConfig", "decode_bootstrap", "encode_bootstrap", "mean_delay", "run_config"]
 
 MAX_BOOTSTRAP_BYTES = 512 << 20
 
@@ -45,6 +45,17 @@ class RunConfig:
     world_hz: float
 
 
+def mean_delay(d: DelaySpec) -> float:
+    """The mean of a link delay (clock units)."""
+    jitter = {
+        "none": 0.0,
+        "uniform": (d.low + d.high) / 2.0,
+        "exponential": d.mean,
+        "lognormal": math.exp(d.mu + d.sigma**2 / 2.0),
+    }[d.jitter]
+    return d.fixed + jitter
+
+
 def run_config(
     scenario: Scenario, env: Environment, *, run: str, clock: str, seed: int
 ) -> RunConfig:
@@ -53,7 +64,10 @@ def run_config(
     if rt.neighbour_timeout is not None:
         timeout = rt.neighbour_timeout
     else:
-        timeout = 1e9 if clock == "lockstep" else 3.0
+        # long enough that loss alone rarely expires a neighbour (at 30 % loss, 20 copies
+        # in a row are lost with probability 3e-11), plus three mean delays
+        base = 20.0 if clock == "lockstep" else 3.0
+        timeout = base + 3.0 * mean_delay(scenario.faults.delay)
     return RunConfig(
         run=run,
         scenario=scenario.name,

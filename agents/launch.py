@@ -63,6 +63,63 @@ async def _agent_task(connect: list[str], run: str, robot: int, cfg: Path | None
         log.exception("agent %d failed", robot)
 
 
+class _Agents:
+    """Starts and kills the agents of one run (the world's :class:`~agents.world.Actuator`).
+
+    Tasks: one asyncio task per agent (kill = cancel, which closes its session). Processes:
+    one ``python -m agents.cli agent`` per agent, spawned, never forked (kill = SIGKILL of its
+    process group)."""
+
+    def __init__(self, mode: str, run: str, endpoint: list[str], cfg: Path | None) -> None:
+        self.mode = mode
+        self.run = run
+        self.endpoint = endpoint
+        self.cfg = cfg
+        self.tg: asyncio.TaskGroup | None = None
+        self.tasks: dict[int, asyncio.Task[None]] = {}
+        self.procs: dict[int, asyncio.subprocess.Process] = {}
+        self.all_procs: list[asyncio.subprocess.Process] = []
+        self._spawning: set[asyncio.Task[None]] = set()
+
+    def _args(self, robot: int) -> list[str]:
+        args = [sys.executable, "-m", "agents.cli", "agent", "--run", self.run]
+        args += ["--robot", str(robot)]
+        for ep in self.endpoint:
+            args += ["--connect", ep]
+        if self.cfg is not None:
+            args += ["--zenoh-config", str(self.cfg)]
+        return args
+
+    async def _spawn(self, robot: int) -> None:
+        p = await asyncio.create_subprocess_exec(
+            *self._args(robot), stdin=asyncio.subprocess.DEVNULL, start_new_session=True
+        )
+        self.procs[robot] = p
+        self.all_procs.append(p)
+
+    def start(self, robot: int) -> None:
+        assert self.tg is not None
+        if self.mode == "tasks":
+            self.tasks[robot] = self.tg.create_task(
+                _agent_task(self.endpoint, self.run, robot, self.cfg)
+            )
+        else:
+            t = self.tg.create_task(self._spawn(robot))
+            self._spawning.add(t)
+            t.add_done_callback(self._spawning.discard)
+
+    def kill(self, robot: int) -> None:
+        if self.mode == "tasks":
+            t = self.tasks.pop(robot, None)
+            if t is not None:
+                t.cancel()
+            return
+        p = self.procs.pop(robot, None)
+        if p is not None and p.returncode is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGKILL)
+
+
 async def run_distributed(
     scenario: Scenario,
     *,
@@ -88,48 +145,43 @@ async def run_distributed(
     wbus = await asyncio.to_thread(
         open_bus, mode="router", listen=[listen], connect=world_connect, config_file=zenoh_config
     )
-    procs: list[asyncio.subprocess.Process] = []
+    hands: _Agents | None = None
     try:
-        world = World(scenario, wbus, run=run, clock=clock, out=out, seed=sd, agents_mode=agents)
+        endpoint: list[str] = []
+        if agents != "external":
+            hands = _Agents(agents, run, endpoint, zenoh_config)
+        world = World(
+            scenario,
+            wbus,
+            run=run,
+            clock=clock,
+            out=out,
+            seed=sd,
+            agents_mode=agents,
+            actuator=hands,
+        )
         world.declare()
-        endpoint = await asyncio.to_thread(wbus.locators)
+        endpoint.extend(await asyncio.to_thread(wbus.locators))
         world.endpoint = endpoint
         if callable(on_ready):
             on_ready(world)
         async with asyncio.TaskGroup() as tg:
             wt = tg.create_task(world.run())
-            if agents == "tasks":
-                for i in range(world.n):
-                    tg.create_task(_agent_task(endpoint, run, i, zenoh_config))
-            elif agents == "processes":
-                for i in range(world.n):
-                    args = [
-                        sys.executable,
-                        "-m",
-                        "agents.cli",
-                        "agent",
-                        "--run",
-                        run,
-                        "--robot",
-                        str(i),
-                    ]
-                    for ep in endpoint:
-                        args += ["--connect", ep]
-                    if zenoh_config is not None:
-                        args += ["--zenoh-config", str(zenoh_config)]
-                    procs.append(
-                        await asyncio.create_subprocess_exec(
-                            *args, stdin=asyncio.subprocess.DEVNULL, start_new_session=True
-                        )
-                    )
-                world.processes = procs  # type: ignore[attr-defined]
+            if hands is not None:
+                hands.tg = tg
+                world.processes = hands.all_procs  # type: ignore[attr-defined]
+                for i in world.initial_robots():  # in robot order, processes too
+                    if agents == "processes":
+                        await hands._spawn(i)
+                    else:
+                        hands.start(i)
         summary = wt.result()
-        for p in procs:
+        for p in hands.all_procs if hands is not None else []:
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(p.wait(), 10.0)
         return summary, world
     finally:
-        for p in procs:
+        for p in hands.all_procs if hands is not None else []:
             if p.returncode is None:
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(p.pid, signal.SIGKILL)

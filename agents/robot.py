@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -87,6 +88,7 @@ class RobotAgent:
             "moves": 0,
             "expired": 0,
             "stale": 0,
+            "duplicate": 0,
         }
         self.k = 0
         self.now = 0.0
@@ -169,7 +171,8 @@ class RobotAgent:
                 continue
             old = self.known.get(src)
             if old is not None and old.seq >= seq:
-                self.stats["stale"] += 1  # reordered: an older pose than the one we have
+                # the same pose twice (duplication), or an older one than we have (reordering)
+                self.stats["duplicate" if old.seq == seq else "stale"] += 1
                 continue
             self.known[src] = _Known(cell, xy, seq, k_sent, t_sent)
 
@@ -183,11 +186,22 @@ class RobotAgent:
                 del self.known[src]
                 self.stats["expired"] += 1
 
+    def _uncertainty(self, kn: _Known) -> float:
+        """How far a neighbour may have moved since its pose was sent (metres).
+
+        Lockstep: at most one cell step (``sqrt(2) s``) per iteration of age. Realtime: at
+        most the world's speed limit times the age. The collision rule inflates its disc by
+        this much, so old information is used conservatively."""
+        assert self.cfg is not None and self.env is not None
+        if self.cfg.clock == "lockstep":
+            return max(self.k - kn.k_sent, 0) * math.sqrt(2.0) * self.env.cell_size
+        return max(self.now - kn.time_sent, 0.0) * self.cfg.speed
+
     def _views(self) -> tuple[RobotView, list[RobotView]]:
         assert self.cell is not None and self.xy is not None and self.env is not None
         me = RobotView(self.robot, self.cell, position=self.xy)
         nbs = [
-            RobotView(src, kn.cell, position=kn.xy)
+            RobotView(src, kn.cell, position=kn.xy, uncertainty=self._uncertainty(kn))
             for src, kn in sorted(self.known.items())
             if self.env.free[kn.cell]
         ]
@@ -203,6 +217,9 @@ class RobotAgent:
         return Command(self.robot, self.seq, self.k, d.target, d.mode)
 
     def _on_tick(self, msg: Tick) -> None:
+        # Sequence numbers grow with the world's clock, so a restarted agent's poses are
+        # newer than anything its earlier incarnation sent (at most 2**16 per world tick).
+        self.seq = max(self.seq, msg.k << 16)
         self.k = msg.k
         self.now = msg.time
         self.cell = msg.cell

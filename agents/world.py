@@ -34,7 +34,7 @@ import math
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -65,13 +65,23 @@ from .messages import (
     encode,
 )
 
-__all__ = ["World", "WorldError"]
+__all__ = ["Actuator", "World", "WorldError"]
 
 log = logging.getLogger("dsd.world")
 
 
 class WorldError(DsdError):
     """The run cannot proceed (agents did not join, ...)."""
+
+
+class Actuator(Protocol):
+    """The world's hands on agents the launcher owns (scheduled crash, restart, late join)."""
+
+    def start(self, robot: int) -> None:
+        """Start robot ``robot``'s agent (it then bootstraps and says hello)."""
+
+    def kill(self, robot: int) -> None:
+        """Stop it at once, as a crash would (SIGKILL for a process)."""
 
 
 class _RateLimitedLog:
@@ -117,6 +127,7 @@ class World:
         out: Path | None,
         seed: int,
         agents_mode: str = "tasks",
+        actuator: Actuator | None = None,
     ) -> None:
         self.sc = scenario
         self.bus = bus
@@ -133,12 +144,33 @@ class World:
         self.radius = scenario.robots.radius
         self.cells: list[tuple[int, int]] = [(int(r), int(c)) for r, c in self.starts]
         self.xy = self.env.centres(self.cells)
-        self.alive = [True] * self.n
+        self.faults = scenario.faults
+        self.actuator = actuator
+        first = {e.robot: e.action for e in reversed(self.faults.events)}
+        # up: in the arena and talking; frozen: in the arena, silent; absent: not joined yet
+        # (late join); down: crashed.
+        self.state = ["absent" if first.get(i) == "join" else "up" for i in range(self.n)]
+        self.alive = [st == "up" for st in self.state]  # in the arena
+        self._events = list(self.faults.events)
+        self._joining: dict[int, float] = {}  # spawned, waiting for its hello: deadline
+        self._respawn: dict[int, float] = {}  # start once the old token is gone: deadline
+        self.fault_log: list[dict[str, Any]] = []
+        self._rt_motion: (
+            tuple[list[tuple[int, int]], list[tuple[int, int]], list[tuple[int, int] | None]] | None
+        ) = None
+        self.loc_rng = np.random.default_rng([self.seed, 0x10CA1])
+        self.localization_corrected = 0
         self.hello: set[int] = set()
         self.tokens: set[int] = set()
         self.crashes: list[dict[str, Any]] = []
         self.byes: dict[int, Bye] = {}
-        self.channel = Channel(scenario.faults, lockstep=clock == "lockstep", seed=self.seed)
+        self.channel = Channel(
+            scenario.faults,
+            lockstep=clock == "lockstep",
+            seed=self.seed,
+            n=self.n,
+            env=self.env,
+        )
         self.recorder = RunRecorder(
             self.env,
             scenario_name=scenario.name,
@@ -188,7 +220,7 @@ class World:
             else:
                 self.tokens.discard(rid)
                 if self.alive[rid] and rid in self.hello and not self.stopping:
-                    self._crash(rid)
+                    self._crash(rid, cause="liveliness lost")
             return
         _, key, payload = item
         rid = keys.robot_of(key)
@@ -205,8 +237,10 @@ class World:
             self.hello.add(rid)
         elif isinstance(msg, Bye):
             self.byes[rid] = msg
+        elif self.state[rid] == "frozen":
+            self.drop("from_frozen", f"robot {rid} is frozen (a scheduled fault)")
         elif not self.alive[rid]:
-            self.drop("from_dead", f"robot {rid} was marked crashed")
+            self.drop("from_dead", f"robot {rid} is not in the run ({self.state[rid]})")
         elif isinstance(msg, Pose):
             if self.clock == "realtime":
                 self.channel.send(rid, msg, self.now, self._live(), self.xy)
@@ -217,12 +251,87 @@ class World:
         else:
             self.drop("unexpected", f"{key}: {type(msg).__name__} is not for the world")
 
-    def _crash(self, rid: int) -> None:
+    def _crash(self, rid: int, *, cause: str) -> None:
         self.alive[rid] = False
+        self.state[rid] = "down"
+        self.hello.discard(rid)
         self.channel.drop_receiver(rid)
-        when = {"robot": rid, "iteration": self.k, "time": round(self.now, 3)}
+        when = {"robot": rid, "iteration": self.k, "time": round(self.now, 3), "cause": cause}
         self.crashes.append(when)
-        log.warning("robot %d left the run (liveliness lost) at %s", rid, when)
+        log.warning("robot %d left the run (%s) at %s", rid, cause, when)
+
+    # -- scheduled robot faults -----------------------------------------------------------
+    def _fault(self, rid: int, what: str) -> None:
+        self.fault_log.append(
+            {"robot": rid, "event": what, "iteration": self.k, "time": round(self.now, 3)}
+        )
+
+    def _apply_events(self, t: float) -> None:
+        """Carry out every scheduled robot fault due at clock time ``t``."""
+        while self._events and self._events[0].at <= t + 1e-12:
+            ev = self._events.pop(0)
+            i = ev.robot
+            if ev.action == "crash" and self.state[i] in ("up", "frozen"):
+                assert self.actuator is not None
+                self.actuator.kill(i)
+                self._crash(i, cause="scheduled crash")
+                self._fault(i, "crash")
+            elif ev.action == "freeze" and self.state[i] == "up":
+                self.state[i] = "frozen"
+                self.channel.drop_receiver(i)  # it gets nothing
+                self._fault(i, "freeze")
+            elif ev.action == "unfreeze" and self.state[i] == "frozen":
+                self.state[i] = "up"
+                self._fault(i, "unfreeze")
+            elif ev.action in ("join", "restart") and self.state[i] in ("absent", "down"):
+                self._respawn[i] = time.monotonic() + self.sc.runtime.join_timeout
+                self._fault(i, f"{ev.action} requested")
+        for i in sorted(self._respawn):
+            if i in self.tokens:  # the old incarnation's token is not gone yet
+                if time.monotonic() > self._respawn[i]:
+                    del self._respawn[i]
+                    self._fault(i, "restart failed: the old agent's token never went away")
+                continue
+            del self._respawn[i]
+            assert self.actuator is not None
+            self.hello.discard(i)
+            self.actuator.start(i)
+            self._joining[i] = time.monotonic() + self.sc.runtime.join_timeout
+        self._admit()
+
+    def _admit(self) -> None:
+        """Let robots that have said hello into the arena, where their disc fits."""
+        for i in sorted(self._joining):
+            if not (i in self.hello and i in self.tokens):
+                if time.monotonic() > self._joining[i]:
+                    del self._joining[i]
+                    self._fault(i, "join failed: no hello in time")
+                    log.warning("robot %d did not (re)join within the join timeout", i)
+                continue
+            p = self.env.centre(self.cells[i])
+            others = [j for j in range(self.n) if j != i and self.alive[j]]
+            if others:
+                gap = self.xy[others] - p
+                if float(np.hypot(gap[:, 0], gap[:, 1]).min()) < 2 * self.radius:
+                    continue  # its place is taken for now: try again later
+            del self._joining[i]
+            self.xy[i] = p
+            if self._rt_motion is not None:
+                at, goal, pending = self._rt_motion
+                at[i] = goal[i] = self.cells[i]
+                pending[i] = None
+            self.state[i] = "up"
+            self.alive[i] = True
+            self._fault(i, "joined")
+
+    async def _wait_joining(self) -> None:
+        """Lockstep: hold the iteration until every robot being (re)started has said hello
+        (or its join timeout passed); one whose place is taken is admitted later."""
+        while True:
+            self._apply_events(self.now)
+            if not self._respawn and all(i in self.hello for i in self._joining):
+                return
+            await self._pump(0.05)
 
     async def _pump(self, timeout: float | None) -> None:
         assert self.box is not None
@@ -230,7 +339,51 @@ class World:
             self._handle(item)
 
     def _live(self) -> list[int]:
+        """Robots in the arena and talking (not frozen)."""
+        return [i for i in range(self.n) if self.state[i] == "up"]
+
+    def _in_arena(self) -> list[int]:
+        """Robots whose disc is in the arena (frozen ones too)."""
         return [i for i in range(self.n) if self.alive[i]]
+
+    def _localise(self, i: int) -> tuple[tuple[int, int], tuple[float, float]]:
+        """The pose the world gives robot ``i``: the truth, or a noisy estimate of it.
+
+        The noisy cell is the cell of the noisy point when that cell is free, else the true
+        cell (a robot knows it is not inside a wall)."""
+        x, y = float(self.xy[i][0]), float(self.xy[i][1])
+        sigma = self.faults.localization_sigma
+        if sigma <= 0:
+            return self.cells[i], (x, y)
+        dx, dy = self.loc_rng.normal(0.0, sigma, 2)
+        q = (x + float(dx), y + float(dy))
+        c = self.env.cell_of(q)
+        R, C = self.env.shape
+        if 0 <= c[0] < R and 0 <= c[1] < C and self.env.free[c]:
+            return c, q
+        return self.cells[i], q
+
+    def _resolve(self, here: tuple[int, int], target: tuple[int, int]) -> tuple[int, int] | None:
+        """The step the world carries out for a command to ``target`` from ``here``.
+
+        A robot that does not know exactly where it is (localisation noise) may ask for a
+        cell that is not a neighbour of its true cell: it then drives one step toward that
+        cell's centre. Without noise such a command is invalid (None)."""
+        if target == here or target in self.env.neighbours(here):
+            return target
+        if self.faults.localization_sigma <= 0:
+            return None
+        R, C = self.env.shape
+        if not (0 <= target[0] < R and 0 <= target[1] < C):
+            return None
+        goal = self.env.centre(target)
+        best, dbest = here, float(np.hypot(*(self.env.centre(here) - goal)))
+        for nb in self.env.neighbours(here):
+            d = float(np.hypot(*(self.env.centre(nb) - goal)))
+            if d < dbest - 1e-12:
+                best, dbest = nb, d
+        self.localization_corrected += 1
+        return best
 
     def _deliver(self, j: int, k: int, now: float, *, always: bool) -> None:
         """Send robot ``j`` every pose copy due by ``now`` (an empty one too if ``always``)."""
@@ -261,14 +414,25 @@ class World:
         ]
         self.ready.set()
 
+    def initial_robots(self) -> list[int]:
+        """Robots whose agents start with the run (not those that join late)."""
+        return [i for i in range(self.n) if self.state[i] == "up"]
+
     async def _wait_join(self) -> None:
+        needs_hands = {e.action for e in self.faults.events} & {"crash", "restart", "join"}
+        if needs_hands and self.actuator is None:
+            raise WorldError(
+                f"faults.robots: {', '.join(sorted(needs_hands))} need agents that the launcher "
+                "owns (dsd run with --agents tasks or processes), not external agents"
+            )
+        first = self.initial_robots()
         deadline = time.monotonic() + self.sc.runtime.join_timeout
-        while not all(i in self.hello and i in self.tokens for i in range(self.n)):
+        while not all(i in self.hello and i in self.tokens for i in first):
             left = deadline - time.monotonic()
             if left <= 0:
-                missing = [i for i in range(self.n) if i not in self.hello]
+                missing = [i for i in first if i not in self.hello]
                 raise WorldError(
-                    f"only {self.n - len(missing)} of {self.n} agents joined within "
+                    f"only {len(first) - len(missing)} of {len(first)} agents joined within "
                     f"{self.sc.runtime.join_timeout:g} s (missing: {missing})"
                 )
             await self._pump(min(left, 0.5))
@@ -312,7 +476,7 @@ class World:
 
     async def _stop_agents(self, reason: str) -> None:
         self.stopping = True
-        live = self._live()
+        live = self._in_arena() + [i for i in self._joining if i in self.hello]
         for i in live:
             self._send(i, Stop(reason[:200]))
         deadline = time.monotonic() + 5.0
@@ -345,6 +509,9 @@ class World:
             "invalid_commands": self.invalid_commands,
             "timeouts": self.timeouts,
             "crashes": self.crashes,
+            "faults": self.fault_log,
+            "localization_corrected": self.localization_corrected,
+            "in_flight": self.channel.in_flight(),
             "byes": sorted(self.byes),
             "run_s": run_s,
             "loop_s": self.loop_s,
@@ -380,7 +547,7 @@ class World:
         self.bus.publish(keys.state(self.run_id), encode(st))
 
     def _H(self) -> float:
-        live = self._live()
+        live = self._in_arena()
         if not live:
             return 0.0
         return tessellate(self.env, [self.cells[i] for i in live], live).cost
@@ -404,16 +571,12 @@ class World:
                 return
             await self._pump(left)
 
-    def _valid_step(self, i: int, target: tuple[int, int]) -> bool:
-        if target == self.cells[i]:
-            return True
-        r, c = target
-        R, C = self.env.shape
-        return 0 <= r < R and 0 <= c < C and target in self.env.neighbours(self.cells[i])
+    def _pending_faults(self) -> bool:
+        return bool(self._events or self._joining or self._respawn)
 
     def _apply_moves(self, targets: dict[int, tuple[int, int]]) -> None:
         """Move robots one cell at once; block any move that would make two discs overlap."""
-        old = {i: self.env.centre(self.cells[i]) for i in self._live()}
+        old = {i: self.env.centre(self.cells[i]) for i in self._in_arena()}
         new = {i: (self.env.centre(targets[i]) if i in targets else old[i]) for i in old}
         moving = {i for i in targets if targets[i] != self.cells[i]}
         blocked: set[int] = set()
@@ -444,14 +607,13 @@ class World:
         for k in range(1, rs.max_iterations + 1):
             self.k = k
             self.now = float(k)
+            before_faults = len(self.fault_log)
+            await self._wait_joining()
             live = self._live()
-            if not live:
+            if not self._in_arena() and not self._pending_faults():
                 return False, None, "no robot left"
             for i in live:
-                self._send(
-                    i,
-                    Tick(k, float(k), self.cells[i], (float(self.xy[i][0]), float(self.xy[i][1]))),
-                )
+                self._send(i, Tick(k, float(k), *self._localise(i)))
             await self._collect(self.poses, k)
             live = self._live()
             for i in live:
@@ -466,8 +628,9 @@ class World:
                 cmd = self.cmds.get(i)
                 if cmd is None or cmd.k != k:
                     continue
-                if self._valid_step(i, cmd.target):
-                    targets[i] = cmd.target
+                step = self._resolve(self.cells[i], cmd.target)
+                if step is not None:
+                    targets[i] = step
                 else:
                     self.invalid_commands += 1
                     self.drop(
@@ -478,9 +641,11 @@ class World:
             H = self._H()
             self.recorder.sample(k, self.xy, H, alive=self.alive)
             self._publish_state(H)
-            if self.cells != before:
+            if self.cells != before or len(self.fault_log) != before_faults:
                 still = 0
                 last_move = k
+            elif self._pending_faults():
+                still = 0  # not at rest while faults are still to come
             else:
                 still += 1
                 if still >= rs.convergence_window:
@@ -528,6 +693,7 @@ class World:
         at: list[tuple[int, int]] = list(self.cells)
         goal: list[tuple[int, int]] = list(self.cells)
         pending: list[tuple[int, int] | None] = [None] * self.n
+        self._rt_motion = (at, goal, pending)  # reset by _admit for a robot (re)joining
         was_blocked = [False] * self.n
         t0 = loop.time()
         last_activity = 0.0
@@ -542,23 +708,27 @@ class World:
             self.k = tick
             self.now = tick * dt
             await self._pump(0)  # anything that arrived at the deadline
+            n_faults = len(self.fault_log)
+            self._apply_events(self.now)
             for i in self._live():
                 cmd = self.cmds.pop(i, None)
                 if cmd is None:
                     continue
                 ref = goal[i]
-                ok = cmd.target == ref or cmd.target in self.env.neighbours(ref)
-                if not ok:
+                tgt = self._resolve(ref, cmd.target)
+                if tgt is None:
                     self.invalid_commands += 1
                     continue
+                cmd = Command(cmd.robot, cmd.seq, cmd.k, tgt, cmd.mode)
                 if goal[i] == at[i]:
                     goal[i] = cmd.target
                 elif cmd.target == at[i]:
                     at[i], goal[i] = goal[i], at[i]  # turn back along the same edge
                 else:
                     pending[i] = cmd.target
-            moved_any = False
+            moved_any = len(self.fault_log) != n_faults
             live = self._live()
+            arena = self._in_arena()
             movers = [i for i in live if goal[i] != at[i]]
             prop: dict[int, tuple[NDArray[np.float64], float, float]] = {}
             for i in movers:
@@ -570,10 +740,10 @@ class World:
             # Robots move in id order, each checked against the others where they stand
             # at that moment. A mover clear of every other robot's old *and* new position
             # is clear whatever the order; only the rest need the sequential check.
-            sure = self._clear_of_all(live, movers, prop)
+            sure = self._clear_of_all(arena, movers, prop)
             for i in movers:
                 q, step, dist = prop[i]
-                if not sure[i] and self._clashes(i, q, live):
+                if not sure[i] and self._clashes(i, q, arena):
                     if not was_blocked[i]:
                         self.interferences += 1
                     was_blocked[i] = True
@@ -588,25 +758,26 @@ class World:
                     pending[i] = None
                     if nxt is not None and (nxt == at[i] or nxt in self.env.neighbours(at[i])):
                         goal[i] = nxt
-            for i in self._live():
+            for i in arena:
                 self.cells[i] = goal[i] if goal[i] != at[i] else at[i]
             for j in self._live():
                 self._deliver(j, tick, self.now, always=False)
-                self._send(
-                    j,
-                    Tick(
-                        tick, self.now, self.cells[j], (float(self.xy[j][0]), float(self.xy[j][1]))
-                    ),
-                )
+                self._send(j, Tick(tick, self.now, *self._localise(j)))
             if moved_any or any(goal[i] != at[i] for i in self._live()):
                 last_activity = self.now
+            if self._pending_faults():
+                last_activity = self.now  # not at rest while faults are still to come
             if tick % sample_every == 0:
                 cells_now = [self.env.cell_of(p) for p in self.xy]
-                live = self._live()
-                H = tessellate(self.env, [cells_now[i] for i in live], live).cost if live else 0.0
+                arena = self._in_arena()
+                H = (
+                    tessellate(self.env, [cells_now[i] for i in arena], arena).cost
+                    if arena
+                    else 0.0
+                )
                 self.recorder.sample(tick, self.xy, H, t=self.now, alive=self.alive)
                 self._publish_state(H)
-            if not self._live():
+            if not self._in_arena() and not self._pending_faults():
                 return False, None, "no robot left"
             if self.now - last_activity >= rt.settle_time:
                 return True, None, "converged"

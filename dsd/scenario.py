@@ -24,8 +24,11 @@ __all__ = [
     "FaultsSpec",
     "GridSpec",
     "GvdSpec",
+    "LossSpec",
     "MapSpec",
     "MetricSpec",
+    "PartitionSpec",
+    "RobotEvent",
     "RobotsSpec",
     "RunSpec",
     "RuntimeSpec",
@@ -286,17 +289,103 @@ class DelaySpec:
 
 
 @dataclass(frozen=True)
-class FaultsSpec:
-    """``faults:`` — the channel model applied by the world to every directed link."""
+class LossSpec:
+    """Per-message loss on every directed link.
 
-    delay: DelaySpec = field(default_factory=DelaySpec)
-    loss: float = 0.0  # Bernoulli loss probability per message and link
-    range: float | None = None  # metres; robots farther apart do not hear each other
+    ``bernoulli``: each copy is lost independently with probability ``p``.
+    ``gilbert_elliott``: each directed link is a two-state Markov chain stepped once per copy
+    (good -> bad with ``p_good_bad``, bad -> good with ``p_bad_good``), losing a copy with
+    ``loss_good`` or ``loss_bad``: losses come in bursts of mean length ``1 / p_bad_good``.
+    """
+
+    model: Literal["bernoulli", "gilbert_elliott"] = "bernoulli"
+    p: float = 0.0
+    p_good_bad: float = 0.0
+    p_bad_good: float = 1.0
+    loss_good: float = 0.0
+    loss_bad: float = 1.0
+
+    @property
+    def mean(self) -> float:
+        """The long-run share of copies lost."""
+        if self.model == "bernoulli":
+            return self.p
+        s = self.p_good_bad + self.p_bad_good
+        bad = self.p_good_bad / s if s > 0 else 0.0
+        return (1 - bad) * self.loss_good + bad * self.loss_bad
 
     @property
     def any(self) -> bool:
+        if self.model == "bernoulli":
+            return self.p > 0
+        return self.loss_good > 0 or (self.p_good_bad > 0 and self.loss_bad > 0)
+
+
+@dataclass(frozen=True)
+class PartitionSpec:
+    """From ``start`` to ``end`` (clock units), robots of different ``groups`` hear nothing
+    of each other. Robots in no group keep hearing everyone."""
+
+    groups: tuple[tuple[int, ...], ...]
+    start: float
+    end: float | None  # None: never heals
+
+    def active(self, t: float) -> bool:
+        return self.start <= t and (self.end is None or t < self.end)
+
+
+ROBOT_ACTIONS = ("crash", "restart", "freeze", "unfreeze", "join")
+
+
+@dataclass(frozen=True)
+class RobotEvent:
+    """A scheduled robot fault, at time ``at`` (clock units).
+
+    ``crash``: the agent stops (a task is cancelled, a process gets SIGKILL).
+    ``restart``: a crashed robot's agent starts again where the robot stopped.
+    ``freeze``: the agent stays alive (its liveliness token too) but nothing it sends gets
+    through and it gets nothing: it neither publishes nor moves. ``unfreeze`` ends that.
+    ``join``: the robot is not in the run until ``at`` (a late join).
+    """
+
+    at: float
+    robot: int
+    action: Literal["crash", "restart", "freeze", "unfreeze", "join"]
+
+
+@dataclass(frozen=True)
+class FaultsSpec:
+    """``faults:`` — the channel model applied by the world to every directed link, plus
+    scheduled robot faults and localisation noise (all seeded)."""
+
+    delay: DelaySpec = field(default_factory=DelaySpec)
+    loss: LossSpec = field(default_factory=LossSpec)
+    duplicate: float = 0.0  # probability that a delivered copy arrives a second time
+    range: float | None = None  # metres; robots farther apart do not hear each other
+    line_of_sight: bool = False  # no talking through occupied cells
+    partitions: tuple[PartitionSpec, ...] = ()
+    events: tuple[RobotEvent, ...] = ()
+    localization_sigma: float = 0.0  # metres, Gaussian noise on the pose the world gives
+
+    @property
+    def channel_faults(self) -> bool:
         d = self.delay
-        return bool(self.loss > 0 or self.range is not None or d.fixed > 0 or d.jitter != "none")
+        return bool(
+            self.loss.any
+            or self.duplicate > 0
+            or self.range is not None
+            or self.line_of_sight
+            or self.partitions
+            or d.fixed > 0
+            or d.jitter != "none"
+        )
+
+    @property
+    def any(self) -> bool:
+        return self.channel_faults or bool(self.events) or self.localization_sigma > 0
+
+    def events_of(self, robot: int) -> list[RobotEvent]:
+        return [e for e in self.events if e.robot == robot]
 
 
 @dataclass(frozen=True)
@@ -487,11 +576,147 @@ def _read_faults(sec: _Section) -> FaultsSpec:
     ds.done()
     spec = FaultsSpec(
         delay=delay,
-        loss=sec.number("loss", 0.0, lo=0.0, hi=1.0),
+        loss=_read_loss(sec),
+        duplicate=sec.number("duplicate", 0.0, lo=0.0, hi=1.0),
         range=sec.number("range", None, lo=0.0, lo_open=True, hi=1e6, allow_none=True),
+        line_of_sight=sec.boolean("line_of_sight", False),
+        partitions=_read_partitions(sec),
+        events=_read_events(sec),
+        localization_sigma=_read_localization(sec),
     )
     sec.done()
     return spec
+
+
+def _read_loss(sec: _Section) -> LossSpec:
+    raw = sec.raw("loss", 0.0)
+    if not isinstance(raw, dict):
+        return LossSpec(p=sec.number("loss", 0.0, lo=0.0, hi=1.0))
+    ls = sec.section("loss")
+    model = ls.choice("model", ("bernoulli", "gilbert_elliott"), "bernoulli")
+    if model == "bernoulli":
+        out = LossSpec(p=ls.number("p", lo=0.0, hi=1.0))
+    else:
+        out = LossSpec(
+            model="gilbert_elliott",
+            p_good_bad=ls.number("p_good_bad", lo=0.0, hi=1.0),
+            p_bad_good=ls.number("p_bad_good", lo=0.0, lo_open=True, hi=1.0),
+            loss_good=ls.number("loss_good", 0.0, lo=0.0, hi=1.0),
+            loss_bad=ls.number("loss_bad", 1.0, lo=0.0, hi=1.0),
+        )
+    ls.done()
+    return out
+
+
+def _robot_id(sec: _Section, val: Any, key: str) -> int:
+    v = _number(val, sec.file, key, lo=0, hi=9_999, integer=True)
+    return int(v)
+
+
+def _read_partitions(sec: _Section) -> tuple[PartitionSpec, ...]:
+    items = sec.raw("partitions", [])
+    if not isinstance(items, list):
+        raise sec.err(
+            "partitions", f"must be a list of {{groups, start, end}}, got {_short(items)}"
+        )
+    out = []
+    for i, it in enumerate(items):
+        ps = _Section(it, sec.file, f"{sec._k('partitions')}[{i}]")
+        groups_raw = ps.raw("groups")
+        if not isinstance(groups_raw, list) or len(groups_raw) < 2:
+            raise ps.err("groups", "must be a list of at least two lists of robot ids")
+        groups: list[tuple[int, ...]] = []
+        seen: set[int] = set()
+        for g, grp in enumerate(groups_raw):
+            key = f"{ps._k('groups')}[{g}]"
+            if not isinstance(grp, list) or not grp:
+                raise ScenarioError("must be a non-empty list of robot ids", file=sec.file, key=key)
+            ids = tuple(_robot_id(ps, v, f"{key}[{j}]") for j, v in enumerate(grp))
+            dup = seen.intersection(ids)
+            if dup:
+                raise ScenarioError(f"robot {min(dup)} is in two groups", file=sec.file, key=key)
+            seen.update(ids)
+            groups.append(ids)
+        start = ps.number("start", lo=0.0, hi=1e9)
+        end = ps.number("end", None, lo=0.0, hi=1e9, allow_none=True)
+        if end is not None and end <= start:
+            raise ps.err("end", f"must be after start ({start}), got {end}")
+        ps.done()
+        out.append(PartitionSpec(tuple(groups), float(start), None if end is None else float(end)))
+    return tuple(out)
+
+
+def _read_events(sec: _Section) -> tuple[RobotEvent, ...]:
+    items = sec.raw("robots", [])
+    if not isinstance(items, list):
+        raise sec.err("robots", f"must be a list of {{robot, at, do}}, got {_short(items)}")
+    out: list[RobotEvent] = []
+    for i, it in enumerate(items):
+        es = _Section(it, sec.file, f"{sec._k('robots')}[{i}]")
+        ev = RobotEvent(
+            at=float(es.number("at", lo=0.0, hi=1e9)),
+            robot=_robot_id(es, es.raw("robot"), es._k("robot")),
+            action=es.choice("do", ROBOT_ACTIONS),  # type: ignore[arg-type]
+        )
+        es.done()
+        out.append(ev)
+    # Each robot's events must make sense in time order.
+    by_robot: dict[int, list[tuple[int, RobotEvent]]] = {}
+    for i, ev in enumerate(out):
+        by_robot.setdefault(ev.robot, []).append((i, ev))
+    for evs in by_robot.values():
+        evs.sort(key=lambda t: (t[1].at, t[0]))
+        state = "absent" if evs[0][1].action == "join" else "up"
+        for n_ev, (i, ev) in enumerate(evs):
+            key = f"{sec._k('robots')}[{i}].do"
+            ok = {
+                "join": state == "absent" and n_ev == 0,
+                "crash": state in ("up", "frozen"),
+                "restart": state == "down",
+                "freeze": state == "up",
+                "unfreeze": state == "frozen",
+            }[ev.action]
+            if not ok:
+                raise ScenarioError(
+                    f"robot {ev.robot} cannot {ev.action} at {ev.at:g}: it is {state} then"
+                    + (" (join must be its first event)" if ev.action == "join" else ""),
+                    file=sec.file,
+                    key=key,
+                )
+            state = {
+                "join": "up",
+                "crash": "down",
+                "restart": "up",
+                "freeze": "frozen",
+                "unfreeze": "up",
+            }[ev.action]
+    return tuple(sorted(out, key=lambda e: e.at))
+
+
+def _read_localization(sec: _Section) -> float:
+    ls = sec.section("localization", required=False)
+    sigma = ls.number("sigma", 0.0, lo=0.0, hi=100.0)
+    ls.done()
+    return float(sigma)
+
+
+def _check_fault_robots(f: FaultsSpec, n: int, file: Path | None) -> None:
+    for ev in f.events:
+        if ev.robot >= n:
+            raise ScenarioError(
+                f"robot {ev.robot} does not exist (the scenario has {n} robots: 0..{n - 1})",
+                file=file,
+                key="faults.robots",
+            )
+    for i, part in enumerate(f.partitions):
+        for grp in part.groups:
+            for r in grp:
+                if r >= n:
+                    raise ScenarioError(
+                        f"robot {r} does not exist (the scenario has {n} robots: 0..{n - 1})",
+                        file=file,
+                        key=f"faults.partitions[{i}].groups",
+                    )
 
 
 def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
@@ -530,6 +755,7 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
     rs.done()
     runtime = _read_runtime(top.section("runtime", required=False))
     faults = _read_faults(top.section("faults", required=False))
+    _check_fault_robots(faults, len(robots.starts), file)
     top.done()
     return Scenario(
         name=name,

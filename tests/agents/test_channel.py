@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agents.channel import Channel
-from dsd.scenario import DelaySpec, FaultsSpec
+from dsd.scenario import DelaySpec, FaultsSpec, LossSpec
 
 
 def flood(ch: Channel, n_msgs: int, receivers: int = 2) -> None:
@@ -17,7 +17,7 @@ def flood(ch: Channel, n_msgs: int, receivers: int = 2) -> None:
 
 def test_bernoulli_loss_rate_within_binomial_bound() -> None:
     p, n = 0.3, 10_000
-    ch = Channel(FaultsSpec(loss=p), lockstep=False, seed=1)
+    ch = Channel(FaultsSpec(loss=LossSpec(p=p)), lockstep=False, seed=1)
     flood(ch, n, receivers=1)
     copies = ch.stats.copies
     sd = math.sqrt(copies * p * (1 - p))
@@ -57,7 +57,9 @@ def test_jitter_reorders_and_due_returns_in_delivery_order() -> None:
 
 
 def test_lockstep_delays_are_whole_iterations_and_seeded() -> None:
-    spec = FaultsSpec(delay=DelaySpec(fixed=1, jitter="uniform", low=0, high=2), loss=0.2)
+    spec = FaultsSpec(
+        delay=DelaySpec(fixed=1, jitter="uniform", low=0, high=2), loss=LossSpec(p=0.2)
+    )
     a, b = (Channel(spec, lockstep=True, seed=7) for _ in range(2))
     flood(a, 300)
     flood(b, 300)
