@@ -89,6 +89,7 @@ class RobotAgent:
             "expired": 0,
             "stale": 0,
             "duplicate": 0,
+            "copies": 0,  # pose copies received in deliveries
         }
         self.k = 0
         self.now = 0.0
@@ -166,6 +167,7 @@ class RobotAgent:
     def _learn(self, msg: Deliver) -> None:
         assert self.env is not None
         R, C = self.env.shape
+        self.stats["copies"] += len(msg.poses)
         for src, seq, k_sent, t_sent, cell, xy in msg.poses:
             if src == self.robot or not (0 <= cell[0] < R and 0 <= cell[1] < C):
                 continue

@@ -499,6 +499,9 @@ class World:
             "messages": {
                 **self.channel.stats.as_dict(),
                 "agent_sent": sent,
+                "agent_copies_received": sum(
+                    b.stats.get("copies", 0) for b in self.byes.values()
+                ),
                 "agent_malformed": agent_malformed,
                 "world_dropped": dict(self.drop.counts),
                 "world_mailbox_dropped": self.box.dropped if self.box is not None else 0,

@@ -677,9 +677,16 @@ def _read_events(sec: _Section) -> tuple[RobotEvent, ...]:
                 "unfreeze": state == "frozen",
             }[ev.action]
             if not ok:
+                why = {
+                    "join": "a late join must be the robot's first event",
+                    "crash": "only a running or frozen robot can crash",
+                    "restart": "only a crashed robot can restart",
+                    "freeze": "only a running robot can freeze",
+                    "unfreeze": "only a frozen robot can unfreeze",
+                }[ev.action]
                 raise ScenarioError(
-                    f"robot {ev.robot} cannot {ev.action} at {ev.at:g}: it is {state} then"
-                    + (" (join must be its first event)" if ev.action == "join" else ""),
+                    f"robot {ev.robot} cannot {ev.action} at {ev.at:g}: it is {state} then "
+                    f"({why})",
                     file=sec.file,
                     key=key,
                 )

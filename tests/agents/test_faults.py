@@ -1,0 +1,200 @@
+"""Each fault model happens as configured.
+
+The statistics are measured on the channel itself over 10^4 copies; the schedules and the
+reproducibility on real runs (real Zenoh sessions on loopback, agents as tasks or processes).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.bus import MemoryNetwork
+from agents.channel import Channel, ChannelStats
+from agents.launch import run_distributed
+from agents.world import World
+from dsd import Environment, ScenarioError
+from dsd.scenario import FaultsSpec, LossSpec, PartitionSpec
+from tests.agents.helpers import variant
+
+
+def binomial_ok(k: int, n: int, p: float, z: float = 4.5) -> bool:
+    return abs(k - n * p) <= z * math.sqrt(max(n * p * (1 - p), 1e-12)) + 1
+
+
+def flood(ch: Channel, n_msgs: int, receivers: int = 1) -> None:
+    pos = np.zeros((receivers + 1, 2))
+    for k in range(n_msgs):
+        ch.send(0, k, float(k), list(range(receivers + 1)), pos)
+
+
+# -- the channel, 10^4 copies ----------------------------------------------------------------
+def test_gilbert_elliott_loss_rate_and_burst_length() -> None:
+    ls = LossSpec(model="gilbert_elliott", p_good_bad=0.05, p_bad_good=0.25, loss_bad=1.0)
+    ch = Channel(FaultsSpec(loss=ls), lockstep=True, seed=4, n=2)
+    flood(ch, 20_000)
+    got = sorted(ch.due(1, 1e9))  # type: ignore[type-var]
+    lost = np.ones(20_000, bool)
+    lost[np.asarray(got, dtype=int)] = False
+    assert abs(lost.mean() - ls.mean) < 0.03  # stationary share: 1/6
+    # bursts: mean run length of losses is 1 / p_bad_good = 4 (Bernoulli at 1/6 gives 1.2)
+    edges = np.flatnonzero(np.diff(np.r_[0, lost.astype(int), 0]))
+    runs = edges[1::2] - edges[::2]
+    assert 3.5 < runs.mean() < 4.5
+
+
+def test_duplication_rate_and_duplicates_arrive() -> None:
+    ch = Channel(FaultsSpec(duplicate=0.2), lockstep=False, seed=5)
+    flood(ch, 10_000)
+    assert binomial_ok(ch.stats.duplicated, 10_000, 0.2)
+    got = ch.due(1, 1e9)
+    assert len(got) == 10_000 + ch.stats.duplicated == ch.stats.delivered
+    assert len(set(got)) == 10_000  # type: ignore[arg-type]
+
+
+def test_line_of_sight_blocks_through_walls_only() -> None:
+    free = np.ones((20, 20), bool)
+    free[5:15, 10] = False  # a wall with gaps at both ends
+    env = Environment.from_arrays(
+        free, np.zeros_like(free), np.ones(free.shape), w1=10.0, w2=1.0, cell_size=0.5
+    )
+    ch = Channel(FaultsSpec(line_of_sight=True), lockstep=True, seed=0, n=3, env=env)
+    pos = env.centres([(2, 5), (10, 15), (2, 15)])  # 1: behind the wall; 2: past its end
+    ch.send(0, "x", 0.0, [0, 1, 2], pos)
+    assert ch.due(1, 0.0) == [] and ch.due(2, 0.0) == ["x"]
+    assert ch.stats.no_line_of_sight == 1
+
+
+def test_partition_cuts_only_across_groups_while_active() -> None:
+    part = PartitionSpec(groups=((0, 1), (2,)), start=10.0, end=20.0)
+    ch = Channel(FaultsSpec(partitions=(part,)), lockstep=True, seed=0, n=4)
+    pos = np.zeros((4, 2))
+    for t in (5.0, 15.0, 25.0):
+        ch.send(0, t, t, [0, 1, 2, 3], pos)
+    assert ch.due(1, 1e9) == [5.0, 15.0, 25.0]  # same group
+    assert ch.due(2, 1e9) == [5.0, 25.0]  # other group: cut while active
+    assert ch.due(3, 1e9) == [5.0, 15.0, 25.0]  # in no group: hears everyone
+    assert ch.stats.partitioned == 1
+
+
+def test_localisation_noise_has_the_configured_spread(tmp_path: Path) -> None:
+    sc = variant(tmp_path, "maze", faults={"localization": {"sigma": 0.1}})
+    world = World(sc, MemoryNetwork().bus(), run="loc", clock="lockstep", out=None, seed=3)
+    draws = np.array([world._localise(0)[1] for _ in range(10_000)]) - world.xy[0]
+    assert np.all(np.abs(draws.mean(axis=0)) < 0.005)
+    assert np.all(np.abs(draws.std(axis=0) - 0.1) < 0.005)
+    cells = {world._localise(0)[0] for _ in range(200)}
+    assert len(cells) > 1 and all(world.env.free[c] for c in cells)
+
+
+# -- the schedule is checked when the scenario loads -----------------------------------------
+@pytest.mark.parametrize(
+    ("faults", "key", "words"),
+    [
+        ({"robots": [{"robot": 1, "at": 5, "do": "restart"}]}, "faults.robots[0].do", "crashed robot"),
+        (
+            {"robots": [{"robot": 1, "at": 5, "do": "crash"}, {"robot": 1, "at": 9, "do": "join"}]},
+            "faults.robots[1].do",
+            "first event",
+        ),
+        ({"robots": [{"robot": 9, "at": 5, "do": "crash"}]}, "faults.robots", "does not exist"),
+        ({"robots": [{"robot": 1, "at": 5, "do": "explode"}]}, "faults.robots[0].do", "crash"),
+        (
+            {"partitions": [{"groups": [[0, 1], [1, 2]], "start": 1}]},
+            "faults.partitions[0].groups[1]",
+            "two groups",
+        ),
+        (
+            {"partitions": [{"groups": [[0], [1]], "start": 5, "end": 2}]},
+            "faults.partitions[0].end",
+            "after start",
+        ),
+        ({"loss": {"model": "gilbert_elliott", "p_good_bad": 0.1}}, "faults.loss.p_bad_good", ""),
+    ],
+)
+def test_fault_schedule_errors_name_file_and_key(
+    tmp_path: Path, faults: dict, key: str, words: str
+) -> None:
+    with pytest.raises(ScenarioError) as ei:
+        variant(tmp_path, "maze", faults=faults)
+    assert ei.value.key == key and words in str(ei.value)
+    assert "maze-variant.yaml" in str(ei.value)
+
+
+# -- real runs -----------------------------------------------------------------------------
+FAULTY = {
+    "delay": {"fixed": 0, "jitter": "uniform", "low": 0, "high": 2},
+    "loss": 0.2,
+    "duplicate": 0.1,
+}
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_a_seed_reproduces_a_faulty_lockstep_run_exactly(tmp_path: Path) -> None:
+    sc = variant(tmp_path, "maze", faults=FAULTY)
+    a, wa = await run_distributed(sc, out=None, clock="lockstep", seed=11)
+    b, wb = await run_distributed(sc, out=None, clock="lockstep", seed=11)
+    c, _ = await run_distributed(sc, out=None, clock="lockstep", seed=12)
+    assert a.H == b.H and a.H != c.H
+    assert all(
+        np.array_equal(p, q)
+        for p, q in zip(wa.recorder.positions, wb.recorder.positions, strict=True)
+    )
+    m = a.extra["messages"]
+    channel = ChannelStats().as_dict()  # the channel's counts (not the mailbox's timing)
+    assert {k: m[k] for k in channel} == {k: b.extra["messages"][k] for k in channel}
+    # what the channel says it did is what the agents saw
+    assert m["agent_copies_received"] == m["delivered"]
+    assert binomial_ok(m["lost"], m["copies"], 0.2)
+    assert binomial_ok(m["duplicated"], m["copies"] - m["lost"], 0.1)
+    assert a.collisions == 0 and a.interferences == 0 and a.converged
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+@pytest.mark.parametrize("agents", ["tasks", "processes"])
+async def test_scheduled_crash_then_restart(tmp_path: Path, agents: str) -> None:
+    events = [{"robot": 3, "at": 10, "do": "crash"}, {"robot": 3, "at": 30, "do": "restart"}]
+    sc = variant(tmp_path, "maze", faults={"robots": events})
+    s, world = await run_distributed(sc, out=None, clock="lockstep", agents=agents)
+    assert s.extra["crashes"][0] == {
+        "robot": 3,
+        "iteration": 10,
+        "time": 10.0,
+        "cause": "scheduled crash",
+    }
+    log = [(e["robot"], e["event"], e["iteration"]) for e in s.extra["faults"]]
+    assert (3, "crash", 10) in log and (3, "restart requested", 30) in log
+    joined = [e for e in s.extra["faults"] if e["event"] == "joined"]
+    assert joined and joined[0]["iteration"] >= 30
+    # the robot stood still (out of the arena) while down, then moved on
+    pos = world.recorder.positions
+    assert all(np.array_equal(pos[k][3], pos[10][3]) for k in range(10, 30))
+    assert s.converged and s.collisions == 0 and s.interferences == 0
+    assert sorted(s.extra["byes"]) == [0, 1, 2, 3]
+    if agents == "processes":
+        rcs = [p.returncode for p in world.processes]  # type: ignore[attr-defined]
+        assert rcs.count(-9) == 1 and rcs.count(0) == 4  # the first robot 3 was SIGKILLed
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_freeze_and_late_join(tmp_path: Path) -> None:
+    events = [
+        {"robot": 1, "at": 3, "do": "freeze"},
+        {"robot": 1, "at": 15, "do": "unfreeze"},
+        {"robot": 2, "at": 8, "do": "join"},
+    ]
+    sc = variant(tmp_path, "maze", faults={"robots": events})
+    s, world = await run_distributed(sc, out=None, clock="lockstep")
+    pos = world.recorder.positions
+    assert all(np.array_equal(pos[k][1], pos[3][1]) for k in range(3, 15))  # frozen: still
+    assert not np.array_equal(pos[-1][1], pos[3][1])  # and moving again afterwards
+    joined = [e for e in s.extra["faults"] if e["event"] == "joined"]
+    assert [(e["robot"], e["iteration"]) for e in joined] == [(2, 8)]
+    assert s.extra["messages"]["world_dropped"].get("from_frozen", 0) == 0  # it was silent
+    assert s.converged and s.collisions == 0 and s.interferences == 0
