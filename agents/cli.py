@@ -4,6 +4,7 @@ dsd run SCENARIO [--engine zenoh|reference] [--clock lockstep|realtime]
                  [--agents tasks|processes] [--seed N] [--out DIR] [--force]
 dsd world SCENARIO --listen ENDPOINT [--clock ...] [--run-id ID] [--out DIR]
 dsd agent --connect ENDPOINT --robot ID [--run ID]
+dsd experiment SWEEP --out DIR [--jobs N] [--force]
 dsd inspect SCENARIO [--out DIR]
 """
 
@@ -127,6 +128,28 @@ def _cmd_agent(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_experiment(args: argparse.Namespace) -> int:
+    from dsd.sweep import load_sweep
+
+    from .experiment import run_sweep
+
+    sweep = load_sweep(args.sweep)
+    out = Path(args.out)
+    n = len(sweep.runs) + len(sweep.baselines)
+    print(
+        f"dsd: sweep {sweep.name}: {len(sweep.runs)} runs ({len(sweep.runs) // sweep.repetitions}"
+        f" points x {sweep.repetitions} seeds) + {len(sweep.baselines)} fault-free baselines = "
+        f"{n}, {args.jobs} at a time, into {out}/",
+        flush=True,
+    )
+    res = run_sweep(sweep, out, jobs=args.jobs, force=args.force)
+    print(
+        f"dsd: {res['finished']} of {res['runs']} runs finished, {len(res['failed'])} failed; "
+        f"tables in {out}/ (runs.csv, summary.md, sweep_*.png)"
+    )
+    return 1 if res["failed"] else 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = core_cli._parser()
     sub = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
@@ -179,6 +202,16 @@ def _parser() -> argparse.ArgumentParser:
     )
     _zenoh_args(pa)
     pa.set_defaults(func=_cmd_agent)
+    pe = sub.add_parser(
+        "experiment", help="run a sweep of scenarios (faults, robots, weights, seeds)"
+    )
+    pe.add_argument("sweep", help="sweep YAML file")
+    pe.add_argument("--out", required=True, help="results folder (resumed if it holds this sweep)")
+    pe.add_argument("--jobs", type=int, default=1, help="runs at a time (processes)")
+    pe.add_argument(
+        "--force", action="store_true", help="start over a folder that holds a different sweep"
+    )
+    pe.set_defaults(func=_cmd_experiment)
     return p
 
 

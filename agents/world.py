@@ -155,6 +155,8 @@ class World:
         self._joining: dict[int, float] = {}  # spawned, waiting for its hello: deadline
         self._respawn: dict[int, float] = {}  # start once the old token is gone: deadline
         self.fault_log: list[dict[str, Any]] = []
+        self.crash_snapshots: list[dict[str, Any]] = []
+        self.converged_at: float | None = None  # realtime: when the robots came to rest
         self._rt_motion: (
             tuple[list[tuple[int, int]], list[tuple[int, int]], list[tuple[int, int] | None]] | None
         ) = None
@@ -258,6 +260,11 @@ class World:
         self.channel.drop_receiver(rid)
         when = {"robot": rid, "iteration": self.k, "time": round(self.now, 3), "cause": cause}
         self.crashes.append(when)
+        cells = (
+            list(self.cells) if self.clock == "lockstep" else [self.env.cell_of(p) for p in self.xy]
+        )
+        # where everyone stood when it happened: survivors' reference runs start there
+        self.crash_snapshots.append({**when, "cells": cells, "alive": list(self.alive)})
         log.warning("robot %d left the run (%s) at %s", rid, cause, when)
 
     # -- scheduled robot faults -----------------------------------------------------------
@@ -499,9 +506,7 @@ class World:
             "messages": {
                 **self.channel.stats.as_dict(),
                 "agent_sent": sent,
-                "agent_copies_received": sum(
-                    b.stats.get("copies", 0) for b in self.byes.values()
-                ),
+                "agent_copies_received": sum(b.stats.get("copies", 0) for b in self.byes.values()),
                 "agent_malformed": agent_malformed,
                 "world_dropped": dict(self.drop.counts),
                 "world_mailbox_dropped": self.box.dropped if self.box is not None else 0,
@@ -513,6 +518,8 @@ class World:
             "timeouts": self.timeouts,
             "crashes": self.crashes,
             "faults": self.fault_log,
+            "converged_at_s": self.converged_at,
+            "H_t": [round(t, 4) for t in self.recorder.times],
             "localization_corrected": self.localization_corrected,
             "in_flight": self.channel.in_flight(),
             "byes": sorted(self.byes),
@@ -783,6 +790,7 @@ class World:
             if not self._in_arena() and not self._pending_faults():
                 return False, None, "no robot left"
             if self.now - last_activity >= rt.settle_time:
+                self.converged_at = last_activity
                 return True, None, "converged"
             if self.now >= rt.max_time:
                 return False, None, "max_time"

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from .build import build_environment, margin, start_cells
 from .cost import tessellate
@@ -19,7 +20,13 @@ from .environment import Environment
 from .record import RunRecorder, Summary
 from .scenario import Scenario
 
-__all__ = ["ReferenceRun", "decide_all", "run_reference", "run_scenario_reference"]
+__all__ = [
+    "ReferenceRun",
+    "decide_all",
+    "run_reference",
+    "run_scenario_reference",
+    "survivors_reference",
+]
 
 
 @dataclass
@@ -211,3 +218,32 @@ def graph_stats(env: Environment) -> dict[str, object]:
             speckles_removed_px=env.occupancy.speckles_removed,
         )
     return out
+
+
+def survivors_reference(
+    scenario: Scenario,
+    env: Environment,
+    cells: Sequence[tuple[int, int]],
+    ids: Sequence[int],
+) -> dict[str, Any]:
+    """The reference engine from given cells: what the survivors of a crash should reach.
+
+    ``cells[k]`` is where robot ``ids[k]`` stood; ties keep the original ids."""
+    rule = DecisionRule(
+        radius=scenario.robots.radius, margin=margin(scenario, env), deadband=scenario.run.deadband
+    )
+    run = run_reference(
+        env,
+        [tuple(c) for c in cells],  # type: ignore[misc]
+        rule,
+        ids=list(ids),
+        max_iterations=scenario.run.max_iterations,
+        convergence_window=scenario.run.convergence_window,
+    )
+    return {
+        "robots": list(ids),
+        "start_cells": [list(c) for c in cells],
+        "converged": run.converged,
+        "iterations_to_converge": run.iterations_to_converge,
+        "H_final": run.H[-1],
+    }

@@ -685,8 +685,7 @@ def _read_events(sec: _Section) -> tuple[RobotEvent, ...]:
                     "unfreeze": "only a frozen robot can unfreeze",
                 }[ev.action]
                 raise ScenarioError(
-                    f"robot {ev.robot} cannot {ev.action} at {ev.at:g}: it is {state} then "
-                    f"({why})",
+                    f"robot {ev.robot} cannot {ev.action} at {ev.at:g}: it is {state} then ({why})",
                     file=sec.file,
                     key=key,
                 )

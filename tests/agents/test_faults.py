@@ -94,7 +94,11 @@ def test_localisation_noise_has_the_configured_spread(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("faults", "key", "words"),
     [
-        ({"robots": [{"robot": 1, "at": 5, "do": "restart"}]}, "faults.robots[0].do", "crashed robot"),
+        (
+            {"robots": [{"robot": 1, "at": 5, "do": "restart"}]},
+            "faults.robots[0].do",
+            "crashed robot",
+        ),
         (
             {"robots": [{"robot": 1, "at": 5, "do": "crash"}, {"robot": 1, "at": 9, "do": "join"}]},
             "faults.robots[1].do",

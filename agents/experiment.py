@@ -1,0 +1,239 @@
+"""``dsd experiment``: run a sweep (:mod:`dsd.sweep`) in parallel processes, resumably.
+
+Layout of ``--out DIR``::
+
+    sweep.json           the sweep's identity (a resumed sweep must be the same sweep)
+    runs/<run_id>/       scenario.yaml (exactly what ran), summary.json, trajectories.csv
+    baselines/<run_id>/  the fault-free twin of each point and seed (for the H ratio)
+    runs.csv  summary.md  sweep_*.png
+
+Every run is one task for a pool of ``--jobs`` worker processes (spawned, never forked: a
+forked Zenoh session hangs). A run whose ``summary.json`` says ``finished`` is never redone;
+one that was interrupted or failed is redone from scratch on the next invocation. Ctrl-C
+stops handing out runs, lets the workers write what they have, and writes the tables from
+every finished run.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures as cf
+import json
+import logging
+import multiprocessing
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from dsd.errors import DsdError
+from dsd.sweep import RunSpec, Sweep, plot_sweep, result_row, write_runs_csv, write_summary_md
+
+__all__ = ["run_sweep"]
+
+log = logging.getLogger("dsd.experiment")
+
+
+def _finished(folder: Path) -> dict[str, Any] | None:
+    try:
+        s = json.loads((folder / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return s if isinstance(s, dict) and s.get("finished") else None
+
+
+def _run_one(
+    doc: dict[str, Any],
+    folder: str,
+    engine: str,
+    clock: str,
+    agents: str,
+    seed: int,
+    survivor_reference: bool,
+) -> dict[str, Any]:
+    """Worker: run one scenario into ``folder``; returns its summary (as in summary.json)."""
+    logging.basicConfig(level=logging.ERROR)
+    from dsd.scenario import load_scenario
+
+    out = Path(folder)
+    if out.exists():
+        shutil.rmtree(out)  # an interrupted or failed attempt: start clean
+    out.mkdir(parents=True)
+    doc = {**doc, "seed": seed}
+    (out / "scenario.yaml").write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
+    sc = load_scenario(out / "scenario.yaml")
+    if engine == "reference":
+        from dsd.reference import run_scenario_reference
+
+        run_scenario_reference(sc, out)
+        return json.loads((out / "summary.json").read_text())
+    from .launch import run_distributed
+
+    _summary, world = asyncio.run(
+        run_distributed(sc, out=out, clock=clock, agents=agents, seed=seed)
+    )
+    data: dict[str, Any] = json.loads((out / "summary.json").read_text())
+    restarts = any(e.action in ("restart", "join") for e in sc.faults.events)
+    if survivor_reference and world.crash_snapshots and not restarts:
+        from dsd.reference import survivors_reference
+
+        snap = world.crash_snapshots[-1]
+        ids = [i for i, up in enumerate(snap["alive"]) if up]
+        ref = survivors_reference(sc, world.env, [snap["cells"][i] for i in ids], ids)
+        ref["crash"] = {k: snap[k] for k in ("robot", "iteration", "time")}
+        data["survivor_reference"] = ref
+        tmp = out / "summary.json.tmp"
+        tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        tmp.replace(out / "summary.json")
+    return data
+
+
+def _history(summary: dict[str, Any], clock: str) -> tuple[list[float], list[float]]:
+    H = [float(h) for h in summary.get("H", [])]
+    t = summary.get("H_t") if clock == "realtime" else None
+    if not t or len(t) != len(H):
+        t = list(range(len(H)))
+    return [float(x) for x in t], H
+
+
+class _Progress:
+    def __init__(self, total: int, done: int) -> None:
+        self.total, self.done, self.failed = total, done, 0
+        self.tty = sys.stderr.isatty()
+        self.t0 = time.monotonic()
+
+    def show(self, last: str) -> None:
+        w = 30
+        k = int(w * self.done / max(self.total, 1))
+        bar = "#" * k + "-" * (w - k)
+        msg = (
+            f"[{bar}] {self.done}/{self.total} runs, {self.failed} failed, "
+            f"{time.monotonic() - self.t0:.0f} s; last: {last}"
+        )
+        if self.tty:
+            sys.stderr.write("\r" + msg[:150].ljust(150))
+            if self.done == self.total:
+                sys.stderr.write("\n")
+        else:
+            sys.stderr.write(msg + "\n")
+        sys.stderr.flush()
+
+
+def run_sweep(sweep: Sweep, out: Path, *, jobs: int = 1, force: bool = False) -> dict[str, Any]:
+    """Run (or resume) ``sweep`` into ``out``; returns counts. Writes the tables at the end,
+    and on Ctrl-C from what has finished (then re-raises KeyboardInterrupt)."""
+    if jobs < 1:
+        raise DsdError(f"--jobs must be at least 1, got {jobs}")
+    out.mkdir(parents=True, exist_ok=True)
+    ident = out / "sweep.json"
+    if ident.exists():
+        try:
+            old = json.loads(ident.read_text())
+        except ValueError:
+            old = {}
+        if old.get("digest") != sweep.digest and not force:
+            raise DsdError(
+                f"{out}: holds a different sweep ({old.get('name')!r}); choose another --out "
+                "or pass --force to start it over"
+            )
+        if old.get("digest") != sweep.digest:
+            for sub in ("runs", "baselines"):
+                shutil.rmtree(out / sub, ignore_errors=True)
+    ident.write_text(
+        json.dumps(
+            {
+                "name": sweep.name,
+                "digest": sweep.digest,
+                "file": str(sweep.file),
+                "runs": len(sweep.runs),
+            },
+            indent=2,
+        )
+        + "\n"
+    )
+    todo: list[tuple[RunSpec, Path]] = [
+        (b, out / "baselines" / b.run_id) for b in sweep.baselines.values()
+    ]
+    todo += [(r, out / "runs" / r.run_id) for r in sweep.runs]
+    results: dict[str, dict[str, Any]] = {}
+    failures: dict[str, str] = {}
+    pending: list[tuple[RunSpec, Path]] = []
+    for spec, folder in todo:
+        got = _finished(folder)
+        if got is not None:
+            results[spec.run_id] = got
+        else:
+            pending.append((spec, folder))
+    prog = _Progress(len(todo), len(results))
+    if results:
+        prog.show(f"resumed: {len(results)} finished before")
+    interrupted = False
+    ctx = multiprocessing.get_context("spawn")
+    pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+    try:
+        futs = {
+            pool.submit(
+                _run_one,
+                spec.doc,
+                str(folder),
+                spec.engine,
+                spec.clock,
+                spec.agents,
+                spec.seed,
+                sweep.survivor_reference,
+            ): spec
+            for spec, folder in pending
+        }
+        for fut in cf.as_completed(futs):
+            spec = futs[fut]
+            try:
+                results[spec.run_id] = fut.result()
+                prog.done += 1
+                prog.show(spec.run_id)
+            except Exception as err:  # one broken run must not sink the sweep
+                failures[spec.run_id] = f"{type(err).__name__}: {err}"
+                prog.done += 1
+                prog.failed += 1
+                prog.show(f"{spec.run_id} FAILED ({failures[spec.run_id][:80]})")
+    except KeyboardInterrupt:
+        interrupted = True
+        pool.shutdown(wait=True, cancel_futures=True)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        _write_tables(sweep, out, results, failures)
+    if interrupted:
+        raise KeyboardInterrupt
+    return {
+        "runs": len(sweep.runs),
+        "baselines": len(sweep.baselines),
+        "finished": sum(1 for r in sweep.runs if r.run_id in results),
+        "failed": failures,
+    }
+
+
+def _write_tables(
+    sweep: Sweep, out: Path, results: dict[str, dict[str, Any]], failures: dict[str, str]
+) -> None:
+    rows = []
+    histories = {}
+    for run in sweep.runs:
+        s = results.get(run.run_id)
+        b = sweep.baseline_for(run)
+        free = results.get(b.run_id) if b is not None else (s if not run.has_faults else None)
+        row = result_row(run, s, free)
+        if run.run_id in failures:
+            row["status"] = "failed"
+        rows.append(row)
+        if s is not None:
+            histories[run.run_id] = _history(s, run.clock)
+    write_runs_csv(out / "runs.csv", rows, sweep.axes)
+    write_summary_md(out / "summary.md", sweep, rows)
+    if failures:
+        (out / "failures.json").write_text(json.dumps(failures, indent=2) + "\n")
+    try:
+        plot_sweep(out, sweep, rows, histories)
+    except Exception as err:  # a figure must not lose the tables
+        log.warning("could not draw the sweep's figures: %s", err)
