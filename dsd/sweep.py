@@ -32,6 +32,7 @@ import hashlib
 import itertools
 import json
 import math
+import textwrap
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -536,12 +537,10 @@ def plot_sweep(
                 t, H = histories[r["run_id"]]
                 ax.plot(t, H, lw=1, label=f"seed {r['seed']}")
             vals = next(x for x in sweep.runs if x.point == point).values
-            ax.set_title(
-                point
-                + ": "
-                + ", ".join(f"{k.split('.')[-1]}={_label(v)}" for k, v in vals.items()),
-                fontsize=8,
+            title = (
+                point + ": " + ", ".join(f"{k.split('.')[-1]}={_label(v)}" for k, v in vals.items())
             )
+            ax.set_title("\n".join(textwrap.wrap(title, 60)[:3]), fontsize=7)
             ax.set_xlabel(unit)
             ax.set_ylabel("H*")
             ax.grid(alpha=0.3)
