@@ -23,6 +23,12 @@ from dsd.errors import DsdError
 from dsd.record import Summary
 
 if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
+    from dsd.environment import Environment
+    from dsd.scenario import Scenario
+
     from .world import World
 
 __all__ = ["main"]
@@ -83,7 +89,7 @@ def _distributed(args: argparse.Namespace, agents: str, on_ready: object = None)
             on_ready=on_ready,
         )
     )
-    write_figures(world.env, out, summary, world.recorder.positions, sc.robots.radius)
+    write_figures(world.env, out, summary, world.recorder.positions, sc.robots.radius, sc.method)
     _print_result(summary, out)
     return 0 if summary.finished else 1
 
@@ -126,6 +132,27 @@ def _cmd_agent(args: argparse.Namespace) -> int:
     )
     print(f"dsd: agent {args.robot} done: {stats}", flush=True)
     return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    if args.engine == "reference":
+        return core_cli.compare_command(args, core_cli.reference_runner(args.force), "iterations")
+    from dsd.results import write_figures
+
+    from .launch import run_distributed
+
+    clock = args.clock
+
+    def run(sc: Scenario, out: Path) -> tuple[Summary, list[NDArray[np.float64]], Environment]:
+        core_cli._prepare_out(out, args.force)
+        summary, world = asyncio.run(
+            run_distributed(sc, out=out, clock=clock or sc.runtime.clock, agents=args.agents)
+        )
+        pos = world.recorder.positions
+        write_figures(world.env, out, summary, pos, sc.robots.radius, sc.method)
+        return summary, pos, world.env
+
+    return core_cli.compare_command(args, run, "s" if clock == "realtime" else "iterations")
 
 
 def _cmd_experiment(args: argparse.Namespace) -> int:
@@ -202,6 +229,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     _zenoh_args(pa)
     pa.set_defaults(func=_cmd_agent)
+    pc = sub.choices["compare"]
+    for act in pc._actions:
+        if act.dest == "engine":
+            act.choices = ["reference", "zenoh"]
+    pc.add_argument("--clock", choices=["lockstep", "realtime"], default=None)
+    pc.add_argument("--agents", choices=["tasks", "processes"], default="tasks")
+    pc.set_defaults(func=_cmd_compare)
     pe = sub.add_parser(
         "experiment", help="run a sweep of scenarios (faults, robots, weights, seeds)"
     )

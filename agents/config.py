@@ -43,6 +43,7 @@ class RunConfig:
     speed: float  # m/s (realtime)
     neighbour_timeout: float  # iterations (lockstep) or seconds (realtime)
     world_hz: float
+    method: str = "gvd"
 
 
 def mean_delay(d: DelaySpec) -> float:
@@ -82,6 +83,7 @@ def run_config(
         speed=speed,
         neighbour_timeout=timeout,
         world_hz=rt.world_hz,
+        method=scenario.method,
     )
 
 

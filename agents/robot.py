@@ -152,7 +152,10 @@ class RobotAgent:
     def _rule(self) -> DecisionRule:
         assert self.cfg is not None
         deadband: Literal["descent", "none"] = "none" if self.cfg.deadband == "none" else "descent"
-        return DecisionRule(radius=self.cfg.radius, margin=self.cfg.margin, deadband=deadband)
+        method: Literal["gvd", "geodesic", "euclidean"] = self.cfg.method  # type: ignore[assignment]
+        return DecisionRule(
+            radius=self.cfg.radius, margin=self.cfg.margin, deadband=deadband, method=method
+        )
 
     def _take(self, data: bytes) -> Any:
         self.stats["received"] += 1

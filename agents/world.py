@@ -40,8 +40,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dsd.build import build_environment, start_cells
-from dsd.cost import tessellate
 from dsd.errors import DsdError
+from dsd.methods import decision_environment, method_cost
 from dsd.record import RunRecorder, Summary, segment_min_distance
 from dsd.reference import graph_stats
 from dsd.scenario import Scenario
@@ -140,7 +140,10 @@ class World:
         self.starts = start_cells(scenario, self.env)
         self.n = len(self.starts)
         self.cfg = run_config(scenario, self.env, run=run, clock=clock, seed=self.seed)
-        self.boot = encode_bootstrap(self.env, self.cfg)
+        self.method = scenario.method
+        # the robots decide on the method's environment; the world measures on the true one
+        self.env_m = decision_environment(self.env, self.method)
+        self.boot = encode_bootstrap(self.env_m, self.cfg)
         self.radius = scenario.robots.radius
         self.cells: list[tuple[int, int]] = [(int(r), int(c)) for r, c in self.starts]
         self.xy = self.env.centres(self.cells)
@@ -560,7 +563,7 @@ class World:
         live = self._in_arena()
         if not live:
             return 0.0
-        return tessellate(self.env, [self.cells[i] for i in live], live).cost
+        return method_cost(self.env_m, [self.cells[i] for i in live], live, self.method)
 
     # -- lockstep -------------------------------------------------------------------------
     async def _collect(self, store: dict[int, Any], k: int) -> None:
@@ -780,11 +783,7 @@ class World:
             if tick % sample_every == 0:
                 cells_now = [self.env.cell_of(p) for p in self.xy]
                 arena = self._in_arena()
-                H = (
-                    tessellate(self.env, [cells_now[i] for i in arena], arena).cost
-                    if arena
-                    else 0.0
-                )
+                H = method_cost(self.env_m, [cells_now[i] for i in arena], arena, self.method)
                 self.recorder.sample(tick, self.xy, H, t=self.now, alive=self.alive)
                 self._publish_state(H)
             if not self._in_arena() and not self._pending_faults():

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .decision import default_margin
+from .decision import DecisionRule, default_margin
 from .density import Density, Gaussian, Mixture, density_grid
 from .environment import Environment
 from .errors import DsdError, MapError, ScenarioError
@@ -13,7 +13,7 @@ from .gvd import compute_gvd
 from .maps import OccupancyMap, load_image, load_ros_map
 from .scenario import Scenario
 
-__all__ = ["build_environment", "load_occupancy", "margin", "start_cells"]
+__all__ = ["build_environment", "decision_rule", "load_occupancy", "margin", "start_cells"]
 
 
 def load_occupancy(scenario: Scenario) -> OccupancyMap:
@@ -171,3 +171,13 @@ def margin(scenario: Scenario, env: Environment) -> float:
     """The collision-rule margin: the scenario's, or twice the longest step."""
     m = scenario.robots.margin
     return default_margin(env.cell_size) if m is None else m
+
+
+def decision_rule(scenario: Scenario, env: Environment) -> DecisionRule:
+    """The scenario's decision rule: radius, margin, dead-band and method."""
+    return DecisionRule(
+        radius=scenario.robots.radius,
+        margin=margin(scenario, env),
+        deadband=scenario.run.deadband,
+        method=scenario.method,
+    )

@@ -2,6 +2,7 @@
 
     dsd inspect SCENARIO [--out DIR]
     dsd run SCENARIO [--engine reference] [--out DIR] [--force]
+    dsd compare SCENARIO [--out DIR] [--force]
 
 Errors in files or arguments print one line naming the file and key and exit with status 2;
 Ctrl-C during a run writes the results gathered so far and exits with status 130.
@@ -17,8 +18,18 @@ import sys
 import threading
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import DsdError
+
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
+    from .compare import Runner
+    from .environment import Environment
+    from .record import Summary
+    from .scenario import Scenario
 
 __all__ = ["main"]
 
@@ -107,7 +118,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     )
     with interrupt_flag() as stop:
         summary, run, env = run_scenario_reference(sc, out, should_stop=stop.is_set)
-    write_figures(env, out, summary, [env.centres(c) for c in run.cells], sc.robots.radius)
+    write_figures(
+        env, out, summary, [env.centres(c) for c in run.cells], sc.robots.radius, sc.method
+    )
     if not summary.finished:
         print(
             f"dsd: interrupted after {summary.iterations} iterations; results so far in {out}/",
@@ -128,6 +141,42 @@ def _cmd_run(args: argparse.Namespace) -> int:
         "tessellation_initial.png, tessellation_final.png, trajectories.png)"
     )
     return 0
+
+
+def reference_runner(force: bool) -> Runner:
+    """A :data:`dsd.compare.Runner` on the reference engine (results and figures per run)."""
+    from .reference import run_scenario_reference
+    from .results import write_figures
+
+    def run(sc: Scenario, out: Path) -> tuple[Summary, list[NDArray[np.float64]], Environment]:
+        _prepare_out(out, force)
+        summary, ref, env = run_scenario_reference(sc, out)
+        positions = [env.centres(c) for c in ref.cells]
+        write_figures(env, out, summary, positions, sc.robots.radius, sc.method)
+        return summary, positions, env
+
+    return run
+
+
+def compare_command(args: argparse.Namespace, runner: Runner, unit: str) -> int:
+    """``dsd compare``: run the three methods, print and write the table."""
+    from .compare import compare_methods, write_compare
+    from .scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-compare"
+    _prepare_out(out, True)
+    if (out / "compare.csv").exists() and not args.force:
+        raise DsdError(f"{out}: holds a previous comparison; pass --force to overwrite it")
+    print(f"dsd: comparing gvd, geodesic and euclidean on {sc.name} into {out}/", flush=True)
+    rows = compare_methods(sc, out, runner)
+    print(write_compare(out, sc, rows, unit))
+    print(f"dsd: table in {out}/compare.md and compare.csv; each method's run in {out}/<method>/")
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    return compare_command(args, reference_runner(args.force), "iterations")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -154,6 +203,14 @@ def _parser() -> argparse.ArgumentParser:
         "--force", action="store_true", help="overwrite a results folder that holds a previous run"
     )
     pr.set_defaults(func=_cmd_run)
+    pc = sub.add_parser(
+        "compare", help="run the gvd, geodesic and euclidean methods and tabulate them"
+    )
+    pc.add_argument("scenario", help="scenario YAML file")
+    pc.add_argument("--out", help="folder (default runs/NAME-compare)")
+    pc.add_argument("--engine", choices=["reference"], default="reference")
+    pc.add_argument("--force", action="store_true", help="overwrite a previous comparison")
+    pc.set_defaults(func=_cmd_compare)
     return p
 
 

@@ -92,8 +92,11 @@ class DecisionRule:
     radius: float
     margin: float
     deadband: Literal["descent", "none"] = "descent"
+    method: Literal["gvd", "geodesic", "euclidean"] = "gvd"
 
     def __post_init__(self) -> None:
+        if self.method not in ("gvd", "geodesic", "euclidean"):
+            raise GraphError(f"`method` must be gvd, geodesic or euclidean, got {self.method!r}")
         if self.deadband not in ("descent", "none"):
             raise GraphError(f"`deadband` must be 'descent' or 'none', got {self.deadband!r}")
         if not (math.isfinite(self.radius) and self.radius > 0):
@@ -186,10 +189,47 @@ class PlanCache:
         self.misses = 0
 
 
+def _plan_euclidean(
+    env: Environment, me: RobotView, others: Sequence[RobotView], rule: DecisionRule
+) -> _Plan:
+    """Lloyd's step on the grid: to the neighbour that most lowers the own cell's cost."""
+    from .methods import euclidean_cells
+
+    cells = [me.cell] + [nb.cell for nb in others]
+    idx, _, own = euclidean_cells(env, env.centres(cells), [me.id] + [nb.id for nb in others])
+    mine = idx[own == 0]
+    if mine.size == 0:
+        return _Plan(None, "stuck", None, None, 0)
+    R, C = env.shape
+    s = env.cell_size
+    q = np.stack([((mine % C) + 0.5) * s, (R - mine // C - 0.5) * s], axis=1)
+    phi = env.density.ravel()[mine]
+    M = float(phi.sum())
+    S = phi @ q
+    Q = float(phi @ (q * q).sum(axis=1))
+
+    def cost(c: tuple[int, int]) -> float:  # sum phi |q - p|^2, the partition held fixed
+        p = env.centre(c)
+        return Q - 2.0 * float(p @ S) + M * float(p @ p)
+
+    here = cost(me.cell)
+    cands = env.neighbours(me.cell)
+    if not cands:
+        return _Plan(None, "stuck", None, None, int(mine.size))
+    best = min(cands, key=lambda c: (cost(c), c))
+    centroid = S / M if M > 0 else q.mean(axis=0)
+    grad = centroid - env.centre(me.cell)
+    if rule.deadband == "descent" and not cost(best) < here * (1.0 - 1e-12):
+        return _Plan(None, "rest", best, grad, int(mine.size))
+    return _Plan(best, "gradient", best, grad, int(mine.size))
+
+
 def _plan(
     env: Environment, me: RobotView, others: Sequence[RobotView], rule: DecisionRule
 ) -> _Plan:
     cell = me.cell
+    if rule.method == "euclidean":
+        return _plan_euclidean(env, me, others, rule)
     if not env.vgvd[cell]:
         occupied = np.zeros(env.shape, dtype=bool)
         for nb in others:
@@ -224,12 +264,14 @@ def _plan_key(
     env: Environment, me: RobotView, others: Sequence[RobotView], rule: DecisionRule
 ) -> tuple[object, ...]:
     seen: tuple[object, ...]
-    if env.vgvd[me.cell]:
+    if rule.method == "euclidean":
+        seen = tuple(sorted((nb.id, nb.cell) for nb in others))
+    elif env.vgvd[me.cell]:
         # only the robots on the VGVD enter the modified Dijkstra
         seen = tuple(sorted((nb.id, nb.cell) for nb in others if env.vgvd[nb.cell]))
     else:
         seen = tuple(sorted({nb.cell for nb in others}))
-    return (me.id, me.cell, rule.deadband, seen)
+    return (me.id, me.cell, rule.deadband, rule.method, seen)
 
 
 def decide(

@@ -13,10 +13,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .build import build_environment, margin, start_cells
-from .cost import tessellate
+from .build import build_environment, decision_rule, start_cells
 from .decision import Decision, DecisionRule, PlanCache, RobotView, decide
 from .environment import Environment
+from .methods import decision_environment, method_cost
 from .record import RunRecorder, Summary
 from .scenario import Scenario
 
@@ -98,7 +98,7 @@ def run_reference(
     idv = list(range(len(starts))) if ids is None else [int(i) for i in ids]
     cells = [tuple(c) for c in starts]
     run = ReferenceRun()
-    H = tessellate(env, cells, idv).cost  # type: ignore[arg-type]
+    H = method_cost(env, cells, idv, rule.method)  # type: ignore[arg-type]
     run.cells.append(list(cells))  # type: ignore[arg-type]
     run.H.append(H)
     if recorder is not None:
@@ -114,7 +114,7 @@ def run_reference(
         new = [d.target for d in decisions]
         moved = any(a != b for a, b in zip(new, cells, strict=True))
         cells = new  # type: ignore[assignment]
-        H = tessellate(env, cells, idv).cost  # type: ignore[arg-type]
+        H = method_cost(env, cells, idv, rule.method)  # type: ignore[arg-type]
         run.cells.append(list(cells))  # type: ignore[arg-type]
         run.H.append(H)
         run.decisions.append(decisions)
@@ -144,9 +144,7 @@ def run_scenario_reference(
     """
     env = build_environment(scenario)
     starts = start_cells(scenario, env)
-    rule = DecisionRule(
-        radius=scenario.robots.radius, margin=margin(scenario, env), deadband=scenario.run.deadband
-    )
+    rule = decision_rule(scenario, env)
     ids = list(range(len(starts)))
     rec = RunRecorder(
         env,
@@ -160,7 +158,7 @@ def run_scenario_reference(
     run = ReferenceRun()
     try:
         run = run_reference(
-            env,
+            decision_environment(env, scenario.method),
             starts,
             rule,
             ids=ids,
@@ -229,11 +227,9 @@ def survivors_reference(
     """The reference engine from given cells: what the survivors of a crash should reach.
 
     ``cells[k]`` is where robot ``ids[k]`` stood; ties keep the original ids."""
-    rule = DecisionRule(
-        radius=scenario.robots.radius, margin=margin(scenario, env), deadband=scenario.run.deadband
-    )
+    rule = decision_rule(scenario, env)
     run = run_reference(
-        env,
+        decision_environment(env, scenario.method),
         [tuple(c) for c in cells],  # type: ignore[misc]
         rule,
         ids=list(ids),

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .cost import tessellate
 from .environment import Environment
+from .methods import decision_environment, method_owner
 from .plotting import plot_cost, plot_tessellation, plot_trajectories
 from .record import Summary
 
@@ -19,24 +19,33 @@ RUN_FIGURES = ("cost.png", "tessellation_initial.png", "tessellation_final.png",
 
 
 def write_figures(
-    env: Environment, out: Path, summary: Summary, positions: Sequence[np.ndarray], radius: float
+    env: Environment,
+    out: Path,
+    summary: Summary,
+    positions: Sequence[np.ndarray],
+    radius: float,
+    method: str = "gvd",
 ) -> list[Path]:
-    """Write :data:`RUN_FIGURES` from the recorded positions (metres); returns their paths."""
+    """Write :data:`RUN_FIGURES` from the recorded positions (metres); returns their paths.
+
+    The tessellations are the ``method``'s own cells (:mod:`dsd.methods`)."""
+    env_m = decision_environment(env, method)
     pos = np.asarray(positions, dtype=np.float64)
     title = summary.scenario
     conv = summary.iterations_to_converge if summary.converged else None
     plot_cost(summary.H, out / "cost.png", title=f"{title}: H*", converged_at=conv)
     for name, k in (("tessellation_initial.png", 0), ("tessellation_final.png", -1)):
         cells = [env.cell_of(p) for p in pos[k]]
-        tess = tessellate(env, cells)
+        owner, H = method_owner(env_m, cells, method)
         it = 0 if k == 0 else len(pos) - 1
+        what = "GGVD*" if method == "gvd" else f"{method} cells"
         plot_tessellation(
             env,
             out / name,
-            owner=tess.owner,
+            owner=owner,
             cells=cells,
             radius=radius,
-            title=f"{title}: GGVD* at iteration {it} (H* = {tess.cost:.4g})",
+            title=f"{title}: {what} at iteration {it} (H = {H:.4g})",
         )
     plot_trajectories(
         env, out / "trajectories.png", positions=pos, radius=radius, title=f"{title}: trajectories"

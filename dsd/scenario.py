@@ -406,6 +406,7 @@ class Scenario:
     runtime: RuntimeSpec = field(default_factory=RuntimeSpec)
     faults: FaultsSpec = field(default_factory=FaultsSpec)
     description: str = ""
+    method: Literal["gvd", "geodesic", "euclidean"] = "gvd"  # see dsd.methods
     extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -525,6 +526,7 @@ def _read_robots(sec: _Section) -> RobotsSpec:
 
 _TOP = (
     "name",
+    "method",
     "description",
     "seed",
     "units",
@@ -733,6 +735,7 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
     if not isinstance(description, str):
         raise top.err("description", "must be a string")
     seed = top.number("seed", 0, lo=0, hi=2**63 - 1, integer=True)
+    method = top.choice("method", ("gvd", "geodesic", "euclidean"), "gvd")
     units: Units = top.choice("units", ("cells", "m"))  # type: ignore[assignment]
     map_spec = _read_map(top.section("map"))
     gs = top.section("grid", required=False)
@@ -778,6 +781,7 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
         runtime=runtime,
         faults=faults,
         description=description,
+        method=method,  # type: ignore[arg-type]
     )
 
 

@@ -1,0 +1,116 @@
+"""The deployment method: the paper's GVD method and the two it extends, as baselines.
+
+``gvd`` (default)
+    The paper: edges on the VGVD cost W2 times their length, elsewhere W1 >> W2; a robot
+    off the VGVD first drives to it.
+``geodesic``
+    Geodesic Voronoi coverage without the GVD (Bhattacharya et al. 2014; Pimenta et al.
+    2008): one weight everywhere (W1 = W2) and no VGVD constraint — every free cell counts
+    as roadmap, so the same modified Dijkstra gives the geodesic cells and gradient.
+``euclidean``
+    Lloyd-style coverage (Cortes et al. 2004): Euclidean Voronoi cells (through walls),
+    each robot stepping to the free neighbouring cell that most lowers its cell's cost
+    ``sum phi |q - p|^2``, i.e. toward its cell's centroid, and kept in free cells.
+
+The metric each method optimises differs, so :func:`plain_geodesic_cost` (shortest path in
+metres through free cells, W1 = W2 = 1) puts them on one scale.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .cost import tessellate
+from .environment import Environment
+
+__all__ = [
+    "METHODS",
+    "Method",
+    "decision_environment",
+    "euclidean_cells",
+    "method_cost",
+    "method_owner",
+    "plain_geodesic_cost",
+]
+
+Method = Literal["gvd", "geodesic", "euclidean"]
+METHODS: tuple[str, ...] = ("gvd", "geodesic", "euclidean")
+
+
+def decision_environment(env: Environment, method: str) -> Environment:
+    """The environment the method's robots decide on (the true one for ``gvd``)."""
+    if method == "geodesic":
+        return dataclasses.replace(env, vgvd=env.free.copy(), w1=env.w2)
+    return env
+
+
+def _free_centres(env: Environment) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    cache = env.__dict__.setdefault("_cache", {})
+    got = cache.get("free_centres")
+    if got is None:
+        idx = np.flatnonzero(env.free.ravel())
+        R, C = env.shape
+        s = env.cell_size
+        xy = np.stack([((idx % C) + 0.5) * s, (R - idx // C - 0.5) * s], axis=1)
+        got = (idx, xy)
+        cache["free_centres"] = got
+    return got
+
+
+def euclidean_cells(
+    env: Environment,
+    points: NDArray[np.float64],
+    ids: Sequence[int],
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]:
+    """Euclidean Voronoi cells of ``points`` over the free cells (ties: smaller id).
+
+    Returns ``(flat free-cell indices, squared distance to the owner, owner index)``."""
+    idx, xy = _free_centres(env)
+    order = np.argsort(np.asarray(ids), kind="stable")  # argmin keeps the first: smaller id
+    pts = np.asarray(points, dtype=np.float64)[order]
+    best = np.full(idx.size, np.inf)
+    owner = np.full(idx.size, -1, dtype=np.int64)
+    for k, (px, py) in enumerate(pts):  # n passes over F cells: no F x n matrix in memory
+        d2 = (xy[:, 0] - px) ** 2 + (xy[:, 1] - py) ** 2
+        better = d2 < best
+        best[better] = d2[better]
+        owner[better] = order[k]
+    return idx, best, owner
+
+
+def method_cost(
+    env: Environment, cells: Sequence[tuple[int, int]], ids: Sequence[int] | None, method: str
+) -> float:
+    """H under the method's own metric (``env``: its decision environment)."""
+    if not cells:
+        return 0.0
+    if method == "euclidean":
+        idv = list(range(len(cells))) if ids is None else list(ids)
+        idx, d2, _ = euclidean_cells(env, env.centres(cells), idv)
+        return float(np.dot(d2, env.density.ravel()[idx]) * env.cell_area)
+    return tessellate(env, cells, ids).cost
+
+
+def method_owner(
+    env: Environment, cells: Sequence[tuple[int, int]], method: str
+) -> tuple[NDArray[np.int64], float]:
+    """Each cell's owner (index into ``cells``, -1 where none) and H, for the figures."""
+    if method == "euclidean":
+        idx, d2, own = euclidean_cells(env, env.centres(cells), list(range(len(cells))))
+        owner = np.full(env.shape[0] * env.shape[1], -1, dtype=np.int64)
+        owner[idx] = own
+        H = float(np.dot(d2, env.density.ravel()[idx]) * env.cell_area)
+        return owner.reshape(env.shape), H
+    t = tessellate(env, cells)
+    return t.owner.astype(np.int64), t.cost
+
+
+def plain_geodesic_cost(env: Environment, cells: Sequence[tuple[int, int]]) -> float:
+    """H with plain shortest-path distances in metres through free cells (W1 = W2 = 1)."""
+    plain = dataclasses.replace(env, vgvd=env.free.copy(), w1=1.0, w2=1.0)
+    return tessellate(plain, cells).cost
