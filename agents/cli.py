@@ -89,7 +89,20 @@ def _distributed(args: argparse.Namespace, agents: str, on_ready: object = None)
             on_ready=on_ready,
         )
     )
-    write_figures(world.env, out, summary, world.recorder.positions, sc.robots.radius, sc.method)
+    rec = world.recorder
+    write_figures(world.env, out, summary, rec.positions, sc.robots.radius, sc.method)
+    if getattr(args, "animate", False) and rec.positions:
+        from dsd.animate import write_gif
+
+        write_gif(
+            world.env,
+            out / "deployment.gif",
+            rec.positions,
+            sc.robots.radius,
+            method=sc.method,
+            times=rec.times if clock == "realtime" else None,
+            alive=rec.alive,
+        )
     _print_result(summary, out)
     return 0 if summary.finished else 1
 
@@ -155,6 +168,28 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return core_cli.compare_command(args, run, "s" if clock == "realtime" else "iterations")
 
 
+def _cmd_watch(args: argparse.Namespace) -> int:
+    from .watch import watch
+
+    out = Path(args.out) if args.out else None
+    res = watch(
+        connect=args.connect,
+        run=args.run,
+        out=out,
+        fps=args.fps,
+        seconds=args.seconds,
+        gif=not args.no_gif,
+        zenoh_config=args.zenoh_config,
+        on_ready=lambda run, n: print(f"dsd: watching run {run} ({n} robots)", flush=True),
+    )
+    where = f"; {res['gif']}" if res["gif"] else ""
+    print(
+        f"dsd: watched run {res['run']}: {res['states']} states, {res['frames']} frames"
+        f"{', the run ended' if res['ended'] else ''}{where}"
+    )
+    return 0
+
+
 def _cmd_experiment(args: argparse.Namespace) -> int:
     from dsd.sweep import load_sweep
 
@@ -218,6 +253,7 @@ def _parser() -> argparse.ArgumentParser:
     pw.add_argument("--run-id", default=None)
     pw.add_argument("--out", default=None)
     pw.add_argument("--force", action="store_true")
+    pw.add_argument("--animate", action="store_true", help="also write deployment.gif")
     _zenoh_args(pw)
     pw.set_defaults(func=_cmd_world)
     pa = sub.add_parser("agent", help="run one robot agent against a world")
@@ -236,6 +272,15 @@ def _parser() -> argparse.ArgumentParser:
     pc.add_argument("--clock", choices=["lockstep", "realtime"], default=None)
     pc.add_argument("--agents", choices=["tasks", "processes"], default="tasks")
     pc.set_defaults(func=_cmd_compare)
+    pv = sub.add_parser("watch", help="draw a running deployment live (a pure observer)")
+    pv.add_argument("--connect", action="append", required=True, help="the world's endpoint")
+    pv.add_argument("--run", default=None, help="run id (default: the only run there)")
+    pv.add_argument("--out", default=None, help="write PNG frames and watch.gif here")
+    pv.add_argument("--fps", type=float, default=4.0, help="frames per second at most")
+    pv.add_argument("--seconds", type=float, default=None, help="stop after this long")
+    pv.add_argument("--no-gif", action="store_true", help="PNG frames only")
+    _zenoh_args(pv)
+    pv.set_defaults(func=_cmd_watch)
     pe = sub.add_parser(
         "experiment", help="run a sweep of scenarios (faults, robots, weights, seeds)"
     )

@@ -118,9 +118,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     )
     with interrupt_flag() as stop:
         summary, run, env = run_scenario_reference(sc, out, should_stop=stop.is_set)
-    write_figures(
-        env, out, summary, [env.centres(c) for c in run.cells], sc.robots.radius, sc.method
-    )
+    positions = [env.centres(c) for c in run.cells]
+    write_figures(env, out, summary, positions, sc.robots.radius, sc.method)
+    if getattr(args, "animate", False):
+        from .animate import write_gif
+
+        write_gif(env, out / "deployment.gif", positions, sc.robots.radius, method=sc.method)
     if not summary.finished:
         print(
             f"dsd: interrupted after {summary.iterations} iterations; results so far in {out}/",
@@ -201,6 +204,9 @@ def _parser() -> argparse.ArgumentParser:
     pr.add_argument("--out", help="results folder (default runs/NAME)")
     pr.add_argument(
         "--force", action="store_true", help="overwrite a results folder that holds a previous run"
+    )
+    pr.add_argument(
+        "--animate", action="store_true", help="also write deployment.gif (after the run)"
     )
     pr.set_defaults(func=_cmd_run)
     pc = sub.add_parser(

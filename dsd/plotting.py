@@ -16,10 +16,15 @@ from .environment import Environment
 __all__ = ["plot_cost", "plot_environment", "plot_tessellation", "plot_trajectories"]
 
 
+#: Set by a live viewer that has picked an interactive backend; figures are Agg otherwise.
+INTERACTIVE = False
+
+
 def _mpl():
     import matplotlib
 
-    matplotlib.use("Agg", force=False)
+    if not INTERACTIVE:
+        matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     return plt

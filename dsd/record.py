@@ -135,6 +135,7 @@ class RunRecorder:
         )
         self.positions: list[NDArray[np.float64]] = []
         self.times: list[float] = []
+        self.alive: list[NDArray[np.bool_]] = []  # per sample: which robots were in the run
         self._on_vgvd = 0
         self._samples = 0
         self._t0 = time.perf_counter()
@@ -185,6 +186,7 @@ class RunRecorder:
         on_now = [bool(self.env.vgvd[cells[i]]) for i in idx]
         s.on_vgvd_final = float(np.mean(on_now)) if on_now else 0.0
         self.positions.append(pts.copy())
+        self.alive.append(live.copy())
         tt = float(iteration) if t is None else float(t)
         self.times.append(tt)
         if self._writer is not None:

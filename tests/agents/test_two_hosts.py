@@ -84,10 +84,29 @@ def test_world_and_agents_on_two_hosts(two_hosts: tuple[str, str], tmp_path: Pat
         env=env,
     )
     agents: list[subprocess.Popen[str]] = []
+    watcher: subprocess.Popen[str] | None = None
     try:
         assert world.stdout is not None
         first = world.stdout.readline()
         assert "listening on" in first and WORLD_IP in first, first
+        # A pure observer on the agents' host, attached before the run starts.
+        watcher = subprocess.Popen(
+            [
+                *_in(ns_a, "watch", "--connect", endpoint, "--run", "twohost"),
+                "--out",
+                str(tmp_path / "watch"),
+                "--fps",
+                "20",
+            ],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env,
+        )
+        assert watcher.stdout is not None
+        line = watcher.stdout.readline()
+        assert "watching run twohost" in line, line + watcher.stdout.read()
         # The agents' host reaches the world only through the veth link.
         agents = [
             subprocess.Popen(
@@ -105,16 +124,23 @@ def test_world_and_agents_on_two_hosts(two_hosts: tuple[str, str], tmp_path: Pat
         for a in agents:
             a_out, _ = a.communicate(timeout=60)
             assert a.returncode == 0, a_out
+        w_out, _ = watcher.communicate(timeout=60)
+        assert watcher.returncode == 0, w_out
     finally:
-        for p in [world, *agents]:
+        for p in [world, *agents, *([watcher] if watcher else [])]:
             if p.poll() is None:
                 p.kill()
                 p.wait(10)
     data = json.loads((tmp_path / "world" / "summary.json").read_text())
     ref, _, _ = run_scenario_reference(load_scenario(scen), None)
     assert data["finished"] and data["converged"]
-    assert data["H"] == ref.H
+    assert data["H"] == ref.H  # the observer changed nothing
     assert data["byes"] == list(range(n))
+    assert data["messages"]["world_dropped"] == {}
+    # it saw every state the world published and drew frames from them
+    assert f"{len(data['H'])} states" in w_out and "the run ended" in w_out, w_out
+    assert (tmp_path / "watch" / "watch.gif").stat().st_size > 0
+    assert any((tmp_path / "watch").glob("frame_*.png"))
 
 
 def test_loopback_is_the_default_listen_endpoint() -> None:
