@@ -150,7 +150,8 @@ class _Section:
         if extra:
             k = extra[0]
             hint = did_you_mean(k, sorted(self.used))
-            raise ScenarioError(f"unknown key{hint}", file=self.file, key=self._k(k))
+            shown = k if k.strip() and k.isprintable() else repr(k)  # '' or control characters
+            raise ScenarioError(f"unknown key{hint}", file=self.file, key=self._k(shown))
 
 
 def _kind(v: Any) -> str:
