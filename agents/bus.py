@@ -32,7 +32,7 @@ class Bus(Protocol):
 
     def serve(self, key: str, on_query: QueryHandler) -> Handle: ...
 
-    def query(self, key: str, *, timeout: float) -> list[bytes]: ...
+    def query(self, key: str, *, timeout: float, payload: bytes | None = None) -> list[bytes]: ...
 
     def token(self, key: str) -> Handle: ...
 
@@ -112,7 +112,7 @@ class MemoryBus:
             self.net.queryables.append(entry)
         return self._keep(_MemHandle(lambda: self._drop(self.net.queryables, entry)))
 
-    def query(self, key: str, *, timeout: float) -> list[bytes]:
+    def query(self, key: str, *, timeout: float, payload: bytes | None = None) -> list[bytes]:
         with self.net.lock:
             qs = [cb for pat, cb in self.net.queryables if _matches(pat, key)]
         out: list[bytes] = []
@@ -123,7 +123,7 @@ class MemoryBus:
             done.set()
 
         for cb in qs:
-            cb(key, None, reply)
+            cb(key, payload, reply)
         if qs:
             done.wait(timeout)
         return out

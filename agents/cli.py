@@ -59,7 +59,9 @@ def _print_result(summary: Summary, out: Path) -> None:
     print(f"dsd: results in {out}/")
 
 
-def _distributed(args: argparse.Namespace, agents: str, on_ready: object = None) -> int:
+def _distributed(
+    args: argparse.Namespace, agents: str, on_ready: object = None, secret: bytes | None = None
+) -> int:
     """Load, run over Zenoh, write figures, print the outcome (``dsd run`` and ``dsd world``)."""
     from dsd.results import write_figures
     from dsd.scenario import load_scenario
@@ -87,6 +89,7 @@ def _distributed(args: argparse.Namespace, agents: str, on_ready: object = None)
             zenoh_config=args.zenoh_config,
             run_id=args.run_id,
             on_ready=on_ready,
+            secret=secret,
         )
     )
     rec = world.recorder
@@ -114,26 +117,39 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_world(args: argparse.Namespace) -> int:
+    from dsd.scenario import load_scenario
+
+    from .auth import new_secret
+    from .launch import write_agent_keys
+
+    sc = load_scenario(args.scenario)
+    out = Path(args.out) if args.out else Path("runs") / sc.name
+    core_cli._prepare_out(out, args.force)
+    secret = new_secret()
+    key_files = write_agent_keys(out / "keys", secret, sc.n_robots)
+
     def ready(world: World) -> None:
         print(
             f"dsd: world of run {world.run_id} listening on {' '.join(world.endpoint)}; "
-            f"waiting for {world.n} agents:",
+            f"waiting for {world.n} agents (hand each its key file):",
             flush=True,
         )
         for i in range(world.n):
             print(
-                f"  dsd agent --connect {world.endpoint[0]} --run {world.run_id} --robot {i}",
+                f"  dsd agent --connect {world.endpoint[0]} --run {world.run_id} --robot {i} "
+                f"--key-file {key_files[i]}",
                 flush=True,
             )
 
-    return _distributed(args, "external", ready)
+    return _distributed(args, "external", ready, secret=secret)
 
 
 def _cmd_agent(args: argparse.Namespace) -> int:
-    from .launch import agent_main
+    from .launch import agent_main, read_agent_key
 
     if not args.run:
         raise DsdError("--run RUN_ID is required (the world prints it when it starts)")
+    key = read_agent_key(args.key_file)
     stats = asyncio.run(
         agent_main(
             connect=args.connect,
@@ -141,6 +157,7 @@ def _cmd_agent(args: argparse.Namespace) -> int:
             robot=args.robot,
             zenoh_config=args.zenoh_config,
             bootstrap_timeout=args.timeout,
+            key=key,
         )
     )
     print(f"dsd: agent {args.robot} done: {stats}", flush=True)
@@ -262,6 +279,12 @@ def _parser() -> argparse.ArgumentParser:
     pa.add_argument("--run", default=None, help="the run id the world printed")
     pa.add_argument(
         "--timeout", type=float, default=60.0, help="seconds to wait for the world to answer"
+    )
+    pa.add_argument(
+        "--key-file",
+        type=Path,
+        default=None,
+        help="this robot's key, as written by dsd world (default: $DSD_AGENT_KEY)",
     )
     _zenoh_args(pa)
     pa.set_defaults(func=_cmd_agent)

@@ -18,16 +18,50 @@ import signal
 import sys
 from pathlib import Path
 
+from dsd.errors import DsdError
 from dsd.record import Summary
 from dsd.scenario import Scenario
 
+from .auth import new_secret, robot_key
 from .robot import RobotAgent
 from .transport import open_bus
 from .world import World
 
-__all__ = ["agent_main", "new_run_id", "run_distributed"]
+__all__ = ["agent_main", "new_run_id", "read_agent_key", "run_distributed", "write_agent_keys"]
 
 log = logging.getLogger("dsd.launch")
+
+
+KEY_ENV = "DSD_AGENT_KEY"
+
+
+def write_agent_keys(folder: Path, secret: bytes, n: int) -> list[Path]:
+    """One key file per robot (hex, mode 0600) for agents started elsewhere."""
+    folder.mkdir(parents=True, exist_ok=True)
+    os.chmod(folder, 0o700)
+    out = []
+    for i in range(n):
+        p = folder / f"robot_{i}.key"
+        fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as f:
+            f.write(robot_key(secret, i).hex() + "\n")
+        out.append(p)
+    return out
+
+
+def read_agent_key(path: Path | None) -> bytes | None:
+    """The key from ``--key-file``, else from $DSD_AGENT_KEY, else None."""
+    text = path.read_text().strip() if path is not None else os.environ.get(KEY_ENV, "").strip()
+    if not text:
+        return None
+    try:
+        key = bytes.fromhex(text)
+    except ValueError as err:
+        where = path if path is not None else f"${KEY_ENV}"
+        raise DsdError(f"{where}: not a hex key") from err
+    if len(key) != 32:
+        raise DsdError(f"{path or KEY_ENV}: a key is 32 bytes (64 hex digits), got {len(key)}")
+    return key
 
 
 def new_run_id() -> str:
@@ -41,6 +75,7 @@ async def agent_main(
     robot: int,
     zenoh_config: Path | None = None,
     bootstrap_timeout: float = 60.0,
+    key: bytes | None = None,
 ) -> dict:
     """One agent with its own client session; the session is always closed."""
     bus = await asyncio.to_thread(
@@ -48,15 +83,17 @@ async def agent_main(
     )
     try:
         return await RobotAgent(
-            bus, run=run, robot=robot, bootstrap_timeout=bootstrap_timeout
+            bus, run=run, robot=robot, bootstrap_timeout=bootstrap_timeout, key=key
         ).run()
     finally:
         await asyncio.to_thread(bus.close)
 
 
-async def _agent_task(connect: list[str], run: str, robot: int, cfg: Path | None) -> None:
+async def _agent_task(
+    connect: list[str], run: str, robot: int, cfg: Path | None, key: bytes | None
+) -> None:
     try:
-        await agent_main(connect=connect, run=run, robot=robot, zenoh_config=cfg)
+        await agent_main(connect=connect, run=run, robot=robot, zenoh_config=cfg, key=key)
     except asyncio.CancelledError:
         raise
     except Exception:  # one broken agent must not take the run down: the world sees it leave
@@ -70,7 +107,10 @@ class _Agents:
     one ``python -m agents.cli agent`` per agent, spawned, never forked (kill = SIGKILL of its
     process group)."""
 
-    def __init__(self, mode: str, run: str, endpoint: list[str], cfg: Path | None) -> None:
+    def __init__(
+        self, mode: str, run: str, endpoint: list[str], cfg: Path | None, secret: bytes
+    ) -> None:
+        self.secret = secret
         self.mode = mode
         self.run = run
         self.endpoint = endpoint
@@ -91,8 +131,10 @@ class _Agents:
         return args
 
     async def _spawn(self, robot: int) -> None:
+        # the key goes by the environment, not the command line (which anyone can list)
+        env = {**os.environ, KEY_ENV: robot_key(self.secret, robot).hex()}
         p = await asyncio.create_subprocess_exec(
-            *self._args(robot), stdin=asyncio.subprocess.DEVNULL, start_new_session=True
+            *self._args(robot), stdin=asyncio.subprocess.DEVNULL, start_new_session=True, env=env
         )
         self.procs[robot] = p
         self.all_procs.append(p)
@@ -101,7 +143,7 @@ class _Agents:
         assert self.tg is not None
         if self.mode == "tasks":
             self.tasks[robot] = self.tg.create_task(
-                _agent_task(self.endpoint, self.run, robot, self.cfg)
+                _agent_task(self.endpoint, self.run, robot, self.cfg, robot_key(self.secret, robot))
             )
         else:
             t = self.tg.create_task(self._spawn(robot))
@@ -132,11 +174,15 @@ async def run_distributed(
     run_id: str | None = None,
     on_ready: object = None,
     world_connect: list[str] | None = None,
+    secret: bytes | None = None,
 ) -> tuple[Summary, World]:
     """Run ``scenario`` over Zenoh; returns the summary and the world (for its recorder).
 
     ``world_connect`` joins the world's router to an existing Zenoh network (other routers),
     e.g. to put several runs on one network or to let observers elsewhere watch.
+    ``secret`` is the run's secret (:mod:`agents.auth`; default: a fresh random one): the
+    agents started here get their keys from it; external agents need theirs handed over
+    (:func:`write_agent_keys`).
     """
     if agents not in ("tasks", "processes", "external"):
         raise ValueError(f"`agents` must be 'tasks', 'processes' or 'external', got {agents!r}")
@@ -146,10 +192,11 @@ async def run_distributed(
         open_bus, mode="router", listen=[listen], connect=world_connect, config_file=zenoh_config
     )
     hands: _Agents | None = None
+    secret = new_secret() if secret is None else secret
     try:
         endpoint: list[str] = []
         if agents != "external":
-            hands = _Agents(agents, run, endpoint, zenoh_config)
+            hands = _Agents(agents, run, endpoint, zenoh_config, secret)
         world = World(
             scenario,
             wbus,
@@ -159,6 +206,7 @@ async def run_distributed(
             seed=sd,
             agents_mode=agents,
             actuator=hands,
+            secret=secret,
         )
         world.declare()
         endpoint.extend(await asyncio.to_thread(wbus.locators))

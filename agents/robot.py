@@ -28,6 +28,7 @@ from dsd.environment import Environment
 from dsd.errors import DsdError
 
 from . import keys
+from .auth import seal, unseal
 from .bus import Bus
 from .config import RunConfig, decode_bootstrap
 from .mailbox import Mailbox
@@ -72,8 +73,17 @@ class _Known:
 class RobotAgent:
     """Robot ``robot`` of run ``run`` on ``bus``. ``await run()`` returns its counters."""
 
-    def __init__(self, bus: Bus, *, run: str, robot: int, bootstrap_timeout: float = 60.0) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        *,
+        run: str,
+        robot: int,
+        bootstrap_timeout: float = 60.0,
+        key: bytes | None = None,
+    ) -> None:
         self.bus = bus
+        self.key = key  # this robot's key (agents.auth); None: no authentication
         self.run_id = keys.check_run_id(run)
         self.robot = int(robot)
         self.bootstrap_timeout = bootstrap_timeout
@@ -90,6 +100,8 @@ class RobotAgent:
             "stale": 0,
             "duplicate": 0,
             "copies": 0,  # pose copies received in deliveries
+            "unauthenticated": 0,  # down messages dropped for a missing or wrong tag
+            "replayed": 0,  # ticks older than the newest one
         }
         self.k = 0
         self.now = 0.0
@@ -102,20 +114,32 @@ class RobotAgent:
 
     # -- plumbing -------------------------------------------------------------------------
     def _up(self, msg: Hello | Pose | Command | Bye) -> None:
-        self.bus.publish(keys.up(self.run_id, self.robot), encode(msg))
+        key = keys.up(self.run_id, self.robot)
+        self.bus.publish(key, seal(self.key, key, encode(msg)))
         self.stats["sent"] += 1 if isinstance(msg, Pose) else 0
 
     async def bootstrap(self) -> None:
         deadline = time.monotonic() + self.bootstrap_timeout
         key = keys.env(self.run_id)
         while True:
-            replies = await asyncio.to_thread(self.bus.query, key, timeout=2.0)
+            replies = await asyncio.to_thread(
+                self.bus.query, key, timeout=2.0, payload=str(self.robot).encode()
+            )
             for data in replies:
+                body = unseal(self.key, key, data)
+                if body is None:
+                    log.warning("robot %d: bootstrap reply with a wrong tag, ignored", self.robot)
+                    continue
                 try:
-                    self.env, self.cfg = decode_bootstrap(data)
+                    self.env, self.cfg = decode_bootstrap(body)
                     return
                 except MessageError as err:
-                    log.warning("robot %d: bad bootstrap reply: %s", self.robot, err)
+                    hint = (
+                        " (the world may require a key: --key-file or DSD_AGENT_KEY)"
+                        if self.key is None
+                        else ""
+                    )
+                    log.warning("robot %d: bad bootstrap reply: %s%s", self.robot, err, hint)
             if time.monotonic() > deadline:
                 raise AgentError(
                     f"robot {self.robot}: no world answered on {key} within "
@@ -133,7 +157,16 @@ class RobotAgent:
         loop = asyncio.get_running_loop()
         box: Mailbox[bytes] = Mailbox(loop, maxlen=4096)
         self.box = box
-        sub = self.bus.subscribe(keys.down(self.run_id, self.robot), lambda k, b: box.put(b))
+        down = keys.down(self.run_id, self.robot)
+
+        def on_down(k: str, payload: bytes) -> None:  # transport thread: check before queueing
+            body = unseal(self.key, down, payload)
+            if body is None:
+                self.stats["unauthenticated"] += 1
+                return
+            box.put(body)
+
+        sub = self.bus.subscribe(down, on_down)
         tok = self.bus.token(keys.alive(self.run_id, self.robot))
         try:
             self._up(Hello(self.robot))
@@ -221,7 +254,11 @@ class RobotAgent:
         self.seq += 1
         return Command(self.robot, self.seq, self.k, d.target, d.mode)
 
-    def _on_tick(self, msg: Tick) -> None:
+    def _on_tick(self, msg: Tick) -> bool:
+        """Take the world's pose for us; False for an old tick (a replay), which is ignored."""
+        if msg.k < self.k:
+            self.stats["replayed"] += 1  # our position has moved on since
+            return False
         # Sequence numbers grow with the world's clock, so a restarted agent's poses are
         # newer than anything its earlier incarnation sent (at most 2**16 per world tick).
         self.seq = max(self.seq, msg.k << 16)
@@ -229,6 +266,7 @@ class RobotAgent:
         self.now = msg.time
         self.cell = msg.cell
         self.xy = msg.xy
+        return True
 
     # -- clocks ---------------------------------------------------------------------------
     async def _lockstep(self, box: Mailbox[bytes]) -> None:
@@ -236,7 +274,8 @@ class RobotAgent:
             for data in await box.get_all():
                 msg = self._take(data)
                 if isinstance(msg, Tick):
-                    self._on_tick(msg)
+                    if not self._on_tick(msg):
+                        continue
                     self.seq += 1
                     assert self.cell is not None and self.xy is not None
                     self._up(Pose(self.robot, self.seq, msg.k, msg.time, self.cell, self.xy))

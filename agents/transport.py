@@ -130,9 +130,9 @@ class ZenohBus:
 
         return self._keep(self.session.declare_queryable(key, cb))
 
-    def query(self, key: str, *, timeout: float) -> list[bytes]:
+    def query(self, key: str, *, timeout: float, payload: bytes | None = None) -> list[bytes]:
         out = []
-        for rep in self.session.get(key, timeout=timeout):
+        for rep in self.session.get(key, timeout=timeout, payload=payload):
             if rep.ok is not None:
                 out.append(rep.ok.payload.to_bytes())
         return out

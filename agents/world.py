@@ -47,6 +47,7 @@ from dsd.reference import graph_stats
 from dsd.scenario import Scenario
 
 from . import keys
+from .auth import robot_key, seal, unseal
 from .bus import Bus
 from .channel import Channel
 from .config import encode_bootstrap, run_config
@@ -128,6 +129,7 @@ class World:
         seed: int,
         agents_mode: str = "tasks",
         actuator: Actuator | None = None,
+        secret: bytes | None = None,
     ) -> None:
         self.sc = scenario
         self.bus = bus
@@ -147,6 +149,10 @@ class World:
         self.radius = scenario.robots.radius
         self.cells: list[tuple[int, int]] = [(int(r), int(c)) for r, c in self.starts]
         self.xy = self.env.centres(self.cells)
+        # per-robot keys (agents.auth); None: no authentication (in-memory tests)
+        self.keys = None if secret is None else [robot_key(secret, i) for i in range(self.n)]
+        self.unauthenticated = 0  # up messages dropped for a missing or wrong tag
+        self._last_seq: dict[int, int] = {}  # newest pose/cmd sequence number per robot
         self.faults = scenario.faults
         self.actuator = actuator
         first = {e.robot: e.action for e in reversed(self.faults.events)}
@@ -204,17 +210,38 @@ class World:
 
     # -- inbound --------------------------------------------------------------------------
     def _on_up(self, key: str, payload: bytes) -> None:
+        """Transport thread: check the tag before anything is queued (see agents.auth)."""
         assert self.box is not None
+        if self.keys is not None:
+            rid = keys.robot_of(key)
+            body = None
+            if rid is not None and 0 <= rid < self.n:
+                body = unseal(self.keys[rid], key, payload)
+            if body is None:
+                self.unauthenticated += 1
+                return
+            payload = body
         self.box.put(("up", key, payload))
 
     def _on_query(self, key: str, payload: bytes | None, reply: Callable[[bytes], None]) -> None:
         assert self.box is not None
-        self.box.put(("query", reply))
+        self.box.put(("query", reply, payload))
 
     def _handle(self, item: tuple[Any, ...]) -> None:
         kind = item[0]
         if kind == "query":
-            item[1](self.boot)
+            # A robot names itself in the query and gets the map sealed with its key; a
+            # query without a robot id (an observer) gets the public, untagged map.
+            rid = None
+            if item[2]:
+                try:
+                    rid = int(bytes(item[2]).decode("ascii"))
+                except (UnicodeDecodeError, ValueError):
+                    rid = None
+            if self.keys is not None and rid is not None and 0 <= rid < self.n:
+                item[1](seal(self.keys[rid], keys.env(self.run_id), self.boot))
+            else:
+                item[1](self.boot)
             return
         if kind in ("join", "leave"):
             rid = keys.robot_of(item[1])
@@ -246,12 +273,16 @@ class World:
             self.drop("from_frozen", f"robot {rid} is frozen (a scheduled fault)")
         elif not self.alive[rid]:
             self.drop("from_dead", f"robot {rid} is not in the run ({self.state[rid]})")
+        elif isinstance(msg, Pose | Command) and msg.seq <= self._last_seq.get(rid, -1):
+            self.drop("replayed", f"robot {rid}: seq {msg.seq} is not newer than the last")
         elif isinstance(msg, Pose):
+            self._last_seq[rid] = msg.seq
             if self.clock == "realtime":
                 self.channel.send(rid, msg, self.now, self._live(), self.xy)
             else:
                 self.poses[rid] = msg
         elif isinstance(msg, Command):
+            self._last_seq[rid] = msg.seq
             self.cmds[rid] = msg
         else:
             self.drop("unexpected", f"{key}: {type(msg).__name__} is not for the world")
@@ -404,7 +435,9 @@ class World:
             )
 
     def _send(self, robot: int, msg: Tick | Deliver | Stop) -> None:
-        self.bus.publish(keys.down(self.run_id, robot), encode(msg))
+        key = keys.down(self.run_id, robot)
+        body = encode(msg)
+        self.bus.publish(key, body if self.keys is None else seal(self.keys[robot], key, body))
 
     # -- lifecycle ------------------------------------------------------------------------
     def declare(self) -> None:
@@ -512,6 +545,10 @@ class World:
                 "agent_copies_received": sum(b.stats.get("copies", 0) for b in self.byes.values()),
                 "agent_malformed": agent_malformed,
                 "world_dropped": dict(self.drop.counts),
+                "world_unauthenticated": self.unauthenticated,
+                "agent_unauthenticated": sum(
+                    b.stats.get("unauthenticated", 0) for b in self.byes.values()
+                ),
                 "world_mailbox_dropped": self.box.dropped if self.box is not None else 0,
                 "world_mailbox_high_water": self.box.high_water if self.box is not None else 0,
                 "world_received": self.box.received if self.box is not None else 0,

@@ -110,7 +110,11 @@ def test_world_and_agents_on_two_hosts(two_hosts: tuple[str, str], tmp_path: Pat
         # The agents' host reaches the world only through the veth link.
         agents = [
             subprocess.Popen(
-                _in(ns_a, "agent", "--connect", endpoint, "--run", "twohost", "--robot", str(i)),
+                [
+                    *_in(ns_a, "agent", "--connect", endpoint, "--run", "twohost"),
+                    *("--robot", str(i)),
+                    *("--key-file", str(tmp_path / "world" / "keys" / f"robot_{i}.key")),
+                ],
                 cwd=ROOT,
                 stdout=subprocess.PIPE,
                 stderr=subprocess.STDOUT,

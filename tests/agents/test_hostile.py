@@ -1,0 +1,106 @@
+"""A hostile peer on a run's key expressions changes nothing.
+
+It publishes, where the world listens (``up/*``) and where the robots listen (``down/*``):
+garbage bytes, truncated msgpack, a wrong schema version, NaN and out-of-map poses, an
+oversized payload, well-formed messages with another robot's id, forged ticks and deliveries
+and a flood of 10^5 messages. It has no keys; one part of the test also holds robot 1's key
+(a compromised agent) and tries to speak as robot 2. The run must end exactly as without
+the attack, with the drops counted.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+
+import msgpack
+import pytest
+
+from agents import keys
+from agents.auth import seal
+from agents.launch import run_distributed
+from agents.messages import MAX_MESSAGE_BYTES, Deliver, Pose, Stop, Tick, encode
+from agents.transport import open_bus
+from agents.world import World
+from dsd import load_scenario, run_scenario_reference
+from tests.conftest import SCENARIOS
+
+FLOOD = 100_000
+
+
+def payloads(n: int) -> list[bytes]:
+    good = encode(Pose(0, 1, 1, 1.0, (3, 3), (1.0, 1.0)))
+    nan_pose = msgpack.packb(
+        {
+            "v": 1,
+            "t": "pose",
+            "robot": 0,
+            "seq": 9,
+            "k": 1,
+            "time": 1.0,
+            "cell": [3, 3],
+            "xy": [float("nan"), 1.0],
+        }
+    )
+    return [
+        b"",
+        b"\x00\xffgarbage",
+        good[: len(good) // 2],  # truncated msgpack
+        msgpack.packb({"v": 99, "t": "pose", "robot": 0}),  # a schema from the future
+        nan_pose,
+        encode(Pose(0, 10**6, 1, 1.0, (10**5, 10**5), (1e9, -1e9))),  # out of the map
+        b"\x00" * (MAX_MESSAGE_BYTES + 1),  # oversized
+        encode(Tick(10**6, 1e6, (1, 1), (0.1, 0.1))),  # "you are in a corner now"
+        encode(Deliver(1, 1.0, tuple((j, 10**9, 1, 1.0, (1, 1), (0.1, 0.1)) for j in range(n)))),
+        encode(Stop("a stranger says stop")),
+    ]
+
+
+def attack(world: World, done: threading.Event) -> None:
+    """A client session with no keys (and, first, robot 1's key)."""
+    bus = open_bus(mode="client", connect=world.endpoint)
+    try:
+        run, n = world.run_id, world.n
+        for data in payloads(n):
+            for i in range(n):
+                bus.publish(keys.up(run, i), data)
+                bus.publish(keys.down(run, i), data)
+        # a compromised robot 1 tries to speak as robot 2, and for the world to robot 2
+        assert world.keys is not None
+        k1 = world.keys[1]
+        as2 = encode(Pose(2, 2**40, 1, 1.0, (5, 5), (2.0, 2.0)))
+        bus.publish(keys.up(run, 2), seal(k1, keys.up(run, 2), as2))
+        bus.publish(keys.down(run, 2), seal(k1, keys.down(run, 2), encode(Stop("bye"))))
+        bus.publish(keys.up(run, 1), seal(k1, keys.up(run, 1), as2))  # claims id 2 inside
+        junk = encode(Pose(1, 2**40, 1, 1.0, (5, 5), (2.0, 2.0)))
+        for _ in range(FLOOD // 2):
+            bus.publish(keys.down(run, 0), junk)
+            bus.publish(keys.up(run, 0), junk)
+    finally:
+        bus.close()
+        done.set()
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_a_hostile_peer_changes_nothing() -> None:
+    sc = load_scenario(SCENARIOS / "paper_office.yaml")
+    ref, run, env = run_scenario_reference(sc, None)
+    done = threading.Event()
+    threads: list[threading.Thread] = []
+
+    def start(world: World) -> None:
+        t = threading.Thread(target=attack, args=(world, done), daemon=True)
+        threads.append(t)
+        t.start()
+
+    summary, world = await run_distributed(sc, out=None, clock="lockstep", on_ready=start)
+    await asyncio.to_thread(done.wait, 120)
+    assert done.is_set()
+    assert summary.H == ref.H  # the deployment is exactly the one without the attack
+    assert [[env.cell_of(p) for p in pts] for pts in world.recorder.positions] == run.cells
+    m = summary.extra["messages"]
+    assert summary.finished and sorted(summary.extra["byes"]) == list(range(world.n))
+    assert m["world_unauthenticated"] > 0 and m["agent_unauthenticated"] > 0
+    assert m["world_dropped"].get("spoofed", 0) >= 1
+    assert summary.collisions == 0 and summary.interferences == 0
