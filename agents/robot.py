@@ -43,6 +43,9 @@ class AgentError(DsdError):
     """The agent could not join its run."""
 
 
+_WORLD_GONE = b"\x00world-gone"  # put in the mailbox (never sent) when the world's token goes
+
+
 _DECIDER: ThreadPoolExecutor | None = None
 _DECIDER_LOCK = threading.Lock()
 
@@ -167,6 +170,11 @@ class RobotAgent:
             box.put(body)
 
         sub = self.bus.subscribe(down, on_down)
+        # An agent must not outlive its world (SIGKILLed, say): when the world's liveliness
+        # token goes, the agent ends.
+        world_tok = self.bus.watch_tokens(
+            keys.world_alive(self.run_id), lambda k: None, lambda k: box.put(_WORLD_GONE)
+        )
         tok = self.bus.token(keys.alive(self.run_id, self.robot))
         try:
             self._up(Hello(self.robot))
@@ -178,6 +186,7 @@ class RobotAgent:
             self.stats["plan_reused"] = self.plans.hits
             self._up(Bye(self.robot, {**self.stats, "mailbox_dropped": box.dropped}))
         finally:
+            world_tok.undeclare()
             sub.undeclare()
             tok.undeclare()
         return self.stats
@@ -191,6 +200,10 @@ class RobotAgent:
         )
 
     def _take(self, data: bytes) -> Any:
+        if data is _WORLD_GONE:
+            self.stop_reason = "the world is gone"
+            log.warning("robot %d: the world's liveliness token is gone; stopping", self.robot)
+            return Stop(self.stop_reason)
         self.stats["received"] += 1
         try:
             return decode(data)

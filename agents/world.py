@@ -207,6 +207,7 @@ class World:
         self.summary: Summary | None = None
         self.stopping = False
         self.loop_s = 0.0  # seconds in the clock loop (start-up and shutdown excluded)
+        self._last_ckpt = 0.0
 
     # -- inbound --------------------------------------------------------------------------
     def _on_up(self, key: str, payload: bytes) -> None:
@@ -494,6 +495,7 @@ class World:
             H0 = self._H()
             self.recorder.sample(0, self.xy, H0)
             self._publish_state(H0)
+            self._checkpoint(force=True)
             t_start = time.perf_counter()
             if self.clock == "lockstep":
                 converged, itc, reason = await self._lockstep()
@@ -584,6 +586,24 @@ class World:
         )
         s.interferences = self.interferences
         return s
+
+    def _checkpoint(self, force: bool = False) -> None:
+        """Every 2 s, ``summary.json`` as it stands (``finished: false``): if the world is
+        killed, what is on disk is readable and says the run did not finish."""
+        now = time.monotonic()
+        if not force and now - self._last_ckpt < 2.0:
+            return
+        self._last_ckpt = now
+        self.recorder.checkpoint(
+            {
+                "clock": self.clock,
+                "agents": self.agents_mode,
+                "run_id": self.run_id,
+                "interferences": self.interferences,
+                "crashes": self.crashes,
+                "faults": self.fault_log,
+            }
+        )
 
     def _publish_state(self, H: float) -> None:
         st = State(
@@ -691,6 +711,7 @@ class World:
             H = self._H()
             self.recorder.sample(k, self.xy, H, alive=self.alive)
             self._publish_state(H)
+            self._checkpoint()
             if self.cells != before or len(self.fault_log) != before_faults:
                 still = 0
                 last_move = k
@@ -823,6 +844,7 @@ class World:
                 H = method_cost(self.env_m, [cells_now[i] for i in arena], arena, self.method)
                 self.recorder.sample(tick, self.xy, H, t=self.now, alive=self.alive)
                 self._publish_state(H)
+                self._checkpoint()
             if not self._in_arena() and not self._pending_faults():
                 return False, None, "no robot left"
             if self.now - last_activity >= rt.settle_time:

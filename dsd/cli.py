@@ -58,6 +58,10 @@ def interrupt_flag() -> Iterator[threading.Event]:
         signal.signal(signal.SIGINT, old)
 
 
+def _terminate(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def _prepare_out(out: Path, force: bool) -> None:
     """Create ``out``; refuse one that holds a previous run unless ``force``."""
     if out.exists() and not out.is_dir():
@@ -225,6 +229,9 @@ def main(
 ) -> int:
     """Entry point: parse, run, and turn user errors into one line and exit status 2."""
     args = (parser or _parser()).parse_args(argv)
+    if threading.current_thread() is threading.main_thread():
+        # SIGTERM (a scheduler, `kill`) stops a run like Ctrl-C: results flushed, exit 130
+        signal.signal(signal.SIGTERM, _terminate)
     try:
         return int(args.func(args))
     except DsdError as err:

@@ -208,6 +208,26 @@ class RunRecorder:
             self._csv.flush()
 
     # -- end ----------------------------------------------------------------------------
+    def checkpoint(self, extra: dict[str, Any] | None = None) -> None:
+        """Write ``summary.json`` as it stands, marked ``finished: false`` and
+        ``stop_reason: "running"``: if the process dies now (SIGKILL, power), what is on
+        disk is readable and says the run did not finish."""
+        if self.out is None:
+            return
+        s = self.summary
+        data = s.to_json()
+        data.update(
+            finished=False,
+            stop_reason="running",
+            H_final=s.H[-1] if s.H else None,
+            wall_s=time.perf_counter() - self._t0,
+        )
+        if extra:
+            data.update(extra)
+        tmp = self.out / "summary.json.tmp"
+        tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        os.replace(tmp, self.out / "summary.json")
+
     def finish(
         self,
         *,

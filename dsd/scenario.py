@@ -51,7 +51,8 @@ class _Section:
             raise ScenarioError(f"must be a mapping, got {_kind(data)}", file=file, key=key or None)
         for k in data:
             if not isinstance(k, str):
-                raise ScenarioError(f"keys must be strings, got {k!r}", file=file, key=key or None)
+                at = f"{key}.{k!r}" if key else repr(k)
+                raise ScenarioError(f"keys must be strings, got {k!r}", file=file, key=at)
         self.data: dict[str, Any] = data
         self.used: set[str] = set()
 

@@ -109,7 +109,17 @@ def test_ctrl_c_keeps_finished_runs_and_the_rerun_completes(tmp_path: Path) -> N
     cmd = [sys.executable, "-m", "agents.cli", "experiment", str(p), "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
-    while not any(out.glob("runs/*/summary.json")) and time.monotonic() < deadline:
+
+    def finished() -> bool:  # a running world keeps a summary.json that says finished: false
+        for f in out.glob("runs/*/summary.json"):
+            try:
+                if json.loads(f.read_text()).get("finished"):
+                    return True
+            except ValueError:
+                pass
+        return False
+
+    while not finished() and time.monotonic() < deadline:
         time.sleep(0.2)
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole foreground group
     _, err = proc.communicate(timeout=120)

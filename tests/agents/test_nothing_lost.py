@@ -1,0 +1,76 @@
+"""Nothing lost: a killed world leaves readable results that say so, and no orphan agents."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT, SCENARIOS
+
+
+def _agents_of(run_id: str) -> list[int]:
+    out = subprocess.run(["pgrep", "-f", f"agents.cli agent --run {run_id}"], capture_output=True)
+    return [int(x) for x in out.stdout.split()]
+
+
+def _start(tmp: Path, run_id: str) -> subprocess.Popen[bytes]:
+    cmd = [sys.executable, "-m", "agents.cli", "run", str(SCENARIOS / "paper_office.yaml")]
+    cmd += ["--clock", "realtime", "--agents", "processes", "--run-id", run_id]
+    cmd += ["--out", str(tmp / "run")]
+    return subprocess.Popen(cmd, cwd=ROOT, start_new_session=True, stderr=subprocess.PIPE)
+
+
+def _wait_running(tmp: Path, proc: subprocess.Popen[bytes]) -> dict:
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+        try:
+            data = json.loads((tmp / "run" / "summary.json").read_text())
+            if len(data["H"]) >= 20:  # two seconds of samples at 10 Hz
+                return data
+        except (OSError, ValueError, KeyError):
+            pass
+        time.sleep(0.2)
+    raise AssertionError("the run never got going")
+
+
+@pytest.mark.slow
+def test_sigkill_of_the_world_leaves_readable_results_and_no_orphans(tmp_path: Path) -> None:
+    proc = _start(tmp_path, "killworld")
+    _wait_running(tmp_path, proc)
+    assert len(_agents_of("killworld")) == 6
+    os.kill(proc.pid, signal.SIGKILL)  # the world only; its agents are in their own groups
+    proc.communicate(timeout=30)
+    data = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert data["finished"] is False and data["stop_reason"] == "running"
+    assert len(data["H"]) >= 20 and data["run_id"] == "killworld"
+    rows = (tmp_path / "run" / "trajectories.csv").read_text().splitlines()
+    assert rows[0].startswith("iteration,") and len(rows) > 20 * 6
+    deadline = time.monotonic() + 15  # the agents see the world's token go (1 s lease)
+    while _agents_of("killworld") and time.monotonic() < deadline:
+        time.sleep(0.2)
+    left = _agents_of("killworld")
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert not left, "agents outlived their world"
+
+
+@pytest.mark.slow
+def test_sigterm_stops_a_run_like_ctrl_c(tmp_path: Path) -> None:
+    proc = _start(tmp_path, "termworld")
+    _wait_running(tmp_path, proc)
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err.decode()[-2000:]
+    data = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert data["finished"] is False and data["stop_reason"] == "interrupted"
+    assert sorted(data["byes"]) == list(range(6))  # every agent said bye: flushed, then closed
+    time.sleep(1)
+    assert not _agents_of("termworld")
