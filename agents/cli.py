@@ -207,6 +207,22 @@ def _cmd_watch(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_secure(args: argparse.Namespace) -> int:
+    from dsd.scenario import load_scenario
+
+    from .secure import write_secure_configs
+
+    n = load_scenario(args.scenario).n_robots if args.scenario else args.robots
+    if n is None or n < 1:
+        raise DsdError("give a SCENARIO or --robots N")
+    files = write_secure_configs(Path(args.out), n)
+    print(f"dsd: wrote {len(files)} files into {args.out}/ for {n} robots:")
+    print(f"  dsd world ... --zenoh-config {files['world']}")
+    print(f"  dsd agent ... --robot I --zenoh-config {Path(args.out) / 'robot_I.json5'}")
+    print(f"  dsd watch ... --zenoh-config {files['observer']}")
+    return 0
+
+
 def _cmd_experiment(args: argparse.Namespace) -> int:
     from dsd.sweep import load_sweep
 
@@ -304,6 +320,13 @@ def _parser() -> argparse.ArgumentParser:
     pv.add_argument("--no-gif", action="store_true", help="PNG frames only")
     _zenoh_args(pv)
     pv.set_defaults(func=_cmd_watch)
+    ps = sub.add_parser(
+        "secure", help="write Zenoh configs with user/password auth and access control"
+    )
+    ps.add_argument("scenario", nargs="?", default=None, help="scenario (for its robot count)")
+    ps.add_argument("--robots", type=int, default=None, help="robot count, without a scenario")
+    ps.add_argument("--out", required=True, help="folder for the configs and credentials")
+    ps.set_defaults(func=_cmd_secure)
     pe = sub.add_parser(
         "experiment", help="run a sweep of scenarios (faults, robots, weights, seeds)"
     )

@@ -48,7 +48,9 @@ def _config(
     cfg.insert_json5("mode", json.dumps(mode))
     cfg.insert_json5("listen/endpoints", json.dumps(listen))
     cfg.insert_json5("connect/endpoints", json.dumps(connect))
-    if config_file is None or cfg.get_json("scouting/multicast/enabled") is None:
+    # multicast scouting stays off unless the file turns it on (get_json gives "null" for a
+    # key the file does not set)
+    if config_file is None or cfg.get_json("scouting/multicast/enabled") in (None, "null"):
         cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("scouting/delay", "0")
     cfg.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
@@ -191,9 +193,12 @@ def open_bus(
     connect: list[str] | None = None,
     config_file: Path | None = None,
     lease_ms: int = 1000,
+    connect_timeout_ms: int | None = None,
 ) -> ZenohBus:
     """Open a Zenoh session (scouting off; loopback unless told otherwise)."""
     cfg = _config(mode, list(listen or []), list(connect or []), config_file, lease_ms)
+    if connect_timeout_ms is not None:
+        cfg.insert_json5("connect/timeout_ms", str(int(connect_timeout_ms)))
     try:
         return ZenohBus(zenoh.open(cfg))
     except Exception as err:
