@@ -39,7 +39,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from dsd.build import build_environment, start_cells
+from dsd.build import build_environment, start_cells, start_warnings
 from dsd.errors import DsdError
 from dsd.methods import decision_environment, method_cost
 from dsd.record import RunRecorder, Summary, segment_min_distance
@@ -140,6 +140,9 @@ class World:
         self.agents_mode = agents_mode
         self.env = build_environment(scenario)
         self.starts = start_cells(scenario, self.env)
+        self.warnings = start_warnings(self.env, self.starts)
+        for w in self.warnings:
+            log.warning("%s: %s", scenario.name, w)
         self.n = len(self.starts)
         self.cfg = run_config(scenario, self.env, run=run, clock=clock, seed=self.seed)
         self.method = scenario.method
@@ -507,10 +510,17 @@ class World:
             reason = f"error: {err}"
             raise
         finally:
-            try:
-                await asyncio.shield(self._stop_agents(reason))
-            except BaseException:
-                pass
+            # The end of a run is acknowledged (stop, then every bye) even while this task
+            # is being cancelled, more than once if need be: _stop_agents gives up by itself
+            # after 5 s, so this cannot hang.
+            stopping = asyncio.ensure_future(self._stop_agents(reason))
+            while not stopping.done():
+                try:
+                    await asyncio.shield(stopping)
+                except asyncio.CancelledError:
+                    continue
+                except BaseException:
+                    break
             self.summary = self._finish(
                 converged, itc, finished, reason, time.perf_counter() - t_start
             )
@@ -560,6 +570,7 @@ class World:
             "timeouts": self.timeouts,
             "crashes": self.crashes,
             "faults": self.fault_log,
+            "warnings": self.warnings,
             "converged_at_s": self.converged_at,
             "H_t": [round(t, 4) for t in self.recorder.times],
             "localization_corrected": self.localization_corrected,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .decision import DecisionRule, default_margin
 from .density import Density, Gaussian, Mixture, density_grid
@@ -13,7 +14,15 @@ from .gvd import compute_gvd
 from .maps import OccupancyMap, load_image, load_ros_map
 from .scenario import Scenario
 
-__all__ = ["build_environment", "decision_rule", "load_occupancy", "margin", "start_cells"]
+__all__ = [
+    "build_environment",
+    "components",
+    "decision_rule",
+    "load_occupancy",
+    "margin",
+    "start_cells",
+    "start_warnings",
+]
 
 
 def load_occupancy(scenario: Scenario) -> OccupancyMap:
@@ -181,3 +190,53 @@ def decision_rule(scenario: Scenario, env: Environment) -> DecisionRule:
         deadband=scenario.run.deadband,
         method=scenario.method,
     )
+
+
+def components(env: Environment) -> tuple[int, NDArray[np.int64]]:
+    """Connected components of the grid graph: ``(count, label per cell)``, -1 off it."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from ._kernels import DIR_DC, DIR_DR
+
+    R, C = env.shape
+    us, vs = [], []
+    for k in range(8):
+        rr, cc = np.nonzero((env.edges >> k) & 1)
+        us.append(rr * C + cc)
+        vs.append((rr + DIR_DR[k]) * C + (cc + DIR_DC[k]))
+    u, v = np.concatenate(us), np.concatenate(vs)
+    g = coo_matrix((np.ones(u.size, np.int8), (u, v)), shape=(R * C, R * C)).tocsr()
+    _, lab = connected_components(g, directed=False)
+    lab = lab.astype(np.int64)
+    lab[~env.free.ravel()] = -1
+    # renumber the free components 0..n-1
+    ids, lab_free = np.unique(lab[lab >= 0], return_inverse=True)
+    lab[lab >= 0] = lab_free
+    return int(ids.size), lab.reshape(R, C)
+
+
+def start_warnings(env: Environment, starts: list[tuple[int, int]]) -> list[str]:
+    """What the run will do that the user may not expect (the run still makes sense).
+
+    - a robot in a free component with no VGVD cell cannot reach the roadmap: it stays;
+    - free components that hold no robot are never covered (they still count in H*).
+    """
+    n, lab = components(env)
+    out = []
+    for i, c in enumerate(starts):
+        comp = lab[c]
+        if not env.vgvd[lab == comp].any():
+            out.append(
+                f"robot {i} starts in a free component of {int((lab == comp).sum())} cells "
+                "with no GVD: it cannot reach the roadmap and will stay where it is"
+            )
+    held = {int(lab[c]) for c in starts}
+    empty = [k for k in range(n) if k not in held]
+    if empty:
+        cells = int(np.isin(lab, empty).sum())
+        out.append(
+            f"{len(empty)} free component(s) of {cells} cells in all hold no robot and will "
+            "not be covered (their density still counts in H*)"
+        )
+    return out

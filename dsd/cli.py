@@ -59,7 +59,9 @@ def interrupt_flag() -> Iterator[threading.Event]:
 
 
 def _terminate(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
+    # SIGTERM is handled as SIGINT, by whoever handles SIGINT at this moment (asyncio's
+    # runner cancels its main task; the reference engine stops at the next iteration)
+    signal.raise_signal(signal.SIGINT)
 
 
 def _prepare_out(out: Path, force: bool) -> None:

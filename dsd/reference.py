@@ -8,17 +8,20 @@ faults, and the fault-free baseline of every experiment.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .build import build_environment, decision_rule, start_cells
+from .build import build_environment, decision_rule, start_cells, start_warnings
 from .decision import Decision, DecisionRule, PlanCache, RobotView, decide
 from .environment import Environment
 from .methods import decision_environment, method_cost
 from .record import RunRecorder, Summary
 from .scenario import Scenario
+
+log = logging.getLogger("dsd")
 
 __all__ = [
     "ReferenceRun",
@@ -144,6 +147,9 @@ def run_scenario_reference(
     """
     env = build_environment(scenario)
     starts = start_cells(scenario, env)
+    warns = start_warnings(env, starts)
+    for w in warns:
+        log.warning("%s: %s", scenario.name, w)
     rule = decision_rule(scenario, env)
     ids = list(range(len(starts)))
     rec = RunRecorder(
@@ -180,7 +186,7 @@ def run_scenario_reference(
         iterations_to_converge=run.iterations_to_converge,
         finished=not run.interrupted,
         stop_reason=reason,
-        extra={"graph": graph_stats(env)},
+        extra={"graph": graph_stats(env), "warnings": warns},
     )
     return summary, run, env
 

@@ -1,0 +1,96 @@
+"""The command line: bad flags, unwritable folders, previous runs, warnings."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.cli import main
+from dsd import Environment
+from dsd.build import start_warnings
+from tests.conftest import SCENARIOS
+
+MAZE = str(SCENARIOS / "maze.yaml")
+
+
+def test_bad_flags_exit_2_with_usage(capsys: pytest.CaptureFixture[str]) -> None:
+    for argv in (["run"], ["run", MAZE, "--clock", "sometimes"], ["fly"], ["run", MAZE, "--x"]):
+        with pytest.raises(SystemExit) as ei:
+            main(argv)
+        assert ei.value.code == 2
+        assert "usage: dsd" in capsys.readouterr().err
+
+
+def test_unwritable_output_folder_is_one_clear_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    code = main(["run", MAZE, "--engine", "reference", "--out", str(blocker / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "a-file" in err and "Traceback" not in err
+
+
+def test_a_previous_run_is_never_overwritten_silently(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    assert main(["run", MAZE, "--engine", "reference", "--out", str(out)]) == 0
+    before = (out / "summary.json").read_bytes()
+    code = main(["run", MAZE, "--engine", "reference", "--out", str(out)])
+    assert code == 2 and "holds a previous run" in capsys.readouterr().err
+    assert (out / "summary.json").read_bytes() == before
+    assert main(["run", MAZE, "--engine", "reference", "--out", str(out), "--force"]) == 0
+
+
+def test_empty_map_file_is_one_clear_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "empty.png").write_bytes(b"")
+    doc = (SCENARIOS / "maze.yaml").read_text().replace("maps/maze.png", "empty.png")
+    (tmp_path / "s.yaml").write_text(doc)
+    code = main(["run", str(tmp_path / "s.yaml"), "--engine", "reference", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 2 and "empty.png" in err and "Traceback" not in err
+
+
+def test_robot_in_a_component_without_gvd_is_a_warning_and_stays() -> None:
+    free = np.zeros((12, 30), bool)
+    free[1:11, 1:15] = True  # a room with a roadmap
+    free[4:8, 20:24] = True  # a closet, not connected, no roadmap
+    vgvd = np.zeros_like(free)
+    vgvd[6, 2:14] = True
+    env = Environment.from_arrays(free, vgvd, np.ones(free.shape), w1=10, w2=1, cell_size=0.5)
+    w = start_warnings(env, [(2, 2), (5, 21)])
+    assert len(w) == 1 and "robot 1" in w[0] and "no GVD" in w[0]
+    w = start_warnings(env, [(2, 2), (3, 3)])
+    assert len(w) == 1 and "hold no robot" in w[0]
+
+
+def test_warnings_are_logged_and_recorded(
+    tmp_path: Path, png, caplog: pytest.LogCaptureFixture
+) -> None:  # type: ignore[no-untyped-def]
+    free = np.zeros((200, 300), bool)
+    free[10:190, 10:200] = True
+    free[90:110, 230:250] = True  # a closet nobody starts in
+    png(free, "map.png")
+    doc = {
+        "name": "closet",
+        "units": "m",
+        "map": {"image": "map.png", "resolution": 0.05},
+        "grid": {"cell_px": 5},
+        "density": {"kind": "uniform"},
+        "robots": {"radius": 0.1, "positions": [[5.0, 5.0], [7.0, 5.0]]},
+    }
+    (tmp_path / "s.yaml").write_text(json.dumps(doc))
+    with caplog.at_level(logging.WARNING):
+        code = main(
+            ["run", str(tmp_path / "s.yaml"), "--engine", "reference", "--out", str(tmp_path / "o")]
+        )
+    assert code == 0 and "hold no robot" in caplog.text
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert len(summary["warnings"]) == 1
