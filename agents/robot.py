@@ -166,6 +166,13 @@ class RobotAgent:
             body = unseal(self.key, down, payload)
             if body is None:
                 self.stats["unauthenticated"] += 1
+                if self.stats["unauthenticated"] in (1, 10, 100, 1000, 10_000, 100_000):
+                    log.warning(
+                        "robot %d: dropped %d messages on %s with a missing or wrong tag",
+                        self.robot,
+                        self.stats["unauthenticated"],
+                        down,
+                    )
                 return
             box.put(body)
 

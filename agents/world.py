@@ -223,6 +223,12 @@ class World:
                 body = unseal(self.keys[rid], key, payload)
             if body is None:
                 self.unauthenticated += 1
+                if self.unauthenticated in (1, 10, 100, 1000, 10_000, 100_000):
+                    log.warning(
+                        "dropped %d messages on up/* with a missing or wrong tag (last: %s)",
+                        self.unauthenticated,
+                        key,
+                    )
                 return
             payload = body
         self.box.put(("up", key, payload))
