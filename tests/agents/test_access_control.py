@@ -5,6 +5,8 @@ another robot or as the world (the world's router drops it before anyone sees it
 from __future__ import annotations
 
 import asyncio
+import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -80,3 +82,86 @@ async def test_credentials_and_access_control(tmp_path: Path) -> None:
     # the message tags would have caught it and these counters would not be zero)
     assert m["world_unauthenticated"] == 0 and m["agent_unauthenticated"] == 0
     assert m["world_dropped"] == {}
+
+
+def _make_certs(d: Path) -> None:
+    def run(*args: str) -> None:
+        subprocess.run(["openssl", *args], check=True, capture_output=True, cwd=d)
+
+    run(
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "ca.key",
+        "-out",
+        "ca.pem",
+        "-days",
+        "2",
+        "-subj",
+        "/CN=dsd-test-ca",
+    )
+    (d / "ext.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    run(
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "srv.key",
+        "-out",
+        "srv.csr",
+        "-subj",
+        "/CN=localhost",
+    )
+    run(
+        "x509",
+        "-req",
+        "-in",
+        "srv.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-out",
+        "srv.pem",
+        "-days",
+        "2",
+        "-extfile",
+        "ext.cnf",
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_a_run_over_tls(tmp_path: Path) -> None:
+    if shutil.which("openssl") is None:
+        pytest.skip("needs the openssl command to make test certificates")
+    await asyncio.to_thread(_make_certs, tmp_path)
+    cfg = tmp_path / "tls.json5"
+    cfg.write_text(
+        "{transport: {link: {tls: {"
+        f'listen_private_key: "{tmp_path / "srv.key"}", '
+        f'listen_certificate: "{tmp_path / "srv.pem"}", '
+        f'root_ca_certificate: "{tmp_path / "ca.pem"}"'
+        "}}}}"
+    )
+    sc = load_scenario(SCENARIOS / "maze.yaml")
+    ref, _, _ = run_scenario_reference(sc, None)
+    summary, world = await run_distributed(
+        sc,
+        out=None,
+        clock="lockstep",
+        agents="processes",
+        listen="tls/localhost:0",
+        zenoh_config=cfg,
+    )
+    assert world.endpoint and all(ep.startswith("tls/") for ep in world.endpoint)
+    assert summary.H == ref.H
+    # a plain TCP client cannot talk to a TLS endpoint
+    port = world.endpoint[0].rsplit(":", 1)[1]
+    with pytest.raises(TransportError):
+        open_bus(mode="client", connect=[f"tcp/127.0.0.1:{port}"], connect_timeout_ms=1500)
