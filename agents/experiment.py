@@ -203,6 +203,13 @@ def run_sweep(sweep: Sweep, out: Path, *, jobs: int = 1, force: bool = False) ->
         pool.shutdown(wait=True, cancel_futures=True)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+        # a run may have finished on disk without its result reaching us (interrupted in
+        # between): what is on disk counts
+        for spec, folder in pending:
+            if spec.run_id not in results and spec.run_id not in failures:
+                got = _finished(folder)
+                if got is not None:
+                    results[spec.run_id] = got
         _write_tables(sweep, out, results, failures)
     if interrupted:
         raise KeyboardInterrupt
