@@ -131,3 +131,11 @@ def test_ctrl_c_keeps_finished_runs_and_the_rerun_completes(tmp_path: Path) -> N
     assert r.returncode == 0, r.stderr.decode()[-2000:]
     rows = read_rows(out / "runs.csv")
     assert [x["status"] for x in rows] == ["finished"] * 6
+
+
+@pytest.mark.parametrize(
+    "path", sorted((SCENARIOS / "experiments").glob("*.yaml")), ids=lambda p: p.stem
+)
+def test_shipped_sweeps_load(path: Path) -> None:
+    sw = load_sweep(path)
+    assert sw.runs and sw.base.is_file()
