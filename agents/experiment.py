@@ -30,6 +30,7 @@ from typing import Any
 import yaml
 
 from dsd.errors import DsdError
+from dsd.record import write_summary
 from dsd.sweep import RunSpec, Sweep, plot_sweep, result_row, write_runs_csv, write_summary_md
 
 __all__ = ["run_sweep"]
@@ -85,9 +86,7 @@ def _run_one(
         ref = survivors_reference(sc, world.env, [snap["cells"][i] for i in ids], ids)
         ref["crash"] = {k: snap[k] for k in ("robot", "iteration", "time")}
         data["survivor_reference"] = ref
-        tmp = out / "summary.json.tmp"
-        tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-        tmp.replace(out / "summary.json")
+        write_summary(out, data)
     return data
 
 
@@ -200,7 +199,6 @@ def run_sweep(sweep: Sweep, out: Path, *, jobs: int = 1, force: bool = False) ->
                 prog.show(f"{spec.run_id} FAILED ({failures[spec.run_id][:80]})")
     except KeyboardInterrupt:
         interrupted = True
-        pool.shutdown(wait=True, cancel_futures=True)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
         # a run may have finished on disk without its result reaching us (interrupted in

@@ -54,13 +54,13 @@ def read_agent_key(path: Path | None) -> bytes | None:
     text = path.read_text().strip() if path is not None else os.environ.get(KEY_ENV, "").strip()
     if not text:
         return None
+    where = path if path is not None else f"${KEY_ENV}"
     try:
         key = bytes.fromhex(text)
     except ValueError as err:
-        where = path if path is not None else f"${KEY_ENV}"
         raise DsdError(f"{where}: not a hex key") from err
     if len(key) != 32:
-        raise DsdError(f"{path or KEY_ENV}: a key is 32 bytes (64 hex digits), got {len(key)}")
+        raise DsdError(f"{where}: a key is 32 bytes (64 hex digits), got {len(key)}")
     return key
 
 
@@ -119,7 +119,6 @@ class _Agents:
         self.tasks: dict[int, asyncio.Task[None]] = {}
         self.procs: dict[int, asyncio.subprocess.Process] = {}
         self.all_procs: list[asyncio.subprocess.Process] = []
-        self._spawning: set[asyncio.Task[None]] = set()
 
     def _args(self, robot: int) -> list[str]:
         args = [sys.executable, "-m", "agents.cli", "agent", "--run", self.run]
@@ -146,9 +145,7 @@ class _Agents:
                 _agent_task(self.endpoint, self.run, robot, self.cfg, robot_key(self.secret, robot))
             )
         else:
-            t = self.tg.create_task(self._spawn(robot))
-            self._spawning.add(t)
-            t.add_done_callback(self._spawning.discard)
+            self.tg.create_task(self._spawn(robot))  # the task group keeps the task
 
     def kill(self, robot: int) -> None:
         if self.mode == "tasks":

@@ -114,6 +114,7 @@ class RobotAgent:
         self.ready = asyncio.Event()
         self.stop_reason: str | None = None
         self.plans = PlanCache()
+        self.rule: DecisionRule | None = None
 
     # -- plumbing -------------------------------------------------------------------------
     def _up(self, msg: Hello | Pose | Command | Bye) -> None:
@@ -268,7 +269,9 @@ class RobotAgent:
     def _decide(self) -> Command:
         assert self.env is not None
         me, nbs = self._views()
-        d = decide(self.env, me, nbs, self._rule(), self.plans)
+        if self.rule is None:
+            self.rule = self._rule()  # once: the run's parameters do not change
+        d = decide(self.env, me, nbs, self.rule, self.plans)
         self.stats["decisions"] += 1
         self.stats["moves"] += int(d.moves)
         self.seq += 1

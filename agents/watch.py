@@ -19,6 +19,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from dsd.errors import DsdError
 
 from . import keys
@@ -157,8 +159,6 @@ def _draw(
             if st is None or st.k == last_k:
                 continue
             last_k = st.k
-            import numpy as np
-
             pts = np.asarray(st.xy, dtype=np.float64)
             trail.append(pts)
             label = f"{run}: k = {st.k}, t = {st.time:.1f}, H* = {st.H:.4g}"

@@ -68,6 +68,8 @@ from .messages import (
 
 __all__ = ["Actuator", "World", "WorldError"]
 
+_ARENA = ("up", "frozen")  # robot states whose disc is in the arena
+
 log = logging.getLogger("dsd.world")
 
 
@@ -162,7 +164,6 @@ class World:
         # up: in the arena and talking; frozen: in the arena, silent; absent: not joined yet
         # (late join); down: crashed.
         self.state = ["absent" if first.get(i) == "join" else "up" for i in range(self.n)]
-        self.alive = [st == "up" for st in self.state]  # in the arena
         self._events = list(self.faults.events)
         self._joining: dict[int, float] = {}  # spawned, waiting for its hello: deadline
         self._respawn: dict[int, float] = {}  # start once the old token is gone: deadline
@@ -261,7 +262,7 @@ class World:
                 self.tokens.add(rid)
             else:
                 self.tokens.discard(rid)
-                if self.alive[rid] and rid in self.hello and not self.stopping:
+                if self.state[rid] in _ARENA and rid in self.hello and not self.stopping:
                     self._crash(rid, cause="liveliness lost")
             return
         _, key, payload = item
@@ -281,7 +282,7 @@ class World:
             self.byes[rid] = msg
         elif self.state[rid] == "frozen":
             self.drop("from_frozen", f"robot {rid} is frozen (a scheduled fault)")
-        elif not self.alive[rid]:
+        elif self.state[rid] not in _ARENA:
             self.drop("from_dead", f"robot {rid} is not in the run ({self.state[rid]})")
         elif isinstance(msg, Pose | Command) and msg.seq <= self._last_seq.get(rid, -1):
             self.drop("replayed", f"robot {rid}: seq {msg.seq} is not newer than the last")
@@ -298,7 +299,6 @@ class World:
             self.drop("unexpected", f"{key}: {type(msg).__name__} is not for the world")
 
     def _crash(self, rid: int, *, cause: str) -> None:
-        self.alive[rid] = False
         self.state[rid] = "down"
         self.hello.discard(rid)
         self.channel.drop_receiver(rid)
@@ -360,7 +360,7 @@ class World:
                     log.warning("robot %d did not (re)join within the join timeout", i)
                 continue
             p = self.env.centre(self.cells[i])
-            others = [j for j in range(self.n) if j != i and self.alive[j]]
+            others = [j for j in self._in_arena() if j != i]
             if others:
                 gap = self.xy[others] - p
                 if float(np.hypot(gap[:, 0], gap[:, 1]).min()) < 2 * self.radius:
@@ -372,7 +372,6 @@ class World:
                 at[i] = goal[i] = self.cells[i]
                 pending[i] = None
             self.state[i] = "up"
-            self.alive[i] = True
             self._fault(i, "joined")
 
     async def _wait_joining(self) -> None:
@@ -395,7 +394,12 @@ class World:
 
     def _in_arena(self) -> list[int]:
         """Robots whose disc is in the arena (frozen ones too)."""
-        return [i for i in range(self.n) if self.alive[i]]
+        return [i for i, st in enumerate(self.state) if st in _ARENA]
+
+    @property
+    def alive(self) -> list[bool]:
+        """Per robot, whether its disc is in the arena (running or frozen), from ``state``."""
+        return [st in _ARENA for st in self.state]
 
     def _localise(self, i: int) -> tuple[tuple[int, int], tuple[float, float]]:
         """The pose the world gives robot ``i``: the truth, or a noisy estimate of it.
@@ -408,9 +412,8 @@ class World:
             return self.cells[i], (x, y)
         dx, dy = self.loc_rng.normal(0.0, sigma, 2)
         q = (x + float(dx), y + float(dy))
-        c = self.env.cell_of(q)
-        R, C = self.env.shape
-        if 0 <= c[0] < R and 0 <= c[1] < C and self.env.free[c]:
+        c = self.env.cell_of(q)  # clipped to the grid
+        if self.env.free[c]:
             return c, q
         return self.cells[i], q
 
@@ -541,7 +544,7 @@ class World:
         for i in live:
             self._send(i, Stop(reason[:200]))
         deadline = time.monotonic() + 5.0
-        while any(i not in self.byes and self.alive[i] for i in live):
+        while any(i not in self.byes and self.state[i] in _ARENA for i in live):
             left = deadline - time.monotonic()
             if left <= 0:
                 break
@@ -807,13 +810,12 @@ class World:
                 if tgt is None:
                     self.invalid_commands += 1
                     continue
-                cmd = Command(cmd.robot, cmd.seq, cmd.k, tgt, cmd.mode)
                 if goal[i] == at[i]:
-                    goal[i] = cmd.target
-                elif cmd.target == at[i]:
+                    goal[i] = tgt
+                elif tgt == at[i]:
                     at[i], goal[i] = goal[i], at[i]  # turn back along the same edge
                 else:
-                    pending[i] = cmd.target
+                    pending[i] = tgt
             moved_any = len(self.fault_log) != n_faults
             live = self._live()
             arena = self._in_arena()

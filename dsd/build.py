@@ -194,26 +194,11 @@ def decision_rule(scenario: Scenario, env: Environment) -> DecisionRule:
 
 def components(env: Environment) -> tuple[int, NDArray[np.int64]]:
     """Connected components of the grid graph: ``(count, label per cell)``, -1 off it."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    from ._kernels import DIR_DC, DIR_DR
+    from .grid import _graph_components
 
     R, C = env.shape
-    us, vs = [], []
-    for k in range(8):
-        rr, cc = np.nonzero((env.edges >> k) & 1)
-        us.append(rr * C + cc)
-        vs.append((rr + DIR_DR[k]) * C + (cc + DIR_DC[k]))
-    u, v = np.concatenate(us), np.concatenate(vs)
-    g = coo_matrix((np.ones(u.size, np.int8), (u, v)), shape=(R * C, R * C)).tocsr()
-    _, lab = connected_components(g, directed=False)
-    lab = lab.astype(np.int64)
-    lab[~env.free.ravel()] = -1
-    # renumber the free components 0..n-1
-    ids, lab_free = np.unique(lab[lab >= 0], return_inverse=True)
-    lab[lab >= 0] = lab_free
-    return int(ids.size), lab.reshape(R, C)
+    lab = _graph_components(R, C, env.edges.ravel(), env.free.ravel())
+    return int(lab.max()) + 1, lab.reshape(R, C)
 
 
 def start_warnings(env: Environment, starts: list[tuple[int, int]]) -> list[str]:

@@ -193,16 +193,15 @@ def _plan_euclidean(
     env: Environment, me: RobotView, others: Sequence[RobotView], rule: DecisionRule
 ) -> _Plan:
     """Lloyd's step on the grid: to the neighbour that most lowers the own cell's cost."""
-    from .methods import euclidean_cells
+    from .methods import euclidean_cells, free_centres
 
     cells = [me.cell] + [nb.cell for nb in others]
     idx, _, own = euclidean_cells(env, env.centres(cells), [me.id] + [nb.id for nb in others])
-    mine = idx[own == 0]
+    ours = own == 0
+    mine = idx[ours]
     if mine.size == 0:
         return _Plan(None, "stuck", None, None, 0)
-    R, C = env.shape
-    s = env.cell_size
-    q = np.stack([((mine % C) + 0.5) * s, (R - mine // C - 0.5) * s], axis=1)
+    q = free_centres(env)[1][ours]
     phi = env.density.ravel()[mine]
     M = float(phi.sum())
     S = phi @ q

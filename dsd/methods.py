@@ -33,6 +33,7 @@ __all__ = [
     "Method",
     "decision_environment",
     "euclidean_cells",
+    "free_centres",
     "method_cost",
     "method_owner",
     "plain_geodesic_cost",
@@ -49,7 +50,8 @@ def decision_environment(env: Environment, method: str) -> Environment:
     return env
 
 
-def _free_centres(env: Environment) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+def free_centres(env: Environment) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Flat indices of the free cells and their centres ``(x, y)`` in metres (cached)."""
     cache = env.__dict__.setdefault("_cache", {})
     got = cache.get("free_centres")
     if got is None:
@@ -70,7 +72,7 @@ def euclidean_cells(
     """Euclidean Voronoi cells of ``points`` over the free cells (ties: smaller id).
 
     Returns ``(flat free-cell indices, squared distance to the owner, owner index)``."""
-    idx, xy = _free_centres(env)
+    idx, xy = free_centres(env)
     order = np.argsort(np.asarray(ids), kind="stable")  # argmin keeps the first: smaller id
     pts = np.asarray(points, dtype=np.float64)[order]
     best = np.full(idx.size, np.inf)

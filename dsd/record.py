@@ -25,7 +25,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from .environment import Environment
 
-__all__ = ["RunRecorder", "Summary", "pair_min_distances", "segment_min_distance"]
+__all__ = [
+    "RunRecorder",
+    "Summary",
+    "pair_min_distances",
+    "segment_min_distance",
+    "write_summary",
+]
 
 
 def segment_min_distance(
@@ -58,6 +64,13 @@ def pair_min_distances(p0: NDArray[np.float64], p1: NDArray[np.float64]) -> NDAr
         t = np.where(vv > 0.0, np.clip(num / np.where(vv > 0.0, vv, 1.0), 0.0, 1.0), 0.0)
     q = d0 + t[:, None] * dv
     return np.hypot(q[:, 0], q[:, 1])
+
+
+def write_summary(folder: Path, data: dict[str, Any]) -> None:
+    """``folder/summary.json``, atomically (a reader never sees half a file)."""
+    tmp = folder / "summary.json.tmp"
+    tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, folder / "summary.json")
 
 
 @dataclass
@@ -224,9 +237,11 @@ class RunRecorder:
         )
         if extra:
             data.update(extra)
-        tmp = self.out / "summary.json.tmp"
-        tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-        os.replace(tmp, self.out / "summary.json")
+        self._write_summary(data)
+
+    def _write_summary(self, data: dict[str, Any]) -> None:
+        assert self.out is not None
+        write_summary(self.out, data)
 
     def finish(
         self,
@@ -253,7 +268,5 @@ class RunRecorder:
             self._csv.close()
             self._csv = None
         if self.out is not None:
-            tmp = self.out / "summary.json.tmp"
-            tmp.write_text(json.dumps(s.to_json(), indent=2) + "\n", encoding="utf-8")
-            os.replace(tmp, self.out / "summary.json")
+            self._write_summary(s.to_json())
         return s
