@@ -16,8 +16,20 @@ from tests.conftest import ROOT, SCENARIOS
 
 
 def _agents_of(run_id: str) -> list[int]:
-    out = subprocess.run(["pgrep", "-f", f"agents.cli agent --run {run_id}"], capture_output=True)
-    return [int(x) for x in out.stdout.split()]
+    """Live agent processes of a run, read from /proc (no pgrep needed)."""
+    want = f"agents.cli agent --run {run_id}"
+    pids = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if want in cmd and state != "Z":
+            pids.append(int(d.name))
+    return pids
 
 
 def _start(tmp: Path, run_id: str) -> subprocess.Popen[bytes]:
