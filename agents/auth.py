@@ -1,9 +1,12 @@
-"""Message authentication between the world and its agents (per-robot keys, HMAC-SHA256).
+"""Message authentication between the world and its agents (per-robot keys, keyed BLAKE2b).
 
 Every run has a secret that only the world holds. Robot ``i``'s key is derived from it, and
 only robot ``i``'s agent gets that key. Every message on ``up/<i>`` and ``down/<i>``, and
-the world's answer to robot ``i``'s bootstrap query, carries a tag: the first 16 bytes of
-``HMAC-SHA256(key_i, key_expression || 0x00 || payload)``, appended to the payload. So:
+the world's answer to robot ``i``'s bootstrap query, carries a tag appended to the payload:
+``BLAKE2b(key_expression || 0x00 || payload, key=key_i, digest_size=16)`` — BLAKE2b's own
+keyed mode (RFC 7693), a MAC in one call. (Truncated HMAC-SHA256, which it replaced, cost
+three times as much per message on the hot path; keys are still derived with HMAC-SHA256,
+once per robot.) So:
 
 - a peer without keys cannot inject anything a robot or the world accepts — not even by
   publishing directly on ``down/<i>``, where the robot listens: the channel cannot be
@@ -37,7 +40,8 @@ def robot_key(secret: bytes, robot: int) -> bytes:
 
 
 def _tag(key: bytes, topic: str, body: bytes) -> bytes:
-    return hmac.new(key, topic.encode() + b"\0" + body, hashlib.sha256).digest()[:TAG_BYTES]
+    data = topic.encode() + b"\0" + body
+    return hashlib.blake2b(data, key=key, digest_size=TAG_BYTES).digest()
 
 
 def seal(key: bytes | None, topic: str, body: bytes) -> bytes:
