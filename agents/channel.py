@@ -96,6 +96,16 @@ class Channel:
         if env is not None and faults.line_of_sight:
             cl = env.clearance
             self._opaque = (cl <= 0.0) if np.isfinite(cl).all() else ~env.free
+        # A perfect link (no loss, delay or duplication): every copy is due at once. The
+        # generator is then never drawn from; with nothing to draw for, that changes nothing.
+        d = faults.delay
+        self._perfect = (
+            faults.loss.model == "bernoulli"
+            and faults.loss.p == 0
+            and d.fixed == 0
+            and d.jitter == "none"
+            and faults.duplicate == 0
+        )
         self._los: dict[tuple[tuple[int, int], tuple[int, int]], bool] = {}
 
     # -- draws ----------------------------------------------------------------------------
@@ -183,6 +193,10 @@ class Channel:
             self.stats.no_line_of_sight += len(rec) - len(keep)
             rec = keep
         if not rec:
+            return
+        if self._perfect:
+            for dst in rec:
+                self._push(dst, now, payload, 0.0)
             return
         lost = self._losses(src, rec)
         delays = self._delays(len(rec))
