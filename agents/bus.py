@@ -28,6 +28,11 @@ class Bus(Protocol):
 
     def publish(self, key: str, payload: bytes) -> None: ...
 
+    def heard(self, key: str) -> bool:
+        """Whether any subscriber matches ``key`` now (a publication nobody hears can be
+        skipped)."""
+        ...
+
     def subscribe(self, key: str, on_sample: Callable[[str, bytes], None]) -> Handle: ...
 
     def serve(self, key: str, on_query: QueryHandler) -> Handle: ...
@@ -99,6 +104,10 @@ class MemoryBus:
             subs = [cb for pat, cb in self.net.subs if _matches(pat, key)]
         for cb in subs:
             cb(key, bytes(payload))
+
+    def heard(self, key: str) -> bool:
+        with self.net.lock:
+            return any(_matches(pat, key) for pat, _cb in self.net.subs)
 
     def subscribe(self, key: str, on_sample: Callable[[str, bytes], None]) -> Handle:
         entry = (key, on_sample)

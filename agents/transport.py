@@ -100,7 +100,7 @@ class ZenohBus:
                 self._decls.remove(d)
 
     # -- Bus ----------------------------------------------------------------------------
-    def publish(self, key: str, payload: bytes) -> None:
+    def _publisher(self, key: str) -> Any:
         pub = self._pubs.get(key)
         if pub is None:
             pub = self.session.declare_publisher(
@@ -109,7 +109,14 @@ class ZenohBus:
                 reliability=zenoh.Reliability.RELIABLE,
             )
             self._pubs[key] = pub
-        pub.put(payload)
+        return pub
+
+    def publish(self, key: str, payload: bytes) -> None:
+        self._publisher(key).put(payload)
+
+    def heard(self, key: str) -> bool:
+        # Zenoh's matching status: subscribers anywhere the routers know of, not only local
+        return bool(self._publisher(key).matching_status.matching)
 
     def subscribe(self, key: str, on_sample: Callable[[str, bytes], None]) -> Handle:
         def cb(sample: zenoh.Sample) -> None:

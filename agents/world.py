@@ -626,6 +626,9 @@ class World:
         )
 
     def _publish_state(self, H: float) -> None:
+        key = keys.state(self.run_id)
+        if not self.bus.heard(key):
+            return  # no observer: the state stream is for observers only
         st = State(
             self.k,
             self.now,
@@ -634,7 +637,7 @@ class World:
             tuple(self.alive),
             float(H),
         )
-        self.bus.publish(keys.state(self.run_id), encode(st))
+        self.bus.publish(key, encode(st))
 
     def _H(self) -> float:
         live = self._in_arena()

@@ -1,0 +1,37 @@
+"""The Zenoh adapter on real loopback sessions."""
+
+from __future__ import annotations
+
+import time
+
+from agents.transport import open_bus
+
+
+def _until(cond, timeout: float = 5.0) -> bool:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return cond()
+
+
+def test_heard_follows_the_subscribers_anywhere_on_the_network() -> None:
+    router = open_bus(mode="router", listen=["tcp/127.0.0.1:0"])
+    try:
+        client = open_bus(mode="client", connect=router.locators())
+        try:
+            key = "dsd/t1/state"
+            assert not router.heard(key)  # nobody listens: a publication can be skipped
+            got: list[bytes] = []
+            sub = client.subscribe("dsd/*/state", lambda k, b: got.append(b))
+            assert _until(lambda: router.heard(key))  # a remote subscriber counts
+            assert not router.heard("dsd/t1/other")
+            router.publish(key, b"x")
+            assert _until(lambda: got == [b"x"])
+            sub.undeclare()
+            assert _until(lambda: not router.heard(key))
+        finally:
+            client.close()
+    finally:
+        router.close()
