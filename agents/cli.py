@@ -67,7 +67,9 @@ def _distributed(
     from dsd.scenario import load_scenario
 
     from .launch import run_distributed
+    from .placement import parse_cpus
 
+    cpus = parse_cpus(getattr(args, "cpus", "auto"))  # a bad --cpus fails before anything runs
     sc = load_scenario(args.scenario)
     out = Path(args.out) if args.out else Path("runs") / sc.name
     core_cli._prepare_out(out, args.force)
@@ -90,6 +92,7 @@ def _distributed(
             run_id=args.run_id,
             on_ready=on_ready,
             secret=secret,
+            cpus=cpus,
         )
     )
     rec = world.recorder
@@ -276,6 +279,12 @@ def _parser() -> argparse.ArgumentParser:
         help="the world's endpoint (default: loopback, any free port)",
     )
     pr.add_argument("--run-id", default=None, help="default: a random id")
+    pr.add_argument(
+        "--cpus",
+        default="auto",
+        help="CPUs this run's process keeps to: auto (default: one CPU for a lockstep run "
+        "with agents as tasks, which is sequential; else no change), all, or e.g. 0,2 or 0-3",
+    )
     _zenoh_args(pr)
     pr.set_defaults(func=_cmd_run)
     pw = sub.add_parser("world", help="run the world alone; agents join from elsewhere")

@@ -46,6 +46,19 @@ def _finished(folder: Path) -> dict[str, Any] | None:
     return s if isinstance(s, dict) and s.get("finished") else None
 
 
+_SLOT: int | None = None  # this worker's place among the pool's workers (None: one worker)
+
+
+def _init_worker(counter: Any, jobs: int) -> None:
+    """Pool initializer: number the workers, so that with several of them each lockstep run
+    keeps to a CPU of its own (:mod:`agents.placement`) instead of all picking the same one."""
+    global _SLOT
+    if jobs > 1:
+        with counter.get_lock():
+            _SLOT = int(counter.value)
+            counter.value += 1
+
+
 def _run_one(
     doc: dict[str, Any],
     folder: str,
@@ -74,7 +87,7 @@ def _run_one(
     from .launch import run_distributed
 
     _summary, world = asyncio.run(
-        run_distributed(sc, out=out, clock=clock, agents=agents, seed=seed)
+        run_distributed(sc, out=out, clock=clock, agents=agents, seed=seed, cpu_slot=_SLOT)
     )
     data: dict[str, Any] = json.loads((out / "summary.json").read_text())
     restarts = any(e.action in ("restart", "join") for e in sc.faults.events)
@@ -171,7 +184,12 @@ def run_sweep(sweep: Sweep, out: Path, *, jobs: int = 1, force: bool = False) ->
         prog.show(f"resumed: {len(results)} finished before")
     interrupted = False
     ctx = multiprocessing.get_context("spawn")
-    pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+    pool = cf.ProcessPoolExecutor(
+        max_workers=jobs,
+        mp_context=ctx,
+        initializer=_init_worker,
+        initargs=(ctx.Value("i", 0), jobs),
+    )
     try:
         futs = {
             pool.submit(

@@ -14,8 +14,10 @@ import contextlib
 import logging
 import os
 import secrets
+import shutil
 import signal
 import sys
+import tempfile
 from pathlib import Path
 
 from dsd.errors import DsdError
@@ -23,6 +25,7 @@ from dsd.record import Summary
 from dsd.scenario import Scenario
 
 from .auth import new_secret, robot_key
+from .placement import CpuSpec, choose_cpus, confined
 from .robot import RobotAgent
 from .transport import open_bus
 from .world import World
@@ -172,6 +175,8 @@ async def run_distributed(
     on_ready: object = None,
     world_connect: list[str] | None = None,
     secret: bytes | None = None,
+    cpus: CpuSpec = "auto",
+    cpu_slot: int | None = None,
 ) -> tuple[Summary, World]:
     """Run ``scenario`` over Zenoh; returns the summary and the world (for its recorder).
 
@@ -180,18 +185,71 @@ async def run_distributed(
     ``secret`` is the run's secret (:mod:`agents.auth`; default: a fresh random one): the
     agents started here get their keys from it; external agents need theirs handed over
     (:func:`write_agent_keys`).
+
+    ``cpus`` (:mod:`agents.placement`): ``auto`` keeps a lockstep run with agents as tasks
+    on one CPU (the ``cpu_slot``-th if given), ``all`` leaves the threads where they are, a
+    collection of CPU numbers confines the run to those.
+
+    Agents started here, on this machine, reach the world through a Unix socket in a private
+    folder (mode 0700) when no Zenoh configuration file is given; ``listen`` stays open for
+    observers and agents elsewhere.
     """
     if agents not in ("tasks", "processes", "external"):
         raise ValueError(f"`agents` must be 'tasks', 'processes' or 'external', got {agents!r}")
+    chosen = choose_cpus(cpus, clock=clock, agents=agents, slot=cpu_slot)
+    with confined(chosen):
+        return await _run_distributed(
+            scenario,
+            out=out,
+            clock=clock,
+            agents=agents,
+            seed=seed,
+            listen=listen,
+            zenoh_config=zenoh_config,
+            run_id=run_id,
+            on_ready=on_ready,
+            world_connect=world_connect,
+            secret=secret,
+            cpus=chosen,
+        )
+
+
+async def _run_distributed(
+    scenario: Scenario,
+    *,
+    out: Path | None,
+    clock: str,
+    agents: str,
+    seed: int | None,
+    listen: str,
+    zenoh_config: Path | None,
+    run_id: str | None,
+    on_ready: object,
+    world_connect: list[str] | None,
+    secret: bytes | None,
+    cpus: frozenset[int] | None,
+) -> tuple[Summary, World]:
     run = run_id or new_run_id()
     sd = scenario.seed if seed is None else int(seed)
-    wbus = await asyncio.to_thread(
-        open_bus, mode="router", listen=[listen], connect=world_connect, config_file=zenoh_config
-    )
+    # Same-host agents: a Unix socket is cheaper than TCP loopback per message, and only
+    # this user can reach it.
+    local: Path | None = None
+    listens = [listen]
+    if agents != "external" and zenoh_config is None and sys.platform != "win32":
+        local = Path(tempfile.mkdtemp(prefix="dsd-"))
+        listens.insert(0, f"unixsock-stream/{local / 'world.sock'}")
+    try:
+        wbus = await asyncio.to_thread(
+            open_bus, mode="router", listen=listens, connect=world_connect, config_file=zenoh_config
+        )
+    except BaseException:
+        if local is not None:
+            shutil.rmtree(local, ignore_errors=True)
+        raise
     hands: _Agents | None = None
     secret = new_secret() if secret is None else secret
     try:
-        endpoint: list[str] = []
+        endpoint: list[str] = [listens[0]] if local is not None else []
         if agents != "external":
             hands = _Agents(agents, run, endpoint, zenoh_config, secret)
         world = World(
@@ -206,8 +264,10 @@ async def run_distributed(
             secret=secret,
         )
         world.declare()
-        endpoint.extend(await asyncio.to_thread(wbus.locators))
-        world.endpoint = endpoint
+        world.endpoint = await asyncio.to_thread(wbus.locators)
+        world.cpus = sorted(cpus) if cpus else None
+        if local is None:
+            endpoint.extend(world.endpoint)
         if callable(on_ready):
             on_ready(world)
         async with asyncio.TaskGroup() as tg:
@@ -233,3 +293,5 @@ async def run_distributed(
                 with contextlib.suppress(Exception):
                     await asyncio.wait_for(p.wait(), 5.0)
         await asyncio.to_thread(wbus.close)
+        if local is not None:
+            shutil.rmtree(local, ignore_errors=True)

@@ -207,6 +207,7 @@ class World:
         self.box: Mailbox[tuple[Any, ...]] | None = None
         self.ready = asyncio.Event()  # set once the world listens (agents may query)
         self.endpoint: list[str] = []
+        self.cpus: list[int] | None = None  # the CPUs the run was kept to (agents.placement)
         self._decls: list[Any] = []
         self.summary: Summary | None = None
         self.stopping = False
@@ -587,6 +588,7 @@ class World:
             "byes": sorted(self.byes),
             "run_s": run_s,
             "loop_s": self.loop_s,
+            "cpus": self.cpus,
             "graph": graph_stats(self.env),
         }
         if lags.size:
