@@ -6,7 +6,8 @@
 
 lockstep: ``paper_simple_room`` in the reference engine and in the Zenoh runtime (lockstep,
 agents as tasks), same iterations; start-up and shutdown excluded (the world's clock loop
-only). Target: ratio <= 2.
+only), as run by default (one CPU, :mod:`agents.placement`) and with ``--cpus all``.
+Target: ratio <= 2.
 
 scale: N agents as tasks, realtime at 10 Hz (world at 20 Hz) on a 200 x 200-cell map, no
 faults, for a fixed time: world tick lag p50/p99 (target p99 < one tick), share of pose copies
@@ -38,26 +39,50 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def lockstep(repeat: int) -> dict:
+    """Each repetition: a reference run, then a runtime run; the ratio of the two is taken
+    pair by pair (the machine's speed drifts between repetitions far more than within a
+    pair), for the default placement (``--cpus auto``: one CPU) and for ``--cpus all``."""
     sc = load_scenario(ROOT / "scenarios" / "paper_simple_room.yaml")
     run_scenario_reference(sc, None)  # warm-up (compilation)
-    ref, zen = [], []
-    iters = None
+    asyncio.run(run_distributed(sc, out=None, clock="lockstep"))  # warm-up (Zenoh's runtime)
+    ref: list[float] = []
+    zen: dict[str, list[float]] = {"auto": [], "all": []}
+    ratio: dict[str, list[float]] = {"auto": [], "all": []}
+    iters = 0
     for _ in range(repeat):
-        s, _run, _ = run_scenario_reference(sc, None)
-        ref.append(s.wall_s)
-        z, _w = asyncio.run(run_distributed(sc, out=None, clock="lockstep"))
-        zen.append(z.extra["loop_s"])
-        assert z.H == s.H, "lockstep run differs from the reference"
-        iters = s.iterations
-    r, zz = statistics.median(ref), statistics.median(zen)
-    print(f"\nlockstep paper_simple_room, {iters} iterations, median of {repeat}")
-    print(f"  reference engine (loop)          {r:8.3f} s   1.00")
-    print(
-        f"  zenoh runtime (world clock loop) {zz:8.3f} s   {zz / r:.2f}   target <= 2 "
-        f"{'ok' if zz / r <= 2 else 'MISSED'}"
-    )
-    print(f"  per iteration: reference {1000 * r / iters:.2f} ms, zenoh {1000 * zz / iters:.2f} ms")
-    return {"reference_s": r, "zenoh_s": zz, "ratio": zz / r, "iterations": iters}
+        for cpus in ("auto", "all"):
+            s, _run, _ = run_scenario_reference(sc, None)
+            z, _w = asyncio.run(
+                run_distributed(sc, out=None, clock="lockstep", cpus=cpus)  # type: ignore[arg-type]
+            )
+            assert z.H == s.H, "lockstep run differs from the reference"
+            ref.append(s.wall_s)
+            zen[cpus].append(z.extra["loop_s"])
+            ratio[cpus].append(z.extra["loop_s"] / s.wall_s)
+            iters = s.iterations
+    r = statistics.median(ref)
+    print(f"\nlockstep paper_simple_room, {iters} iterations, {repeat} pairs of runs per line")
+    print(f"  reference engine (loop)                  {r:7.3f} s   1.00")
+    out: dict = {"reference_s": r, "iterations": iters}
+    for cpus, label in (
+        ("auto", "default placement (one CPU)"),
+        ("all", "--cpus all (OS placement)"),
+    ):
+        zz = statistics.median(zen[cpus])
+        q = statistics.quantiles(ratio[cpus], n=4)
+        m = statistics.median(ratio[cpus])
+        verdict = f"target <= 2 {'ok' if m <= 2 else 'MISSED'}" if cpus == "auto" else "(compare)"
+        print(
+            f"  zenoh runtime, {label:30s} {zz:7.3f} s   {m:.2f} (quartiles {q[0]:.2f}-{q[2]:.2f})"
+            f"   {verdict}"
+        )
+        print(
+            f"      per iteration: reference {1000 * r / iters:.2f} ms, "
+            f"zenoh {1000 * zz / iters:.2f} ms"
+        )
+        out[cpus] = {"zenoh_s": zz, "ratio": m, "quartiles": [q[0], q[2]]}
+    out["ratio"] = out["auto"]["ratio"]
+    return out
 
 
 def scale_scenario(tmp: Path, n: int, seconds: float, seed: int = 0) -> Path:
@@ -193,7 +218,7 @@ def scale(n: int, seconds: float, n_proc: int) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", choices=["lockstep", "scale"])
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=15)
     ap.add_argument("--agents", type=int, default=100)
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--processes", type=int, default=20)
