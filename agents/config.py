@@ -44,6 +44,8 @@ class RunConfig:
     neighbour_timeout: float  # iterations (lockstep) or seconds (realtime)
     world_hz: float
     method: str = "gvd"
+    # the spread of the world's localisation (metres): a robot knows how good its fix is
+    localization_sigma: float = 0.0
 
 
 def mean_delay(d: DelaySpec) -> float:
@@ -84,6 +86,7 @@ def run_config(
         neighbour_timeout=timeout,
         world_hz=rt.world_hz,
         method=scenario.method,
+        localization_sigma=scenario.faults.localization_sigma,
     )
 
 

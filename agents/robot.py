@@ -46,6 +46,7 @@ class AgentError(DsdError):
 _WORLD_GONE = b"\x00world-gone"  # put in the mailbox (never sent) when the world's token goes
 
 
+_HOLD = frozenset({"rest", "blocked", "stuck"})  # decision modes that mean "stay"
 _DECIDER: ThreadPoolExecutor | None = None
 _DECIDER_LOCK = threading.Lock()
 
@@ -62,6 +63,44 @@ def _decider() -> ThreadPoolExecutor:
         if _DECIDER is None:
             _DECIDER = ThreadPoolExecutor(1, thread_name_prefix="dsd-decide")
         return _DECIDER
+
+
+class _Fix:
+    """Where a robot believes it is, from the world's localisation fixes.
+
+    While the robot holds its cell (its last command meant "stay", which the world carries
+    out as no motion) every fix is a noisy sample of one true position, so the belief is
+    their mean: its error shrinks as ``sigma / sqrt(n)`` instead of jumping between cells
+    with every fix. A command to move ends the average; while moving each fix stands alone.
+    Used only where the localisation is noisy; the believed cell is the mean's cell when
+    that is free, else the world's.
+    """
+
+    def __init__(self, env: Environment) -> None:
+        self.env = env
+        self.holding = False
+        self._n = 0
+        self._first = (0.0, 0.0)
+        self._sum = [0.0, 0.0]  # offsets from the first fix: exact when the fixes agree
+
+    def update(
+        self, cell: tuple[int, int], xy: tuple[float, float]
+    ) -> tuple[tuple[int, int], tuple[float, float]]:
+        if not self.holding or self._n == 0:
+            self._n, self._first, self._sum = 1, xy, [0.0, 0.0]
+            return cell, xy
+        self._n += 1
+        self._sum[0] += xy[0] - self._first[0]
+        self._sum[1] += xy[1] - self._first[1]
+        est = (self._first[0] + self._sum[0] / self._n, self._first[1] + self._sum[1] / self._n)
+        c = self.env.cell_of(est)
+        return (c if self.env.free[c] else cell), est
+
+    def hold(self, holding: bool) -> None:
+        """The robot's new command means stay (True) or move (False)."""
+        if holding and not self.holding:
+            self._n = 0  # the average starts with the next fix
+        self.holding = holding
 
 
 @dataclass
@@ -115,12 +154,19 @@ class RobotAgent:
         self.stop_reason: str | None = None
         self.plans = PlanCache()
         self.rule: DecisionRule | None = None
+        self.fix: _Fix | None = None  # set up at bootstrap when the localisation is noisy
 
     # -- plumbing -------------------------------------------------------------------------
     def _up(self, msg: Hello | Pose | Command | Bye) -> None:
         key = keys.up(self.run_id, self.robot)
         self.bus.publish(key, seal(self.key, key, encode(msg)))
         self.stats["sent"] += 1 if isinstance(msg, Pose) else 0
+
+    def _command(self, cmd: Command) -> None:
+        """Send a decision (loop thread: the fix filter is not shared with the decider)."""
+        if self.fix is not None:
+            self.fix.hold(cmd.mode in _HOLD)
+        self._up(cmd)
 
     async def bootstrap(self) -> None:
         deadline = time.monotonic() + self.bootstrap_timeout
@@ -136,6 +182,8 @@ class RobotAgent:
                     continue
                 try:
                     self.env, self.cfg = decode_bootstrap(body)
+                    if self.cfg.localization_sigma > 0:
+                        self.fix = _Fix(self.env)
                     return
                 except MessageError as err:
                     hint = (
@@ -287,8 +335,9 @@ class RobotAgent:
         self.seq = max(self.seq, msg.k << 16)
         self.k = msg.k
         self.now = msg.time
-        self.cell = msg.cell
-        self.xy = msg.xy
+        self.cell, self.xy = (
+            (msg.cell, msg.xy) if self.fix is None else self.fix.update(msg.cell, msg.xy)
+        )
         return True
 
     # -- clocks ---------------------------------------------------------------------------
@@ -306,7 +355,7 @@ class RobotAgent:
                     self._learn(msg)
                     if msg.k == self.k and self.cell is not None:
                         self._expire(self.k, self.now)
-                        self._up(self._decide())
+                        self._command(self._decide())
                 elif isinstance(msg, Stop):
                     self.stop_reason = msg.reason
                     return
@@ -342,4 +391,4 @@ class RobotAgent:
             self._up(Pose(self.robot, self.seq, self.k, self.now, self.cell, self.xy))
             self._expire(self.k, self.now)
             cmd = await loop.run_in_executor(_decider(), self._decide)
-            self._up(cmd)
+            self._command(cmd)

@@ -73,6 +73,9 @@ _ARENA = ("up", "frozen")  # robot states whose disc is in the arena
 log = logging.getLogger("dsd.world")
 
 
+_HOLD = frozenset({"rest", "blocked", "stuck"})  # command modes that mean "stay"
+
+
 class WorldError(DsdError):
     """The run cannot proceed (agents did not join, ...)."""
 
@@ -418,12 +421,19 @@ class World:
             return c, q
         return self.cells[i], q
 
-    def _resolve(self, here: tuple[int, int], target: tuple[int, int]) -> tuple[int, int] | None:
+    def _resolve(
+        self, here: tuple[int, int], target: tuple[int, int], mode: str = "gradient"
+    ) -> tuple[int, int] | None:
         """The step the world carries out for a command to ``target`` from ``here``.
 
         A robot that does not know exactly where it is (localisation noise) may ask for a
         cell that is not a neighbour of its true cell: it then drives one step toward that
-        cell's centre. Without noise such a command is invalid (None)."""
+        cell's centre. A robot that means to stay (``rest``, ``blocked``, ``stuck``) commands
+        no motion and stays, wherever it believes it is: driving it to its believed cell
+        would turn noise into motion. Without noise a command to a cell that is neither
+        ``here`` nor a neighbour is invalid (None)."""
+        if self.faults.localization_sigma > 0 and mode in _HOLD:
+            return here
         if target == here or target in self.env.neighbours(here):
             return target
         if self.faults.localization_sigma <= 0:
@@ -723,7 +733,7 @@ class World:
                 cmd = self.cmds.get(i)
                 if cmd is None or cmd.k != k:
                     continue
-                step = self._resolve(self.cells[i], cmd.target)
+                step = self._resolve(self.cells[i], cmd.target, cmd.mode)
                 if step is not None:
                     targets[i] = step
                 else:
@@ -811,7 +821,7 @@ class World:
                 if cmd is None:
                     continue
                 ref = goal[i]
-                tgt = self._resolve(ref, cmd.target)
+                tgt = self._resolve(ref, cmd.target, cmd.mode)
                 if tgt is None:
                     self.invalid_commands += 1
                     continue

@@ -16,9 +16,10 @@ from agents.bus import MemoryNetwork
 from agents.channel import Channel, ChannelStats
 from agents.launch import run_distributed
 from agents.world import World
-from dsd import Environment, ScenarioError
+from dsd import Environment, ScenarioError, load_scenario, run_scenario_reference
 from dsd.scenario import FaultsSpec, LossSpec, PartitionSpec
 from tests.agents.helpers import variant
+from tests.conftest import SCENARIOS
 
 
 def binomial_ok(k: int, n: int, p: float, z: float = 4.5) -> bool:
@@ -88,6 +89,51 @@ def test_localisation_noise_has_the_configured_spread(tmp_path: Path) -> None:
     assert np.all(np.abs(draws.std(axis=0) - 0.1) < 0.005)
     cells = {world._localise(0)[0] for _ in range(200)}
     assert len(cells) > 1 and all(world.env.free[c] for c in cells)
+
+
+def test_a_holding_robot_averages_its_fixes_and_a_moving_one_does_not(tmp_path: Path) -> None:
+    from agents.robot import _Fix
+    from dsd import build_environment
+
+    env = build_environment(variant(tmp_path, "maze"))
+    free = [tuple(int(v) for v in c) for c in np.argwhere(env.free)]
+    cell = next(c for c in free if all(env.free[n] for n in env.neighbours(c)))  # type: ignore[arg-type]
+    x, y = (float(v) for v in env.centre(cell))  # type: ignore[arg-type]
+    fix = _Fix(env)
+    assert fix.update(cell, (x + 0.3, y)) == (cell, (x + 0.3, y))  # moving: each fix stands alone
+    assert fix.update(cell, (x - 0.3, y))[1] == (x - 0.3, y)
+    fix.hold(True)
+    rng = np.random.default_rng(0)
+    errs = []
+    for _n in range(400):
+        c, est = fix.update(cell, (x + float(rng.normal(0, 0.25)), y + float(rng.normal(0, 0.25))))
+        errs.append(math.hypot(est[0] - x, est[1] - y))
+    assert errs[-1] < 4 * 0.25 / math.sqrt(400) and c == cell  # sigma / sqrt(n), in its cell
+    fix.hold(False)
+    assert fix.update(cell, (x + 0.2, y))[1] == (x + 0.2, y)
+    # fixes that agree give exactly that fix (a noise-free robot's belief is the truth)
+    fix.hold(True)
+    for _n in range(50):
+        assert fix.update(cell, (x + 0.1, y - 0.2)) == (
+            env.cell_of((x + 0.1, y - 0.2)),
+            (x + 0.1, y - 0.2),
+        )
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("seed", [0, 1])
+async def test_noise_of_half_a_cell_still_comes_to_rest_safely(tmp_path: Path, seed: int) -> None:
+    # Before robots averaged their fixes at rest and the world took "stay" as no motion, no
+    # such run came to rest (the believed cell kept changing and the world drove the robot
+    # there) and the simple room saw 11-22 interferences.
+    sc = variant(tmp_path, "paper_simple_room", faults={"localization": {"sigma": 0.026}})
+    s, _w = await run_distributed(sc, out=None, clock="lockstep", seed=seed)
+    ref, _run, _env = run_scenario_reference(
+        load_scenario(SCENARIOS / "paper_simple_room.yaml"), None
+    )
+    assert s.converged
+    assert s.collisions == 0 and s.interferences == 0
+    assert s.H_final <= 1.05 * ref.H_final
 
 
 # -- the schedule is checked when the scenario loads -----------------------------------------
