@@ -25,6 +25,17 @@ def test_bad_flags_exit_2_with_usage(capsys: pytest.CaptureFixture[str]) -> None
         assert "usage: dsd" in capsys.readouterr().err
 
 
+def test_a_bad_cpu_list_is_one_clear_line_and_nothing_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    for bad, words in (("two", "--cpus must be"), ("4096", "--cpus 4096: this process may use")):
+        code = main(["run", MAZE, "--cpus", bad, "--out", str(out)])
+        err = capsys.readouterr().err
+        assert code == 2 and words in err and "Traceback" not in err, err
+        assert not (out / "summary.json").exists()
+
+
 def test_unwritable_output_folder_is_one_clear_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
