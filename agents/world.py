@@ -73,6 +73,8 @@ _ARENA = ("up", "frozen")  # robot states whose disc is in the arena
 log = logging.getLogger("dsd.world")
 
 
+# what the world told a robot at a tick: (cell given, xy given, true xy)
+_Told = tuple[tuple[int, int], tuple[float, float], tuple[float, float]]
 _HOLD = frozenset({"rest", "blocked", "stuck"})  # command modes that mean "stay"
 
 
@@ -161,6 +163,9 @@ class World:
         self.keys = None if secret is None else [robot_key(secret, i) for i in range(self.n)]
         self.unauthenticated = 0  # up messages dropped for a missing or wrong tag
         self._last_seq: dict[int, int] = {}  # newest pose/cmd sequence number per robot
+        # what the world told each robot at each recent tick: (cell, xy given, true xy)
+        self._told: list[dict[int, _Told]] = [{} for _ in range(self.n)]
+        self._told_keep = 4 if clock == "lockstep" else max(64, int(5 * scenario.runtime.world_hz))
         self.faults = scenario.faults
         self.actuator = actuator
         first = {e.robot: e.action for e in reversed(self.faults.events)}
@@ -290,6 +295,11 @@ class World:
             self.drop("from_dead", f"robot {rid} is not in the run ({self.state[rid]})")
         elif isinstance(msg, Pose | Command) and msg.seq <= self._last_seq.get(rid, -1):
             self.drop("replayed", f"robot {rid}: seq {msg.seq} is not newer than the last")
+        elif isinstance(msg, Pose) and not self._plausible(rid, msg):
+            self.drop(
+                "misreported",
+                f"robot {rid}: pose {msg.cell} {msg.xy} for tick {msg.k} is not what it was told",
+            )
         elif isinstance(msg, Pose):
             self._last_seq[rid] = msg.seq
             if self.clock == "realtime":
@@ -404,6 +414,39 @@ class World:
     def alive(self) -> list[bool]:
         """Per robot, whether its disc is in the arena (running or frozen), from ``state``."""
         return [st in _ARENA for st in self.state]
+
+    def _tick(self, i: int, k: int, now: float) -> Tick:
+        """Robot ``i``'s tick: its localisation, remembered to check what it reports."""
+        cell, xy = self._localise(i)
+        told = self._told[i]
+        told[k] = (cell, xy, (float(self.xy[i][0]), float(self.xy[i][1])))
+        told.pop(k - self._told_keep, None)
+        return Tick(k, now, cell, xy)
+
+    def _plausible(self, rid: int, p: Pose) -> bool:
+        """Whether robot ``rid`` reports the pose it was given at tick ``p.k``.
+
+        A robot's position comes only from the world, so a robot that publishes another one
+        (a compromised agent holding its own key) is lying to its neighbours, and the world
+        does not route it. Without localisation noise the pose must be exactly the one given.
+        With noise a robot may report the mean of its fixes (see ``agents.robot``): it must
+        lie within 8 sigma of where the robot truly was (one step more under the realtime
+        clock, where a robot can still be finishing an edge while it holds), and its cell
+        must be the given one or the one of its point. A tick too old to remember does not
+        verify."""
+        told = self._told[rid].get(p.k)
+        if told is None:
+            return False
+        cell, xy, truth = told
+        sigma = self.faults.localization_sigma
+        if sigma <= 0:
+            return p.cell == cell and p.xy == xy
+        slack = 8.0 * sigma
+        if self.clock == "realtime":
+            slack += math.sqrt(2.0) * self.env.cell_size
+        if math.hypot(p.xy[0] - truth[0], p.xy[1] - truth[1]) > slack:
+            return False
+        return p.cell == cell or p.cell == self.env.cell_of(p.xy)
 
     def _localise(self, i: int) -> tuple[tuple[int, int], tuple[float, float]]:
         """The pose the world gives robot ``i``: the truth, or a noisy estimate of it.
@@ -718,7 +761,7 @@ class World:
             if not self._in_arena() and not self._pending_faults():
                 return False, None, "no robot left"
             for i in live:
-                self._send(i, Tick(k, float(k), *self._localise(i)))
+                self._send(i, self._tick(i, k, float(k)))
             await self._collect(self.poses, k)
             live = self._live()
             for i in live:
@@ -867,7 +910,7 @@ class World:
                 self.cells[i] = goal[i] if goal[i] != at[i] else at[i]
             for j in self._live():
                 self._deliver(j, tick, self.now, always=False)
-                self._send(j, Tick(tick, self.now, *self._localise(j)))
+                self._send(j, self._tick(j, tick, self.now))
             if moved_any or any(goal[i] != at[i] for i in self._live()):
                 last_activity = self.now
             if self._pending_faults():

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import threading
+import time
 
 import msgpack
 import pytest
@@ -72,6 +73,14 @@ def attack(world: World, done: threading.Event) -> None:
         bus.publish(keys.up(run, 2), seal(k1, keys.up(run, 2), as2))
         bus.publish(keys.down(run, 2), seal(k1, keys.down(run, 2), encode(Stop("bye"))))
         bus.publish(keys.up(run, 1), seal(k1, keys.up(run, 1), as2))  # claims id 2 inside
+        # ... and, as itself, that it stands elsewhere, with a sequence number so high that
+        # it would also shut out robot 1's real poses as replays if it were taken
+        deadline = time.monotonic() + 60
+        while world.k < 5 and time.monotonic() < deadline:
+            time.sleep(0.001)
+        k = world.k
+        lie = encode(Pose(1, 2**41, k, float(k), (5, 5), (2.0, 2.0)))
+        bus.publish(keys.up(run, 1), seal(k1, keys.up(run, 1), lie))
         junk = encode(Pose(1, 2**40, 1, 1.0, (5, 5), (2.0, 2.0)))
         for _ in range(FLOOD // 2):
             bus.publish(keys.down(run, 0), junk)
@@ -103,4 +112,5 @@ async def test_a_hostile_peer_changes_nothing() -> None:
     assert summary.finished and sorted(summary.extra["byes"]) == list(range(world.n))
     assert m["world_unauthenticated"] > 0 and m["agent_unauthenticated"] > 0
     assert m["world_dropped"].get("spoofed", 0) >= 1
+    assert m["world_dropped"].get("misreported", 0) >= 1
     assert summary.collisions == 0 and summary.interferences == 0
