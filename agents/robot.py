@@ -103,6 +103,57 @@ class _Fix:
         self.holding = holding
 
 
+class _Track:
+    """Realtime: where a robot believes it is, from its fixes and its own motion.
+
+    Under the realtime clock a robot is mostly on the move, so averaging fixes only while it
+    holds its cell is not enough. This is a Kalman filter with one variance for both axes:
+    between fixes the belief moves toward the commanded cell's centre at the world's speed
+    limit (the robot knows its command and its speed), with a variance that grows by a
+    quarter of that step squared (the world may have blocked it, or stepped it elsewhere);
+    each fix then pulls the belief by the Kalman gain ``P / (P + sigma^2)``. At rest the gain
+    falls like ``1 / n``, as for the average, down to 0.05 (a small variance added per fix
+    keeps the belief listening); while moving it settles near ``step / (2 sigma)``.
+    """
+
+    def __init__(self, env: Environment, sigma: float, speed: float) -> None:
+        self.env = env
+        self.r = sigma * sigma
+        self.q = (0.05 * sigma) ** 2  # per fix: the belief never stops listening altogether
+        self.speed = speed
+        self.est: tuple[float, float] | None = None
+        self.p = 0.0
+        self.t = 0.0
+        self.goal: tuple[int, int] | None = None  # None: holding
+
+    def command(self, cmd: Command) -> None:
+        self.goal = None if cmd.mode in _HOLD else cmd.target
+
+    def update(
+        self, cell: tuple[int, int], xy: tuple[float, float], t: float
+    ) -> tuple[tuple[int, int], tuple[float, float]]:
+        if self.est is None:
+            self.est, self.p, self.t = xy, self.r, t
+            return cell, xy
+        ex, ey = self.est
+        if self.goal is not None:
+            g = self.env.centre(self.goal)
+            dx, dy = float(g[0]) - ex, float(g[1]) - ey
+            dist = math.hypot(dx, dy)
+            step = min(self.speed * max(t - self.t, 0.0), dist)
+            if dist > 0:
+                ex, ey = ex + dx / dist * step, ey + dy / dist * step
+            self.p += 0.25 * step * step
+        self.p += self.q
+        self.t = t
+        k = self.p / (self.p + self.r)
+        ex, ey = ex + k * (xy[0] - ex), ey + k * (xy[1] - ey)
+        self.p *= 1.0 - k
+        self.est = (ex, ey)
+        c = self.env.cell_of(self.est)
+        return (c if self.env.free[c] else cell), self.est
+
+
 @dataclass
 class _Known:
     cell: tuple[int, int]
@@ -154,7 +205,8 @@ class RobotAgent:
         self.stop_reason: str | None = None
         self.plans = PlanCache()
         self.rule: DecisionRule | None = None
-        self.fix: _Fix | None = None  # set up at bootstrap when the localisation is noisy
+        self.fix: _Fix | None = None  # lockstep under localisation noise
+        self.track: _Track | None = None  # realtime under localisation noise
 
     # -- plumbing -------------------------------------------------------------------------
     def _up(self, msg: Hello | Pose | Command | Bye) -> None:
@@ -166,6 +218,8 @@ class RobotAgent:
         """Send a decision (loop thread: the fix filter is not shared with the decider)."""
         if self.fix is not None:
             self.fix.hold(cmd.mode in _HOLD)
+        if self.track is not None:
+            self.track.command(cmd)
         self._up(cmd)
 
     async def bootstrap(self) -> None:
@@ -183,7 +237,11 @@ class RobotAgent:
                 try:
                     self.env, self.cfg = decode_bootstrap(body)
                     if self.cfg.localization_sigma > 0:
-                        self.fix = _Fix(self.env)
+                        if self.cfg.clock == "lockstep":
+                            self.fix = _Fix(self.env)
+                        else:
+                            sigma, speed = self.cfg.localization_sigma, self.cfg.speed
+                            self.track = _Track(self.env, sigma, speed)
                     return
                 except MessageError as err:
                     hint = (
@@ -336,7 +394,11 @@ class RobotAgent:
         self.k = msg.k
         self.now = msg.time
         self.cell, self.xy = (
-            (msg.cell, msg.xy) if self.fix is None else self.fix.update(msg.cell, msg.xy)
+            self.fix.update(msg.cell, msg.xy)
+            if self.fix is not None
+            else self.track.update(msg.cell, msg.xy, msg.time)
+            if self.track is not None
+            else (msg.cell, msg.xy)
         )
         return True
 

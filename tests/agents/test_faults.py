@@ -16,7 +16,7 @@ from agents.bus import MemoryNetwork
 from agents.channel import Channel, ChannelStats
 from agents.launch import run_distributed
 from agents.world import World
-from dsd import Environment, ScenarioError, load_scenario, run_scenario_reference
+from dsd import Environment, ScenarioError, build_environment, load_scenario, run_scenario_reference
 from dsd.scenario import FaultsSpec, LossSpec, PartitionSpec
 from tests.agents.helpers import variant
 from tests.conftest import SCENARIOS
@@ -93,7 +93,6 @@ def test_localisation_noise_has_the_configured_spread(tmp_path: Path) -> None:
 
 def test_a_holding_robot_averages_its_fixes_and_a_moving_one_does_not(tmp_path: Path) -> None:
     from agents.robot import _Fix
-    from dsd import build_environment
 
     env = build_environment(variant(tmp_path, "maze"))
     free = [tuple(int(v) for v in c) for c in np.argwhere(env.free)]
@@ -120,6 +119,37 @@ def test_a_holding_robot_averages_its_fixes_and_a_moving_one_does_not(tmp_path: 
         )
 
 
+def test_a_realtime_robot_tracks_itself_with_its_motion_and_its_fixes(tmp_path: Path) -> None:
+    from agents.messages import Command
+    from agents.robot import _Track
+
+    env = build_environment(variant(tmp_path, "maze"))
+    free = [tuple(int(v) for v in c) for c in np.argwhere(env.free)]
+    a = next(c for c in free if (c[0], c[1] + 1) in env.neighbours(c))  # type: ignore[arg-type]
+    b = (a[0], a[1] + 1)
+    pa, pb = (np.asarray(env.centre(c), float) for c in (a, b))  # type: ignore[arg-type]
+    sigma, speed, dt = 0.25, 1.0, 0.05
+    rng = np.random.default_rng(1)
+    tr = _Track(env, sigma, speed)
+    tr.update(a, (float(pa[0]), float(pa[1])), 0.0)
+    # holding: the belief converges on the true point
+    for n in range(1, 201):
+        z = pa + rng.normal(0, sigma, 2)
+        c, est = tr.update(a, (float(z[0]), float(z[1])), n * dt)
+    assert math.dist(est, pa) < 0.05 and c == a
+    # moving to b at the speed limit: the belief follows the motion, not the noise
+    tr.command(Command(0, 1, 1, b, "gradient"))
+    t, truth, errs = 200 * dt, pa.copy(), []
+    for _n in range(40):
+        t += dt
+        d = pb - truth
+        truth = truth + d * min(1.0, speed * dt / max(float(np.hypot(*d)), 1e-12))
+        z = truth + rng.normal(0, sigma, 2)
+        c, est = tr.update(a, (float(z[0]), float(z[1])), t)
+        errs.append(math.dist(est, truth))
+    assert max(errs[-10:]) < 0.5 * sigma and c == b
+
+
 @pytest.mark.asyncio
 @pytest.mark.parametrize("seed", [0, 1])
 async def test_noise_of_half_a_cell_still_comes_to_rest_safely(tmp_path: Path, seed: int) -> None:
@@ -134,6 +164,27 @@ async def test_noise_of_half_a_cell_still_comes_to_rest_safely(tmp_path: Path, s
     assert s.converged
     assert s.collisions == 0 and s.interferences == 0
     assert s.H_final <= 1.05 * ref.H_final
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_under_the_realtime_clock_too(tmp_path: Path) -> None:
+    # Without the motion-model filter no such run came to rest (after 30 s each robot still
+    # wandered over 28-36 cells); with it, seeds 0-2 came to rest after 54-69 s.
+    sc = variant(
+        tmp_path,
+        "paper_simple_room",
+        faults={"localization": {"sigma": 0.026}},
+        runtime={"max_time": 150},
+    )
+    s, _w = await run_distributed(sc, out=None, clock="realtime", seed=0)
+    ref, _run, _env = run_scenario_reference(
+        load_scenario(SCENARIOS / "paper_simple_room.yaml"), None
+    )
+    assert s.converged, s.stop_reason
+    assert s.collisions == 0 and s.interferences == 0
+    assert s.H_final <= 1.05 * ref.H_final
+    assert s.extra["messages"]["world_dropped"] == {}  # no fix-based pose taken for a lie
 
 
 # -- the schedule is checked when the scenario loads -----------------------------------------
