@@ -23,7 +23,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from dsd.decision import DecisionRule, PlanCache, RobotView, decide
+from dsd.decision import STAY_MODES, DecisionRule, PlanCache, RobotView, decide
 from dsd.environment import Environment
 from dsd.errors import DsdError
 
@@ -46,7 +46,6 @@ class AgentError(DsdError):
 _WORLD_GONE = b"\x00world-gone"  # put in the mailbox (never sent) when the world's token goes
 
 
-_HOLD = frozenset({"rest", "blocked", "stuck"})  # decision modes that mean "stay"
 _DECIDER: ThreadPoolExecutor | None = None
 _DECIDER_LOCK = threading.Lock()
 
@@ -127,7 +126,7 @@ class _Track:
         self.goal: tuple[int, int] | None = None  # None: holding
 
     def command(self, cmd: Command) -> None:
-        self.goal = None if cmd.mode in _HOLD else cmd.target
+        self.goal = None if cmd.mode in STAY_MODES else cmd.target
 
     def update(
         self, cell: tuple[int, int], xy: tuple[float, float], t: float
@@ -217,7 +216,7 @@ class RobotAgent:
     def _command(self, cmd: Command) -> None:
         """Send a decision (loop thread: the fix filter is not shared with the decider)."""
         if self.fix is not None:
-            self.fix.hold(cmd.mode in _HOLD)
+            self.fix.hold(cmd.mode in STAY_MODES)
         if self.track is not None:
             self.track.command(cmd)
         self._up(cmd)

@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dsd.build import build_environment, start_cells, start_warnings
+from dsd.decision import STAY_MODES
 from dsd.errors import DsdError
 from dsd.methods import decision_environment, method_cost
 from dsd.record import RunRecorder, Summary, segment_min_distance
@@ -75,7 +76,6 @@ log = logging.getLogger("dsd.world")
 
 # what the world told a robot at a tick: (cell given, xy given, true xy)
 _Told = tuple[tuple[int, int], tuple[float, float], tuple[float, float]]
-_HOLD = frozenset({"rest", "blocked", "stuck"})  # command modes that mean "stay"
 
 
 class WorldError(DsdError):
@@ -475,7 +475,7 @@ class World:
         no motion and stays, wherever it believes it is: driving it to its believed cell
         would turn noise into motion. Without noise a command to a cell that is neither
         ``here`` nor a neighbour is invalid (None)."""
-        if self.faults.localization_sigma > 0 and mode in _HOLD:
+        if self.faults.localization_sigma > 0 and mode in STAY_MODES:
             return here
         if target == here or target in self.env.neighbours(here):
             return target

@@ -42,9 +42,18 @@ from .environment import Environment
 from .errors import GraphError
 from .neighbours import relevant_sources
 
-__all__ = ["Decision", "DecisionRule", "PlanCache", "RobotView", "decide", "default_margin"]
+__all__ = [
+    "STAY_MODES",
+    "Decision",
+    "DecisionRule",
+    "PlanCache",
+    "RobotView",
+    "decide",
+    "default_margin",
+]
 
 Mode = Literal["to_vgvd", "gradient", "rest", "blocked", "stuck"]
+STAY_MODES: frozenset[str] = frozenset({"rest", "blocked", "stuck"})  # decisions not to move
 
 
 def default_margin(cell_size: float) -> float:
@@ -135,7 +144,7 @@ class Decision:
 
     @property
     def moves(self) -> bool:
-        return self.mode in ("to_vgvd", "gradient")
+        return self.mode not in STAY_MODES
 
 
 def _pos(env: Environment, view: RobotView) -> NDArray[np.float64]:
