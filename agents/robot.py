@@ -64,8 +64,17 @@ def _decider() -> ThreadPoolExecutor:
         return _DECIDER
 
 
+def _believed(
+    env: Environment, est: tuple[float, float], cell: tuple[int, int]
+) -> tuple[tuple[int, int], tuple[float, float]]:
+    """A belief's cell and point: the point's cell when that is free, else ``cell`` (the
+    world's, which is never inside a wall)."""
+    c = env.cell_of(est)
+    return (c if env.free[c] else cell), est
+
+
 class _Fix:
-    """Where a robot believes it is, from the world's localisation fixes.
+    """Lockstep: where a robot believes it is, from the world's localisation fixes.
 
     While the robot holds its cell (its last command meant "stay", which the world carries
     out as no motion) every fix is a noisy sample of one true position, so the belief is
@@ -82,8 +91,15 @@ class _Fix:
         self._first = (0.0, 0.0)
         self._sum = [0.0, 0.0]  # offsets from the first fix: exact when the fixes agree
 
+    def command(self, cmd: Command) -> None:
+        """The robot's new command: one that means stay starts an average with the next fix."""
+        holding = cmd.mode in STAY_MODES
+        if holding and not self.holding:
+            self._n = 0
+        self.holding = holding
+
     def update(
-        self, cell: tuple[int, int], xy: tuple[float, float]
+        self, cell: tuple[int, int], xy: tuple[float, float], t: float
     ) -> tuple[tuple[int, int], tuple[float, float]]:
         if not self.holding or self._n == 0:
             self._n, self._first, self._sum = 1, xy, [0.0, 0.0]
@@ -92,14 +108,7 @@ class _Fix:
         self._sum[0] += xy[0] - self._first[0]
         self._sum[1] += xy[1] - self._first[1]
         est = (self._first[0] + self._sum[0] / self._n, self._first[1] + self._sum[1] / self._n)
-        c = self.env.cell_of(est)
-        return (c if self.env.free[c] else cell), est
-
-    def hold(self, holding: bool) -> None:
-        """The robot's new command means stay (True) or move (False)."""
-        if holding and not self.holding:
-            self._n = 0  # the average starts with the next fix
-        self.holding = holding
+        return _believed(self.env, est, cell)
 
 
 class _Track:
@@ -149,8 +158,7 @@ class _Track:
         ex, ey = ex + k * (xy[0] - ex), ey + k * (xy[1] - ey)
         self.p *= 1.0 - k
         self.est = (ex, ey)
-        c = self.env.cell_of(self.est)
-        return (c if self.env.free[c] else cell), self.est
+        return _believed(self.env, self.est, cell)
 
 
 @dataclass
@@ -204,8 +212,8 @@ class RobotAgent:
         self.stop_reason: str | None = None
         self.plans = PlanCache()
         self.rule: DecisionRule | None = None
-        self.fix: _Fix | None = None  # lockstep under localisation noise
-        self.track: _Track | None = None  # realtime under localisation noise
+        # under localisation noise: _Fix (lockstep) or _Track (realtime), set at bootstrap
+        self.belief: _Fix | _Track | None = None
 
     # -- plumbing -------------------------------------------------------------------------
     def _up(self, msg: Hello | Pose | Command | Bye) -> None:
@@ -215,10 +223,8 @@ class RobotAgent:
 
     def _command(self, cmd: Command) -> None:
         """Send a decision (loop thread: the fix filter is not shared with the decider)."""
-        if self.fix is not None:
-            self.fix.hold(cmd.mode in STAY_MODES)
-        if self.track is not None:
-            self.track.command(cmd)
+        if self.belief is not None:
+            self.belief.command(cmd)
         self._up(cmd)
 
     async def bootstrap(self) -> None:
@@ -235,12 +241,13 @@ class RobotAgent:
                     continue
                 try:
                     self.env, self.cfg = decode_bootstrap(body)
-                    if self.cfg.localization_sigma > 0:
-                        if self.cfg.clock == "lockstep":
-                            self.fix = _Fix(self.env)
-                        else:
-                            sigma, speed = self.cfg.localization_sigma, self.cfg.speed
-                            self.track = _Track(self.env, sigma, speed)
+                    sigma = self.cfg.localization_sigma
+                    if sigma > 0:
+                        self.belief = (
+                            _Fix(self.env)
+                            if self.cfg.clock == "lockstep"
+                            else _Track(self.env, sigma, self.cfg.speed)
+                        )
                     return
                 except MessageError as err:
                     hint = (
@@ -393,11 +400,9 @@ class RobotAgent:
         self.k = msg.k
         self.now = msg.time
         self.cell, self.xy = (
-            self.fix.update(msg.cell, msg.xy)
-            if self.fix is not None
-            else self.track.update(msg.cell, msg.xy, msg.time)
-            if self.track is not None
-            else (msg.cell, msg.xy)
+            (msg.cell, msg.xy)
+            if self.belief is None
+            else self.belief.update(msg.cell, msg.xy, msg.time)
         )
         return True
 

@@ -92,6 +92,7 @@ def test_localisation_noise_has_the_configured_spread(tmp_path: Path) -> None:
 
 
 def test_a_holding_robot_averages_its_fixes_and_a_moving_one_does_not(tmp_path: Path) -> None:
+    from agents.messages import Command
     from agents.robot import _Fix
 
     env = build_environment(variant(tmp_path, "maze"))
@@ -99,21 +100,25 @@ def test_a_holding_robot_averages_its_fixes_and_a_moving_one_does_not(tmp_path: 
     cell = next(c for c in free if all(env.free[n] for n in env.neighbours(c)))  # type: ignore[arg-type]
     x, y = (float(v) for v in env.centre(cell))  # type: ignore[arg-type]
     fix = _Fix(env)
-    assert fix.update(cell, (x + 0.3, y)) == (cell, (x + 0.3, y))  # moving: each fix stands alone
-    assert fix.update(cell, (x - 0.3, y))[1] == (x - 0.3, y)
-    fix.hold(True)
+    assert fix.update(cell, (x + 0.3, y), 0.0) == (
+        cell,
+        (x + 0.3, y),
+    )  # moving: each fix stands alone
+    assert fix.update(cell, (x - 0.3, y), 0.0)[1] == (x - 0.3, y)
+    fix.command(Command(0, 1, 1, cell, "rest"))
     rng = np.random.default_rng(0)
     errs = []
     for _n in range(400):
-        c, est = fix.update(cell, (x + float(rng.normal(0, 0.25)), y + float(rng.normal(0, 0.25))))
+        z = (x + float(rng.normal(0, 0.25)), y + float(rng.normal(0, 0.25)))
+        c, est = fix.update(cell, z, 0.0)
         errs.append(math.hypot(est[0] - x, est[1] - y))
     assert errs[-1] < 4 * 0.25 / math.sqrt(400) and c == cell  # sigma / sqrt(n), in its cell
-    fix.hold(False)
-    assert fix.update(cell, (x + 0.2, y))[1] == (x + 0.2, y)
+    fix.command(Command(0, 2, 1, cell, "gradient"))
+    assert fix.update(cell, (x + 0.2, y), 0.0)[1] == (x + 0.2, y)
     # fixes that agree give exactly that fix (a noise-free robot's belief is the truth)
-    fix.hold(True)
+    fix.command(Command(0, 1, 1, cell, "rest"))
     for _n in range(50):
-        assert fix.update(cell, (x + 0.1, y - 0.2)) == (
+        assert fix.update(cell, (x + 0.1, y - 0.2), 0.0) == (
             env.cell_of((x + 0.1, y - 0.2)),
             (x + 0.1, y - 0.2),
         )
