@@ -8,8 +8,8 @@ event loop. Spread over CPUs, every one of those hand-offs is a cross-CPU wake-u
 under a hypervisor is an inter-processor interrupt and a VM exit; on one CPU the same
 hand-offs are plain context switches. On the 2-vCPU KVM machines this project is tested on,
 a world-to-five-agents round trip took 0.25-0.30 ms on one CPU against 0.47-0.66 ms spread
-over two, and lockstep ``paper_simple_room`` ran about 15 % faster (``bench/bench_runtime.py``
-prints both). The lockstep clock runs nothing in parallel that this gives up.
+over two, and lockstep ``paper_simple_room`` ran 1.3-1.5x faster (``bench/bench_runtime.py``
+prints both placements). The lockstep clock runs nothing in parallel that this gives up.
 
 Realtime runs, and agents as processes, are left where the OS puts them: their agents do
 work in parallel.
