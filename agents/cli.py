@@ -57,6 +57,7 @@ def _print_result(summary: Summary, out: Path) -> None:
         f"{msgs.get('lost', 0)}"
     )
     print(f"dsd: results in {out}/")
+    print(f"dsd: outcome: {core_cli.summary_outcome_line(summary)}")
 
 
 def _distributed(

@@ -10,7 +10,7 @@ type       direction      fields
 =========  =============  ===========================================================
 hello      robot -> world robot
 pose       robot -> world robot, seq, k, time, cell [r, c], xy [x, y]
-cmd        robot -> world robot, seq, k, target [r, c], mode
+cmd        robot -> world robot, seq, k, target [r, c], mode, by (optional robot id)
 bye        robot -> world robot, stats {str: int}
 tick       world -> robot k, time, cell, xy (the robot's true pose: its localisation)
 deliver    world -> robot k, time, poses [[src, seq, k_sent, time_sent, r, c, x, y], ...]
@@ -81,6 +81,7 @@ class Command:
     k: int
     target: tuple[int, int]
     mode: str
+    by: int | None = None  # the robot that blocks this one, or that it gives way to
 
 
 @dataclass(frozen=True)
@@ -151,6 +152,8 @@ def encode(msg: Message) -> bytes:
         )
     elif isinstance(msg, Command):
         d.update(robot=msg.robot, seq=msg.seq, k=msg.k, target=list(msg.target), mode=msg.mode)
+        if msg.by is not None:
+            d["by"] = msg.by
     elif isinstance(msg, Bye):
         d.update(robot=msg.robot, stats=dict(msg.stats))
     elif isinstance(msg, Tick):
@@ -260,6 +263,7 @@ def decode(payload: bytes, *, max_bytes: int = MAX_MESSAGE_BYTES) -> Message:
             _int(d, "k"),
             _cell(d.get("target"), "target"),
             _str(d, "mode"),
+            None if d.get("by") is None else _int(d, "by", 0, _MAX_ID),
         )
     if t == "bye":
         stats = d.get("stats", {})

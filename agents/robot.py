@@ -369,10 +369,18 @@ class RobotAgent:
         return max(self.now - kn.time_sent, 0.0) * self.cfg.speed
 
     def _views(self) -> tuple[RobotView, list[RobotView]]:
+        """This robot and its neighbours as the decision rule sees them. Under localisation
+        noise every position, this robot's own and each neighbour's (what it believes), may
+        be off by the noise: each gets ``sigma`` of uncertainty on top of its age, which also
+        turns off the right-of-way rule that needs exact positions (:mod:`dsd.decision`).
+        (``2 sigma`` each measured safe too, but kept half-a-cell noise from coming to rest
+        in the simple room: slack of four sigma is wider than a robot there.)"""
         assert self.cell is not None and self.xy is not None and self.env is not None
-        me = RobotView(self.robot, self.cell, position=self.xy)
+        assert self.cfg is not None
+        loc = self.cfg.localization_sigma
+        me = RobotView(self.robot, self.cell, position=self.xy, uncertainty=loc)
         nbs = [
-            RobotView(src, kn.cell, position=kn.xy, uncertainty=self._uncertainty(kn))
+            RobotView(src, kn.cell, position=kn.xy, uncertainty=self._uncertainty(kn) + loc)
             for src, kn in sorted(self.known.items())
             if self.env.free[kn.cell]
         ]
@@ -383,11 +391,20 @@ class RobotAgent:
         me, nbs = self._views()
         if self.rule is None:
             self.rule = self._rule()  # once: the run's parameters do not change
-        d = decide(self.env, me, nbs, self.rule, self.plans)
+        d = decide(self.env, me, nbs, self.rule, self.plans, round=self._round())
         self.stats["decisions"] += 1
         self.stats["moves"] += int(d.moves)
         self.seq += 1
-        return Command(self.robot, self.seq, self.k, d.target, d.mode)
+        return Command(self.robot, self.seq, self.k, d.target, d.mode, d.blocked_by)
+
+    def _round(self) -> int:
+        """The round that decides the right of way (:func:`dsd.decision.has_way`): the
+        iteration under lockstep; under the realtime clock, the time one step takes at the
+        speed limit, counted from the start (every robot counts it alike from world time)."""
+        assert self.cfg is not None and self.env is not None
+        if self.cfg.clock == "lockstep":
+            return self.k
+        return int(self.now * self.cfg.speed / self.env.cell_size)
 
     def _on_tick(self, msg: Tick) -> bool:
         """Take the world's pose for us; False for an old tick (a replay), which is ignored."""

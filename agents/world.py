@@ -29,6 +29,7 @@ results are final ("closed" is not "flushed").
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 import math
 import time
@@ -43,6 +44,7 @@ from dsd.build import build_environment, start_cells, start_warnings
 from dsd.decision import STAY_MODES
 from dsd.errors import DsdError
 from dsd.methods import decision_environment, method_cost
+from dsd.outcome import HELD_MODES, RestTest, run_outcome
 from dsd.record import RunRecorder, Summary, segment_min_distance
 from dsd.reference import graph_stats
 from dsd.scenario import Scenario
@@ -211,6 +213,7 @@ class World:
         self.now = 0.0
         self.poses: dict[int, Pose] = {}
         self.cmds: dict[int, Command] = {}
+        self.last: dict[int, tuple[str | None, int | None]] = {}  # each robot's last decision
         self.tick_lag: list[float] = []
         self.box: Mailbox[tuple[Any, ...]] | None = None
         self.ready = asyncio.Event()  # set once the world listens (agents may query)
@@ -611,6 +614,7 @@ class World:
         agent_malformed = sum(b.stats.get("malformed", 0) for b in self.byes.values())
         lags = np.array(self.tick_lag) if self.tick_lag else np.zeros(0)
         extra: dict[str, Any] = {
+            "method": self.method,
             "clock": self.clock,
             "agents": self.agents_mode,
             "run_id": self.run_id,
@@ -652,11 +656,24 @@ class World:
                 "ticks": int(lags.size),
                 "period": 1.0 / self.sc.runtime.world_hz,
             }
+        oc = run_outcome(
+            self.env,
+            self.cells,
+            [self.last.get(i) for i in range(self.n)],
+            converged=converged,
+            interrupted=not finished,
+            xy=self.xy,
+            alive=self.alive,
+            roadmap=self.method != "euclidean",
+        )
+        if oc.name == "max_iterations" and reason == "max_time":
+            oc = dataclasses.replace(oc, name="max_time")
         s = self.recorder.finish(
             converged=converged,
             iterations_to_converge=itc,
             finished=finished,
-            stop_reason=reason,
+            stop_reason=oc.name if reason == "at rest" else reason,
+            outcome=oc,
             extra=extra,
         )
         s.interferences = self.interferences
@@ -750,8 +767,9 @@ class World:
 
     async def _lockstep(self) -> tuple[bool, int | None, str]:
         rs = self.sc.run
-        still = 0
-        last_move = 0
+        rest = RestTest(
+            rs.convergence_window, rs.convergence_window + math.ceil(self.cfg.neighbour_timeout)
+        )
         for k in range(1, rs.max_iterations + 1):
             self.k = k
             self.now = float(k)
@@ -776,6 +794,7 @@ class World:
                 cmd = self.cmds.get(i)
                 if cmd is None or cmd.k != k:
                     continue
+                self.last[i] = (cmd.mode, cmd.by)
                 step = self._resolve(self.cells[i], cmd.target, cmd.mode)
                 if step is not None:
                     targets[i] = step
@@ -790,16 +809,16 @@ class World:
             self.recorder.sample(k, self.xy, H, alive=self.alive)
             self._publish_state(H)
             self._checkpoint()
-            if self.cells != before or len(self.fault_log) != before_faults:
-                still = 0
-                last_move = k
-            elif self._pending_faults():
-                still = 0  # not at rest while faults are still to come
-            else:
-                still += 1
-                if still >= rs.convergence_window:
-                    return True, last_move, "converged"
+            moved = self.cells != before or len(self.fault_log) != before_faults
+            if not moved and self._pending_faults():
+                rest.reset()  # not at rest while faults are still to come
+            elif rest.update(k, moved=moved, held=self._held()) is not None:
+                return True, rest.last_move, "at rest"
         return False, None, "max_iterations"
+
+    def _held(self) -> bool:
+        """Whether a robot in the arena last decided to stay for another robot's sake."""
+        return any(self.last.get(i, (None, None))[0] in HELD_MODES for i in self._in_arena())
 
     # -- realtime -------------------------------------------------------------------------
     def _clear_of_all(
@@ -863,6 +882,7 @@ class World:
                 cmd = self.cmds.pop(i, None)
                 if cmd is None:
                     continue
+                self.last[i] = (cmd.mode, cmd.by)
                 ref = goal[i]
                 tgt = self._resolve(ref, cmd.target, cmd.mode)
                 if tgt is None:
@@ -924,8 +944,13 @@ class World:
                 self._checkpoint()
             if not self._in_arena() and not self._pending_faults():
                 return False, None, "no robot left"
-            if self.now - last_activity >= rt.settle_time:
+            quiet = self.now - last_activity
+            held = self._held()
+            if quiet >= rt.settle_time and (
+                not held or quiet >= rt.settle_time + self.cfg.neighbour_timeout
+            ):
+                # at rest; with a robot held back, only once its neighbours' poses expired
                 self.converged_at = last_activity
-                return True, None, "converged"
+                return True, None, "at rest"
             if self.now >= rt.max_time:
                 return False, None, "max_time"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -9,20 +11,34 @@ from .decision import DecisionRule, default_margin
 from .density import Density, Gaussian, Mixture, density_grid
 from .environment import Environment
 from .errors import DsdError, MapError, ScenarioError
-from .grid import discretise
-from .gvd import compute_gvd
+from .grid import centre_clearance, discretise
+from .gvd import compute_gvd, obstacle_distance
 from .maps import OccupancyMap, load_image, load_ros_map
 from .scenario import Scenario
 
 __all__ = [
     "build_environment",
     "components",
+    "deadlock_patience",
     "decision_rule",
+    "default_min_separation_px",
     "load_occupancy",
     "margin",
     "start_cells",
     "start_warnings",
 ]
+
+
+def default_min_separation_px(radius_px: float) -> float:
+    """The GVD's default ``min_separation_px``: the robot's diameter in pixels, at least 3.
+
+    Two sides of a passage a robot can use are at least a diameter apart, so no usable
+    passage loses its bisector; the steps of a digitised slanted wall or a noisy scan edge
+    are closer together than that, so their bisectors (combs of parallel spurs) vanish.
+    Measured on the shipped real maps: end points 26 -> 10 (playpen), 11 -> 5 (depot),
+    empty cycles 7 -> 0, 5 -> 0 (with the empty-cycle fill), no component count changed.
+    """
+    return max(3.0, 2.0 * radius_px)
 
 
 def load_occupancy(scenario: Scenario) -> OccupancyMap:
@@ -71,7 +87,7 @@ def build_environment(scenario: Scenario) -> Environment:
     prune_m = scenario.gvd.prune_length if scenario.gvd.prune_length is not None else 4 * cell
     sep = scenario.gvd.min_separation_px
     if sep is None:
-        sep = max(3.0, radius_px)
+        sep = default_min_separation_px(radius_px)
     gvd = compute_gvd(
         occ.free, robot_radius_px=radius_px, min_separation_px=sep, prune_px=prune_m / res
     )
@@ -90,6 +106,11 @@ def build_environment(scenario: Scenario) -> Environment:
             file=scenario.file,
             key="grid.cell_px",
         )
+    clearance_px = cg.clearance_px
+    if occ.raw_free is not None:
+        # cleaning freed pixels: clearance is measured against the map as loaded
+        edt_raw, _ = obstacle_distance(occ.raw_free)
+        clearance_px = centre_clearance(edt_raw[1:-1, 1:-1], p)
     R, C = cg.free.shape
     dens = scenario.density.density
     if scenario.units == "cells":
@@ -113,7 +134,7 @@ def build_environment(scenario: Scenario) -> Environment:
             w2=scenario.metric.w2,
             cell_size=cell,
             edges=cg.edges,
-            clearance=cg.clearance_px * res,
+            clearance=clearance_px * res,
             occupancy=occ,
             gvd=gvd,
             cell_px=p,
@@ -182,6 +203,14 @@ def margin(scenario: Scenario, env: Environment) -> float:
     return default_margin(env.cell_size) if m is None else m
 
 
+def deadlock_patience(scenario: Scenario) -> int:
+    """Iterations positions may stand still with a robot held back before a lockstep run
+    ends as deadlocked: the convergence window plus the neighbour timeout (default 20
+    iterations), so that a crashed or unheard neighbour's last pose has expired first."""
+    nt = scenario.runtime.neighbour_timeout
+    return scenario.run.convergence_window + (20 if nt is None else math.ceil(nt))
+
+
 def decision_rule(scenario: Scenario, env: Environment) -> DecisionRule:
     """The scenario's decision rule: radius, margin, dead-band and method."""
     return DecisionRule(
@@ -204,11 +233,19 @@ def components(env: Environment) -> tuple[int, NDArray[np.int64]]:
 def start_warnings(env: Environment, starts: list[tuple[int, int]]) -> list[str]:
     """What the run will do that the user may not expect (the run still makes sense).
 
+    - speckle removal freed occupied pixels (robots may cross what was an obstacle);
     - a robot in a free component with no VGVD cell cannot reach the roadmap: it stays;
     - free components that hold no robot are never covered (they still count in H*).
     """
     n, lab = components(env)
     out = []
+    occ = env.occupancy
+    if occ is not None and occ.speckles_removed:
+        out.append(
+            f"speckle removal (map.speckle_px) turned {occ.speckles_removed} pixels in "
+            f"{occ.speckle_blobs} blob(s) free: robots may plan through them; clearance is "
+            "measured against the map as loaded"
+        )
     for i, c in enumerate(starts):
         comp = lab[c]
         if not env.vgvd[lab == comp].any():

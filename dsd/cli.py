@@ -149,7 +149,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"dsd: results in {out}/ (summary.json, trajectories.csv, cost.png, "
         "tessellation_initial.png, tessellation_final.png, trajectories.png)"
     )
+    print(f"dsd: outcome: {summary_outcome_line(summary)}")
     return 0
+
+
+def summary_outcome_line(summary: Summary) -> str:
+    """The run's outcome in one line (the CLI's last line), from its summary."""
+    from .outcome import outcome_line
+
+    roadmap = summary.extra.get("method", "gvd") != "euclidean"
+    return outcome_line(
+        summary.outcome or summary.stop_reason, summary.extra.get("final", []), roadmap=roadmap
+    )
 
 
 def reference_runner(force: bool) -> Runner:

@@ -3,8 +3,10 @@
 ``decide(env, me, neighbours, rule)`` returns where robot ``me`` goes next from what it knows:
 
 1. **Off the VGVD**: one step along the shortest path to the nearest VGVD cell that no known
-   robot occupies, the path avoiding occupied cells (one search from the robot, stopped at
-   the first such cell).
+   robot occupies and that keeps ``2 r + h`` from the robots already on the VGVD, by a path
+   that keeps as far from every robot (one search from the robot, stopped at the first such
+   cell); failing that, the paper's nearest unoccupied VGVD cell by a path that avoids
+   occupied cells.
 2. **On the VGVD**: the modified Dijkstra (Algorithm 2) from the robot and the known
    neighbours that stand on the VGVD, stopped early once the robot's own cell is settled;
    the proposal is line 25's next cell. Only the neighbours that could claim part of the
@@ -18,11 +20,43 @@
    lower it further (Lloyd's argument), so when every robot knows every VGVD neighbour, H*
    never increases under gradient steps and the robots come to rest in finitely many
    iterations. ``deadband="none"`` is the paper's rule as written.
-4. **Collision rule** (Sect. 5.2): if another robot is closer than ``2 r + margin`` (plus its
-   position uncertainty), the move is allowed only if its direction has a non-positive
-   projection onto the segment toward that robot; otherwise the robot stops. With moves of at
-   most one cell per iteration a margin of at least twice the longest step (``2 sqrt(2) s``)
-   guarantees no two discs ever overlap in synchronous rounds.
+4. **Collision rule** (Sect. 5.2, made deadlock-free), per pair of robots, with
+   ``h = margin / 2`` the longest step either may take in one round (default margin
+   ``2 sqrt(2) s``, so ``h`` is a diagonal step). A step ``p -> t`` of robot i against robot
+   j at ``q`` is allowed (:func:`step_allowed`) if
+
+   (a) the swept segment keeps ``2 r + h`` from ``q``: whatever j does in the round (it moves
+       at most ``h``), the discs stay apart;
+   (b) it does not approach ``q`` (``(t - p) . (q - p) <= 0``, the paper's rule): if j's step
+       is (a) or (b) too, neither shortens the gap (``|q' - p'|^2 >= |q - p|^2`` when both
+       projections are non-positive; against an (a) step, ``|t - q'| >= 2 r + h - h``);
+   (c) i has the **right of way** over j this round (:func:`has_way`), positions are exact,
+       and the step keeps ``2 r`` from ``q`` and from the segment ``S`` of half-length ``h``
+       through ``q`` perpendicular to ``q - p``, on i's side of it. Without the right of
+       way, j may take only (a) or (b) steps against i. An (a) step is safe against
+       anything. A (b) step keeps j, all along it, in the half-disc of radius ``h`` behind
+       ``S`` (convex, holding both ends of the step), and a point on i's side of ``S``'s
+       line is nearest that half-disc on ``S`` itself; i's whole step is on that side and
+       keeps ``2 r`` from ``S``. So the discs stay apart.
+
+   A neighbour's position uncertainty (stale information, localisation noise) is added to
+   every distance and turns (c) off. Far from every robot (``2 r + h`` plus the step)
+   nothing is checked. ``tests/dsd/test_stress.py`` enumerates every pair of grid steps over
+   random geometries and checks the discs never overlap along the way.
+5. **Right of way** (:func:`has_way`): the smaller id for two rounds, then the larger for
+   two. Each robot of a pair has it half the time, so none waits for ever behind a
+   neighbour that stays put; two rounds, so that a robot that steps aside in the first round
+   lets the other pass in the second.
+6. **Giving way**: a robot that would stay put predicts the plan of each close neighbour
+   with the right of way over it, from its own knowledge; if that plan's step is not allowed
+   against this robot (or is held up by a third robot while this one takes away the
+   neighbour's other way out), the robot takes an allowed step that frees it or makes room
+   (mode ``yield``). The prediction only picks among allowed steps, so safety never rests
+   on it; liveness does, and it is exact when both robots know the same robots (the
+   reference engine, lockstep without faults).
+7. **H\* and giving way**: a yield step may raise the yielding robot's own cell cost, so H*
+   is non-increasing once every robot is on the VGVD *except* in iterations with a yield
+   step; every other step lowers (or keeps) its robot's cell cost with the partition fixed.
 """
 
 from __future__ import annotations
@@ -52,7 +86,7 @@ __all__ = [
     "default_margin",
 ]
 
-Mode = Literal["to_vgvd", "gradient", "rest", "blocked", "stuck"]
+Mode = Literal["to_vgvd", "gradient", "yield", "rest", "blocked", "stuck"]
 STAY_MODES: frozenset[str] = frozenset({"rest", "blocked", "stuck"})  # decisions not to move
 
 
@@ -153,25 +187,107 @@ def _pos(env: Environment, view: RobotView) -> NDArray[np.float64]:
     return np.asarray(view.position, dtype=np.float64)
 
 
+def _seg_dist(a: NDArray[np.float64], b: NDArray[np.float64], q: NDArray[np.float64]) -> float:
+    """Distance from point ``q`` to the segment ``a``-``b``."""
+    ab = b - a
+    L2 = float(ab @ ab)
+    t = 0.0 if L2 == 0.0 else min(max(float((q - a) @ ab) / L2, 0.0), 1.0)
+    e = a + t * ab - q
+    return math.hypot(float(e[0]), float(e[1]))
+
+
+def has_way(a: int, b: int, k: int) -> bool:
+    """Whether robot ``a`` has the right of way over robot ``b`` in round ``k``.
+
+    The smaller id for two rounds, then the larger for two, and so on: both robots of a pair
+    work it out alike, in every round one robot of the pair has it, and each has it half the
+    time, so no robot waits for ever on a neighbour that stays put. Two rounds, not one: a
+    robot that steps aside in the first round of a turn lets the other pass in the second,
+    before the turn goes back (see the module docstring).
+    """
+    return (a < b) != ((k // 2) % 2 == 1)
+
+
+def planning_clearance(rule: DecisionRule) -> float:
+    """How far from other robots' centres a robot plans its path to the VGVD:
+    ``2 r + margin / 2``, the distance at which no step of theirs can matter."""
+    return 2.0 * rule.radius + 0.5 * rule.margin
+
+
+def _seg_seg_dist(
+    a: NDArray[np.float64], b: NDArray[np.float64], c: NDArray[np.float64], d: NDArray[np.float64]
+) -> float:
+    """Distance between segments ``a``-``b`` and ``c``-``d`` that do not cross."""
+    return min(_seg_dist(a, b, c), _seg_dist(a, b, d), _seg_dist(c, d, a), _seg_dist(c, d, b))
+
+
+def step_allowed(
+    rule: DecisionRule,
+    p: NDArray[np.float64],
+    t: NDArray[np.float64],
+    q: NDArray[np.float64],
+    *,
+    way: bool,
+    slack: float = 0.0,
+) -> bool:
+    """The collision rule for one pair: may a robot step from ``p`` to ``t`` with another
+    robot at ``q``? ``way``: it has the right of way (:func:`has_way`); ``slack``: both
+    robots' position uncertainty, metres.
+
+    With ``h = margin / 2``, the longest step either robot may take in one round:
+
+    (a) the swept step keeps ``2 r + h`` from ``q``: safe whatever the other does;
+    (b) the step does not approach ``q`` (non-positive projection, the paper's rule): safe
+        against (a) and (b) steps of the other, since then neither step shortens the gap;
+    (c) right of way, with exact positions only: the step keeps ``2 r``
+        from ``q`` and from the segment of half-length ``h`` through ``q`` across the line
+        between the robots, on the mover's side of it. The other robot may then take only
+        (a) steps, safe against anything, or (b) steps, which keep it in the half-disc
+        behind that segment; so the discs stay apart (module docstring, item 4).
+    """
+    e = t - p
+    ds = _seg_dist(p, t, q)
+    h = 0.5 * rule.margin
+    if ds >= 2.0 * rule.radius + h + slack:
+        return True
+    if float(e @ (q - p)) <= 0.0:
+        return True
+    if way and slack == 0.0 and ds >= 2.0 * rule.radius:
+        n = p - q
+        nn = math.hypot(float(n[0]), float(n[1]))
+        if nn > 0.0:
+            n = n / nn
+            if float((t - q) @ n) > 0.0:
+                perp = np.array([-n[1], n[0]])
+                return _seg_seg_dist(p, t, q - h * perp, q + h * perp) >= 2.0 * rule.radius
+    return False
+
+
 def _blocker(
     env: Environment,
     me: RobotView,
     neighbours: Sequence[RobotView],
     step: tuple[int, int],
     rule: DecisionRule,
+    k: int,
 ) -> int | None:
+    """The neighbour (smallest id) against which the step is not allowed in round ``k``."""
     p = _pos(env, me)
-    delta = env.centre(step) - p
-    reach = 2.0 * rule.radius + rule.margin
+    t = env.centre(step)
+    far = 2.0 * rule.radius + rule.margin * 0.5 + float(math.hypot(*(t - p)))
+    hit: int | None = None
     for nb in neighbours:
-        q = _pos(env, nb) - p
-        if float(np.hypot(q[0], q[1])) < reach + nb.uncertainty + me.uncertainty:
-            if float(np.dot(delta, q)) > 0.0:
-                return nb.id
-    return None
+        q = _pos(env, nb)
+        slack = nb.uncertainty + me.uncertainty
+        if math.hypot(float(q[0] - p[0]), float(q[1] - p[1])) >= far + slack:
+            continue  # too far for any step to matter
+        if not step_allowed(rule, p, t, q, way=has_way(me.id, nb.id, k), slack=slack):
+            if hit is None or nb.id < hit:
+                hit = nb.id
+    return hit
 
 
-@dataclass(frozen=True)
+@dataclass
 class _Plan:
     """The graph part of a decision: a pure function of the cells (no positions)."""
 
@@ -180,6 +296,26 @@ class _Plan:
     proposed: tuple[int, int] | None
     gradient: NDArray[np.float64] | None
     cell_size: int
+    # gradient steps under the dead-band: the own cell and its cost, from which the other
+    # VGVD steps that also lower that cost are found when the step is blocked (then kept)
+    origin: tuple[int, int] | None = None
+    region: NDArray[np.bool_] | None = None
+    here: float = 0.0
+    alts: list[tuple[int, int]] | None = None
+
+    def alternatives(self, env: Environment) -> list[tuple[int, int]]:
+        """Other steps that lower the own cell's cost (partition fixed), best first."""
+        if self.alts is None:
+            ranked: list[tuple[float, tuple[int, int]]] = []
+            if self.origin is not None and self.region is not None:
+                for c in env.neighbours(self.origin):
+                    if c == self.step or not env.vgvd[c]:
+                        continue
+                    cost = cell_costs(env, c, self.region)
+                    if cost < self.here * (1.0 - 1e-12):
+                        ranked.append((cost, c))
+            self.alts = [c for _, c in sorted(ranked)]
+        return self.alts
 
 
 class PlanCache:
@@ -188,12 +324,14 @@ class PlanCache:
     The plan (modified Dijkstra, dead-band) depends only on cells, so while neither the
     robot nor any neighbour it considered has changed cell, the previous plan is the plan:
     re-using it is exact. Only the collision rule, which uses positions, runs every time.
-    One cache per robot.
+    One cache per robot; it also keeps the plans the robot predicted for the neighbours it
+    gives way to.
     """
 
     def __init__(self) -> None:
         self.key: tuple[object, ...] | None = None
         self.plan: _Plan | None = None
+        self.peers: dict[int, tuple[tuple[object, ...], _Plan]] = {}
         self.hits = 0
         self.misses = 0
 
@@ -224,12 +362,37 @@ def _plan_euclidean(
     cands = env.neighbours(me.cell)
     if not cands:
         return _Plan(None, "stuck", None, None, int(mine.size))
-    best = min(cands, key=lambda c: (cost(c), c))
+    ranked = sorted(cands, key=lambda c: (cost(c), c))
+    best = ranked[0]
     centroid = S / M if M > 0 else q.mean(axis=0)
     grad = centroid - env.centre(me.cell)
     if rule.deadband == "descent" and not cost(best) < here * (1.0 - 1e-12):
         return _Plan(None, "rest", best, grad, int(mine.size))
-    return _Plan(best, "gradient", best, grad, int(mine.size))
+    plan = _Plan(best, "gradient", best, grad, int(mine.size))
+    plan.alts = [c for c in ranked[1:] if cost(c) < here * (1.0 - 1e-12)]
+    return plan
+
+
+def _footprints(
+    env: Environment, others: Sequence[RobotView], rule: DecisionRule
+) -> NDArray[np.bool_]:
+    """Cells whose centre is within :func:`planning_clearance` of one of ``others``' cell
+    centres."""
+    R, C = env.shape
+    s = env.cell_size
+    foot = np.zeros((R, C), dtype=bool)
+    reach = planning_clearance(rule) / s
+    k = math.ceil(reach)
+    for nb in others:
+        r0, c0 = nb.cell
+        rs = np.arange(max(r0 - k, 0), min(r0 + k + 1, R))
+        cs = np.arange(max(c0 - k, 0), min(c0 + k + 1, C))
+        if rs.size == 0 or cs.size == 0:
+            continue
+        dr = (rs - r0)[:, None].astype(np.float64)
+        dc = (cs - c0)[None, :].astype(np.float64)
+        foot[rs[0] : rs[-1] + 1, cs[0] : cs[-1] + 1] |= dr * dr + dc * dc < reach * reach
+    return foot
 
 
 def _plan(
@@ -239,15 +402,28 @@ def _plan(
     if rule.method == "euclidean":
         return _plan_euclidean(env, me, others, rule)
     if not env.vgvd[cell]:
+        # The nearest VGVD cell clear of the robots already on the VGVD, by a path clear of
+        # every robot's disc; failing that, the paper's "closest cell not occupied", by a
+        # path not through another robot's cell (the collision rule then holds the robot
+        # until the way clears). Robots still off the VGVD do not move the target: they are
+        # on their way too, and aiming away from where they just were makes two robots
+        # side by side re-aim after each other for ever.
         occupied = np.zeros(env.shape, dtype=bool)
         for nb in others:
-            r, c = nb.cell
-            if 0 <= r < occupied.shape[0] and 0 <= c < occupied.shape[1]:
-                occupied[r, c] = True
-        # The path must not run through another robot, nor end in its cell.
-        res = search(
-            env, [cell], mode=K.MODE_FIRST_TARGET, target=env.vgvd & ~occupied, blocked=occupied
-        )
+            occupied[nb.cell] = True
+        settled = _footprints(env, [nb for nb in others if env.vgvd[nb.cell]], rule)
+        target = env.vgvd & ~occupied & ~settled
+        foot = _footprints(env, others, rule) & ~target
+        foot[cell] = False
+        res = search(env, [cell], mode=K.MODE_FIRST_TARGET, target=target, blocked=foot)
+        if res.hit < 0:
+            res = search(
+                env,
+                [cell],
+                mode=K.MODE_FIRST_TARGET,
+                target=env.vgvd & ~occupied,
+                blocked=occupied,
+            )
         if res.hit < 0:
             return _Plan(None, "stuck", None, None, 0)
         step = env.unflat(int(res.first[res.hit]))
@@ -265,6 +441,7 @@ def _plan(
         there = cell_costs(env, step, own)
         if not there < here * (1.0 - 1e-12):
             return _Plan(None, "rest", step, grad, size)
+        return _Plan(step, "gradient", step, grad, size, origin=cell, region=own, here=here)
     return _Plan(step, "gradient", step, grad, size)
 
 
@@ -272,14 +449,117 @@ def _plan_key(
     env: Environment, me: RobotView, others: Sequence[RobotView], rule: DecisionRule
 ) -> tuple[object, ...]:
     seen: tuple[object, ...]
-    if rule.method == "euclidean":
+    if rule.method == "euclidean" or not env.vgvd[me.cell]:
         seen = tuple(sorted((nb.id, nb.cell) for nb in others))
-    elif env.vgvd[me.cell]:
+    else:
         # only the robots on the VGVD enter the modified Dijkstra
         seen = tuple(sorted((nb.id, nb.cell) for nb in others if env.vgvd[nb.cell]))
-    else:
-        seen = tuple(sorted({nb.cell for nb in others}))
     return (me.id, me.cell, rule.deadband, rule.method, seen)
+
+
+def _cached_plan(
+    env: Environment,
+    me: RobotView,
+    others: Sequence[RobotView],
+    rule: DecisionRule,
+    cache: PlanCache | None,
+) -> _Plan:
+    if cache is None:
+        return _plan(env, me, others, rule)
+    key = _plan_key(env, me, others, rule)
+    if key == cache.key and cache.plan is not None:
+        cache.hits += 1
+        return cache.plan
+    cache.misses += 1
+    plan = _plan(env, me, others, rule)
+    cache.key, cache.plan = key, plan
+    return plan
+
+
+def _peer_plan(
+    env: Environment,
+    peer: RobotView,
+    others: Sequence[RobotView],
+    rule: DecisionRule,
+    cache: PlanCache | None,
+) -> _Plan:
+    """The plan a neighbour would make if it knew what this robot knows."""
+    if cache is None:
+        return _plan(env, peer, others, rule)
+    key = _plan_key(env, peer, others, rule)
+    hit = cache.peers.get(peer.id)
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    plan = _plan(env, peer, others, rule)
+    cache.peers[peer.id] = (key, plan)
+    return plan
+
+
+def _give_way(
+    env: Environment,
+    me: RobotView,
+    others: Sequence[RobotView],
+    rule: DecisionRule,
+    k: int,
+    cache: PlanCache | None,
+) -> Decision | None:
+    """A step out of the way of a neighbour with the right of way that this robot holds up.
+
+    For each close neighbour that has the right of way over this robot in round ``k`` (in
+    id order), the robot predicts that neighbour's plan from what it knows itself (exact
+    when both know the same robots, as in the reference engine). If the neighbour's step is
+    not allowed against this robot, the robot takes an allowed step of its own that frees
+    the neighbour's step or, failing that, makes room for it (moves away from its target):
+    freeing first, then VGVD cells, then the farthest from the target. If the neighbour's
+    step is held up by a third robot while this one takes away a step the neighbour could
+    otherwise take (the way out of a dead end, say), this robot moves away from the
+    neighbour. The prediction only chooses among allowed steps: safety never rests on it.
+    """
+    p = _pos(env, me)
+    near = 2.0 * rule.radius + rule.margin
+    for nb in sorted(others, key=lambda v: v.id):
+        if not has_way(nb.id, me.id, k):
+            continue
+        q = _pos(env, nb)
+        slack = nb.uncertainty + me.uncertainty
+        if math.hypot(float(q[0] - p[0]), float(q[1] - p[1])) >= near + slack:
+            continue
+        view = [me] + [o for o in others if o.id != nb.id]
+        theirs = _peer_plan(env, nb, view, rule, cache)
+        if theirs.step is None:
+            continue
+        t = env.centre(theirs.step)
+        if step_allowed(rule, q, t, p, way=True, slack=slack):
+            # Not held up by this robot. Held up by another, though, with this robot taking
+            # away a step it could otherwise take (say the one way out of a dead end)? Then
+            # make room: move away from it.
+            rest = [o for o in others if o.id != nb.id]
+            if _blocker(env, nb, view, theirs.step, rule, k) is None:
+                continue
+            hemmed = any(
+                _blocker(env, nb, rest, c, rule, k) is None
+                and not step_allowed(rule, q, env.centre(c), p, way=True, slack=slack)
+                for c in env.neighbours(nb.cell)
+            )
+            if not hemmed:
+                continue
+            t = q
+        d_now = math.hypot(float(p[0] - t[0]), float(p[1] - t[1]))
+        best: tuple[tuple[int, int, float, tuple[int, int]], tuple[int, int]] | None = None
+        for c in env.neighbours(me.cell):
+            pc = env.centre(c)
+            frees = step_allowed(rule, q, t, pc, way=True, slack=slack)
+            d_t = math.hypot(float(pc[0] - t[0]), float(pc[1] - t[1]))
+            if not frees and d_t <= d_now:
+                continue  # neither frees the step nor makes room for it
+            if _blocker(env, me, others, c, rule, k) is not None:
+                continue
+            score = (0 if frees else 1, 0 if env.vgvd[c] else 1, -d_t, c)
+            if best is None or score < best[0]:
+                best = (score, c)
+        if best is not None:
+            return Decision(target=best[1], mode="yield", proposed=best[1], blocked_by=nb.id)
+    return None
 
 
 def decide(
@@ -288,11 +568,15 @@ def decide(
     neighbours: Sequence[RobotView],
     rule: DecisionRule,
     cache: PlanCache | None = None,
+    *,
+    round: int = 0,
 ) -> Decision:
     """Algorithm 1 for one robot: where to go from what it knows (see module docstring).
 
-    With a ``cache`` (one per robot) the graph part is re-used while no cell it depends on
-    has changed; the result is the same as without one.
+    ``round`` is the iteration (lockstep) or decision number, which decides the right of
+    way between close robots (:func:`has_way`). With a ``cache`` (one per robot) the graph
+    part is re-used while no cell it depends on has changed; the result is the same as
+    without one.
     """
     cell = env.check_cell(me.cell, "own cell")
     if not env.free[cell]:
@@ -301,26 +585,26 @@ def decide(
     others = [nb for nb in neighbours if nb.id != me.id]
     for nb in others:
         env.check_cell(nb.cell, f"robot {nb.id} cell")
-    if cache is None:
-        plan = _plan(env, me, others, rule)
-    else:
-        key = _plan_key(env, me, others, rule)
-        if key == cache.key and cache.plan is not None:
-            cache.hits += 1
-            plan = cache.plan
-        else:
-            cache.misses += 1
-            plan = _plan(env, me, others, rule)
-            cache.key, cache.plan = key, plan
+    plan = _cached_plan(env, me, others, rule, cache)
     grad, size = plan.gradient, plan.cell_size
+    own: Decision
     if plan.step is None:
-        return Decision(
+        own = Decision(
             target=cell, mode=plan.mode, proposed=plan.proposed, gradient=grad, cell_size=size
         )
-    step = plan.step
-    blocker = _blocker(env, me, others, step, rule)
-    if blocker is not None:
-        return Decision(
+    else:
+        step = plan.step
+        blocker = _blocker(env, me, others, step, rule, round)
+        if blocker is None:
+            return Decision(
+                target=step, mode=plan.mode, proposed=step, gradient=grad, cell_size=size
+            )
+        for alt in plan.alternatives(env):
+            if _blocker(env, me, others, alt, rule, round) is None:
+                return Decision(
+                    target=alt, mode=plan.mode, proposed=step, gradient=grad, cell_size=size
+                )
+        own = Decision(
             target=cell,
             mode="blocked",
             proposed=step,
@@ -328,4 +612,14 @@ def decide(
             blocked_by=blocker,
             cell_size=size,
         )
-    return Decision(target=step, mode=plan.mode, proposed=step, gradient=grad, cell_size=size)
+    way = _give_way(env, me, others, rule, round, cache)
+    if way is not None:
+        return Decision(
+            target=way.target,
+            mode="yield",
+            proposed=own.proposed,
+            gradient=grad,
+            blocked_by=way.blocked_by,
+            cell_size=size,
+        )
+    return own

@@ -29,6 +29,7 @@ from . import _kernels as K
 __all__ = [
     "CellGrid",
     "bridge_groups",
+    "centre_clearance",
     "connect_special",
     "discretise",
     "grid_edges",
@@ -288,16 +289,13 @@ def discretise(
     freep = pad(free_px, False)
     safep = pad(safe_px, False)
     gvdp = pad(gvd_px, False)
-    edtp = pad(np.asarray(edt_px, dtype=np.float64), 0.0)
     blocks = freep.reshape(R, p, C, p)
     all_free = blocks.all(axis=(1, 3))
     cp = _centre_pixels(p)
     centre_safe = np.ones((R, C), dtype=bool)
-    centre_edt = np.full((R, C), np.inf)
     for a in cp:
         for b in cp:
             centre_safe &= safep[a::p, b::p]
-            centre_edt = np.minimum(centre_edt, edtp[a::p, b::p])
     free = all_free & centre_safe
     edges = grid_edges(free)
     # Segment safety: pad the safe image by one cell on each side and test each offset.
@@ -311,9 +309,25 @@ def discretise(
     # Keep the edge set symmetric (a segment is the same both ways; guard against rounding).
     edges = _symmetrise(edges)
     vgvd = gvdp.reshape(R, p, C, p).any(axis=(1, 3)) & free
-    clearance = np.maximum(centre_edt - 0.5, 0.0)
+    clearance = centre_clearance(edt_px, p)
     vgvd, added = connect_special(free, edges, vgvd, clearance)
     return CellGrid(free=free, vgvd=vgvd, edges=edges, clearance_px=clearance, vgvd_added=added)
+
+
+def centre_clearance(edt_px: NDArray[np.floating], cell_px: int) -> NDArray[np.float64]:
+    """Pixels from each cell's centre to the nearest obstacle pixel (``edt_px`` has the
+    image's shape; partial cells are padded at the top and right as in :func:`discretise`)."""
+    p = int(cell_px)
+    H, W = edt_px.shape
+    R = -(-H // p)
+    C = -(-W // p)
+    edtp = np.zeros((R * p, C * p), dtype=np.float64)
+    edtp[R * p - H :, :W] = edt_px
+    centre_edt = np.full((R, C), np.inf)
+    for a in _centre_pixels(p):
+        for b in _centre_pixels(p):
+            centre_edt = np.minimum(centre_edt, edtp[a::p, b::p])
+    return np.maximum(centre_edt - 0.5, 0.0)
 
 
 def _symmetrise(edges: NDArray[np.uint8]) -> NDArray[np.uint8]:

@@ -16,7 +16,9 @@ more than ``min_separation_px`` away from its own. Then:
    a spur beside a larger piece are digitisation noise and dropped, remaining gaps are
    bridged by shortest paths inside the component, and a component with no GVD pixel gets
    its pixel of largest clearance;
-4. *spur pruning*: dead-end branches from an end point to a junction shorter than
+4. *empty cycles*: a region enclosed by the GVD that holds no obstacle pixel is filled and
+   thinned again into a line (every cycle of a true GVD goes round an obstacle);
+5. *spur pruning*: dead-end branches from an end point to a junction shorter than
    ``prune_px`` are removed. Only branches that end in a junction are removed, and only their
    pixels of at most two neighbours, so pruning never disconnects the GVD nor deletes a
    component.
@@ -286,6 +288,8 @@ class GvdResult:
     pruned_px : int
         Pixels removed by spur pruning, including isolated fragments smaller than a spur
         that lie beside a larger GVD piece of the same safe component.
+    empty_cycles_filled : int
+        Cycles that went round no obstacle, filled in before the last thinning.
     """
 
     mask: NDArray[np.bool_]
@@ -295,6 +299,7 @@ class GvdResult:
     bridged: int
     seeded: int
     pruned_px: int
+    empty_cycles_filled: int = 0
 
 
 def obstacle_distance(free: NDArray[np.bool_]) -> tuple[NDArray[np.float32], NDArray[np.int32]]:
@@ -356,6 +361,7 @@ def compute_gvd(
     robot_radius_px: float,
     min_separation_px: float = 3.0,
     prune_px: float = 20.0,
+    fill_empty_cycles: bool = True,
 ) -> GvdResult:
     """Compute the GVD of ``free`` at image resolution.
 
@@ -371,9 +377,13 @@ def compute_gvd(
         walls and the staircase of slanted digital walls, whose nearest pixels jump by a
         few pixels. Any GVD point that joins two sides of a passage a robot can use has
         its nearest points at least ``2 * robot_radius_px`` apart, so values up to that
-        never cut a passage; :func:`dsd.build_environment` uses ``max(3, robot_radius_px)``.
+        never cut a passage; :func:`dsd.build_environment` uses that, the robot diameter
+        (at least 3 pixels).
     prune_px : float
         Dead-end branches shorter than this (pixels, along the branch) are removed.
+    fill_empty_cycles : bool
+        Fill cycles that go round no obstacle (step 4 of the module docstring); off only to
+        show what they look like.
 
     Returns
     -------
@@ -433,7 +443,8 @@ def compute_gvd(
                 seeded += 1
             elif per_comp[comp] > 1:
                 bridged += _bridge(gvd, safe, labels, comp, slices[comp - 1])
-    if bridged:
+    filled = _fill_empty_cycles(band, free, safe) if fill_empty_cycles else 0
+    if bridged or filled:
         _skeletonise(band)
     rr, cc = _band(band)
     pruned = _prune(band, rr, cc, float(prune_px))
@@ -445,4 +456,32 @@ def compute_gvd(
         bridged=int(bridged),
         seeded=int(seeded),
         pruned_px=int(pruned) + dropped,
+        empty_cycles_filled=int(filled),
     )
+
+
+def _fill_empty_cycles(
+    band: NDArray[np.uint8], free: NDArray[np.bool_], safe: NDArray[np.bool_]
+) -> int:
+    """Fill every region the GVD encloses that holds no obstacle pixel; returns how many.
+
+    A cycle of a true GVD goes round an obstacle. One that encloses free space only is
+    digitisation noise (a one-pixel hole left by thinning, a ladder rung between two
+    nearly parallel bisectors); filled in, the next thinning turns it into a line, which
+    keeps the GVD connected.
+    """
+    inner = band[1:-1, 1:-1]
+    labels, n = ndi.label(np.pad(inner == 0, 1, constant_values=True))
+    if n == 0:
+        return 0
+    lab = labels[1:-1, 1:-1]
+    outside = np.zeros(n + 1, dtype=bool)
+    outside[np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))] = True
+    has_obstacle = np.bincount(lab[~free], minlength=n + 1) > 0
+    empty = ~outside & ~has_obstacle
+    empty[0] = False
+    if not empty.any():
+        return 0
+    fill = empty[lab] & safe
+    inner[fill] = 1
+    return int(empty.sum())

@@ -45,8 +45,9 @@ __all__ = [
     "remove_speckles",
 ]
 
-#: Default largest area, in pixels, of a non-free blob removed as a speckle.
-DEFAULT_SPECKLE_PX = 4
+#: Default largest area, in pixels, of a non-free blob removed as a speckle: none. Small
+#: occupied blobs are often real (table legs, posts), and a robot's disc may touch one.
+DEFAULT_SPECKLE_PX = 0
 
 MapMode = Literal["trinary", "scale", "raw"]
 _ROS_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode")
@@ -70,6 +71,11 @@ class OccupancyMap:
         File the map came from.
     speckles_removed : int
         Number of pixels turned free by speckle removal.
+    speckle_blobs : int
+        Number of blobs removed.
+    raw_free : ndarray of bool or None
+        ``free`` as loaded, before speckle removal (``None`` when nothing was removed):
+        clearance is always measured against it.
     """
 
     free: NDArray[np.bool_]
@@ -77,6 +83,13 @@ class OccupancyMap:
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
     source: Path | None = None
     speckles_removed: int = 0
+    speckle_blobs: int = 0
+    raw_free: NDArray[np.bool_] | None = None
+
+    @property
+    def loaded_free(self) -> NDArray[np.bool_]:
+        """Free pixels as loaded (before any cleaning)."""
+        return self.free if self.raw_free is None else self.raw_free
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -167,7 +180,7 @@ def classify_pixels(
 
 def remove_speckles(
     free: NDArray[np.bool_], max_px: int, occupied: NDArray[np.bool_] | None = None
-) -> tuple[NDArray[np.bool_], int]:
+) -> tuple[NDArray[np.bool_], int, int]:
     """Turn isolated occupied blobs of at most ``max_px`` pixels into free space.
 
     A blob is an 8-connected component of non-free pixels that does not touch the
@@ -176,16 +189,19 @@ def remove_speckles(
     in real maps leaves such specks in the middle of rooms; each would grow its own GVD
     loop and a cell-sized hole in the graph.
 
+    Off by default (``speckle_px: 0``): such a blob may be a real post, and nothing in a map
+    tells the two apart.
+
     Returns
     -------
-    (free, removed)
-        The cleaned mask (a copy) and how many pixels were freed.
+    (free, removed, blobs)
+        The cleaned mask (a copy), how many pixels were freed, in how many blobs.
     """
     if max_px <= 0:
-        return free.copy(), 0
+        return free.copy(), 0, 0
     labels, n = ndi.label(~free, structure=np.ones((3, 3), dtype=bool))
     if n == 0:
-        return free.copy(), 0
+        return free.copy(), 0, 0
     sizes = np.bincount(labels.ravel())
     small = sizes <= max_px
     small[0] = False
@@ -196,7 +212,7 @@ def remove_speckles(
         small &= ~has_unknown
     kill = small[labels]
     out = free | kill
-    return out, int(kill.sum())
+    return out, int(kill.sum()), int(small.sum())
 
 
 def _check_resolution(resolution: float, where: str) -> float:
@@ -254,11 +270,17 @@ def load_image(
         mode=mode,
         transparent=transparent,
     )
-    free, removed = remove_speckles(free, int(speckle_px), occupied)
-    if not free.any():
+    cleaned, removed, blobs = remove_speckles(free, int(speckle_px), occupied)
+    if not cleaned.any():
         raise MapError(f"{path}: no free pixel in the map (all occupied or unknown)")
     return OccupancyMap(
-        free=free, resolution=res, origin=origin, source=path, speckles_removed=removed
+        free=cleaned,
+        resolution=res,
+        origin=origin,
+        source=path,
+        speckles_removed=removed,
+        speckle_blobs=blobs,
+        raw_free=free if removed else None,
     )
 
 

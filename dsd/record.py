@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .environment import Environment
+from .outcome import Outcome
 
 __all__ = [
     "RunRecorder",
@@ -95,6 +96,7 @@ class Summary:
     wall_s: float = 0.0
     finished: bool = False
     stop_reason: str = ""
+    outcome: str = ""
     seed: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -250,11 +252,23 @@ class RunRecorder:
         iterations_to_converge: int | None,
         finished: bool,
         stop_reason: str,
+        outcome: Outcome | None = None,
         extra: dict[str, Any] | None = None,
     ) -> Summary:
-        """Complete the summary and write ``summary.json`` (atomically)."""
+        """Complete the summary and write ``summary.json`` (atomically).
+
+        With an ``outcome`` (:mod:`dsd.outcome`) the summary says it (``outcome``, and
+        ``final``: one record per robot) and ``converged`` is ``outcome == "converged"``;
+        without one (an interrupted run) the outcome is ``interrupted``.
+        """
         s = self.summary
         s.converged = bool(converged)
+        if outcome is not None:
+            s.outcome = outcome.name
+            s.converged = outcome.name == "converged"
+            s.extra["final"] = [r.as_dict() for r in outcome.robots]
+        elif not finished:
+            s.outcome = "interrupted"
         s.iterations_to_converge = iterations_to_converge
         s.finished = bool(finished)
         s.stop_reason = stop_reason

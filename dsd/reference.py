@@ -14,10 +14,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .build import build_environment, decision_rule, start_cells, start_warnings
+from .build import (
+    build_environment,
+    deadlock_patience,
+    decision_rule,
+    start_cells,
+    start_warnings,
+)
 from .decision import Decision, DecisionRule, PlanCache, RobotView, decide
 from .environment import Environment
 from .methods import decision_environment, method_cost
+from .outcome import HELD_MODES, Outcome, RestTest, last_of, run_outcome
 from .record import RunRecorder, Summary
 from .scenario import Scenario
 
@@ -45,17 +52,24 @@ class ReferenceRun:
     decisions : list of list of Decision
         ``decisions[k]`` are the decisions taken in iteration ``k + 1``.
     converged : bool
-        Positions stayed unchanged for ``convergence_window`` iterations.
+        Every robot at rest on the VGVD, none held back (``outcome.name == "converged"``).
+    at_rest : bool
+        The rest test ended the run (:class:`~dsd.outcome.RestTest`): nothing moved for
+        ``convergence_window`` iterations, or for ``patience`` with a robot held back.
     iterations_to_converge : int or None
-        The last iteration in which a robot moved (when converged).
+        The last iteration in which a robot moved (when at rest).
+    outcome : Outcome or None
+        How the run ended (:mod:`dsd.outcome`).
     """
 
     cells: list[list[tuple[int, int]]] = field(default_factory=list)
     H: list[float] = field(default_factory=list)
     decisions: list[list[Decision]] = field(default_factory=list)
     converged: bool = False
+    at_rest: bool = False
     iterations_to_converge: int | None = None
     interrupted: bool = False
+    outcome: Outcome | None = None
 
     @property
     def iterations(self) -> int:
@@ -68,6 +82,8 @@ def decide_all(
     ids: Sequence[int],
     rule: DecisionRule,
     caches: Sequence[PlanCache] | None = None,
+    *,
+    round: int = 0,
 ) -> list[Decision]:
     """Every robot's decision from one snapshot with perfect information.
 
@@ -76,7 +92,14 @@ def decide_all(
     """
     views = [RobotView(int(i), tuple(c)) for i, c in zip(ids, cells, strict=True)]  # type: ignore[arg-type]
     return [
-        decide(env, v, views[:k] + views[k + 1 :], rule, None if caches is None else caches[k])
+        decide(
+            env,
+            v,
+            views[:k] + views[k + 1 :],
+            rule,
+            None if caches is None else caches[k],
+            round=round,
+        )
         for k, v in enumerate(views)
     ]
 
@@ -89,14 +112,17 @@ def run_reference(
     ids: Sequence[int] | None = None,
     max_iterations: int = 500,
     convergence_window: int = 3,
+    patience: int | None = None,
     recorder: RunRecorder | None = None,
     on_iteration: Callable[[int, list[tuple[int, int]], float], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> ReferenceRun:
     """Run synchronous rounds until the robots rest or ``max_iterations``.
 
-    ``recorder`` (if given) gets one sample per iteration; ``on_iteration(k, cells, H)`` is
-    called after each.
+    ``patience`` (default ``convergence_window + 20``, the lockstep runtime's default
+    neighbour timeout) is how long positions may stand still while a robot is held back
+    before the run ends as deadlocked. ``recorder`` (if given) gets one sample per
+    iteration; ``on_iteration(k, cells, H)`` is called after each.
     """
     idv = list(range(len(starts))) if ids is None else [int(i) for i in ids]
     cells = [tuple(c) for c in starts]
@@ -106,14 +132,13 @@ def run_reference(
     run.H.append(H)
     if recorder is not None:
         recorder.sample(0, env.centres(cells), H)
-    still = 0
-    last_move = 0
+    rest = RestTest(convergence_window, convergence_window + 20 if patience is None else patience)
     caches = [PlanCache() for _ in idv]
     for it in range(1, max_iterations + 1):
         if should_stop is not None and should_stop():
             run.interrupted = True
             break
-        decisions = decide_all(env, cells, idv, rule, caches)  # type: ignore[arg-type]
+        decisions = decide_all(env, cells, idv, rule, caches, round=it)  # type: ignore[arg-type]
         new = [d.target for d in decisions]
         moved = any(a != b for a, b in zip(new, cells, strict=True))
         cells = new  # type: ignore[assignment]
@@ -125,15 +150,21 @@ def run_reference(
             recorder.sample(it, env.centres(cells), H)
         if on_iteration is not None:
             on_iteration(it, list(cells), H)  # type: ignore[arg-type]
-        if moved:
-            still = 0
-            last_move = it
-        else:
-            still += 1
-            if still >= convergence_window:
-                run.converged = True
-                run.iterations_to_converge = last_move
-                break
+        held = any(d.mode in HELD_MODES for d in decisions)
+        if rest.update(it, moved=moved, held=held) is not None:
+            run.at_rest = True
+            run.iterations_to_converge = rest.last_move
+            break
+    run.outcome = run_outcome(
+        env,
+        run.cells[-1],
+        last_of(run.decisions[-1]) if run.decisions else [],
+        converged=run.at_rest,
+        interrupted=run.interrupted,
+        ids=idv,
+        roadmap=rule.method != "euclidean",
+    )
+    run.converged = run.outcome.name == "converged"
     return run
 
 
@@ -170,6 +201,7 @@ def run_scenario_reference(
             ids=ids,
             max_iterations=scenario.run.max_iterations,
             convergence_window=scenario.run.convergence_window,
+            patience=deadlock_patience(scenario),
             recorder=rec,
             should_stop=should_stop,
         )
@@ -178,15 +210,14 @@ def run_scenario_reference(
             converged=False, iterations_to_converge=None, finished=False, stop_reason="interrupted"
         )
         raise
-    reason = "converged" if run.converged else "max_iterations"
-    if run.interrupted:
-        reason = "interrupted"
+    assert run.outcome is not None
     summary = rec.finish(
         converged=run.converged,
         iterations_to_converge=run.iterations_to_converge,
         finished=not run.interrupted,
-        stop_reason=reason,
-        extra={"graph": graph_stats(env), "warnings": warns},
+        stop_reason=run.outcome.name,
+        outcome=run.outcome,
+        extra={"method": scenario.method, "graph": graph_stats(env), "warnings": warns},
     )
     return summary, run, env
 
@@ -215,11 +246,24 @@ def graph_stats(env: Environment) -> dict[str, object]:
             gvd_seeded=env.gvd.seeded,
             gvd_pruned_px=env.gvd.pruned_px,
         )
+    if env.gvd is not None and env.occupancy is not None:
+        from .gvd_quality import gvd_quality
+
+        out["gvd_empty_cycles_filled"] = env.gvd.empty_cycles_filled
+        out["gvd_quality"] = gvd_quality(
+            env.gvd.mask,
+            env.occupancy.free,
+            env.gvd.safe,
+            resolution=env.occupancy.resolution,
+            min_area_px=(env.cell_px or 1) ** 2,
+        ).as_dict()
     if env.occupancy is not None:
         out.update(
             map_px=list(env.occupancy.shape),
             resolution_m=env.occupancy.resolution,
             speckles_removed_px=env.occupancy.speckles_removed,
+            speckle_blobs_removed=env.occupancy.speckle_blobs,
+            clearance_measured_on="the map as loaded",
         )
     return out
 
@@ -241,6 +285,7 @@ def survivors_reference(
         ids=list(ids),
         max_iterations=scenario.run.max_iterations,
         convergence_window=scenario.run.convergence_window,
+        patience=deadlock_patience(scenario),
     )
     return {
         "robots": list(ids),

@@ -17,6 +17,7 @@ from typing import Any, Literal
 from ._yaml import did_you_mean, load_yaml
 from .density import Density, Gaussian, ImageDensity, Mixture, Uniform
 from .errors import ScenarioError
+from .maps import DEFAULT_SPECKLE_PX
 
 __all__ = [
     "DelaySpec",
@@ -206,7 +207,7 @@ class MapSpec:
     occupied_thresh: float = 0.65
     free_thresh: float = 0.25
     mode: Literal["trinary", "scale", "raw"] = "trinary"
-    speckle_px: int = 4
+    speckle_px: int = DEFAULT_SPECKLE_PX
 
 
 @dataclass(frozen=True)
@@ -220,7 +221,7 @@ class GridSpec:
 class GvdSpec:
     """``gvd:`` — separation rule and spur pruning (metres)."""
 
-    min_separation_px: float | None = None  # default: the robot radius in pixels, >= 3
+    min_separation_px: float | None = None  # default: the robot diameter in pixels, >= 3
     prune_length: float | None = None  # metres; default 4 cells
 
 
@@ -473,7 +474,7 @@ def _read_map(sec: _Section) -> MapSpec:
         spec = MapSpec(
             path=sec.path("ros"),
             ros=True,
-            speckle_px=sec.number("speckle_px", 4, lo=0, integer=True),
+            speckle_px=sec.number("speckle_px", DEFAULT_SPECKLE_PX, lo=0, integer=True),
         )
         for k in ("resolution", "negate", "occupied_thresh", "free_thresh", "mode"):
             if sec.has(k):
@@ -491,7 +492,7 @@ def _read_map(sec: _Section) -> MapSpec:
             occupied_thresh=occ,
             free_thresh=fre,
             mode=sec.choice("mode", ("trinary", "scale", "raw"), "trinary"),  # type: ignore[arg-type]
-            speckle_px=sec.number("speckle_px", 4, lo=0, integer=True),
+            speckle_px=sec.number("speckle_px", DEFAULT_SPECKLE_PX, lo=0, integer=True),
         )
     sec.done()
     return spec

@@ -336,7 +336,9 @@ ROW_FIELDS = (
     "clock",
     "engine",
     "robots",
+    "outcome",
     "converged",
+    "held_back",
     "time_to_converge",
     "H_final",
     "H_free",
@@ -381,7 +383,13 @@ def result_row(
     row.update(
         status="finished" if summary.get("finished") else "unfinished",
         robots=summary.get("robots"),
+        outcome=summary.get("outcome") or summary.get("stop_reason"),
         converged=bool(summary.get("converged")),
+        held_back=sum(
+            1
+            for r in summary.get("final", [])
+            if r.get("alive") and r.get("blocked_by") is not None
+        ),
         time_to_converge=ttc,
         H_final=H,
         H_free=Hf,

@@ -160,8 +160,16 @@ def test_a_realtime_robot_tracks_itself_with_its_motion_and_its_fixes(tmp_path: 
 async def test_noise_of_half_a_cell_still_comes_to_rest_safely(tmp_path: Path, seed: int) -> None:
     # Before robots averaged their fixes at rest and the world took "stay" as no motion, no
     # such run came to rest (the believed cell kept changing and the world drove the robot
-    # there) and the simple room saw 11-22 interferences.
-    sc = variant(tmp_path, "paper_simple_room", faults={"localization": {"sigma": 0.026}})
+    # there) and the simple room saw 11-22 interferences. Since the collision rule takes
+    # each position as uncertain by sigma (and so gives no right of way) such runs take
+    # longer: 184-433 iterations in seeds 0-3 (before: 164-173), so more than the
+    # scenario's 400.
+    sc = variant(
+        tmp_path,
+        "paper_simple_room",
+        faults={"localization": {"sigma": 0.026}},
+        run={"max_iterations": 1000},
+    )
     s, _w = await run_distributed(sc, out=None, clock="lockstep", seed=seed)
     ref, _run, _env = run_scenario_reference(
         load_scenario(SCENARIOS / "paper_simple_room.yaml"), None
@@ -304,3 +312,25 @@ async def test_freeze_and_late_join(tmp_path: Path) -> None:
     assert [(e["robot"], e["iteration"]) for e in joined] == [(2, 8)]
     assert s.extra["messages"]["world_dropped"].get("from_frozen", 0) == 0  # it was silent
     assert s.converged and s.collisions == 0 and s.interferences == 0
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_a_crash_does_not_end_the_run_while_its_ghost_blocks_the_survivors(
+    tmp_path: Path,
+) -> None:
+    # The office with robot 3 crashing at iteration 46 used to end "at rest after 62
+    # iterations" with H* 1.129e5: the dead robot's last pose blocked every survivor for the
+    # few iterations before it expired, just long enough for the rest test. A robot held
+    # back is not at rest, so the run now goes on and ends where a crash at 45 or 50 does.
+    ends = {}
+    for at in (45, 46):
+        sc = variant(
+            tmp_path, "paper_office", faults={"robots": [{"robot": 3, "at": at, "do": "crash"}]}
+        )
+        s, _ = await run_distributed(sc, out=None, clock="lockstep")
+        assert s.outcome == "converged" and s.collisions == 0 and s.interferences == 0
+        assert [r["robot"] for r in s.extra["final"] if not r["alive"]] == [3]
+        ends[at] = s.H_final
+    assert ends[46] == pytest.approx(ends[45], rel=1e-3)
+    assert ends[46] < 9e4  # not the early 1.129e5

@@ -53,12 +53,15 @@ async def test_world_and_agents_on_the_in_memory_bus() -> None:
 
 @pytest.mark.slow
 @pytest.mark.asyncio
-@pytest.mark.parametrize("name", ["paper_simple_room", "paper_office"])
+@pytest.mark.parametrize("name", ["paper_simple_room", "paper_office", "aws_small_warehouse"])
 async def test_lockstep_reproduces_the_reference_exactly(name: str, tmp_path: Path) -> None:
+    # the warehouse's ten robots start 1 m apart: robots give way and take turns there
     sc = load_scenario(SCENARIOS / f"{name}.yaml")
     summary, world = await run_distributed(sc, out=tmp_path / "run", clock="lockstep")
     ref, run = reference(name)
     assert summary.converged and summary.iterations_to_converge == ref.iterations_to_converge
+    assert summary.outcome == ref.outcome == "converged"
+    assert summary.extra["final"] == ref.extra["final"]
     assert summary.H == ref.H
     assert cells_per_iteration(world) == run.cells
     assert summary.collisions == 0 and summary.interferences == 0

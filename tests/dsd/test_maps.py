@@ -57,12 +57,12 @@ def test_speckles_removed_but_not_walls() -> None:
     free[5, 5] = False  # 1 px speckle
     free[10:12, 10] = False  # 2 px speckle
     free[14:18, 14:18] = False  # 16 px blob: kept
-    out, n = remove_speckles(free, 4)
+    out, n, _ = remove_speckles(free, 4)
     assert n == 3
     unknown_speck = free.copy()
     occupied = ~free
     occupied[5, 5] = False  # this speck is unknown, not occupied: it must stay
-    out2, n2 = remove_speckles(unknown_speck, 4, occupied)
+    out2, n2, _ = remove_speckles(unknown_speck, 4, occupied)
     assert n2 == 2 and not out2[5, 5]
     assert out[5, 5] and out[10, 10] and out[11, 10]
     assert not out[0].any() and not out[14:18, 14:18].any()

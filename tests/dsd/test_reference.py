@@ -10,7 +10,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from dsd import load_scenario, run_scenario_reference
@@ -39,16 +38,30 @@ def test_every_shipped_scenario_converges_safely(path: Path) -> None:
     sc = load_scenario(path)
     summary, run, env = run_scenario_reference(sc, None)
     assert summary.converged, f"{path.stem} not at rest after {summary.iterations}"
+    assert summary.outcome == summary.stop_reason == "converged"
+    final = summary.extra["final"]
+    assert [r["robot"] for r in final] == list(range(sc.n_robots))
+    assert all(r["on_vgvd"] and r["blocked_by"] is None and r["mode"] == "rest" for r in final)
+    assert [tuple(r["cell"]) for r in final] == run.cells[-1]
+    # the GVD is clean: one piece per usable safe component, no cycle round free space
+    # only, no dead end shorter than the pruning length
+    q = summary.extra["graph"]["gvd_quality"]
+    assert q["components_without_one_gvd"] == 0 and q["empty_cycles"] == 0
+    prune = sc.gvd.prune_length if sc.gvd.prune_length is not None else 4 * env.cell_size
+    assert q["shortest_spur_m"] is None or q["shortest_spur_m"] >= prune
+    assert summary.extra["graph"]["clearance_measured_on"] == "the map as loaded"
     assert summary.collisions == 0
     assert summary.min_pair_distance_m >= 2 * sc.robots.radius
     assert summary.min_clearance_m >= sc.robots.radius
     # every robot ends on the VGVD
     assert all(env.vgvd[c] for c in run.cells[-1])
     assert summary.H_final < summary.H[0]
-    # once every robot is on the VGVD, H* never increases (descent dead-band)
+    # once every robot is on the VGVD, H* never increases (descent dead-band) but in an
+    # iteration where a robot steps aside for another (dsd.decision, "give way")
     first_all_on = next(k for k, cells in enumerate(run.cells) if all(env.vgvd[c] for c in cells))
-    H = np.array(run.H[first_all_on:])
-    assert np.all(np.diff(H) <= 1e-9 * H[:-1])
+    for k in range(first_all_on + 1, len(run.H)):
+        if not any(d.mode == "yield" for d in run.decisions[k - 1]):
+            assert run.H[k] <= run.H[k - 1] * (1 + 1e-9), k
 
 
 def test_results_folder(tmp_path: Path) -> None:

@@ -1,0 +1,145 @@
+"""The collision rule's safety and liveness: pairwise proofs by enumeration, and the deadlock
+battery (seeded random starts, uniform and packed, on the shipped scenarios' maps)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dsd import load_scenario
+from dsd.build import build_environment
+from dsd.decision import DecisionRule, default_margin, has_way, step_allowed
+from dsd.record import segment_min_distance
+from dsd.stress import random_starts, run_battery
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+STEPS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]  # the 8 grid steps and staying
+
+
+def _allowed(rule, p, step, q, way, slack=0.0):  # type: ignore[no-untyped-def]
+    t = p + step
+    return not step.any() or step_allowed(rule, p, t, q, way=way, slack=slack)
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    st.floats(0.05, 2.0),  # cell size
+    st.floats(0.2, 3.0),  # radius in cells
+    st.floats(0.0, 3.0),  # extra gap beyond touching, in cells
+    st.floats(0.0, 2 * math.pi),  # bearing of the other robot
+    st.integers(0, 3),  # round
+    st.booleans(),  # uncertain positions
+)
+def test_no_two_allowed_steps_bring_discs_closer_than_2r(
+    s: float, r_cells: float, gap: float, bearing: float, k: int, uncertain: bool
+) -> None:
+    # Robots i (id 0) and j (id 1) at any distance >= 2r, every pair of one-cell steps (or
+    # staying) that the rule allows both of in round k: the discs never overlap along the
+    # way (both move linearly over the same interval, as the recorder checks).
+    r = r_cells * s
+    rule = DecisionRule(radius=r, margin=default_margin(s))
+    p = np.array([0.0, 0.0])
+    d = 2 * r + gap * s
+    q = np.array([d * math.cos(bearing), d * math.sin(bearing)])
+    slack = 0.3 * s if uncertain else 0.0
+    way_i = has_way(0, 1, k)
+    for a, b in itertools.product(STEPS, STEPS):
+        ea, eb = np.array(a, float) * s, np.array(b, float) * s
+        if not _allowed(rule, p, ea, q, way_i, slack):
+            continue
+        if not _allowed(rule, q, eb, p, not way_i, slack):
+            continue
+        dmin = segment_min_distance(p, p + ea, q, q + eb)
+        assert dmin >= 2 * r - 1e-9, (a, b, dmin, 2 * r)
+
+
+def test_the_right_of_way_alternates_and_is_agreed() -> None:
+    for k in range(8):
+        assert has_way(3, 7, k) != has_way(7, 3, k)
+    assert [has_way(3, 7, k) for k in range(8)] == [True, True, False, False] * 2
+
+
+def test_two_robots_heading_for_each_other_do_not_block_for_ever() -> None:
+    # The issue's Nav2 case: 0.2 m discs on 0.05 m cells, each step pointing partly toward
+    # the other. The paper's rule blocks both within 2 r + 2 sqrt(2) s = 0.541 m, for ever.
+    s = 0.05
+    rule = DecisionRule(radius=0.2, margin=default_margin(s))
+    p, q = np.array([0.0, 0.0]), np.array([0.53, 0.0])
+    ne = np.array([s, s])
+    # 0.53 m apart: a step that keeps 2 r + sqrt(2) s is safe whatever the other does
+    assert step_allowed(rule, p, p + ne, q, way=False)
+    assert step_allowed(rule, q, q - ne, p, way=False)
+    # 0.46 m apart, straight at each other: only the robot with the right of way may close
+    # in, and only down to 2 r
+    q = np.array([0.46, 0.0])
+    east = np.array([s, 0.0])
+    assert step_allowed(rule, p, p + east, q, way=True)
+    assert not step_allowed(rule, p, p + east, q, way=False)
+    assert not step_allowed(rule, q, q - east, p, way=False)
+    assert not step_allowed(rule, p, p + 2.5 * east, q, way=True)  # would come within 2 r
+
+
+def test_random_starts_respect_the_spacing_and_the_kind() -> None:
+    sc = load_scenario(SCENARIOS / "paper_office.yaml")
+    env = build_environment(sc)
+    r = sc.robots.radius
+    for kind in ("uniform", "packed"):
+        a = random_starts(env, 8, radius=r, kind=kind, rng=np.random.default_rng(3))
+        b = random_starts(env, 8, radius=r, kind=kind, rng=np.random.default_rng(3))
+        assert a == b and len(set(a)) == 8 and all(env.free[c] for c in a)
+        xy = env.centres(a)
+        d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+        assert d[np.triu_indices(8, 1)].min() >= 2 * r + env.cell_size - 1e-9
+        if kind == "packed":  # all within a few metres of one point
+            assert float(np.hypot(*(xy - xy.mean(axis=0)).T).max()) < 4.0
+
+
+def _check(runs) -> None:  # type: ignore[no-untyped-def]
+    bad = [(r.scenario, r.kind, r.seed, r.outcome.line()) for r in runs]
+    bad = [b for b, r in zip(bad, runs, strict=True) if r.outcome.name != "converged"]
+    assert not bad
+    assert sum(r.collisions for r in runs) == 0
+    for r in runs:
+        assert all(rec.on_vgvd and rec.blocked_by is None for rec in r.outcome.robots)
+
+
+@pytest.mark.parametrize("name", ["paper_simple_room", "aws_small_warehouse", "narrow_corridor"])
+def test_small_battery_every_robot_deploys(name: str) -> None:
+    sc = load_scenario(SCENARIOS / f"{name}.yaml")
+    _check(run_battery(sc, range(3)))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.yaml")), ids=lambda p: p.stem)
+def test_battery_every_robot_deploys_on_every_shipped_map(path: Path) -> None:
+    # 10 uniform and 10 packed start placements per map; the README gives the counts of the
+    # larger battery in bench/bench_deadlock.py.
+    _check(run_battery(load_scenario(path), range(100, 110)))
+
+
+def test_H_never_rises_on_the_vgvd_except_when_a_robot_gives_way() -> None:
+    from dsd.build import decision_rule
+    from dsd.reference import run_reference
+
+    sc = load_scenario(SCENARIOS / "aws_small_warehouse.yaml")
+    env = build_environment(sc)
+    rule = decision_rule(sc, env)
+    for seed in range(4):
+        starts = random_starts(
+            env, 10, radius=sc.robots.radius, kind="packed", rng=np.random.default_rng(seed)
+        )
+        run = run_reference(env, starts, rule, max_iterations=600)
+        assert run.converged
+        for k in range(1, len(run.H)):
+            if not all(env.vgvd[c] for c in run.cells[k - 1]):
+                continue
+            ds = run.decisions[k - 1]
+            if any(d.mode == "yield" for d in ds):
+                continue  # a robot stepping aside may raise its own cell's cost
+            assert run.H[k] <= run.H[k - 1] * (1 + 1e-12), (seed, k)
