@@ -54,7 +54,7 @@
    (mode ``yield``). The prediction only picks among allowed steps, so safety never rests
    on it; liveness does, and it is exact when both robots know the same robots (the
    reference engine, lockstep without faults).
-7. **H\* and giving way**: a yield step may raise the yielding robot's own cell cost, so H*
+7. **H* and giving way**: a yield step may raise the yielding robot's own cell cost, so H*
    is non-increasing once every robot is on the VGVD *except* in iterations with a yield
    step; every other step lowers (or keeps) its robot's cell cost with the partition fixed.
 """
