@@ -6,9 +6,10 @@ with obstacle pixels, never cropped, so the grid's lower-left corner stays the m
 * A cell is **free** only if a robot can stand in it: every pixel of the cell is free
   (a one-pixel wall never vanishes) and the pixels at the cell centre are robot-safe
   (:attr:`dsd.gvd.GvdResult.safe`).
-* An **edge** joins 8-neighbouring free cells; a diagonal needs both side cells free; and
-  every pixel that the segment between the two centres touches must be robot-safe, so a
-  disc of the robot's radius moving along any edge stays clear of every obstacle pixel.
+* An **edge** joins 8-neighbouring free cells where every pixel that the segment between the
+  two centres touches is robot-safe, so a disc of the robot's radius moving along any edge
+  stays clear of every obstacle pixel. A diagonal needs nothing more: its side cells may be
+  blocked (a diagonal pinch between two obstacles is often a real map's only passage).
 * The **VGVD** is the set of free cells holding a GVD pixel. Digitisation can leave a gap
   (a GVD pixel in a cell whose centre is not safe); within each connected component of the
   free-cell graph the VGVD is therefore made one connected component by adding the free
@@ -60,8 +61,13 @@ class CellGrid:
     vgvd_added: int
 
 
-def grid_edges(free: NDArray[np.bool_]) -> NDArray[np.uint8]:
-    """8-connected edge masks between free cells; a diagonal needs both side cells free."""
+def grid_edges(free: NDArray[np.bool_], *, sides: bool = True) -> NDArray[np.uint8]:
+    """8-connected edge masks between free cells.
+
+    With ``sides`` (the default, for grids without a pixel map) a diagonal needs both side
+    cells free, so that it never cuts a corner. :func:`discretise` passes ``sides=False``
+    and checks every edge's swept segment against the pixels instead.
+    """
     R, C = free.shape
     p = np.zeros((R + 2, C + 2), dtype=bool)
     p[1:-1, 1:-1] = free
@@ -69,7 +75,7 @@ def grid_edges(free: NDArray[np.bool_]) -> NDArray[np.uint8]:
     for k in range(8):
         dr, dc = int(K.DIR_DR[k]), int(K.DIR_DC[k])
         e = free & p[1 + dr : R + 1 + dr, 1 + dc : C + 1 + dc]
-        if k & 1:
+        if k & 1 and sides:
             e &= p[1 + dr : R + 1 + dr, 1 : C + 1] & p[1 : R + 1, 1 + dc : C + 1 + dc]
         edges |= e.astype(np.uint8) << np.uint8(k)
     return edges
@@ -270,8 +276,13 @@ def discretise(
     gvd_px: NDArray[np.bool_],
     edt_px: NDArray[np.floating],
     cell_px: int,
+    *,
+    diagonal_pinches: bool = True,
 ) -> CellGrid:
     """Cut pixel maps into cells (see the module docstring for the rules).
+
+    ``diagonal_pinches=False`` also asks a diagonal's two side cells to be free (as before
+    0.2), which loses a passage that is a diagonal pinch.
 
     All inputs have the image's shape; they are padded to whole cells here.
     """
@@ -297,7 +308,9 @@ def discretise(
         for b in cp:
             centre_safe &= safep[a::p, b::p]
     free = all_free & centre_safe
-    edges = grid_edges(free)
+    # A diagonal is an edge wherever the disc's swept segment is robot-safe, whatever the
+    # side cells: a diagonal pinch between two obstacles is often the only passage.
+    edges = grid_edges(free, sides=not diagonal_pinches)
     # Segment safety: pad the safe image by one cell on each side and test each offset.
     S = np.zeros(((R + 2) * p, (C + 2) * p), dtype=bool)
     S[p:-p, p:-p] = safep
