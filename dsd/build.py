@@ -18,10 +18,12 @@ from .scenario import Scenario
 
 __all__ = [
     "build_environment",
+    "check_starts",
     "components",
     "deadlock_patience",
     "decision_rule",
     "default_min_separation_px",
+    "frame_origin",
     "load_occupancy",
     "margin",
     "start_cells",
@@ -71,6 +73,38 @@ def _scale_density(d: Density, f: float) -> Density:
     return d
 
 
+def _shift_density(d: Density, dx: float, dy: float) -> Density:
+    if isinstance(d, Gaussian):
+        return Gaussian(d.amplitude, d.x0 + dx, d.y0 + dy, d.sigma_x, d.sigma_y)
+    if isinstance(d, Mixture):
+        return Mixture(tuple(_shift_density(c, dx, dy) for c in d.components))  # type: ignore[misc]
+    return d
+
+
+def frame_origin(scenario: Scenario, occ: OccupancyMap) -> tuple[float, float] | None:
+    """Where the scenario's frame puts the image's lower-left corner: the map's ROS origin
+    under ``frame: map``, else ``None`` (the image frame).
+
+    Raises
+    ------
+    ScenarioError
+        If the map's origin has a yaw (``frame`` names the key): a rotated map frame is not
+        supported.
+    """
+    if scenario.frame != "map":
+        return None
+    ox, oy, yaw = occ.origin
+    if abs(yaw) > 1e-9:
+        raise ScenarioError(
+            f"the map's origin has a yaw of {yaw:g} rad; `frame: map` supports only an "
+            "unrotated map frame (yaw 0); use `frame: image` (metres from the image's "
+            "lower-left corner)",
+            file=scenario.file,
+            key="frame",
+        )
+    return (float(ox), float(oy))
+
+
 def build_environment(scenario: Scenario) -> Environment:
     """Map -> GVD (image resolution) -> grid graph and VGVD -> density -> Environment.
 
@@ -115,6 +149,9 @@ def build_environment(scenario: Scenario) -> Environment:
     dens = scenario.density.density
     if scenario.units == "cells":
         dens = _scale_density(dens, cell)
+    origin = frame_origin(scenario, occ)
+    if origin is not None:
+        dens = _shift_density(dens, -origin[0], -origin[1])
     try:
         phi = density_grid(dens, R, C, cell, cell_px=p, map_shape=occ.shape)
     except MapError as err:
@@ -138,6 +175,7 @@ def build_environment(scenario: Scenario) -> Environment:
             occupancy=occ,
             gvd=gvd,
             cell_px=p,
+            frame_origin=origin,
         )
     except DsdError as err:
         raise ScenarioError(str(err), file=scenario.file, key="metric") from err
@@ -149,52 +187,110 @@ def start_cells(scenario: Scenario, env: Environment) -> list[tuple[int, int]]:
     Raises
     ------
     ScenarioError
-        Naming ``robots.positions[i]`` (or ``robots.cells[i]``).
+        The first problem, naming ``robots.positions[i]`` (or ``robots.cells[i]``).
     """
+    cells, problems = check_starts(scenario, env)
+    if problems:
+        raise problems[0]
+    return cells  # type: ignore[return-value]
+
+
+def check_starts(
+    scenario: Scenario, env: Environment
+) -> tuple[list[tuple[int, int] | None], list[ScenarioError]]:
+    """Every start's cell (``None`` outside the grid) and every problem with the starts, in
+    order (for :func:`start_cells`, and for ``dsd inspect``, which draws bad starts)."""
     key = "robots.cells" if scenario.robots.starts[0][0] == "cell" else "robots.positions"
     R, C = env.shape
-    cells: list[tuple[int, int]] = []
+    cells: list[tuple[int, int] | None] = []
+    problems: list[ScenarioError] = []
     f = env.cell_size if scenario.units == "cells" else 1.0
     for i, (kind, val) in enumerate(scenario.robots.starts):
         k = f"{key}[{i}]"
         if kind == "cell":
             r, c = int(val[0]), int(val[1])
             if not (0 <= r < R and 0 <= c < C):
-                raise ScenarioError(
-                    f"cell {(r, c)} is outside the {R} x {C} grid", file=scenario.file, key=k
+                problems.append(
+                    ScenarioError(
+                        f"cell {(r, c)} is outside the {R} x {C} grid", file=scenario.file, key=k
+                    )
                 )
+                cells.append(None)
+                continue
         else:
-            x, y = val[0] * f, val[1] * f
+            ox, oy = env.origin_xy
+            x, y = val[0] * f - ox, val[1] * f - oy
             if not (0 <= x < C * env.cell_size and 0 <= y < R * env.cell_size):
-                raise ScenarioError(
-                    f"point ({val[0]}, {val[1]}) {scenario.units} is outside the map "
-                    f"({C} x {R} cells, {C * env.cell_size:.2f} x {R * env.cell_size:.2f} m)",
+                where = (
+                    f"x in [{ox:.2f}, {ox + C * env.cell_size:.2f}), y in [{oy:.2f}, "
+                    f"{oy + R * env.cell_size:.2f}) m in the map frame"
+                    if scenario.frame == "map"
+                    else f"{C * env.cell_size:.2f} x {R * env.cell_size:.2f} m"
+                )
+                problems.append(
+                    ScenarioError(
+                        f"point ({val[0]}, {val[1]}) {scenario.units} is outside the map "
+                        f"({C} x {R} cells, {where})",
+                        file=scenario.file,
+                        key=k,
+                    )
+                )
+                cells.append(None)
+                continue
+            r, c = env.cell_of((x, y))
+        if not env.free[r, c]:
+            problems.append(
+                ScenarioError(
+                    f"start cell {(r, c)} is not free "
+                    f"({_why_not_free(scenario, env, (r, c), val)})",
                     file=scenario.file,
                     key=k,
                 )
-            r, c = env.cell_of((x, y))
-        if not env.free[r, c]:
-            why = (
-                "inside an obstacle"
-                if env.clearance[r, c] <= 0
-                else f"too close to an obstacle for a robot of radius {scenario.robots.radius} m"
-            )
-            raise ScenarioError(
-                f"start cell {(r, c)} is not free ({why})", file=scenario.file, key=k
             )
         cells.append((r, c))
-    centres = env.centres(cells)
-    for i in range(len(cells)):
-        for j in range(i):
-            d = float(np.hypot(*(centres[i] - centres[j])))
-            if d < 2 * scenario.robots.radius:
-                raise ScenarioError(
+    placed = [i for i, c in enumerate(cells) if c is not None]
+    if len(placed) >= 2:
+        from scipy.spatial import cKDTree
+
+        two_r = 2 * scenario.robots.radius
+        centres = env.centres([c for c in cells if c is not None])
+        pairs = sorted(
+            (max(a, b), min(a, b)) for a, b in cKDTree(centres).query_pairs(two_r, eps=0.0)
+        )
+        for a, b in pairs:
+            d = float(np.hypot(*(centres[a] - centres[b])))
+            if d >= two_r:
+                continue
+            i, j = placed[a], placed[b]
+            problems.append(
+                ScenarioError(
                     f"robot {i} at {cells[i]} overlaps robot {j} at {cells[j]} "
-                    f"({d:.3f} m apart, discs need {2 * scenario.robots.radius:.3f} m)",
+                    f"({d:.3f} m apart, discs need {two_r:.3f} m)",
                     file=scenario.file,
                     key=f"{key}[{i}]",
                 )
-    return cells
+            )
+    return cells, problems
+
+
+def _why_not_free(
+    scenario: Scenario, env: Environment, cell: tuple[int, int], val: tuple[float, float]
+) -> str:
+    """Why a start is not a free cell, in a newcomer's words."""
+    kind = scenario.robots.starts[0][0]
+    if kind == "cell":
+        x, y = (float(v) for v in env.centre(cell))
+    else:
+        f = env.cell_size if scenario.units == "cells" else 1.0
+        x, y = val[0] * f - env.origin_xy[0], val[1] * f - env.origin_xy[1]
+    what = env.occupancy.what_is(x, y) if env.occupancy is not None else "occupied"
+    if what == "unknown":
+        return "in unknown space: the map has not seen it (grey in the image)"
+    if what == "occupied" or env.clearance[cell] <= 0:
+        return "inside an obstacle"
+    if not env.free[cell] and env.clearance[cell] > scenario.robots.radius:
+        return "its cell overlaps an obstacle or unknown space"
+    return f"too close to an obstacle for a robot of radius {scenario.robots.radius} m"
 
 
 def margin(scenario: Scenario, env: Environment) -> float:
@@ -234,6 +330,8 @@ def start_warnings(env: Environment, starts: list[tuple[int, int]]) -> list[str]
     """What the run will do that the user may not expect (the run still makes sense).
 
     - speckle removal freed occupied pixels (robots may cross what was an obstacle);
+    - a passage the robot can use at pixel resolution is lost in the cell graph
+      (:mod:`dsd.passages`: where, and which cell size keeps it);
     - a robot in a free component with no VGVD cell cannot reach the roadmap: it stays;
     - free components that hold no robot are never covered (they still count in H*).
     """
@@ -246,6 +344,10 @@ def start_warnings(env: Environment, starts: list[tuple[int, int]]) -> list[str]
             f"{occ.speckle_blobs} blob(s) free: robots may plan through them; clearance is "
             "measured against the map as loaded"
         )
+    if occ is not None and env.cell_px is not None:
+        from .passages import lost_passages
+
+        out += [lp.message(env.cell_px, occ.resolution) for lp in lost_passages(env)]
     for i, c in enumerate(starts):
         comp = lab[c]
         if not env.vgvd[lab == comp].any():

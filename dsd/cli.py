@@ -84,14 +84,18 @@ def _prepare_out(out: Path, force: bool) -> None:
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
-    from .build import build_environment, start_cells
+    from .build import build_environment, check_starts
     from .plotting import plot_environment
     from .reference import graph_stats
     from .scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     env = build_environment(sc)
-    cells = start_cells(sc, env)
+    placed, problems = check_starts(sc, env)
+    bad_keys = {p.key for p in problems}
+    key = "robots.cells" if sc.robots.starts[0][0] == "cell" else "robots.positions"
+    cells = [c for i, c in enumerate(placed) if c is not None and f"{key}[{i}]" not in bad_keys]
+    bad = [c for i, c in enumerate(placed) if c is not None and f"{key}[{i}]" in bad_keys]
     out = Path(args.out) if args.out else Path("runs") / sc.name
     out.mkdir(parents=True, exist_ok=True)
     png = out / "inspect.png"
@@ -99,14 +103,23 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
         env,
         png,
         cells=cells,
+        bad=bad,
         radius=sc.robots.radius,
         title=f"{sc.name}: map, GVD (red), VGVD (blue), density, robots",
     )
     stats = graph_stats(env)
-    stats["robots"] = len(cells)
+    stats["robots"] = len(placed)
     stats["robots_on_vgvd"] = int(sum(bool(env.vgvd[c]) for c in cells))
     print(json.dumps(stats, indent=2))
     print(f"wrote {png}")
+    for p in problems:
+        print(f"dsd: error: {p}", file=sys.stderr)
+    if problems:
+        print(
+            f"dsd: {len(problems)} bad start(s), marked with a red cross in {png}",
+            file=sys.stderr,
+        )
+        return 2
     return 0
 
 

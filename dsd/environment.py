@@ -63,6 +63,10 @@ class Environment:
     clearance : ndarray of float64, shape (rows, cols)
         Distance in metres from each cell centre to the nearest obstacle (``inf`` when the
         environment was built from arrays without a pixel map).
+    frame_origin : tuple of float or None
+        Under ``frame: map``, the map's ROS origin: what to add to an image-frame point to
+        give it in the map frame. ``None``: the scenario uses the image frame. Inputs and
+        outputs only.
     """
 
     free: NDArray[np.bool_]
@@ -76,6 +80,9 @@ class Environment:
     occupancy: OccupancyMap | None = None
     gvd: GvdResult | None = None
     cell_px: int | None = None
+    # under `frame: map`, the ROS map frame's origin, added to an image-frame point to give
+    # it in the map frame; None: the image frame. Planning never uses it.
+    frame_origin: tuple[float, float] | None = None
     ticks: NDArray[np.int64] = field(init=False, repr=False)
     tick: float = field(init=False, repr=False)
 
@@ -156,6 +163,16 @@ class Environment:
             [(a[:, 1] + 0.5) * self.cell_size, (self.shape[0] - a[:, 0] - 0.5) * self.cell_size],
             axis=1,
         )
+
+    def to_frame(self, points: ArrayLike) -> NDArray[np.float64]:
+        """Image-frame points ``(..., 2)`` in the scenario's frame (:attr:`frame_origin`)."""
+        pts = np.asarray(points, dtype=np.float64)
+        return pts if self.frame_origin is None else pts + np.asarray(self.frame_origin)
+
+    @property
+    def origin_xy(self) -> tuple[float, float]:
+        """:attr:`frame_origin`, ``(0, 0)`` in the image frame."""
+        return (0.0, 0.0) if self.frame_origin is None else self.frame_origin
 
     def cell_of(self, point: ArrayLike) -> tuple[int, int]:
         """The cell containing world point ``(x, y)`` (clipped to the grid)."""

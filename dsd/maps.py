@@ -76,6 +76,8 @@ class OccupancyMap:
     raw_free : ndarray of bool or None
         ``free`` as loaded, before speckle removal (``None`` when nothing was removed):
         clearance is always measured against it.
+    occupied : ndarray of bool or None
+        Occupied pixels; a pixel neither free nor occupied is unknown.
     """
 
     free: NDArray[np.bool_]
@@ -85,11 +87,24 @@ class OccupancyMap:
     speckles_removed: int = 0
     speckle_blobs: int = 0
     raw_free: NDArray[np.bool_] | None = None
+    occupied: NDArray[np.bool_] | None = None  # occupied pixels (the rest of ~free: unknown)
 
     @property
     def loaded_free(self) -> NDArray[np.bool_]:
         """Free pixels as loaded (before any cleaning)."""
         return self.free if self.raw_free is None else self.raw_free
+
+    def what_is(self, x: float, y: float) -> str:
+        """``free``, ``occupied``, ``unknown`` or ``outside`` at image-frame point (x, y) m."""
+        H, W = self.free.shape
+        r, c = int(H - y / self.resolution), int(x / self.resolution)
+        if not (0 <= r < H and 0 <= c < W):
+            return "outside"
+        if self.free[r, c]:
+            return "free"
+        if self.occupied is None or self.occupied[r, c]:
+            return "occupied"
+        return "unknown"
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -281,6 +296,7 @@ def load_image(
         speckles_removed=removed,
         speckle_blobs=blobs,
         raw_free=free if removed else None,
+        occupied=occupied & ~cleaned,
     )
 
 

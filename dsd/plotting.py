@@ -84,8 +84,23 @@ def _background(ax, env: Environment, *, vgvd: bool = True, density: bool = True
     ax.set_xlim(0, C * env.cell_size)
     ax.set_ylim(0, R * env.cell_size)
     ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
+    _frame_axes(ax, env)
+
+
+def _frame_axes(ax, env: Environment) -> None:
+    """Axis labels, and under ``frame: map`` tick labels in the ROS map frame (everything
+    is drawn in the image frame; only the labels are shifted by the map's origin)."""
+    if env.frame_origin is None:
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        return
+    from matplotlib.ticker import FuncFormatter
+
+    ox, oy = env.frame_origin
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v + ox:g}"))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v + oy:g}"))
+    ax.set_xlabel("x [m, map frame]")
+    ax.set_ylabel("y [m, map frame]")
 
 
 def _robots(
@@ -119,15 +134,30 @@ def plot_environment(
     path: Path,
     *,
     cells: Sequence[tuple[int, int]] = (),
+    bad: Sequence[tuple[int, int]] = (),
     radius: float = 0.0,
     title: str = "",
 ) -> None:
-    """Map, GVD (red), VGVD (blue cells), density contours and robots."""
+    """Map, GVD (red), VGVD (blue cells), density contours and robots; ``bad`` starts (not
+    free, overlapping) are marked with a red cross."""
     plt, fig = _fig(env)
     ax = fig.add_subplot(111)
     _background(ax, env)
     if cells:
         _robots(ax, env.centres(cells), radius or env.cell_size / 2)
+    if bad:
+        pts = env.centres(bad)
+        ax.scatter(
+            pts[:, 0],
+            pts[:, 1],
+            s=120,
+            marker="x",
+            c="red",
+            linewidths=2.5,
+            zorder=7,
+            label="bad start",
+        )
+        ax.legend(loc="upper right", fontsize=8)
     ax.set_title(title or "map, GVD, VGVD and density")
     fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)

@@ -31,6 +31,7 @@ __all__ = [
     "Summary",
     "pair_min_distances",
     "segment_min_distance",
+    "write_final_poses",
     "write_summary",
 ]
 
@@ -65,6 +66,27 @@ def pair_min_distances(p0: NDArray[np.float64], p1: NDArray[np.float64]) -> NDAr
         t = np.where(vv > 0.0, np.clip(num / np.where(vv > 0.0, vv, 1.0), 0.0, 1.0), 0.0)
     q = d0 + t[:, None] * dv
     return np.hypot(q[:, 0], q[:, 1])
+
+
+def write_final_poses(path: Path, summary: Summary) -> None:
+    """``final_poses.yaml``: every robot's final pose, in the scenario's frame, in a form a
+    Nav2 user can paste (``frame_id``, then ``x``, ``y``, ``yaw`` per robot)."""
+    frame = summary.extra.get("frame", "image")
+    lines = [
+        f"# {summary.scenario}: final poses ({summary.outcome or summary.stop_reason}), "
+        + (
+            "in the ROS map frame"
+            if frame == "map"
+            else "in metres from the map image's lower-left corner (frame: image)"
+        ),
+        f"frame_id: {'map' if frame == 'map' else 'image'}",
+        "poses:",
+    ]
+    for r in summary.extra["final"]:
+        if r.get("alive", True):
+            x, y = r["xy"]
+            lines.append(f"  - {{robot: {r['robot']}, x: {x:.4f}, y: {y:.4f}, yaw: 0.0}}")
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
 def write_summary(folder: Path, data: dict[str, Any]) -> None:
@@ -205,14 +227,15 @@ class RunRecorder:
         tt = float(iteration) if t is None else float(t)
         self.times.append(tt)
         if self._writer is not None:
+            out = self.env.to_frame(pts)  # the scenario's frame (the ROS map frame, or image)
             for i in range(self.n):
                 self._writer.writerow(
                     [
                         iteration,
                         f"{tt:.6f}",
                         self.ids[i],
-                        f"{pts[i, 0]:.6f}",
-                        f"{pts[i, 1]:.6f}",
+                        f"{out[i, 0]:.6f}",
+                        f"{out[i, 1]:.6f}",
                         cells[i][0],
                         cells[i][1],
                         int(self.env.vgvd[cells[i]]),
@@ -266,7 +289,11 @@ class RunRecorder:
         if outcome is not None:
             s.outcome = outcome.name
             s.converged = outcome.name == "converged"
-            s.extra["final"] = [r.as_dict() for r in outcome.robots]
+            ox, oy = self.env.origin_xy
+            final = [r.as_dict() for r in outcome.robots]
+            for rec in final:  # poses in the scenario's frame, as in trajectories.csv
+                rec["xy"] = [round(rec["xy"][0] + ox, 6), round(rec["xy"][1] + oy, 6)]
+            s.extra["final"] = final
         elif not finished:
             s.outcome = "interrupted"
         s.iterations_to_converge = iterations_to_converge
@@ -281,6 +308,11 @@ class RunRecorder:
             self._csv.flush()
             self._csv.close()
             self._csv = None
+        s.extra.setdefault("frame", "image" if self.env.frame_origin is None else "map")
+        if self.env.frame_origin is not None:
+            s.extra.setdefault("frame_origin", list(self.env.frame_origin))
         if self.out is not None:
             self._write_summary(s.to_json())
+            if "final" in s.extra:
+                write_final_poses(self.out / "final_poses.yaml", s)
         return s

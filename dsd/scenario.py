@@ -410,6 +410,9 @@ class Scenario:
     faults: FaultsSpec = field(default_factory=FaultsSpec)
     description: str = ""
     method: Literal["gvd", "geodesic", "euclidean"] = "gvd"  # see dsd.methods
+    # "image": metres from the image's lower-left corner; "map": the ROS map frame (the
+    # map's origin added), for positions, density centres and every output
+    frame: Literal["image", "map"] = "image"
     extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -471,8 +474,17 @@ def _read_map(sec: _Section) -> MapSpec:
             key=sec.key,
         )
     if sec.has("ros"):
+        ros = sec.path("ros")
+        if ros.suffix.lower() in (".pgm", ".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"):
+            yaml_twin = ros.with_suffix(".yaml")
+            hint = f" ({yaml_twin.name} is beside it)" if yaml_twin.exists() else ""
+            raise sec.err(
+                "ros",
+                f"names an image ({ros.name}); point it at the map's ROS YAML file{hint}, "
+                "or give a plain image as `map.image` with its `resolution`",
+            )
         spec = MapSpec(
-            path=sec.path("ros"),
+            path=ros,
             ros=True,
             speckle_px=sec.number("speckle_px", DEFAULT_SPECKLE_PX, lo=0, integer=True),
         )
@@ -533,6 +545,7 @@ _TOP = (
     "description",
     "seed",
     "units",
+    "frame",
     "map",
     "grid",
     "gvd",
@@ -740,7 +753,14 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
     seed = top.number("seed", 0, lo=0, hi=2**63 - 1, integer=True)
     method = top.choice("method", ("gvd", "geodesic", "euclidean"), "gvd")
     units: Units = top.choice("units", ("cells", "m"))  # type: ignore[assignment]
+    frame = top.choice("frame", ("image", "map"), "image")
     map_spec = _read_map(top.section("map"))
+    if frame == "map" and (units != "m" or not map_spec.ros):
+        raise top.err(
+            "frame",
+            "`frame: map` (the ROS map frame) needs `units: m` and a ROS map (`map.ros`), "
+            f"got units {units!r} and {'a ROS map' if map_spec.ros else 'a plain image'}",
+        )
     gs = top.section("grid", required=False)
     grid = GridSpec(cell_px=gs.number("cell_px", 10, lo=1, hi=1000, integer=True))
     gs.done()
@@ -785,6 +805,7 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
         faults=faults,
         description=description,
         method=method,  # type: ignore[arg-type]
+        frame=frame,  # type: ignore[arg-type]
     )
 
 
