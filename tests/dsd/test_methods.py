@@ -87,8 +87,9 @@ def test_gvd_keeps_the_largest_clearance_on_every_shipped_scenario(
     gvd = rows["gvd"]["min_clearance_m"]
     if name == "narrow_corridor":
         # every robot must cross the 0.75 m single-file corridor: half its width bounds the
-        # min clearance of any method that crosses it on the centre line
-        assert gvd == rows["geodesic"]["min_clearance_m"] == pytest.approx(0.375)
+        # min clearance of any method that crosses it on the centre line, as the GVD does
+        # (geodesic robots, which cut the corners at its mouths diagonally, get 0.356 m)
+        assert gvd == pytest.approx(0.375) and gvd >= rows["geodesic"]["min_clearance_m"]
         assert rows["gvd"]["mean_clearance_m"] > rows["geodesic"]["mean_clearance_m"]
     else:
         assert gvd > rows["geodesic"]["min_clearance_m"]
