@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import zlib
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -46,6 +47,9 @@ class RunConfig:
     method: str = "gvd"
     # the spread of the world's localisation (metres): a robot knows how good its fix is
     localization_sigma: float = 0.0
+    # every robot's start cell [row, col]: what a robot knows of the others before it hears
+    # from them (as poses from time 0, so they age like any other)
+    starts: tuple[tuple[int, int], ...] = ()
 
 
 def mean_delay(d: DelaySpec) -> float:
@@ -60,7 +64,13 @@ def mean_delay(d: DelaySpec) -> float:
 
 
 def run_config(
-    scenario: Scenario, env: Environment, *, run: str, clock: str, seed: int
+    scenario: Scenario,
+    env: Environment,
+    *,
+    run: str,
+    clock: str,
+    seed: int,
+    starts: Sequence[tuple[int, int]] = (),
 ) -> RunConfig:
     rt = scenario.runtime
     speed = rt.speed if rt.speed is not None else 2.0 * env.cell_size
@@ -87,6 +97,7 @@ def run_config(
         world_hz=rt.world_hz,
         method=scenario.method,
         localization_sigma=scenario.faults.localization_sigma,
+        starts=tuple((int(r), int(c)) for r, c in starts),
     )
 
 
@@ -144,6 +155,7 @@ def decode_bootstrap(payload: bytes) -> tuple[Environment, RunConfig]:
     try:
         shape = (int(d["shape"][0]), int(d["shape"][1]))
         cfgd = dict(d["config"])
+        cfgd["starts"] = tuple((int(r), int(c)) for r, c in cfgd.get("starts", ()))
         cfg = RunConfig(**cfgd)
         w1, w2, cell = float(d["w1"]), float(d["w2"]), float(d["cell_size"])
     except (KeyError, TypeError, ValueError, IndexError) as err:

@@ -241,6 +241,7 @@ class RobotAgent:
                     continue
                 try:
                     self.env, self.cfg = decode_bootstrap(body)
+                    self._know_starts()
                     sigma = self.cfg.localization_sigma
                     if sigma > 0:
                         self.belief = (
@@ -262,6 +263,18 @@ class RobotAgent:
                     f"{self.bootstrap_timeout:g} s"
                 )
             await asyncio.sleep(0.2)  # retry: the world may not be up yet (not a sync)
+
+    def _know_starts(self) -> None:
+        """Before it hears from anyone, a robot knows where every robot started (from the
+        bootstrap), as poses sent at time 0 that age like any other: under delay it does
+        not move blind through its neighbours in the first iterations. Any pose it hears
+        replaces them; without faults that is in the first iteration, so nothing changes."""
+        assert self.env is not None and self.cfg is not None
+        R, C = self.env.shape
+        for src, (r, c) in enumerate(self.cfg.starts):
+            if src != self.robot and 0 <= r < R and 0 <= c < C and self.env.free[r, c]:
+                x, y = (float(v) for v in self.env.centre((r, c)))
+                self.known.setdefault(src, _Known((r, c), (x, y), -1, 0, 0.0))
 
     async def run(self) -> dict[str, int]:
         await self.bootstrap()

@@ -153,7 +153,9 @@ class World:
         for w in self.warnings:
             log.warning("%s: %s", scenario.name, w)
         self.n = len(self.starts)
-        self.cfg = run_config(scenario, self.env, run=run, clock=clock, seed=self.seed)
+        self.cfg = run_config(
+            scenario, self.env, run=run, clock=clock, seed=self.seed, starts=self.starts
+        )
         self.method = scenario.method
         # the robots decide on the method's environment; the world measures on the true one
         self.env_m = decision_environment(self.env, self.method)

@@ -334,3 +334,29 @@ async def test_a_crash_does_not_end_the_run_while_its_ghost_blocks_the_survivors
         ends[at] = s.H_final
     assert ends[46] == pytest.approx(ends[45], rel=1e-3)
     assert ends[46] < 9e4  # not the early 1.129e5
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+@pytest.mark.parametrize("seed", [0, 5])
+async def test_packed_starts_under_loss_and_delay_stay_safe(tmp_path: Path, seed: int) -> None:
+    # Ten robots packed at the minimum spacing, 20 % loss and 1-3 iterations of delay: every
+    # robot decides from stale, partial information. Before robots knew where the others
+    # started (from the bootstrap) they moved blind for the first iterations and the world
+    # had to stop 10-12 moves per run.
+    from dsd.build import build_environment
+    from dsd.stress import random_starts
+
+    base = load_scenario(SCENARIOS / "aws_small_warehouse.yaml")
+    env = build_environment(base)
+    rng = np.random.default_rng([seed, 1])
+    starts = random_starts(env, base.n_robots, radius=base.robots.radius, kind="packed", rng=rng)
+    sc = variant(
+        tmp_path,
+        "aws_small_warehouse",
+        robots={"positions": [[float(x), float(y)] for x, y in env.centres(starts)]},
+        faults={"loss": 0.2, "delay": {"fixed": 1, "jitter": "uniform", "low": 0, "high": 2}},
+    )
+    s, _ = await run_distributed(sc, out=None, clock="lockstep", seed=seed)
+    assert s.collisions == 0 and s.interferences == 0
+    assert s.outcome == "converged"
