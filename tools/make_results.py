@@ -23,7 +23,15 @@ from dsd import load_scenario  # noqa: E402
 from dsd.cli import reference_runner  # noqa: E402
 from dsd.compare import compare_methods, write_compare  # noqa: E402
 
-SCENARIOS = ["paper_simple_room", "paper_office", "depot", "maze", "narrow_corridor"]
+SCENARIOS = [
+    "paper_simple_room",
+    "paper_office",
+    "depot",
+    "maze",
+    "narrow_corridor",
+    "aws_small_warehouse",
+    "playpen",
+]
 PAPER = {"paper_simple_room": (65, "3"), "paper_office": (50, "4")}
 FIGS = ("cost.png", "tessellation_initial.png", "tessellation_final.png", "trajectories.png")
 
