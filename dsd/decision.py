@@ -440,7 +440,21 @@ def _plan(
         here = res_md.cell_cost
         there = cell_costs(env, step, own)
         if not there < here * (1.0 - 1e-12):
-            return _Plan(None, "rest", step, grad, size)
+            probe = _Plan(None, "rest", step, grad, size, origin=cell, region=own, here=here)
+            alts = probe.alternatives(env)
+            if not alts:
+                return _Plan(None, "rest", step, grad, size)
+            return _Plan(
+                alts[0],
+                "gradient",
+                step,
+                grad,
+                size,
+                origin=cell,
+                region=own,
+                here=here,
+                alts=alts[1:],
+            )
         return _Plan(step, "gradient", step, grad, size, origin=cell, region=own, here=here)
     return _Plan(step, "gradient", step, grad, size)
 
