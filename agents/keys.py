@@ -26,6 +26,7 @@ __all__ = [
     "check_run_id",
     "down",
     "env",
+    "parse_robot_id",
     "robot_of",
     "state",
     "up",
@@ -82,9 +83,26 @@ def state(run: str) -> str:
     return f"{ROOT}/{run}/state"
 
 
-def robot_of(key: str) -> int | None:
-    """The robot id at the end of an ``up``/``down``/``alive`` key, or None."""
-    tail = key.rsplit("/", 1)[-1]
-    if tail.isdigit() and len(tail) <= 9:
-        return int(tail)
-    return None
+_ID_RE = re.compile(r"(0|[1-9][0-9]{0,8})")  # ASCII decimal, no leading zeros, < 10**9
+_ROBOT_KINDS = ("up", "down", "alive")
+
+
+def parse_robot_id(text: str) -> int | None:
+    """A robot id written as in the key expressions (``3``, never ``03``, ``+3`` or ``٣``)."""
+    return int(text) if isinstance(text, str) and _ID_RE.fullmatch(text) else None
+
+
+def robot_of(key: str, *, run: str | None = None, kind: str | None = None) -> int | None:
+    """The robot id of an ``up``/``down``/``alive`` key, or None for anything else.
+
+    Strict: exactly ``dsd/<run>/<kind>/<id>``, ``kind`` one of up, down and alive (or the one
+    given), the run the one given, the id ASCII decimal without leading zeros. So a key is
+    read as robot ``i`` only if it *is* :func:`up` / :func:`down` / :func:`alive` of ``i``:
+    ``alive/03`` or ``alive/٣`` is no robot.
+    """
+    parts = key.split("/") if isinstance(key, str) else []
+    if len(parts) != 4 or parts[0] != ROOT or parts[2] not in _ROBOT_KINDS:
+        return None
+    if (run is not None and parts[1] != run) or (kind is not None and parts[2] != kind):
+        return None
+    return parse_robot_id(parts[3])

@@ -232,7 +232,7 @@ class World:
         """Transport thread: check the tag before anything is queued (see agents.auth)."""
         assert self.box is not None
         if self.keys is not None:
-            rid = keys.robot_of(key)
+            rid = keys.robot_of(key, run=self.run_id, kind="up")
             body = None
             if rid is not None and 0 <= rid < self.n:
                 body = unseal(self.keys[rid], key, payload)
@@ -260,8 +260,8 @@ class World:
             rid = None
             if item[2]:
                 try:
-                    rid = int(bytes(item[2]).decode("ascii"))
-                except (UnicodeDecodeError, ValueError):
+                    rid = keys.parse_robot_id(bytes(item[2]).decode("ascii"))
+                except UnicodeDecodeError:
                     rid = None
             if self.keys is not None and rid is not None and 0 <= rid < self.n:
                 item[1](seal(self.keys[rid], keys.env(self.run_id), self.boot))
@@ -269,8 +269,9 @@ class World:
                 item[1](self.boot)
             return
         if kind in ("join", "leave"):
-            rid = keys.robot_of(item[1])
+            rid = keys.robot_of(item[1], run=self.run_id, kind="alive")
             if rid is None or not 0 <= rid < self.n:
+                self.drop("bad_key", f"liveliness token {item[1]!r} is no robot of this run")
                 return
             if kind == "join":
                 self.tokens.add(rid)
@@ -280,7 +281,7 @@ class World:
                     self._crash(rid, cause="liveliness lost")
             return
         _, key, payload = item
-        rid = keys.robot_of(key)
+        rid = keys.robot_of(key, run=self.run_id, kind="up")
         try:
             msg = decode(payload)
         except MessageError as err:

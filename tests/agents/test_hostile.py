@@ -62,6 +62,22 @@ def attack(world: World, done: threading.Event) -> None:
     bus = open_bus(mode="client", connect=world.endpoint)
     try:
         run, n = world.run_id, world.n
+        # liveliness tokens that spell a robot's id another way: declared, then withdrawn,
+        # they used to make the world mark the real robots crashed
+        fakes = [f"dsd/{run}/alive/0{i}" for i in range(n)]
+        fakes += [f"dsd/{run}/alive/{chr(0x0660 + i)}" for i in range(n)]  # Arabic-Indic
+        fakes += [f"dsd/{run}/alive/{i}/x" for i in range(n)]
+        tokens = []
+        for k in fakes:
+            try:
+                tokens.append(bus.token(k))
+            except Exception:  # a key Zenoh itself refuses is no attack vector
+                pass
+        deadline = time.monotonic() + 60
+        while world.k < 3 and time.monotonic() < deadline:
+            time.sleep(0.001)  # withdrawn once every robot is in the run
+        for t in tokens:
+            t.undeclare()
         for data in payloads(n):
             for i in range(n):
                 bus.publish(keys.up(run, i), data)
@@ -113,4 +129,6 @@ async def test_a_hostile_peer_changes_nothing() -> None:
     assert m["world_unauthenticated"] > 0 and m["agent_unauthenticated"] > 0
     assert m["world_dropped"].get("spoofed", 0) >= 1
     assert m["world_dropped"].get("misreported", 0) >= 1
+    assert summary.extra["crashes"] == []
+    assert m["world_dropped"].get("bad_key", 0) >= world.n  # the fake tokens, counted
     assert summary.collisions == 0 and summary.interferences == 0
