@@ -60,7 +60,11 @@ def interrupt_flag() -> Iterator[threading.Event]:
 
 def _terminate(signum: int, frame: object) -> None:
     # SIGTERM is handled as SIGINT, by whoever handles SIGINT at this moment (asyncio's
-    # runner cancels its main task; the reference engine stops at the next iteration)
+    # runner cancels its main task; the reference engine stops at the next iteration).
+    # Where SIGINT is ignored (a background job of a script, some service managers) nobody
+    # would: stop as the default Ctrl-C handler would, with a KeyboardInterrupt here.
+    if signal.getsignal(signal.SIGINT) in (signal.SIG_IGN, signal.SIG_DFL, None):
+        raise KeyboardInterrupt
     signal.raise_signal(signal.SIGINT)
 
 

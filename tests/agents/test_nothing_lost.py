@@ -32,11 +32,23 @@ def _agents_of(run_id: str) -> list[int]:
     return pids
 
 
-def _start(tmp: Path, run_id: str) -> subprocess.Popen[bytes]:
+def _start(
+    tmp: Path, run_id: str, *, agents: str = "processes", sigint_ignored: bool = False
+) -> subprocess.Popen[bytes]:
     cmd = [sys.executable, "-m", "agents.cli", "run", str(SCENARIOS / "paper_office.yaml")]
-    cmd += ["--clock", "realtime", "--agents", "processes", "--run-id", run_id]
+    cmd += ["--clock", "realtime", "--agents", agents, "--run-id", run_id]
     cmd += ["--out", str(tmp / "run")]
-    return subprocess.Popen(cmd, cwd=ROOT, start_new_session=True, stderr=subprocess.PIPE)
+
+    def ignore_sigint() -> None:  # as a shell does for `cmd &` in a script
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    return subprocess.Popen(
+        cmd,
+        cwd=ROOT,
+        start_new_session=True,
+        stderr=subprocess.PIPE,
+        preexec_fn=ignore_sigint if sigint_ignored else None,
+    )
 
 
 def _wait_running(tmp: Path, proc: subprocess.Popen[bytes]) -> dict:
@@ -86,3 +98,21 @@ def test_sigterm_stops_a_run_like_ctrl_c(tmp_path: Path) -> None:
     assert sorted(data["byes"]) == list(range(6))  # every agent said bye: flushed, then closed
     time.sleep(1)
     assert not _agents_of("termworld")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("agents", ["tasks", "processes"])
+def test_sigterm_stops_a_run_whose_sigint_is_ignored(tmp_path: Path, agents: str) -> None:
+    # A background job of a shell script ignores SIGINT; SIGTERM used to be forwarded as
+    # SIGINT only, so `dsd run ... & kill $!` did nothing.
+    run_id = f"termbg{agents}"
+    proc = _start(tmp_path, run_id, agents=agents, sigint_ignored=True)
+    _wait_running(tmp_path, proc)
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err.decode()[-2000:]
+    data = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert data["finished"] is False and data["stop_reason"] == "interrupted"
+    assert "Traceback" not in err.decode()
+    time.sleep(1)
+    assert not _agents_of(run_id)
