@@ -43,6 +43,16 @@ def _zenoh_args(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _endpoint(text: str) -> str:
+    """``--listen`` / ``--connect``: checked before anything runs or is written."""
+    from .transport import endpoint_problem
+
+    bad = endpoint_problem(text)
+    if bad:
+        raise argparse.ArgumentTypeError(bad)
+    return text
+
+
 def _print_result(summary: Summary, out: Path) -> None:
     state = (
         f"at rest after {summary.iterations_to_converge} iterations"
@@ -273,9 +283,12 @@ def _parser() -> argparse.ArgumentParser:
         default="tasks",
         help="agents as asyncio tasks in this process, or one OS process each",
     )
-    pr.add_argument("--seed", type=int, default=None, help="default: the scenario's seed")
+    pr.add_argument(
+        "--seed", type=core_cli.seed_arg, default=None, help="default: the scenario's seed"
+    )
     pr.add_argument(
         "--listen",
+        type=_endpoint,
         default="tcp/127.0.0.1:0",
         help="the world's endpoint (default: loopback, any free port)",
     )
@@ -290,9 +303,9 @@ def _parser() -> argparse.ArgumentParser:
     pr.set_defaults(func=_cmd_run)
     pw = sub.add_parser("world", help="run the world alone; agents join from elsewhere")
     pw.add_argument("scenario")
-    pw.add_argument("--listen", required=True, help="e.g. tcp/10.0.0.1:7447")
+    pw.add_argument("--listen", type=_endpoint, required=True, help="e.g. tcp/10.0.0.1:7447")
     pw.add_argument("--clock", choices=["lockstep", "realtime"], default=None)
-    pw.add_argument("--seed", type=int, default=None)
+    pw.add_argument("--seed", type=core_cli.seed_arg, default=None)
     pw.add_argument("--run-id", default=None)
     pw.add_argument("--out", default=None)
     pw.add_argument("--force", action="store_true")
@@ -300,7 +313,9 @@ def _parser() -> argparse.ArgumentParser:
     _zenoh_args(pw)
     pw.set_defaults(func=_cmd_world)
     pa = sub.add_parser("agent", help="run one robot agent against a world")
-    pa.add_argument("--connect", action="append", required=True, help="the world's endpoint")
+    pa.add_argument(
+        "--connect", type=_endpoint, action="append", required=True, help="the world's endpoint"
+    )
     pa.add_argument("--robot", type=int, required=True)
     pa.add_argument("--run", default=None, help="the run id the world printed")
     pa.add_argument(
@@ -322,7 +337,9 @@ def _parser() -> argparse.ArgumentParser:
     pc.add_argument("--agents", choices=["tasks", "processes"], default="tasks")
     pc.set_defaults(func=_cmd_compare)
     pv = sub.add_parser("watch", help="draw a running deployment live (a pure observer)")
-    pv.add_argument("--connect", action="append", required=True, help="the world's endpoint")
+    pv.add_argument(
+        "--connect", type=_endpoint, action="append", required=True, help="the world's endpoint"
+    )
     pv.add_argument("--run", default=None, help="run id (default: the only run there)")
     pv.add_argument("--out", default=None, help="write PNG frames and watch.gif here")
     pv.add_argument("--fps", type=float, default=4.0, help="frames per second at most")

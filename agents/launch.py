@@ -54,7 +54,13 @@ def write_agent_keys(folder: Path, secret: bytes, n: int) -> list[Path]:
 
 def read_agent_key(path: Path | None) -> bytes | None:
     """The key from ``--key-file``, else from $DSD_AGENT_KEY, else None."""
-    text = path.read_text().strip() if path is not None else os.environ.get(KEY_ENV, "").strip()
+    if path is not None:
+        try:
+            text = path.read_text().strip()
+        except OSError as err:
+            raise DsdError(f"--key-file {path}: cannot read it ({err.strerror or err})") from err
+    else:
+        text = os.environ.get(KEY_ENV, "").strip()
     if not text:
         return None
     where = path if path is not None else f"${KEY_ENV}"

@@ -18,6 +18,7 @@ Facts this module is built around (zenoh-python 1.10, measured on this kind of m
 from __future__ import annotations
 
 import json
+import re
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -38,16 +39,42 @@ class TransportError(DsdError):
     """The Zenoh session could not be opened or used."""
 
 
+_RUST_WHERE = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
+
+
+def zenoh_message(err: BaseException) -> str:
+    """Zenoh's error text without the Rust source paths it carries (``at /root/...rs:86``)."""
+    return _RUST_WHERE.sub("", str(err)).strip()
+
+
+def endpoint_problem(endpoint: str) -> str | None:
+    """What is wrong with a Zenoh endpoint, in one line (no Zenoh internals), or None."""
+    try:
+        zenoh.Config().insert_json5("connect/endpoints", json.dumps([endpoint]))
+    except zenoh.ZError:
+        return (
+            "not a Zenoh endpoint; give <protocol>/<address>, e.g. tcp/127.0.0.1:7447 "
+            "(port 0 picks a free one)"
+        )
+    return None
+
+
 def _config(
     mode: Mode, listen: list[str], connect: list[str], config_file: Path | None, lease_ms: int
 ) -> zenoh.Config:
     try:
         cfg = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
     except Exception as err:
-        raise TransportError(f"{config_file}: not a valid Zenoh configuration ({err})") from err
+        raise TransportError(
+            f"{config_file}: not a valid Zenoh configuration ({zenoh_message(err)})"
+        ) from err
     cfg.insert_json5("mode", json.dumps(mode))
-    cfg.insert_json5("listen/endpoints", json.dumps(listen))
-    cfg.insert_json5("connect/endpoints", json.dumps(connect))
+    for what, endpoints in (("listen", listen), ("connect", connect)):
+        for e in endpoints:
+            bad = endpoint_problem(e)
+            if bad:
+                raise TransportError(f"--{what} {e}: {bad}")
+        cfg.insert_json5(f"{what}/endpoints", json.dumps(endpoints))
     # multicast scouting stays off unless the file turns it on (get_json gives "null" for a
     # key the file does not set)
     if config_file is None or cfg.get_json("scouting/multicast/enabled") in (None, "null"):
@@ -210,4 +237,6 @@ def open_bus(
         return ZenohBus(zenoh.open(cfg))
     except Exception as err:
         where = ", ".join(listen or connect or []) or "no endpoint"
-        raise TransportError(f"cannot open a Zenoh {mode} session ({where}): {err}") from err
+        raise TransportError(
+            f"cannot open a Zenoh {mode} session ({where}): {zenoh_message(err)}"
+        ) from err

@@ -58,6 +58,36 @@ def interrupt_flag() -> Iterator[threading.Event]:
         signal.signal(signal.SIGINT, old)
 
 
+def _first_user_error(group: BaseExceptionGroup) -> DsdError | None:
+    """The first :class:`DsdError` in a (nested) exception group whose other members are
+    only cancellations (asyncio's ``CancelledError``, told by name: the library does not
+    import asyncio) or more user errors; None if it holds anything else."""
+    found: list[DsdError] = []
+
+    def walk(e: BaseException) -> bool:
+        if isinstance(e, BaseExceptionGroup):
+            return all(walk(x) for x in e.exceptions)
+        if isinstance(e, DsdError):
+            found.append(e)
+            return True
+        return type(e).__name__ == "CancelledError"
+
+    return found[0] if walk(group) and found else None
+
+
+def seed_arg(text: str) -> int:
+    """``--seed``: a whole number from 0 to 2**63 - 1 (what a scenario's ``seed`` takes)."""
+    try:
+        val = int(text)
+    except ValueError:
+        val = -1
+    if not 0 <= val < 2**63:
+        raise argparse.ArgumentTypeError(
+            f"must be a whole number from 0 to 2**63 - 1, got {text!r}"
+        )
+    return val
+
+
 def _terminate(signum: int, frame: object) -> None:
     # SIGTERM is handled as SIGINT, by whoever handles SIGINT at this moment (asyncio's
     # runner cancels its main task; the reference engine stops at the next iteration).
@@ -266,6 +296,14 @@ def main(
         return int(args.func(args))
     except DsdError as err:
         print(f"dsd: error: {err}", file=sys.stderr)
+        return 2
+    except BaseExceptionGroup as group:
+        # a task group (the runtime's world and agents) failed: a user error in it is still
+        # one line; anything else is a bug and keeps its traceback
+        first = _first_user_error(group)
+        if first is None:
+            raise
+        print(f"dsd: error: {first}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("dsd: interrupted; results gathered so far were written", file=sys.stderr)

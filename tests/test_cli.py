@@ -105,3 +105,54 @@ def test_warnings_are_logged_and_recorded(
     assert code == 0 and "hold no robot" in caplog.text
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert len(summary["warnings"]) == 1
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["run", MAZE, "--seed", "-1"], "argument --seed: must be a whole number"),
+        (["run", MAZE, "--engine", "reference", "--seed", "x"], "argument --seed"),
+        (["run", MAZE, "--listen", "garbage"], "argument --listen: not a Zenoh endpoint"),
+        (["world", MAZE, "--listen", "garbage"], "argument --listen: not a Zenoh endpoint"),
+        (
+            ["agent", "--connect", "garbage", "--run", "r", "--robot", "0"],
+            "argument --connect: not a Zenoh endpoint",
+        ),
+        (
+            [
+                *("agent", "--connect", "tcp/127.0.0.1:9", "--run", "r", "--robot", "0"),
+                *("--key-file", "/nonexistent/robot_0.key"),
+            ],
+            "--key-file /nonexistent/robot_0.key: cannot read it",
+        ),
+    ],
+)
+def test_bad_arguments_are_one_line_exit_2_and_nothing_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], words: str
+) -> None:
+    # issue 16, item 5: these used to end in a traceback (a ValueError from numpy, a Zenoh
+    # error with Rust source paths, a FileNotFoundError)
+    out = tmp_path / "out"
+    args = argv + (["--out", str(out)] if argv[0] in ("run", "world") else [])
+    try:
+        code = main(args)
+    except SystemExit as e:  # argparse
+        code = e.code  # type: ignore[assignment]
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert words in err and "Traceback" not in err and ".rs:" not in err, err
+    assert not out.exists()
+
+
+def test_a_world_whose_agents_never_come_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from tests.agents.helpers import variant
+
+    sc = variant(tmp_path, "maze", runtime={"join_timeout": 1})
+    code = main(
+        ["world", str(sc.file), "--listen", "tcp/127.0.0.1:0", "--out", str(tmp_path / "w")]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and "only 0 of 4 agents joined within 1 s" in err, err
+    assert "Traceback" not in err and "ExceptionGroup" not in err
