@@ -99,6 +99,12 @@ def watch(
 
         sub = bus.subscribe(keys.state(run), on_state)
         tok = bus.watch_tokens(keys.world_alive(run), lambda k: None, lambda k: ended.set())
+        # Ready only once the world's router knows of the subscription: the world publishes
+        # states only while someone subscribes, and a declaration travels asynchronously (on a
+        # loaded machine a short run could end before it arrived, and the view saw 0 states).
+        # A query goes on the same link after the declaration, so its answer means the router
+        # has taken the declaration in.
+        bus.query(keys.env(run), timeout=10.0)
         if on_ready is not None:
             on_ready(run, cfg.n_robots)
         try:

@@ -32,6 +32,17 @@ def _agents_of(run_id: str) -> list[int]:
     return pids
 
 
+def _gone(run_id: str, within: float = 15.0) -> bool:
+    """Whether every agent process of the run has exited, polling for up to ``within`` s
+    (an agent that said bye may take a moment to close its session and exit)."""
+    deadline = time.monotonic() + within
+    while _agents_of(run_id):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.1)
+    return True
+
+
 def _start(
     tmp: Path, run_id: str, *, agents: str = "processes", sigint_ignored: bool = False
 ) -> subprocess.Popen[bytes]:
@@ -96,8 +107,7 @@ def test_sigterm_stops_a_run_like_ctrl_c(tmp_path: Path) -> None:
     data = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert data["finished"] is False and data["stop_reason"] == "interrupted"
     assert sorted(data["byes"]) == list(range(6))  # every agent said bye: flushed, then closed
-    time.sleep(1)
-    assert not _agents_of("termworld")
+    assert _gone("termworld")
 
 
 @pytest.mark.slow
@@ -114,5 +124,4 @@ def test_sigterm_stops_a_run_whose_sigint_is_ignored(tmp_path: Path, agents: str
     data = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert data["finished"] is False and data["stop_reason"] == "interrupted"
     assert "Traceback" not in err.decode()
-    time.sleep(1)
-    assert not _agents_of(run_id)
+    assert _gone(run_id)

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from PIL import Image
 
 from agents.cli import main
 from tests.conftest import SCENARIOS
 
 
+@pytest.mark.slow
 def test_run_animate_writes_a_gif(tmp_path: Path) -> None:
     out = tmp_path / "run"
     code = main(

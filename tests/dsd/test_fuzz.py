@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -105,6 +106,7 @@ def check(doc: Any) -> None:
         assert str(FILE) in str(err) or "scenario" in str(err), err
 
 
+@pytest.mark.slow
 @settings(
     max_examples=10_000,
     deadline=None,
