@@ -73,6 +73,16 @@ def _scale_density(d: Density, f: float) -> Density:
     return d
 
 
+def _density_peak(d: Density) -> float:
+    """The largest value a Gaussian or uniform density (or a mixture of them) takes
+    anywhere; 0 where that is not known (an image)."""
+    if isinstance(d, Gaussian):
+        return float(d.amplitude)
+    if isinstance(d, Mixture):
+        return max((_density_peak(c) for c in d.components), default=0.0)  # type: ignore[arg-type]
+    return float(getattr(d, "value", 0.0))
+
+
 def _shift_density(d: Density, dx: float, dy: float) -> Density:
     if isinstance(d, Gaussian):
         return Gaussian(d.amplitude, d.x0 + dx, d.y0 + dy, d.sigma_x, d.sigma_y)
@@ -159,6 +169,16 @@ def build_environment(scenario: Scenario) -> Environment:
     if not np.any(phi[cg.free] > 0):
         raise ScenarioError(
             "the density is zero on every free cell: nothing to cover",
+            file=scenario.file,
+            key="density",
+        )
+    peak = _density_peak(dens)
+    on_map = float(phi[cg.free].max())
+    if peak > 0 and on_map < 1e-6 * peak:
+        raise ScenarioError(
+            f"the density has (almost) no mass on the map: its largest value on a free cell "
+            f"is {on_map:.3g}, {on_map / peak:.1e} of its peak {peak:g}; is a centre outside "
+            f"the map ({C * cell:.2f} x {R * cell:.2f} m)?",
             file=scenario.file,
             key="density",
         )

@@ -161,3 +161,16 @@ def test_zero_density_rejected(scen) -> None:  # type: ignore[no-untyped-def]
     sc = load_scenario(scen(deep(BASE, "density", {"kind": "uniform", "value": 0})))
     with pytest.raises(ScenarioError, match="zero on every free cell"):
         build_environment(sc)
+
+
+def test_a_density_with_no_mass_on_the_map_is_refused(tmp_path: Path) -> None:
+    # issue 16, item 6: a centre at (-50, -50) cells used to run, with H* about 1e-22
+    from tests.agents.helpers import variant
+
+    sc = variant(
+        tmp_path,
+        "paper_simple_room",
+        density={"kind": "gaussian", "amplitude": 7, "center": [-50, -50], "variance": 30},
+    )
+    with pytest.raises(ScenarioError, match=r"key 'density'.*no mass on the map"):
+        build_environment(sc)
