@@ -79,7 +79,7 @@ def _density_peak(d: Density) -> float:
     if isinstance(d, Gaussian):
         return float(d.amplitude)
     if isinstance(d, Mixture):
-        return max((_density_peak(c) for c in d.components), default=0.0)  # type: ignore[arg-type]
+        return max((_density_peak(c) for c in d.components), default=0.0)
     return float(getattr(d, "value", 0.0))
 
 
