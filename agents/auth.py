@@ -14,10 +14,16 @@ once per robot.) So:
 - an agent cannot speak as another robot, nor as the world to another robot;
 - a tag binds the key expression, so a message cannot be replayed on another key.
 
-Replays on the same key are harmless: receivers keep only newer sequence numbers and ticks.
+**Replays.** Every message on ``up/<i>`` and ``down/<i>`` starts with a link counter (8
+bytes, big-endian) inside the tagged part, and each receiver keeps, per link, the highest
+counter it has taken: a message whose counter is not higher (a replay, or a duplicate) is
+dropped on the transport thread, before it is queued, like a forged one. So a flood of
+captured genuine messages costs CPU but can never push real ones out of a mailbox. A robot
+learns where both of its counters stand from its bootstrap answer, which is sealed over a
+nonce of its own query, so an old answer cannot be replayed to a restarted agent either.
+
 The ``state`` stream and the map answered to a query without a robot id are public (for
-observers) and carry no tag. Tags are checked on the transport's threads, before anything
-is queued, so a flood of forged messages costs CPU but never displaces real ones.
+observers) and carry no tag.
 """
 
 from __future__ import annotations
@@ -25,10 +31,22 @@ from __future__ import annotations
 import hashlib
 import hmac
 import secrets
+import threading
 
-__all__ = ["TAG_BYTES", "new_secret", "robot_key", "seal", "unseal"]
+__all__ = [
+    "COUNTER_BYTES",
+    "TAG_BYTES",
+    "LinkGuard",
+    "new_secret",
+    "robot_key",
+    "seal",
+    "seal_counted",
+    "unseal",
+    "unseal_counted",
+]
 
 TAG_BYTES = 16
+COUNTER_BYTES = 8
 
 
 def new_secret() -> bytes:
@@ -57,3 +75,34 @@ def unseal(key: bytes | None, topic: str, payload: bytes) -> bytes | None:
         return None
     body, tag = payload[:-TAG_BYTES], payload[-TAG_BYTES:]
     return body if hmac.compare_digest(tag, _tag(key, topic, body)) else None
+
+
+def seal_counted(key: bytes, topic: str, counter: int, body: bytes) -> bytes:
+    """``counter || body`` with its tag appended (the counter is tagged too)."""
+    return seal(key, topic, counter.to_bytes(COUNTER_BYTES, "big") + body)
+
+
+def unseal_counted(key: bytes, topic: str, payload: bytes) -> tuple[int, bytes] | None:
+    """``(counter, body)`` if the tag is right, else None."""
+    inner = unseal(key, topic, payload)
+    if inner is None or len(inner) < COUNTER_BYTES:
+        return None
+    return int.from_bytes(inner[:COUNTER_BYTES], "big"), inner[COUNTER_BYTES:]
+
+
+class LinkGuard:
+    """The highest counter taken on one link; thread-safe (Zenoh's threads call it).
+
+    ``take(counter)`` is True, and remembers it, only for a counter above every one taken
+    before: replays and duplicates are refused in O(1) state per link."""
+
+    def __init__(self, last: int = -1) -> None:
+        self.last = last
+        self._lock = threading.Lock()
+
+    def take(self, counter: int) -> bool:
+        with self._lock:
+            if counter <= self.last:
+                return False
+            self.last = counter
+            return True

@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import secrets
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -28,7 +29,7 @@ from dsd.environment import Environment
 from dsd.errors import DsdError
 
 from . import keys
-from .auth import seal, unseal
+from .auth import LinkGuard, seal_counted, unseal, unseal_counted
 from .bus import Bus
 from .config import RunConfig, decode_bootstrap
 from .mailbox import Mailbox
@@ -202,6 +203,7 @@ class RobotAgent:
             "copies": 0,  # pose copies received in deliveries
             "unauthenticated": 0,  # down messages dropped for a missing or wrong tag
             "replayed": 0,  # ticks older than the newest one
+            "replayed_link": 0,  # down messages dropped before queueing: counter not newer
         }
         self.k = 0
         self.now = 0.0
@@ -212,13 +214,20 @@ class RobotAgent:
         self.stop_reason: str | None = None
         self.plans = PlanCache()
         self.rule: DecisionRule | None = None
+        # link counters (agents.auth), set from the bootstrap answer
+        self._down_guard = LinkGuard()
+        self._up_ctr = -1
         # under localisation noise: _Fix (lockstep) or _Track (realtime), set at bootstrap
         self.belief: _Fix | _Track | None = None
 
     # -- plumbing -------------------------------------------------------------------------
     def _up(self, msg: Hello | Pose | Command | Bye) -> None:
         key = keys.up(self.run_id, self.robot)
-        self.bus.publish(key, seal(self.key, key, encode(msg)))
+        if self.key is None:
+            self.bus.publish(key, encode(msg))
+        else:
+            self._up_ctr += 1
+            self.bus.publish(key, seal_counted(self.key, key, self._up_ctr, encode(msg)))
         self.stats["sent"] += 1 if isinstance(msg, Pose) else 0
 
     def _command(self, cmd: Command) -> None:
@@ -231,14 +240,25 @@ class RobotAgent:
         deadline = time.monotonic() + self.bootstrap_timeout
         key = keys.env(self.run_id)
         while True:
+            # a fresh nonce per query: the answer is sealed over it, so it cannot be an old one
+            nonce = secrets.token_hex(8)
             replies = await asyncio.to_thread(
-                self.bus.query, key, timeout=2.0, payload=str(self.robot).encode()
+                self.bus.query, key, timeout=2.0, payload=f"{self.robot}/{nonce}".encode()
             )
             for data in replies:
-                body = unseal(self.key, key, data)
+                body = unseal(self.key, f"{key}/{nonce}", data)
                 if body is None:
                     log.warning("robot %d: bootstrap reply with a wrong tag, ignored", self.robot)
                     continue
+                if self.key is not None:
+                    if len(body) < 16:
+                        log.warning("robot %d: bootstrap reply too short, ignored", self.robot)
+                        continue
+                    # where the link counters stand (agents.auth): take only newer downs,
+                    # and count ups on from where the world is
+                    self._down_guard = LinkGuard(int.from_bytes(body[:8], "big"))
+                    self._up_ctr = int.from_bytes(body[8:16], "big") - 1
+                    body = body[16:]
                 try:
                     self.env, self.cfg = decode_bootstrap(body)
                     self._know_starts()
@@ -288,8 +308,17 @@ class RobotAgent:
         self.box = box
         down = keys.down(self.run_id, self.robot)
 
+        guard = self._down_guard
+
         def on_down(k: str, payload: bytes) -> None:  # transport thread: check before queueing
-            body = unseal(self.key, down, payload)
+            if self.key is None:
+                body: bytes | None = payload
+            else:
+                opened = unseal_counted(self.key, down, payload)
+                body = None if opened is None else opened[1]
+                if opened is not None and not guard.take(opened[0]):
+                    self.stats["replayed_link"] += 1  # a replay: never queued
+                    return
             if body is None:
                 self.stats["unauthenticated"] += 1
                 if self.stats["unauthenticated"] in (1, 10, 100, 1000, 10_000, 100_000):

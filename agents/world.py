@@ -50,7 +50,7 @@ from dsd.reference import graph_stats
 from dsd.scenario import Scenario
 
 from . import keys
-from .auth import robot_key, seal, unseal
+from .auth import robot_key, seal, seal_counted, unseal_counted
 from .bus import Bus
 from .channel import Channel
 from .config import encode_bootstrap, run_config
@@ -165,6 +165,11 @@ class World:
         self.xy = self.env.centres(self.cells)
         # per-robot keys (agents.auth); None: no authentication (in-memory tests)
         self.keys = None if secret is None else [robot_key(secret, i) for i in range(self.n)]
+        # link counters (agents.auth): the last one sent down to each robot, and the last one
+        # taken from each robot (read on the transport threads, written on the loop)
+        self._down_ctr = [0] * self.n
+        self._up_last = [-1] * self.n
+        self.replayed_before_queue = 0
         self.unauthenticated = 0  # up messages dropped for a missing or wrong tag
         self._last_seq: dict[int, int] = {}  # newest pose/cmd sequence number per robot
         # what the world told each robot at each recent tick: (cell, xy given, true xy)
@@ -231,12 +236,13 @@ class World:
     def _on_up(self, key: str, payload: bytes) -> None:
         """Transport thread: check the tag before anything is queued (see agents.auth)."""
         assert self.box is not None
+        ctr = -1
         if self.keys is not None:
             rid = keys.robot_of(key, run=self.run_id, kind="up")
-            body = None
+            opened = None
             if rid is not None and 0 <= rid < self.n:
-                body = unseal(self.keys[rid], key, payload)
-            if body is None:
+                opened = unseal_counted(self.keys[rid], key, payload)
+            if opened is None:
                 self.unauthenticated += 1
                 if self.unauthenticated in (1, 10, 100, 1000, 10_000, 100_000):
                     log.warning(
@@ -245,8 +251,14 @@ class World:
                         key,
                     )
                 return
-            payload = body
-        self.box.put(("up", key, payload))
+            ctr, payload = opened
+            assert rid is not None
+            if ctr <= self._up_last[rid]:
+                # a replay (or duplicate) of a message already taken: dropped before it is
+                # queued, so no flood of them can push real messages out of the mailbox
+                self.replayed_before_queue += 1
+                return
+        self.box.put(("up", key, payload, ctr))
 
     def _on_query(self, key: str, payload: bytes | None, reply: Callable[[bytes], None]) -> None:
         assert self.box is not None
@@ -257,14 +269,23 @@ class World:
         if kind == "query":
             # A robot names itself in the query and gets the map sealed with its key; a
             # query without a robot id (an observer) gets the public, untagged map.
-            rid = None
+            # A robot asks with "<id>/<nonce>" and gets the map sealed with its key over the
+            # nonce, after where its two link counters stand (so an old answer cannot be
+            # replayed to it); anyone else gets the public, untagged map.
+            rid, nonce = None, ""
             if item[2]:
                 try:
-                    rid = keys.parse_robot_id(bytes(item[2]).decode("ascii"))
+                    text = bytes(item[2]).decode("ascii")
                 except UnicodeDecodeError:
-                    rid = None
-            if self.keys is not None and rid is not None and 0 <= rid < self.n:
-                item[1](seal(self.keys[rid], keys.env(self.run_id), self.boot))
+                    text = ""
+                head, _, nonce = text.partition("/")
+                rid = keys.parse_robot_id(head)
+            if self.keys is not None and rid is not None and 0 <= rid < self.n and nonce:
+                bases = self._down_ctr[rid].to_bytes(8, "big") + (self._up_last[rid] + 1).to_bytes(
+                    8, "big"
+                )
+                topic = f"{keys.env(self.run_id)}/{nonce[:64]}"
+                item[1](seal(self.keys[rid], topic, bases + self.boot))
             else:
                 item[1](self.boot)
             return
@@ -280,7 +301,7 @@ class World:
                 if self.state[rid] in _ARENA and rid in self.hello and not self.stopping:
                     self._crash(rid, cause="liveliness lost")
             return
-        _, key, payload = item
+        _, key, payload, ctr = item
         rid = keys.robot_of(key, run=self.run_id, kind="up")
         try:
             msg = decode(payload)
@@ -291,6 +312,15 @@ class World:
         if rid is None or robot != rid or not 0 <= rid < self.n:
             self.drop("spoofed", f"{key}: message claims robot {robot!r}")
             return
+        lie = isinstance(msg, Pose) and not self._plausible(rid, msg)
+        if self.keys is not None:
+            if ctr <= self._up_last[rid]:
+                self.drop("replayed", f"robot {rid}: link counter {ctr} already taken")
+                return
+            if not lie:
+                # a lie is not taken: its counter, however high, does not shut out the
+                # robot's real messages
+                self._up_last[rid] = ctr
         if isinstance(msg, Hello):
             self.hello.add(rid)
         elif isinstance(msg, Bye):
@@ -301,7 +331,7 @@ class World:
             self.drop("from_dead", f"robot {rid} is not in the run ({self.state[rid]})")
         elif isinstance(msg, Pose | Command) and msg.seq <= self._last_seq.get(rid, -1):
             self.drop("replayed", f"robot {rid}: seq {msg.seq} is not newer than the last")
-        elif isinstance(msg, Pose) and not self._plausible(rid, msg):
+        elif lie and isinstance(msg, Pose):
             self.drop(
                 "misreported",
                 f"robot {rid}: pose {msg.cell} {msg.xy} for tick {msg.k} is not what it was told",
@@ -510,7 +540,11 @@ class World:
     def _send(self, robot: int, msg: Tick | Deliver | Stop) -> None:
         key = keys.down(self.run_id, robot)
         body = encode(msg)
-        self.bus.publish(key, body if self.keys is None else seal(self.keys[robot], key, body))
+        if self.keys is None:
+            self.bus.publish(key, body)
+            return
+        self._down_ctr[robot] += 1
+        self.bus.publish(key, seal_counted(self.keys[robot], key, self._down_ctr[robot], body))
 
     # -- lifecycle ------------------------------------------------------------------------
     def declare(self) -> None:
@@ -628,6 +662,13 @@ class World:
                 "agent_malformed": agent_malformed,
                 "world_dropped": dict(self.drop.counts),
                 "world_unauthenticated": self.unauthenticated,
+                "world_replayed_before_queue": self.replayed_before_queue,
+                "agent_replayed_before_queue": sum(
+                    b.stats.get("replayed_link", 0) for b in self.byes.values()
+                ),
+                "agent_mailbox_dropped": sum(
+                    b.stats.get("mailbox_dropped", 0) for b in self.byes.values()
+                ),
                 "agent_unauthenticated": sum(
                     b.stats.get("unauthenticated", 0) for b in self.byes.values()
                 ),

@@ -18,7 +18,7 @@ import msgpack
 import pytest
 
 from agents import keys
-from agents.auth import seal
+from agents.auth import seal_counted
 from agents.launch import run_distributed
 from agents.messages import MAX_MESSAGE_BYTES, Deliver, Pose, Stop, Tick, encode
 from agents.transport import open_bus
@@ -27,6 +27,7 @@ from dsd import load_scenario, run_scenario_reference
 from tests.conftest import SCENARIOS
 
 FLOOD = 100_000
+REPLAYS = 100_000
 
 
 def payloads(n: int) -> list[bytes]:
@@ -55,6 +56,14 @@ def payloads(n: int) -> list[bytes]:
         encode(Deliver(1, 1.0, tuple((j, 10**9, 1, 1.0, (1, 1), (0.1, 0.1)) for j in range(n)))),
         encode(Stop("a stranger says stop")),
     ]
+
+
+def _pace(i: int) -> None:
+    """At most about 50 000 messages a second. At full speed, on a 2-core machine, a flood
+    can starve agent processes past their 1 s liveliness lease (seen once in four runs):
+    an attack on the CPU, not on the protocol this test is about."""
+    if i % 1000 == 999:
+        time.sleep(0.02)
 
 
 def attack(world: World, done: threading.Event) -> None:
@@ -86,9 +95,12 @@ def attack(world: World, done: threading.Event) -> None:
         assert world.keys is not None
         k1 = world.keys[1]
         as2 = encode(Pose(2, 2**40, 1, 1.0, (5, 5), (2.0, 2.0)))
-        bus.publish(keys.up(run, 2), seal(k1, keys.up(run, 2), as2))
-        bus.publish(keys.down(run, 2), seal(k1, keys.down(run, 2), encode(Stop("bye"))))
-        bus.publish(keys.up(run, 1), seal(k1, keys.up(run, 1), as2))  # claims id 2 inside
+        bus.publish(keys.up(run, 2), seal_counted(k1, keys.up(run, 2), 2**40, as2))
+        bus.publish(
+            keys.down(run, 2), seal_counted(k1, keys.down(run, 2), 2**40, encode(Stop("bye")))
+        )
+        # claims id 2 inside, with a counter that would shut robot 1 out were it taken
+        bus.publish(keys.up(run, 1), seal_counted(k1, keys.up(run, 1), 2**40, as2))
         # ... and, as itself, that it stands elsewhere, with a sequence number so high that
         # it would also shut out robot 1's real poses as replays if it were taken
         deadline = time.monotonic() + 60
@@ -96,11 +108,37 @@ def attack(world: World, done: threading.Event) -> None:
             time.sleep(0.001)
         k = world.k
         lie = encode(Pose(1, 2**41, k, float(k), (5, 5), (2.0, 2.0)))
-        bus.publish(keys.up(run, 1), seal(k1, keys.up(run, 1), lie))
+        bus.publish(keys.up(run, 1), seal_counted(k1, keys.up(run, 1), 2**41, lie))
         junk = encode(Pose(1, 2**40, 1, 1.0, (5, 5), (2.0, 2.0)))
-        for _ in range(FLOOD // 2):
+        for i in range(FLOOD // 2):
             bus.publish(keys.down(run, 0), junk)
             bus.publish(keys.up(run, 0), junk)
+            _pace(i)
+        # replays: genuine, correctly tagged messages captured off the wire and sent again
+        # and again (they used to be queued before being found old, and a flood of them
+        # pushed real ticks out of the agents' mailboxes)
+        captured: list[tuple[str, bytes]] = []
+        lock = threading.Lock()
+
+        def grab(k: str, data: bytes) -> None:
+            with lock:
+                if len(captured) < 64:
+                    captured.append((k, data))
+
+        sub_d = bus.subscribe(f"dsd/{run}/down/*", grab)
+        sub_u = bus.subscribe(f"dsd/{run}/up/*", grab)
+        deadline = time.monotonic() + 30
+        while len(captured) < 64 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        sub_d.undeclare()
+        sub_u.undeclare()
+        with lock:
+            replays = list(captured)
+        assert replays
+        for i in range(REPLAYS):
+            k, data = replays[i % len(replays)]
+            bus.publish(k, data)
+            _pace(i)
     finally:
         bus.close()
         done.set()
@@ -108,7 +146,8 @@ def attack(world: World, done: threading.Event) -> None:
 
 @pytest.mark.slow
 @pytest.mark.asyncio
-async def test_a_hostile_peer_changes_nothing() -> None:
+@pytest.mark.parametrize("agents", ["tasks", "processes"])
+async def test_a_hostile_peer_changes_nothing(agents: str) -> None:
     sc = load_scenario(SCENARIOS / "paper_office.yaml")
     ref, run, env = run_scenario_reference(sc, None)
     done = threading.Event()
@@ -119,7 +158,9 @@ async def test_a_hostile_peer_changes_nothing() -> None:
         threads.append(t)
         t.start()
 
-    summary, world = await run_distributed(sc, out=None, clock="lockstep", on_ready=start)
+    summary, world = await run_distributed(
+        sc, out=None, clock="lockstep", on_ready=start, agents=agents
+    )
     await asyncio.to_thread(done.wait, 120)
     assert done.is_set()
     assert summary.H == ref.H  # the deployment is exactly the one without the attack
@@ -130,5 +171,8 @@ async def test_a_hostile_peer_changes_nothing() -> None:
     assert m["world_dropped"].get("spoofed", 0) >= 1
     assert m["world_dropped"].get("misreported", 0) >= 1
     assert summary.extra["crashes"] == []
+    # replays never reached a mailbox, and no mailbox lost anything
+    assert m["world_replayed_before_queue"] + m["agent_replayed_before_queue"] > 0
+    assert m["agent_mailbox_dropped"] == 0 and m["world_mailbox_dropped"] == 0
     assert m["world_dropped"].get("bad_key", 0) >= world.n  # the fake tokens, counted
     assert summary.collisions == 0 and summary.interferences == 0
