@@ -9,6 +9,7 @@ count and drop) instead of anything else.
 type       direction      fields
 =========  =============  ===========================================================
 hello      robot -> world robot
+beat       robot -> world robot (a heartbeat, every 0.25 s)
 pose       robot -> world robot, seq, k, time, cell [r, c], xy [x, y]
 cmd        robot -> world robot, seq, k, target [r, c], mode, by (optional robot id)
 bye        robot -> world robot, stats {str: int}
@@ -35,6 +36,7 @@ from dsd.errors import DsdError
 __all__ = [
     "MAX_MESSAGE_BYTES",
     "SCHEMA_VERSION",
+    "Beat",
     "Bye",
     "Command",
     "Deliver",
@@ -61,6 +63,14 @@ class MessageError(DsdError):
 
 @dataclass(frozen=True)
 class Hello:
+    robot: int
+
+
+@dataclass(frozen=True)
+class Beat:
+    """An agent's heartbeat: authenticated evidence that it lives (a liveliness token is
+    not: anyone may hold one with its name)."""
+
     robot: int
 
 
@@ -122,10 +132,11 @@ class State:
     H: float
 
 
-Message = Hello | Pose | Command | Bye | Tick | Deliver | Stop | State
+Message = Hello | Beat | Pose | Command | Bye | Tick | Deliver | Stop | State
 
 _TYPE = {
     Hello: "hello",
+    Beat: "beat",
     Pose: "pose",
     Command: "cmd",
     Bye: "bye",
@@ -139,7 +150,7 @@ _TYPE = {
 def encode(msg: Message) -> bytes:
     """msgpack bytes of ``msg``."""
     d: dict[str, Any] = {"v": SCHEMA_VERSION, "t": _TYPE[type(msg)]}
-    if isinstance(msg, Hello):
+    if isinstance(msg, Hello | Beat):
         d["robot"] = msg.robot
     elif isinstance(msg, Pose):
         d.update(
@@ -247,6 +258,8 @@ def decode(payload: bytes, *, max_bytes: int = MAX_MESSAGE_BYTES) -> Message:
     t = d.get("t")
     if t == "hello":
         return Hello(_int(d, "robot", 0, _MAX_ID))
+    if t == "beat":
+        return Beat(_int(d, "robot", 0, _MAX_ID))
     if t == "pose":
         return Pose(
             _int(d, "robot", 0, _MAX_ID),

@@ -33,7 +33,19 @@ from .auth import LinkGuard, seal_counted, unseal, unseal_counted
 from .bus import Bus
 from .config import RunConfig, decode_bootstrap
 from .mailbox import Mailbox
-from .messages import Bye, Command, Deliver, Hello, MessageError, Pose, Stop, Tick, decode, encode
+from .messages import (
+    Beat,
+    Bye,
+    Command,
+    Deliver,
+    Hello,
+    MessageError,
+    Pose,
+    Stop,
+    Tick,
+    decode,
+    encode,
+)
 
 __all__ = ["AgentError", "RobotAgent"]
 
@@ -44,6 +56,7 @@ class AgentError(DsdError):
     """The agent could not join its run."""
 
 
+BEAT_PERIOD = 0.25  # seconds between heartbeats (agents.world.BEAT_LEASE: 2.5 s)
 _WORLD_GONE = b"\x00world-gone"  # put in the mailbox (never sent) when the world's token goes
 
 
@@ -221,7 +234,7 @@ class RobotAgent:
         self.belief: _Fix | _Track | None = None
 
     # -- plumbing -------------------------------------------------------------------------
-    def _up(self, msg: Hello | Pose | Command | Bye) -> None:
+    def _up(self, msg: Hello | Beat | Pose | Command | Bye) -> None:
         key = keys.up(self.run_id, self.robot)
         if self.key is None:
             self.bus.publish(key, encode(msg))
@@ -338,8 +351,10 @@ class RobotAgent:
             keys.world_alive(self.run_id), lambda k: None, lambda k: box.put(_WORLD_GONE)
         )
         tok = self.bus.token(keys.alive(self.run_id, self.robot))
+        beat: asyncio.Task[None] | None = None
         try:
             self._up(Hello(self.robot))
+            beat = asyncio.create_task(self._beat())
             self.ready.set()
             if self.cfg.clock == "lockstep":
                 await self._lockstep(box)
@@ -348,10 +363,19 @@ class RobotAgent:
             self.stats["plan_reused"] = self.plans.hits
             self._up(Bye(self.robot, {**self.stats, "mailbox_dropped": box.dropped}))
         finally:
+            if beat is not None:
+                beat.cancel()
             world_tok.undeclare()
             sub.undeclare()
             tok.undeclare()
         return self.stats
+
+    async def _beat(self) -> None:
+        """Every BEAT_PERIOD, an authenticated heartbeat: the world's evidence that this agent
+        lives, which (unlike its liveliness token) nobody else can produce."""
+        while True:
+            await asyncio.sleep(BEAT_PERIOD)  # a period, not a synchronisation
+            self._up(Beat(self.robot))
 
     def _rule(self) -> DecisionRule:
         assert self.cfg is not None

@@ -56,6 +56,7 @@ from .channel import Channel
 from .config import encode_bootstrap, run_config
 from .mailbox import Mailbox
 from .messages import (
+    Beat,
     Bye,
     Command,
     Deliver,
@@ -72,6 +73,10 @@ from .messages import (
 __all__ = ["Actuator", "World", "WorldError"]
 
 _ARENA = ("up", "frozen")  # robot states whose disc is in the arena
+# seconds without an authenticated message after which a robot is crashed; its agent sends a
+# heartbeat every BEAT_PERIOD (agents.robot), and its liveliness token (1 s lease) remains
+# the fast path when nobody masks it
+BEAT_LEASE = 2.5
 
 log = logging.getLogger("dsd.world")
 
@@ -170,6 +175,9 @@ class World:
         self._down_ctr = [0] * self.n
         self._up_last = [-1] * self.n
         self.replayed_before_queue = 0
+        # when each robot was last heard from by an authenticated message (its heartbeat
+        # among them): the evidence of life a stranger cannot forge or mask
+        self._heard: dict[int, float] = {}
         self.unauthenticated = 0  # up messages dropped for a missing or wrong tag
         self._last_seq: dict[int, int] = {}  # newest pose/cmd sequence number per robot
         # what the world told each robot at each recent tick: (cell, xy given, true xy)
@@ -321,6 +329,10 @@ class World:
                 # a lie is not taken: its counter, however high, does not shut out the
                 # robot's real messages
                 self._up_last[rid] = ctr
+        if not lie and self.state[rid] != "frozen":
+            self._heard[rid] = time.monotonic()
+        if isinstance(msg, Beat):
+            return
         if isinstance(msg, Hello):
             self.hello.add(rid)
         elif isinstance(msg, Bye):
@@ -383,6 +395,7 @@ class World:
                 self._fault(i, "freeze")
             elif ev.action == "unfreeze" and self.state[i] == "frozen":
                 self.state[i] = "up"
+                self._heard[i] = time.monotonic()  # nothing got through while it was frozen
                 self._fault(i, "unfreeze")
             elif ev.action in ("join", "restart") and self.state[i] in ("absent", "down"):
                 self._respawn[i] = time.monotonic() + self.sc.runtime.join_timeout
@@ -422,6 +435,7 @@ class World:
                 at[i] = goal[i] = self.cells[i]
                 pending[i] = None
             self.state[i] = "up"
+            self._heard[i] = time.monotonic()
             self._fault(i, "joined")
 
     async def _wait_joining(self) -> None:
@@ -435,8 +449,23 @@ class World:
 
     async def _pump(self, timeout: float | None) -> None:
         assert self.box is not None
+        if timeout is not None:
+            timeout = min(timeout, BEAT_LEASE / 2)  # wake to look at the heartbeats
         for item in await self.box.get_all(timeout):
             self._handle(item)
+        self._check_heartbeats()
+
+    def _check_heartbeats(self) -> None:
+        """A robot talking to the world that has sent nothing authenticated (not even its
+        heartbeat, every 0.25 s) for ``BEAT_LEASE`` is crashed, whatever its liveliness
+        token says: a stranger may hold a token with its name, but cannot forge its tag."""
+        if self.stopping:
+            return
+        now = time.monotonic()
+        for i in self._live():
+            last = self._heard.get(i)
+            if i in self.hello and last is not None and now - last > BEAT_LEASE:
+                self._crash(i, cause="heartbeat lost")
 
     def _live(self) -> list[int]:
         """Robots in the arena and talking (not frozen)."""

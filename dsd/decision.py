@@ -477,35 +477,26 @@ def _cached_plan(
     others: Sequence[RobotView],
     rule: DecisionRule,
     cache: PlanCache | None,
+    *,
+    peer: bool = False,
 ) -> _Plan:
+    """``me``'s plan, re-used from ``cache`` while the cells it depends on are unchanged.
+
+    ``peer``: ``me`` is a neighbour whose plan this robot predicts (the cache keeps one per
+    neighbour, and counts only its own robot's hits and misses)."""
     if cache is None:
         return _plan(env, me, others, rule)
     key = _plan_key(env, me, others, rule)
-    if key == cache.key and cache.plan is not None:
-        cache.hits += 1
-        return cache.plan
-    cache.misses += 1
+    old = cache.peers.get(me.id) if peer else (cache.key, cache.plan)
+    if old is not None and old[0] == key and old[1] is not None:
+        cache.hits += 0 if peer else 1
+        return old[1]
+    cache.misses += 0 if peer else 1
     plan = _plan(env, me, others, rule)
-    cache.key, cache.plan = key, plan
-    return plan
-
-
-def _peer_plan(
-    env: Environment,
-    peer: RobotView,
-    others: Sequence[RobotView],
-    rule: DecisionRule,
-    cache: PlanCache | None,
-) -> _Plan:
-    """The plan a neighbour would make if it knew what this robot knows."""
-    if cache is None:
-        return _plan(env, peer, others, rule)
-    key = _plan_key(env, peer, others, rule)
-    hit = cache.peers.get(peer.id)
-    if hit is not None and hit[0] == key:
-        return hit[1]
-    plan = _plan(env, peer, others, rule)
-    cache.peers[peer.id] = (key, plan)
+    if peer:
+        cache.peers[me.id] = (key, plan)
+    else:
+        cache.key, cache.plan = key, plan
     return plan
 
 
@@ -539,7 +530,7 @@ def _give_way(
         if math.hypot(float(q[0] - p[0]), float(q[1] - p[1])) >= near + slack:
             continue
         view = [me] + [o for o in others if o.id != nb.id]
-        theirs = _peer_plan(env, nb, view, rule, cache)
+        theirs = _cached_plan(env, nb, view, rule, cache, peer=True)
         if theirs.step is None:
             continue
         t = env.centre(theirs.step)

@@ -176,3 +176,48 @@ async def test_a_hostile_peer_changes_nothing(agents: str) -> None:
     assert m["agent_mailbox_dropped"] == 0 and m["world_mailbox_dropped"] == 0
     assert m["world_dropped"].get("bad_key", 0) >= world.n  # the fake tokens, counted
     assert summary.collisions == 0 and summary.interferences == 0
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_a_held_token_does_not_hide_a_real_crash() -> None:
+    # issue 16, item 2: a keyless peer holds the exact token dsd/<run>/alive/3 while robot
+    # 3's agent process is SIGKILLed. The world used to keep waiting for it (two step
+    # timeouts per iteration, crashes: []); its heartbeat is what counts now.
+    import os
+    import signal
+
+    sc = load_scenario(SCENARIOS / "maze.yaml")
+    done = threading.Event()
+    killed: list[float] = []
+
+    def attack(world: World) -> None:
+        bus = open_bus(mode="client", connect=world.endpoint)
+        try:
+            tok = bus.token(keys.alive(world.run_id, 3))
+            deadline = time.monotonic() + 60
+            while world.k < 5 and time.monotonic() < deadline:
+                time.sleep(0.005)
+            procs = world.processes  # type: ignore[attr-defined]
+            os.kill(procs[3].pid, signal.SIGKILL)
+            killed.append(time.monotonic())
+            while not done.wait(0.05):
+                pass
+            tok.undeclare()
+        finally:
+            bus.close()
+
+    def start(world: World) -> None:
+        threading.Thread(target=attack, args=(world,), daemon=True).start()
+
+    try:
+        summary, _world = await run_distributed(
+            sc, out=None, clock="lockstep", agents="processes", on_ready=start
+        )
+    finally:
+        done.set()
+    crashes = summary.extra["crashes"]
+    assert [c["robot"] for c in crashes] == [3] and crashes[0]["cause"] == "heartbeat lost"
+    assert summary.extra["timeouts"] == 0  # found dead before any 10 s step timeout
+    assert summary.outcome == "converged" and summary.collisions == 0
+    assert [r["robot"] for r in summary.extra["final"] if not r["alive"]] == [3]

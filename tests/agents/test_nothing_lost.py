@@ -98,30 +98,20 @@ def test_sigkill_of_the_world_leaves_readable_results_and_no_orphans(tmp_path: P
 
 
 @pytest.mark.slow
-def test_sigterm_stops_a_run_like_ctrl_c(tmp_path: Path) -> None:
-    proc = _start(tmp_path, "termworld")
+@pytest.mark.parametrize(
+    ("agents", "sigint_ignored"), [("processes", False), ("tasks", True), ("processes", True)]
+)
+def test_sigterm_stops_a_run_like_ctrl_c(tmp_path: Path, agents: str, sigint_ignored: bool) -> None:
+    # With SIGINT ignored, as for a background job of a shell script, SIGTERM used to do
+    # nothing (it was forwarded as SIGINT only): `dsd run ... & kill $!` kept running.
+    run_id = f"term{agents}{int(sigint_ignored)}"
+    proc = _start(tmp_path, run_id, agents=agents, sigint_ignored=sigint_ignored)
     _wait_running(tmp_path, proc)
     os.kill(proc.pid, signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err.decode()[-2000:]
+    assert "Traceback" not in err.decode()
     data = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert data["finished"] is False and data["stop_reason"] == "interrupted"
     assert sorted(data["byes"]) == list(range(6))  # every agent said bye: flushed, then closed
-    assert _gone("termworld")
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("agents", ["tasks", "processes"])
-def test_sigterm_stops_a_run_whose_sigint_is_ignored(tmp_path: Path, agents: str) -> None:
-    # A background job of a shell script ignores SIGINT; SIGTERM used to be forwarded as
-    # SIGINT only, so `dsd run ... & kill $!` did nothing.
-    run_id = f"termbg{agents}"
-    proc = _start(tmp_path, run_id, agents=agents, sigint_ignored=True)
-    _wait_running(tmp_path, proc)
-    os.kill(proc.pid, signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err.decode()[-2000:]
-    data = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert data["finished"] is False and data["stop_reason"] == "interrupted"
-    assert "Traceback" not in err.decode()
     assert _gone(run_id)
