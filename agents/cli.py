@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import logging
+import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Coroutine, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from dsd import cli as core_cli
 from dsd.errors import DsdError
@@ -41,6 +43,27 @@ def _zenoh_args(p: argparse.ArgumentParser) -> None:
         default=None,
         help="a Zenoh JSON5 configuration to start from (TLS, auth, ACL, ...)",
     )
+
+
+T = TypeVar("T")
+
+
+def _run_async(coro: Coroutine[Any, Any, T]) -> T:
+    """``asyncio.run(coro)``, with SIGTERM cancelling it as Ctrl-C does (results written,
+    then KeyboardInterrupt, exit 130), whether or not SIGINT is ignored (a background job
+    of a script ignores it, and then asyncio does not handle it at all)."""
+
+    async def main() -> T:
+        task = asyncio.current_task()
+        assert task is not None
+        with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+            asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, task.cancel)
+        return await coro
+
+    try:
+        return asyncio.run(main())
+    except asyncio.CancelledError:
+        raise KeyboardInterrupt from None
 
 
 def _endpoint(text: str) -> str:
@@ -91,7 +114,7 @@ def _distributed(
             f"agents as {agents}, into {out}/",
             flush=True,
         )
-    summary, world = asyncio.run(
+    summary, world = _run_async(
         run_distributed(
             sc,
             out=out,
@@ -164,7 +187,7 @@ def _cmd_agent(args: argparse.Namespace) -> int:
     if not args.run:
         raise DsdError("--run RUN_ID is required (the world prints it when it starts)")
     key = read_agent_key(args.key_file)
-    stats = asyncio.run(
+    stats = _run_async(
         agent_main(
             connect=args.connect,
             run=args.run,
@@ -189,7 +212,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     def run(sc: Scenario, out: Path) -> tuple[Summary, list[NDArray[np.float64]], Environment]:
         core_cli._prepare_out(out, args.force)
-        summary, world = asyncio.run(
+        summary, world = _run_async(
             run_distributed(sc, out=out, clock=clock or sc.runtime.clock, agents=args.agents)
         )
         pos = world.recorder.positions

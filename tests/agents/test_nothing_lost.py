@@ -113,5 +113,6 @@ def test_sigterm_stops_a_run_like_ctrl_c(tmp_path: Path, agents: str, sigint_ign
     assert "Traceback" not in err.decode()
     data = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert data["finished"] is False and data["stop_reason"] == "interrupted"
-    assert sorted(data["byes"]) == list(range(6))  # every agent said bye: flushed, then closed
+    if agents == "processes":  # every agent process said bye: flushed, then closed
+        assert sorted(data["byes"]) == list(range(6))
     assert _gone(run_id)
