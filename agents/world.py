@@ -81,6 +81,12 @@ BEAT_LEASE = 2.5
 log = logging.getLogger("dsd.world")
 
 
+def _few(ids: list[int], most: int = 10) -> str:
+    """Robot ids for a message: at most ``most`` of them, then how many more."""
+    head = ", ".join(str(i) for i in ids[:most])
+    return head + (f" and {len(ids) - most} more" if len(ids) > most else "")
+
+
 # what the world told a robot at a tick: (cell given, xy given, true xy)
 _Told = tuple[tuple[int, int], tuple[float, float], tuple[float, float]]
 
@@ -612,7 +618,7 @@ class World:
                 missing = [i for i in first if i not in self.hello]
                 raise WorldError(
                     f"only {len(first) - len(missing)} of {len(first)} agents joined within "
-                    f"{self.sc.runtime.join_timeout:g} s (missing: {missing})"
+                    f"{self.sc.runtime.join_timeout:g} s (missing: {_few(missing)})"
                 )
             await self._pump(min(left, 0.5))
 

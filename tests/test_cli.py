@@ -154,5 +154,5 @@ def test_a_world_whose_agents_never_come_is_one_line(
         ["world", str(sc.file), "--listen", "tcp/127.0.0.1:0", "--out", str(tmp_path / "w")]
     )
     err = capsys.readouterr().err
-    assert code == 2 and "only 0 of 4 agents joined within 1 s" in err, err
+    assert code == 2 and "only 0 of 4 agents joined within 1 s (missing: 0, 1, 2, 3)" in err, err
     assert "Traceback" not in err and "ExceptionGroup" not in err
