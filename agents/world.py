@@ -44,7 +44,7 @@ from dsd.build import build_environment, start_cells, start_warnings
 from dsd.decision import STAY_MODES
 from dsd.errors import DsdError
 from dsd.methods import decision_environment, method_cost
-from dsd.outcome import HELD_MODES, RestTest, run_outcome
+from dsd.outcome import HELD_MODES, RestTest, format_ids, run_outcome
 from dsd.record import RunRecorder, Summary, segment_min_distance
 from dsd.reference import graph_stats
 from dsd.scenario import Scenario
@@ -79,12 +79,6 @@ _ARENA = ("up", "frozen")  # robot states whose disc is in the arena
 BEAT_LEASE = 2.5
 
 log = logging.getLogger("dsd.world")
-
-
-def _few(ids: list[int], most: int = 10) -> str:
-    """Robot ids for a message: at most ``most`` of them, then how many more."""
-    head = ", ".join(str(i) for i in ids[:most])
-    return head + (f" and {len(ids) - most} more" if len(ids) > most else "")
 
 
 # what the world told a robot at a tick: (cell given, xy given, true xy)
@@ -618,7 +612,7 @@ class World:
                 missing = [i for i in first if i not in self.hello]
                 raise WorldError(
                     f"only {len(first) - len(missing)} of {len(first)} agents joined within "
-                    f"{self.sc.runtime.join_timeout:g} s (missing: {_few(missing)})"
+                    f"{self.sc.runtime.join_timeout:g} s (missing: {format_ids(missing, 10)})"
                 )
             await self._pump(min(left, 0.5))
 

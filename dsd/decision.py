@@ -306,16 +306,32 @@ class _Plan:
     def alternatives(self, env: Environment) -> list[tuple[int, int]]:
         """Other steps that lower the own cell's cost (partition fixed), best first."""
         if self.alts is None:
-            ranked: list[tuple[float, tuple[int, int]]] = []
-            if self.origin is not None and self.region is not None:
-                for c in env.neighbours(self.origin):
-                    if c == self.step or not env.vgvd[c]:
-                        continue
-                    cost = cell_costs(env, c, self.region)
-                    if cost < self.here * (1.0 - 1e-12):
-                        ranked.append((cost, c))
-            self.alts = [c for _, c in sorted(ranked)]
+            self.alts = (
+                []
+                if self.origin is None or self.region is None
+                else _cheaper_steps(env, self.origin, self.region, self.here, skip=self.step)
+            )
         return self.alts
+
+
+def _cheaper_steps(
+    env: Environment,
+    cell: tuple[int, int],
+    region: NDArray[np.bool_],
+    here: float,
+    *,
+    skip: tuple[int, int] | None = None,
+) -> list[tuple[int, int]]:
+    """The VGVD steps from ``cell`` (but ``skip``) that lower the cost of ``region`` below
+    ``here``, cheapest first."""
+    ranked: list[tuple[float, tuple[int, int]]] = []
+    for c in env.neighbours(cell):
+        if c == skip or not env.vgvd[c]:
+            continue
+        cost = cell_costs(env, c, region)
+        if cost < here * (1.0 - 1e-12):
+            ranked.append((cost, c))
+    return [c for _, c in sorted(ranked)]
 
 
 class PlanCache:
@@ -413,7 +429,8 @@ def _plan(
             occupied[nb.cell] = True
         settled = _footprints(env, [nb for nb in others if env.vgvd[nb.cell]], rule)
         target = env.vgvd & ~occupied & ~settled
-        foot = _footprints(env, others, rule) & ~target
+        moving = _footprints(env, [nb for nb in others if not env.vgvd[nb.cell]], rule)
+        foot = (settled | moving) & ~target
         foot[cell] = False
         res = search(env, [cell], mode=K.MODE_FIRST_TARGET, target=target, blocked=foot)
         if res.hit < 0:
@@ -440,8 +457,7 @@ def _plan(
         here = res_md.cell_cost
         there = cell_costs(env, step, own)
         if not there < here * (1.0 - 1e-12):
-            probe = _Plan(None, "rest", step, grad, size, origin=cell, region=own, here=here)
-            alts = probe.alternatives(env)
+            alts = _cheaper_steps(env, cell, own, here, skip=step)
             if not alts:
                 return _Plan(None, "rest", step, grad, size)
             return _Plan(

@@ -42,6 +42,7 @@ __all__ = [
     "Outcome",
     "RestTest",
     "RobotRecord",
+    "format_ids",
     "last_of",
     "outcome_line",
     "robot_records",
@@ -161,16 +162,17 @@ def outcome_line(name: str, records: Sequence[dict[str, Any]], *, roadmap: bool 
         )
     off = [r["robot"] for r in live if not r.get("on_vgvd", True)]
     if off and roadmap:
-        parts.append(f"off the VGVD: {_ids(off)}")
+        parts.append(f"off the VGVD: {format_ids(off)}")
     stuck = [r["robot"] for r in live if r.get("mode") == "stuck" and not r.get("on_vgvd")]
     if stuck:
-        parts.append(f"nowhere to go: {_ids(stuck)}")
+        parts.append(f"nowhere to go: {format_ids(stuck)}")
     return name + (" (" + "; ".join(parts) + ")" if parts else "")
 
 
-def _ids(ids: Sequence[int]) -> str:
-    s = ", ".join(str(i) for i in ids[:8])
-    return s + (f" and {len(ids) - 8} more" if len(ids) > 8 else "")
+def format_ids(ids: Sequence[int], most: int = 8) -> str:
+    """Robot ids for a message: at most ``most`` of them, then how many more."""
+    s = ", ".join(str(i) for i in ids[:most])
+    return s + (f" and {len(ids) - most} more" if len(ids) > most else "")
 
 
 Last = tuple[str | None, int | None]  # a robot's last decision mode and who held it back
