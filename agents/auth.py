@@ -30,8 +30,10 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import os
 import secrets
 import threading
+from pathlib import Path
 
 __all__ = [
     "COUNTER_BYTES",
@@ -43,10 +45,21 @@ __all__ = [
     "seal_counted",
     "unseal",
     "unseal_counted",
+    "write_private",
 ]
 
 TAG_BYTES = 16
 COUNTER_BYTES = 8
+
+
+def write_private(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` readable by this user only (mode 0600), also when the file
+    already exists with a wider mode (``os.open``'s mode applies only to a new file)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        os.fchmod(f.fileno(), 0o600)
+        f.write(text)
+    return path
 
 
 def new_secret() -> bytes:

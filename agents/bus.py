@@ -41,6 +41,10 @@ class Bus(Protocol):
 
     def token(self, key: str) -> Handle: ...
 
+    def tokens(self, key: str, *, timeout: float) -> list[str]:
+        """Key expressions of the liveliness tokens matching ``key`` now."""
+        ...
+
     def watch_tokens(
         self, key: str, on_join: Callable[[str], None], on_leave: Callable[[str], None]
     ) -> Handle: ...
@@ -156,6 +160,10 @@ class MemoryBus:
                 lv(key)
 
         return self._keep(_MemHandle(remove))
+
+    def tokens(self, key: str, *, timeout: float) -> list[str]:
+        with self.net.lock:
+            return [k for k in self.net.tokens if _matches(key, k)]
 
     def watch_tokens(
         self, key: str, on_join: Callable[[str], None], on_leave: Callable[[str], None]

@@ -100,11 +100,13 @@ def _distributed(
     from dsd.results import write_figures
     from dsd.scenario import load_scenario
 
-    from .launch import run_distributed
+    from .launch import agent_configs, run_distributed
     from .placement import parse_cpus
 
     cpus = parse_cpus(getattr(args, "cpus", "auto"))  # a bad --cpus fails before anything runs
     sc = load_scenario(args.scenario)
+    if agents != "external":
+        agent_configs(args.zenoh_config, sc.n_robots)  # a file the agents cannot use fails here
     out = Path(args.out) if args.out else Path("runs") / sc.name
     core_cli._prepare_out(out, args.force)
     clock = args.clock or sc.runtime.clock
@@ -182,11 +184,18 @@ def _cmd_world(args: argparse.Namespace) -> int:
 
 
 def _cmd_agent(args: argparse.Namespace) -> int:
-    from .launch import agent_main, read_agent_key
+    from .launch import KEY_ENV, agent_main, read_agent_key
 
     if not args.run:
         raise DsdError("--run RUN_ID is required (the world prints it when it starts)")
     key = read_agent_key(args.key_file)
+    if key is None:
+        # a world always authenticates its robots: without a key an agent would take any
+        # answer to its map query (a stranger's, say) and then wait for ever
+        raise DsdError(
+            "--key-file: required (dsd world writes one per robot into OUT/keys/ and prints "
+            f"it; or set ${KEY_ENV} to the key's hex)"
+        )
     stats = _run_async(
         agent_main(
             connect=args.connect,

@@ -18,16 +18,18 @@ import shutil
 import signal
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from dsd.errors import DsdError
 from dsd.record import Summary
 from dsd.scenario import Scenario
 
-from .auth import new_secret, robot_key
+from . import keys
+from .auth import new_secret, robot_key, write_private
 from .placement import CpuSpec, choose_cpus, confined
 from .robot import RobotAgent
-from .transport import open_bus
+from .transport import ZenohBus, open_bus, sets_identity
 from .world import World
 
 __all__ = ["agent_main", "new_run_id", "read_agent_key", "run_distributed", "write_agent_keys"]
@@ -44,11 +46,7 @@ def write_agent_keys(folder: Path, secret: bytes, n: int) -> list[Path]:
     os.chmod(folder, 0o700)
     out = []
     for i in range(n):
-        p = folder / f"robot_{i}.key"
-        fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        with os.fdopen(fd, "w") as f:
-            f.write(robot_key(secret, i).hex() + "\n")
-        out.append(p)
+        out.append(write_private(folder / f"robot_{i}.key", robot_key(secret, i).hex() + "\n"))
     return out
 
 
@@ -71,6 +69,42 @@ def read_agent_key(path: Path | None) -> bytes | None:
     if len(key) != 32:
         raise DsdError(f"{where}: a key is 32 bytes (64 hex digits), got {len(key)}")
     return key
+
+
+_OWNER = "owner.pid"
+
+
+def private_folder(base: Path | None = None) -> Path:
+    """A new folder only this user can enter (mode 0700) for the run's Unix socket, with the
+    pid of the process that owns it; folders left behind by a dead owner (SIGKILL skips every
+    clean-up) are removed first."""
+    root = Path(base or tempfile.gettempdir())
+    remove_orphans(root)
+    folder = Path(tempfile.mkdtemp(prefix="dsd-", dir=root))
+    (folder / _OWNER).write_text(f"{os.getpid()}\n")
+    return folder
+
+
+def remove_orphans(root: Path) -> list[Path]:
+    """Remove this user's ``dsd-*`` socket folders in ``root`` whose owner process is gone."""
+    gone = []
+    for folder in root.glob("dsd-*"):
+        try:
+            if folder.stat().st_uid != os.getuid():
+                continue
+            pid = int((folder / _OWNER).read_text().strip())
+        except (OSError, ValueError):
+            continue  # not ours, or not one of these folders
+        try:
+            os.kill(pid, 0)
+            continue  # its owner still runs
+        except ProcessLookupError:
+            pass
+        except PermissionError:
+            continue  # a live process of another user
+        shutil.rmtree(folder, ignore_errors=True)
+        gone.append(folder)
+    return gone
 
 
 def new_run_id() -> str:
@@ -109,6 +143,28 @@ async def _agent_task(
         log.exception("agent %d failed", robot)
 
 
+def agent_configs(world_config: Path | None, n: int) -> list[Path | None]:
+    """The Zenoh configuration file of each agent started beside a world run with
+    ``world_config``. A file that names a user or sets access control (``dsd secure``'s
+    ``world.json5``) is the world's own: the agents take the ``robot_<i>.json5`` beside it,
+    and without those the run is refused (they would connect as the world's user and be
+    denied everything). Any other file (TLS settings, say) serves every agent."""
+    if world_config is None:
+        return [None] * n
+    if not sets_identity(world_config):
+        return [world_config] * n
+    mine = [world_config.parent / f"robot_{i}.json5" for i in range(n)]
+    missing = [p.name for p in mine if not p.is_file()]
+    if missing:
+        raise DsdError(
+            f"--zenoh-config {world_config}: it gives a user or access control, which the "
+            f"agents started here must not share; {missing[0]} is not beside it (dsd secure "
+            "writes one per robot), or start the world with dsd world and each agent with "
+            "its own file"
+        )
+    return list(mine)
+
+
 class _Agents:
     """Starts and kills the agents of one run (the world's :class:`~agents.world.Actuator`).
 
@@ -117,13 +173,13 @@ class _Agents:
     process group)."""
 
     def __init__(
-        self, mode: str, run: str, endpoint: list[str], cfg: Path | None, secret: bytes
+        self, mode: str, run: str, endpoint: list[str], cfgs: list[Path | None], secret: bytes
     ) -> None:
         self.secret = secret
         self.mode = mode
         self.run = run
         self.endpoint = endpoint
-        self.cfg = cfg
+        self.cfgs = cfgs  # each agent's Zenoh configuration file (agent_configs)
         self.tg: asyncio.TaskGroup | None = None
         self.tasks: dict[int, asyncio.Task[None]] = {}
         self.procs: dict[int, asyncio.subprocess.Process] = {}
@@ -134,8 +190,9 @@ class _Agents:
         args += ["--robot", str(robot)]
         for ep in self.endpoint:
             args += ["--connect", ep]
-        if self.cfg is not None:
-            args += ["--zenoh-config", str(self.cfg)]
+        cfg = self.cfgs[robot]
+        if cfg is not None:
+            args += ["--zenoh-config", str(cfg)]
         return args
 
     async def _spawn(self, robot: int) -> None:
@@ -151,7 +208,9 @@ class _Agents:
         assert self.tg is not None
         if self.mode == "tasks":
             self.tasks[robot] = self.tg.create_task(
-                _agent_task(self.endpoint, self.run, robot, self.cfg, robot_key(self.secret, robot))
+                _agent_task(
+                    self.endpoint, self.run, robot, self.cfgs[robot], robot_key(self.secret, robot)
+                )
             )
         else:
             self.tg.create_task(self._spawn(robot))  # the task group keeps the task
@@ -220,6 +279,21 @@ async def run_distributed(
         )
 
 
+def _run_on_network(bus: ZenohBus, run: str, settle: float = 1.0) -> bool:
+    """Whether a world of ``run`` already holds its token on the network ``bus`` reaches.
+    A session that connects elsewhere learns the network's tokens a moment after its link
+    comes up (routers exchange their link state first): it keeps asking for ``settle`` s."""
+    if not bus.wait_linked(5.0):
+        return False  # nobody there (yet): nothing to clash with
+    deadline = time.monotonic() + (settle if bus.connects else 0.0)
+    while True:
+        if bus.tokens(keys.world_alive(run), timeout=2.0):
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.05)
+
+
 async def _run_distributed(
     scenario: Scenario,
     *,
@@ -236,13 +310,14 @@ async def _run_distributed(
     cpus: frozenset[int] | None,
 ) -> tuple[Summary, World]:
     run = run_id or new_run_id()
+    cfgs = agent_configs(zenoh_config, scenario.n_robots) if agents != "external" else []
     sd = scenario.seed if seed is None else int(seed)
     # Same-host agents: a Unix socket is cheaper than TCP loopback per message, and only
     # this user can reach it.
     local: Path | None = None
     listens = [listen]
     if agents != "external" and zenoh_config is None and sys.platform != "win32":
-        local = Path(tempfile.mkdtemp(prefix="dsd-"))
+        local = private_folder()
         listens.insert(0, f"unixsock-stream/{local / 'world.sock'}")
     try:
         wbus = await asyncio.to_thread(
@@ -255,9 +330,15 @@ async def _run_distributed(
     hands: _Agents | None = None
     secret = new_secret() if secret is None else secret
     try:
+        if await asyncio.to_thread(_run_on_network, wbus, run):
+            # two worlds of one run would each take the other's robots for their own
+            raise DsdError(
+                f"--run-id {run}: a world of that run is already on this network; give "
+                "another id (or none, for a random one)"
+            )
         endpoint: list[str] = [listens[0]] if local is not None else []
         if agents != "external":
-            hands = _Agents(agents, run, endpoint, zenoh_config, secret)
+            hands = _Agents(agents, run, endpoint, cfgs, secret)
         world = World(
             scenario,
             wbus,

@@ -9,7 +9,7 @@ count and drop) instead of anything else.
 type       direction      fields
 =========  =============  ===========================================================
 hello      robot -> world robot
-beat       robot -> world robot (a heartbeat, every 0.25 s)
+beat       robot -> world robot (a heartbeat, after 0.1 s with nothing else sent)
 pose       robot -> world robot, seq, k, time, cell [r, c], xy [x, y]
 cmd        robot -> world robot, seq, k, target [r, c], mode, by (optional robot id)
 bye        robot -> world robot, stats {str: int}

@@ -56,7 +56,9 @@ class AgentError(DsdError):
     """The agent could not join its run."""
 
 
-BEAT_PERIOD = 0.25  # seconds between heartbeats (agents.world.BEAT_LEASE: 2.5 s)
+# an agent that has sent nothing for BEAT_PERIOD sends a heartbeat (agents.world.BEAT_LEASE:
+# 0.8 s, so a robot may miss seven in a row before it is taken for dead)
+BEAT_PERIOD = 0.1
 _WORLD_GONE = b"\x00world-gone"  # put in the mailbox (never sent) when the world's token goes
 
 
@@ -230,12 +232,14 @@ class RobotAgent:
         # link counters (agents.auth), set from the bootstrap answer
         self._down_guard = LinkGuard()
         self._up_ctr = -1
+        self._last_up = 0.0  # when this agent last sent anything (for its heartbeat)
         # under localisation noise: _Fix (lockstep) or _Track (realtime), set at bootstrap
         self.belief: _Fix | _Track | None = None
 
     # -- plumbing -------------------------------------------------------------------------
     def _up(self, msg: Hello | Beat | Pose | Command | Bye) -> None:
         key = keys.up(self.run_id, self.robot)
+        self._last_up = time.monotonic()
         if self.key is None:
             self.bus.publish(key, encode(msg))
         else:
@@ -371,11 +375,15 @@ class RobotAgent:
         return self.stats
 
     async def _beat(self) -> None:
-        """Every BEAT_PERIOD, an authenticated heartbeat: the world's evidence that this agent
-        lives, which (unlike its liveliness token) nobody else can produce."""
+        """An authenticated heartbeat whenever nothing else was sent for BEAT_PERIOD: the
+        world's evidence that this agent lives, which (unlike its liveliness token) nobody
+        else can produce. Every message counts as one, so a busy agent sends none."""
         while True:
-            await asyncio.sleep(BEAT_PERIOD)  # a period, not a synchronisation
-            self._up(Beat(self.robot))
+            idle = time.monotonic() - self._last_up
+            if idle >= BEAT_PERIOD:
+                self._up(Beat(self.robot))
+                idle = 0.0
+            await asyncio.sleep(BEAT_PERIOD - idle)  # a period, not a synchronisation
 
     def _rule(self) -> DecisionRule:
         assert self.cfg is not None

@@ -27,6 +27,8 @@ import secrets
 from pathlib import Path
 from typing import Any
 
+from .auth import write_private
+
 __all__ = ["write_secure_configs"]
 
 _PUB = ["put", "delete"]
@@ -79,20 +81,13 @@ def _observer_rules() -> list[dict[str, Any]]:
     ]
 
 
-def _write(path: Path, text: str, mode: int = 0o600) -> Path:
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode)
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(text)
-    return path
-
-
 def write_secure_configs(out: Path, n_robots: int) -> dict[str, Path]:
     """Write the files described in the module docstring; returns them by name."""
     out.mkdir(parents=True, exist_ok=True)
     os.chmod(out, 0o700)
     users = {"world": secrets.token_urlsafe(18), "observer": secrets.token_urlsafe(18)}
     users.update({f"robot{i}": secrets.token_urlsafe(18) for i in range(n_robots)})
-    creds = _write(out / "credentials.txt", "".join(f"{u}:{p}\n" for u, p in users.items()))
+    creds = write_private(out / "credentials.txt", "".join(f"{u}:{p}\n" for u, p in users.items()))
     rules: list[dict[str, Any]] = []
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
@@ -127,12 +122,12 @@ def write_secure_configs(out: Path, n_robots: int) -> dict[str, Path]:
     }
     files = {
         "credentials": creds,
-        "world": _write(out / "world.json5", json.dumps(world, indent=2)),
+        "world": write_private(out / "world.json5", json.dumps(world, indent=2)),
     }
     for user, pw in users.items():
         if user == "world":
             continue
         name = f"robot_{user[5:]}" if user.startswith("robot") else user
         cfg = {"transport": {"auth": {"usrpwd": {"user": user, "password": pw}}}}
-        files[name] = _write(out / f"{name}.json5", json.dumps(cfg, indent=2))
+        files[name] = write_private(out / f"{name}.json5", json.dumps(cfg, indent=2))
     return files

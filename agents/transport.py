@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import re
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
@@ -45,6 +46,20 @@ _RUST_WHERE = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
 def zenoh_message(err: BaseException) -> str:
     """Zenoh's error text without the Rust source paths it carries (``at /root/...rs:86``)."""
     return _RUST_WHERE.sub("", str(err)).strip()
+
+
+def sets_identity(config_file: Path) -> bool:
+    """Whether a Zenoh configuration file gives a user (``transport/auth/usrpwd``) or turns
+    on access control: then it is one party's, not to be handed to others."""
+    try:
+        cfg = zenoh.Config.from_file(str(config_file))
+    except Exception as err:
+        raise TransportError(
+            f"{config_file}: not a valid Zenoh configuration ({zenoh_message(err)})"
+        ) from err
+    user = cfg.get_json("transport/auth/usrpwd/user")
+    acl = cfg.get_json("access_control/enabled")
+    return user not in (None, "null", '""') or acl == "true"
 
 
 def endpoint_problem(endpoint: str) -> str | None:
@@ -74,7 +89,10 @@ def _config(
             bad = endpoint_problem(e)
             if bad:
                 raise TransportError(f"--{what} {e}: {bad}")
-        cfg.insert_json5(f"{what}/endpoints", json.dumps(endpoints))
+        if what == "listen" or endpoints or config_file is None:
+            # a file's own connect endpoints stay unless overridden (its listen ones never:
+            # every agent would try to bind them)
+            cfg.insert_json5(f"{what}/endpoints", json.dumps(endpoints))
     # multicast scouting stays off unless the file turns it on (get_json gives "null" for a
     # key the file does not set)
     if config_file is None or cfg.get_json("scouting/multicast/enabled") in (None, "null"):
@@ -107,8 +125,9 @@ class _Decl:
 class ZenohBus:
     """A :class:`agents.bus.Bus` over one Zenoh session."""
 
-    def __init__(self, session: zenoh.Session) -> None:
+    def __init__(self, session: zenoh.Session, *, connects: bool = False) -> None:
         self.session = session
+        self.connects = connects  # whether it was told to connect to other Zenoh nodes
         self._decls: list[_Decl] = []
         self._lock = threading.Lock()
         self._pubs: dict[str, Any] = {}
@@ -176,6 +195,13 @@ class ZenohBus:
     def token(self, key: str) -> Handle:
         return self._keep(self.session.liveliness().declare_token(key))
 
+    def tokens(self, key: str, *, timeout: float) -> list[str]:
+        return [
+            str(rep.ok.key_expr)
+            for rep in self.session.liveliness().get(key, timeout=timeout)
+            if rep.ok is not None
+        ]
+
     def watch_tokens(
         self, key: str, on_join: Callable[[str], None], on_leave: Callable[[str], None]
     ) -> Handle:
@@ -219,6 +245,19 @@ class ZenohBus:
     def zid(self) -> str:
         return str(self.session.zid())
 
+    def wait_linked(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s until a session told to connect somewhere has a link
+        (``zenoh.open`` may return before); True at once for one that connects nowhere."""
+        deadline = time.monotonic() + timeout
+        while self.connects:
+            info = self.session.info
+            if list(info.routers_zid()) or list(info.peers_zid()):
+                return True
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return True
+
 
 def open_bus(
     *,
@@ -234,7 +273,8 @@ def open_bus(
     if connect_timeout_ms is not None:
         cfg.insert_json5("connect/timeout_ms", str(int(connect_timeout_ms)))
     try:
-        return ZenohBus(zenoh.open(cfg))
+        connects = cfg.get_json("connect/endpoints") not in ("[]", "null", None)
+        return ZenohBus(zenoh.open(cfg), connects=connects)
     except Exception as err:
         where = ", ".join(listen or connect or []) or "no endpoint"
         raise TransportError(

@@ -74,9 +74,12 @@ __all__ = ["Actuator", "World", "WorldError"]
 
 _ARENA = ("up", "frozen")  # robot states whose disc is in the arena
 # seconds without an authenticated message after which a robot is crashed; its agent sends a
-# heartbeat every BEAT_PERIOD (agents.robot), and its liveliness token (1 s lease) remains
-# the fast path when nobody masks it
-BEAT_LEASE = 2.5
+# heartbeat when it has sent nothing for BEAT_PERIOD (agents.robot), and its liveliness token
+# (1 s lease) remains the fast path when nobody masks it. The lease only runs while the world
+# itself runs: after a pause of its own loop (which also holds up agents that are tasks in
+# it) every robot gets a fresh lease.
+BEAT_LEASE = 0.8
+_BEAT_CHECK = 0.1  # seconds between looks at the heartbeats
 
 log = logging.getLogger("dsd.world")
 
@@ -178,6 +181,7 @@ class World:
         # when each robot was last heard from by an authenticated message (its heartbeat
         # among them): the evidence of life a stranger cannot forge or mask
         self._heard: dict[int, float] = {}
+        self._beat_checked = time.monotonic()
         self.unauthenticated = 0  # up messages dropped for a missing or wrong tag
         self._last_seq: dict[int, int] = {}  # newest pose/cmd sequence number per robot
         # what the world told each robot at each recent tick: (cell, xy given, true xy)
@@ -450,18 +454,23 @@ class World:
     async def _pump(self, timeout: float | None) -> None:
         assert self.box is not None
         if timeout is not None:
-            timeout = min(timeout, BEAT_LEASE / 2)  # wake to look at the heartbeats
+            timeout = min(timeout, _BEAT_CHECK)  # wake to look at the heartbeats
         for item in await self.box.get_all(timeout):
             self._handle(item)
         self._check_heartbeats()
 
     def _check_heartbeats(self) -> None:
         """A robot talking to the world that has sent nothing authenticated (not even its
-        heartbeat, every 0.25 s) for ``BEAT_LEASE`` is crashed, whatever its liveliness
-        token says: a stranger may hold a token with its name, but cannot forge its tag."""
+        heartbeat) for ``BEAT_LEASE`` is crashed, whatever its liveliness token says: a
+        stranger may hold a token with its name, but cannot forge its tag."""
         if self.stopping:
             return
         now = time.monotonic()
+        if now - self._beat_checked > 3 * _BEAT_CHECK:
+            # the world's own loop was held up: what did not arrive meanwhile says nothing
+            for i in self._heard:
+                self._heard[i] = max(self._heard[i], now - _BEAT_CHECK)
+        self._beat_checked = now
         for i in self._live():
             last = self._heard.get(i)
             if i in self.hello and last is not None and now - last > BEAT_LEASE:

@@ -7,7 +7,21 @@ so the CLI can print it as one line instead of a traceback.
 
 from __future__ import annotations
 
-__all__ = ["DsdError", "GraphError", "MapError", "ScenarioError"]
+from pathlib import Path
+
+__all__ = ["DsdError", "GraphError", "MapError", "ScenarioError", "file_problem"]
+
+
+def file_problem(path: Path) -> str | None:
+    """Why ``path`` cannot be read as a file, in a few words (``"is a folder, not a file"``),
+    or None when it is a file."""
+    if path.is_file():
+        return None
+    if path.is_dir():
+        return "is a folder, not a file"
+    if path.exists():
+        return "is not a regular file"
+    return "does not exist"
 
 
 class DsdError(Exception):

@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from scipy import ndimage as ndi
 
 from ._yaml import did_you_mean, load_yaml
-from .errors import MapError
+from .errors import MapError, file_problem
 
 __all__ = [
     "DEFAULT_SPECKLE_PX",
@@ -329,8 +329,9 @@ def load_ros_map(path: str | Path, *, speckle_px: int = DEFAULT_SPECKLE_PX) -> O
     if mode not in ("trinary", "scale", "raw"):
         raise MapError(f"{path}: key 'mode' must be trinary, scale or raw, got {mode!r}")
     image_path = (path.parent / image).resolve()
-    if not image_path.exists():
-        raise MapError(f"{path}: key 'image' names {image_path}, which does not exist")
+    bad = file_problem(image_path)
+    if bad:
+        raise MapError(f"{path}: key 'image' names {image_path}, which {bad}")
     try:
         return load_image(
             image_path,

@@ -16,7 +16,7 @@ from typing import Any, Literal
 
 from ._yaml import did_you_mean, load_yaml
 from .density import Density, Gaussian, ImageDensity, Mixture, Uniform
-from .errors import ScenarioError
+from .errors import ScenarioError, file_problem
 from .maps import DEFAULT_SPECKLE_PX
 
 __all__ = [
@@ -134,8 +134,9 @@ class _Section:
             raise self.err(name, f"must be a file path, got {_short(val)}")
         base = self.file.parent if self.file is not None else Path.cwd()
         p = (base / val).resolve()
-        if must_exist and not p.is_file():
-            raise self.err(name, f"file {p} does not exist")
+        bad = file_problem(p) if must_exist else None
+        if bad:
+            raise self.err(name, f"file {p} {bad}")
         return p
 
     def pair(self, val: Any, key: str, *, integer: bool = False) -> tuple[float, float]:

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from ._yaml import load_yaml
-from .errors import ScenarioError
+from .errors import ScenarioError, file_problem
 from .scenario import parse_scenario
 
 __all__ = [
@@ -224,8 +224,9 @@ def parse_sweep(doc: Any, file: Path | None = None) -> Sweep:
         raise _err(file, "base", "must name the base scenario file")
     here = file.parent if file is not None else Path.cwd()
     base = (here / base_raw).resolve()
-    if not base.is_file():
-        raise _err(file, "base", f"file {base} does not exist")
+    bad = file_problem(base)
+    if bad:
+        raise _err(file, "base", f"file {base} {bad}")
     base_doc = load_yaml(base, ScenarioError)
     if not isinstance(base_doc, dict):
         raise _err(base, "", "a scenario must be a mapping")

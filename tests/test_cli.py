@@ -125,11 +125,21 @@ def test_warnings_are_logged_and_recorded(
             ],
             "--key-file /nonexistent/robot_0.key: cannot read it",
         ),
+        (
+            # item 6: without a key an agent took a stranger's map and then waited for ever
+            ["agent", "--connect", "tcp/127.0.0.1:9", "--run", "r", "--robot", "0"],
+            "--key-file: required",
+        ),
     ],
 )
 def test_bad_arguments_are_one_line_exit_2_and_nothing_written(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], words: str
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    argv: list[str],
+    words: str,
 ) -> None:
+    monkeypatch.delenv("DSD_AGENT_KEY", raising=False)
     # issue 16, item 5: these used to end in a traceback (a ValueError from numpy, a Zenoh
     # error with Rust source paths, a FileNotFoundError)
     out = tmp_path / "out"
@@ -156,3 +166,21 @@ def test_a_world_whose_agents_never_come_is_one_line(
     err = capsys.readouterr().err
     assert code == 2 and "only 0 of 4 agents joined within 1 s (missing: 0, 1, 2, 3)" in err, err
     assert "Traceback" not in err and "ExceptionGroup" not in err
+
+
+def test_a_map_image_that_is_a_folder_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # issue 16, item 6: it said "does not exist"
+    (tmp_path / "maps").mkdir()
+    doc = {
+        "name": "folder",
+        "units": "m",
+        "map": {"image": "maps", "resolution": 0.05},
+        "robots": {"radius": 0.1, "positions": [[1.0, 1.0]]},
+    }
+    (tmp_path / "s.yaml").write_text(json.dumps(doc))
+    code = main(["inspect", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and "key 'map.image'" in err and "is a folder, not a file" in err, err
+    assert "Traceback" not in err and not (tmp_path / "o").exists()

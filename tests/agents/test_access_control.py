@@ -5,6 +5,7 @@ another robot or as the world (the world's router drops it before anyone sees it
 from __future__ import annotations
 
 import asyncio
+import json
 import shutil
 import subprocess
 from pathlib import Path
@@ -72,6 +73,21 @@ async def test_credentials_and_access_control(tmp_path: Path) -> None:
             )
             for i in range(sc.n_robots)
         ]
+        # issue 16, item 6: the world's admin space (its sessions, its peers' addresses) is
+        # open to anyone on an open network; here the access-control list denies it
+        wzid = world.bus.zid()  # type: ignore[attr-defined]
+        for who in ("robot_1", "observer"):
+            peer = impostor if who == "robot_1" else None
+            if peer is None:
+                peer = await asyncio.to_thread(
+                    open_bus, mode="client", connect=ep, config_file=files[who]
+                )
+            try:
+                got = await asyncio.to_thread(peer.query, f"@/{wzid}/**", timeout=2.0)
+            finally:
+                if peer is not impostor:
+                    await asyncio.to_thread(peer.close)
+            assert got == [], who
         await asyncio.gather(*agents)
         summary, _ = await asyncio.wait_for(run, 120)
     finally:
@@ -82,6 +98,59 @@ async def test_credentials_and_access_control(tmp_path: Path) -> None:
     # the message tags would have caught it and these counters would not be zero)
     assert m["world_unauthenticated"] == 0 and m["agent_unauthenticated"] == 0
     assert m["world_dropped"] == {}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("agents", ["tasks", "processes"])
+def test_dsd_run_with_the_secure_world_config_gives_local_agents_their_own(
+    tmp_path: Path, agents: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # issue 16, item 5: the agents got the world's user and were denied everything (60 s,
+    # then tracebacks); they now take the robot_<i>.json5 beside world.json5
+    from agents.cli import main
+
+    sc = load_scenario(SCENARIOS / "maze.yaml")
+    ref, _, _ = run_scenario_reference(sc, None)
+    files = write_secure_configs(tmp_path / "secure", sc.n_robots)
+    out = tmp_path / "out"
+    code = main(
+        [
+            *("run", str(SCENARIOS / "maze.yaml"), "--agents", agents),
+            *("--zenoh-config", str(files["world"]), "--out", str(out)),
+        ]
+    )
+    assert code == 0, capsys.readouterr().err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["H"] == ref.H and summary["outcome"] == "converged"
+    # the world's file alone: one line, exit 2, nothing written
+    lone = tmp_path / "lone"
+    lone.mkdir()
+    shutil.copy(files["world"], lone / "world.json5")
+    code = main(
+        [
+            *("run", str(SCENARIOS / "maze.yaml"), "--zenoh-config", str(lone / "world.json5")),
+            *("--out", str(tmp_path / "none")),
+        ]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and "robot_0.json5 is not beside it" in err and "Traceback" not in err
+    assert not (tmp_path / "none").exists()
+
+
+def test_rewritten_key_and_credential_files_are_private(tmp_path: Path) -> None:
+    # issue 16, item 6: a file that existed with mode 0644 kept it when rewritten
+    from agents.launch import write_agent_keys
+
+    (tmp_path / "sec").mkdir()
+    (tmp_path / "keys").mkdir()
+    for f in ("sec/credentials.txt", "sec/world.json5", "sec/robot_0.json5", "keys/robot_0.key"):
+        (tmp_path / f).write_text("old")
+        (tmp_path / f).chmod(0o644)
+    files = write_secure_configs(tmp_path / "sec", 2)
+    keys_ = write_agent_keys(tmp_path / "keys", new_secret(), 2)
+    for p in [*files.values(), *keys_]:
+        assert p.stat().st_mode & 0o777 == 0o600, p
+        assert p.read_text() != "old"
 
 
 def _make_certs(d: Path) -> None:

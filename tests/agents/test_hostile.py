@@ -201,6 +201,11 @@ async def test_a_held_token_does_not_hide_a_real_crash() -> None:
             procs = world.processes  # type: ignore[attr-defined]
             os.kill(procs[3].pid, signal.SIGKILL)
             killed.append(time.monotonic())
+            while world.state[3] == "up" and not done.wait(0.005):
+                pass
+            # how long the masked crash took to find (printed, not asserted: a figure for
+            # the README, which a loaded machine stretches)
+            print(f"masked crash found after {time.monotonic() - killed[0]:.2f} s")
             while not done.wait(0.05):
                 pass
             tok.undeclare()

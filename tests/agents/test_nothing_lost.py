@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from agents.launch import private_folder
 from tests.conftest import ROOT, SCENARIOS
 
 
@@ -53,9 +54,11 @@ def _start(
     def ignore_sigint() -> None:  # as a shell does for `cmd &` in a script
         signal.signal(signal.SIGINT, signal.SIG_IGN)
 
+    (tmp / "tmp").mkdir(exist_ok=True)  # the run's private socket folder goes here
     return subprocess.Popen(
         cmd,
         cwd=ROOT,
+        env={**os.environ, "TMPDIR": str(tmp / "tmp")},
         start_new_session=True,
         stderr=subprocess.PIPE,
         preexec_fn=ignore_sigint if sigint_ignored else None,
@@ -95,6 +98,12 @@ def test_sigkill_of_the_world_leaves_readable_results_and_no_orphans(tmp_path: P
     for pid in left:
         os.kill(pid, signal.SIGKILL)
     assert not left, "agents outlived their world"
+    # issue 16, item 6: the private socket folder outlives a SIGKILLed world, and the next
+    # run on this machine removes it (its owner is gone)
+    (orphan,) = (tmp_path / "tmp").glob("dsd-*")
+    assert (orphan / "world.sock").exists()
+    mine = private_folder(tmp_path / "tmp")
+    assert not orphan.exists() and list((tmp_path / "tmp").glob("dsd-*")) == [mine]
 
 
 @pytest.mark.slow

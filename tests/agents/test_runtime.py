@@ -20,6 +20,7 @@ from agents.transport import open_bus
 from agents.world import World
 from dsd import DecisionRule, load_scenario, run_reference, run_scenario_reference
 from dsd.build import build_environment, margin
+from dsd.errors import DsdError
 from tests.agents.helpers import variant
 from tests.conftest import SCENARIOS
 
@@ -191,3 +192,33 @@ def test_state_messages_describe_the_run(tmp_path: Path) -> None:
     assert [s.k for s in states] == list(range(len(run.cells)))
     assert [list(s.cells) for s in states] == run.cells
     assert np.allclose([s.H for s in states], ref.H)
+
+
+@pytest.mark.asyncio
+async def test_a_run_id_already_on_the_network_is_refused(tmp_path: Path) -> None:
+    # issue 16, item 6: a second world of one run id took the first one's robots as its own
+    sc = load_scenario(SCENARIOS / "maze.yaml")
+    net = open_bus(mode="router", listen=["tcp/127.0.0.1:0"])
+    try:
+        ep = net.locators()
+        first_up = asyncio.Event()
+        first = asyncio.create_task(
+            run_distributed(
+                sc,
+                out=tmp_path / "a",
+                clock="lockstep",
+                run_id="dup",
+                world_connect=ep,
+                on_ready=lambda w: first_up.set(),
+            )
+        )
+        await first_up.wait()
+        with pytest.raises(DsdError, match="--run-id dup: a world of that run is already"):
+            await run_distributed(
+                sc, out=tmp_path / "b", clock="lockstep", run_id="dup", world_connect=ep
+            )
+        summary, _ = await first
+        assert summary.outcome == "converged"  # the first run did not notice
+        assert not (tmp_path / "b").exists()
+    finally:
+        net.close()
