@@ -132,15 +132,30 @@ async def agent_main(
         await asyncio.to_thread(bus.close)
 
 
+_SHOWN_FAILURES = 3  # agent failures logged per run; the world's own error names the rest
+
+
 async def _agent_task(
-    connect: list[str], run: str, robot: int, cfg: Path | None, key: bytes | None
+    connect: list[str],
+    run: str,
+    robot: int,
+    cfg: Path | None,
+    key: bytes | None,
+    failures: list[int],
 ) -> None:
     try:
         await agent_main(connect=connect, run=run, robot=robot, zenoh_config=cfg, key=key)
     except asyncio.CancelledError:
         raise
-    except Exception:  # one broken agent must not take the run down: the world sees it leave
-        log.exception("agent %d failed", robot)
+    except Exception as err:  # one broken agent must not take the run down: the world sees
+        failures.append(robot)  # it leave
+        if len(failures) <= _SHOWN_FAILURES:
+            if isinstance(err, DsdError):  # a user's problem (no route, ...): one line
+                log.error("agent %d failed: %s", robot, err)
+            else:
+                log.exception("agent %d failed", robot)
+        if len(failures) == _SHOWN_FAILURES + 1:
+            log.error("more agents failed; not shown")
 
 
 def agent_configs(world_config: Path | None, n: int) -> list[Path | None]:
@@ -180,6 +195,7 @@ class _Agents:
         self.run = run
         self.endpoint = endpoint
         self.cfgs = cfgs  # each agent's Zenoh configuration file (agent_configs)
+        self.failures: list[int] = []  # robots whose agent task failed
         self.tg: asyncio.TaskGroup | None = None
         self.tasks: dict[int, asyncio.Task[None]] = {}
         self.procs: dict[int, asyncio.subprocess.Process] = {}
@@ -209,7 +225,12 @@ class _Agents:
         if self.mode == "tasks":
             self.tasks[robot] = self.tg.create_task(
                 _agent_task(
-                    self.endpoint, self.run, robot, self.cfgs[robot], robot_key(self.secret, robot)
+                    self.endpoint,
+                    self.run,
+                    robot,
+                    self.cfgs[robot],
+                    robot_key(self.secret, robot),
+                    self.failures,
                 )
             )
         else:

@@ -103,6 +103,10 @@ def _frame_axes(ax, env: Environment) -> None:
     ax.set_ylabel("y [m, map frame]")
 
 
+#: robots are drawn with their ids up to this many; beyond, ids would only hide the map
+LABELLED_ROBOTS = 60
+
+
 def _robots(
     ax,
     points: NDArray[np.float64],
@@ -110,12 +114,22 @@ def _robots(
     colors: Sequence | None = None,
     labels: bool = True,
 ) -> None:
+    """Discs (one collection, so ten thousand robots draw in a second) and ids."""
+    from matplotlib.collections import PatchCollection
     from matplotlib.patches import Circle
 
-    for i, (x, y) in enumerate(points):
-        col = colors[i] if colors is not None else "black"
-        ax.add_patch(Circle((x, y), radius, facecolor=col, edgecolor="black", lw=0.8, zorder=5))
-        if labels:
+    discs = [Circle((float(x), float(y)), radius) for x, y in points]
+    ax.add_collection(
+        PatchCollection(
+            discs,
+            facecolors=list(colors) if colors is not None else "black",
+            edgecolors="black",
+            linewidths=0.8 if len(discs) <= LABELLED_ROBOTS else 0.2,
+            zorder=5,
+        )
+    )
+    if labels and len(points) <= LABELLED_ROBOTS:
+        for i, (x, y) in enumerate(points):
             ax.annotate(
                 str(i), (x, y), xytext=(3, 3), textcoords="offset points", fontsize=7, zorder=6
             )
@@ -224,10 +238,11 @@ def plot_trajectories(
     plt, fig = _fig(env)
     ax = fig.add_subplot(111)
     _background(ax, env)
+    from matplotlib.collections import LineCollection
+
     pal = _palette(pos.shape[1])
-    for i in range(pos.shape[1]):
-        ax.plot(pos[:, i, 0], pos[:, i, 1], color=pal[i], lw=1.4, zorder=4)
-        ax.plot(pos[0, i, 0], pos[0, i, 1], "x", color=pal[i], ms=6, zorder=4)
+    ax.add_collection(LineCollection(list(pos.transpose(1, 0, 2)), colors=pal, lw=1.4, zorder=4))
+    ax.scatter(pos[0, :, 0], pos[0, :, 1], marker="x", c=pal, s=36, linewidths=1.2, zorder=4)
     _robots(ax, pos[-1], radius, colors=list(pal))
     ax.set_title(title or "trajectories (x: start)")
     fig.savefig(path, dpi=130, bbox_inches="tight")
