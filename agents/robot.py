@@ -66,6 +66,40 @@ _DECIDER: ThreadPoolExecutor | None = None
 _DECIDER_LOCK = threading.Lock()
 
 
+class _Heart:
+    """One thread per process sends the heartbeat of every agent in it that has sent
+    nothing for BEAT_PERIOD. A thread, not a task: an agent's event loop may be busy for a
+    while (its first decision builds its plans; a lockstep decision runs on the loop), and
+    that must not look like death. It dies with the process, which is what it testifies."""
+
+    def __init__(self) -> None:
+        self._agents: set[RobotAgent] = set()
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+
+    def add(self, agent: RobotAgent) -> None:
+        with self._lock:
+            self._agents.add(agent)
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="dsd-heart", daemon=True)
+                self._thread.start()
+
+    def remove(self, agent: RobotAgent) -> None:
+        with self._lock:
+            self._agents.discard(agent)
+
+    def _run(self) -> None:
+        while True:
+            time.sleep(BEAT_PERIOD / 2)  # a period, not a synchronisation
+            with self._lock:
+                agents = list(self._agents)
+            for a in agents:
+                a.beat_if_idle()
+
+
+_HEART = _Heart()
+
+
 def _decider() -> ThreadPoolExecutor:
     """One thread per process runs every agent's decisions, off the event loop.
 
@@ -233,19 +267,31 @@ class RobotAgent:
         self._down_guard = LinkGuard()
         self._up_ctr = -1
         self._last_up = 0.0  # when this agent last sent anything (for its heartbeat)
+        self._up_lock = threading.Lock()
         # under localisation noise: _Fix (lockstep) or _Track (realtime), set at bootstrap
         self.belief: _Fix | _Track | None = None
 
     # -- plumbing -------------------------------------------------------------------------
     def _up(self, msg: Hello | Beat | Pose | Command | Bye) -> None:
         key = keys.up(self.run_id, self.robot)
-        self._last_up = time.monotonic()
-        if self.key is None:
-            self.bus.publish(key, encode(msg))
-        else:
-            self._up_ctr += 1
-            self.bus.publish(key, seal_counted(self.key, key, self._up_ctr, encode(msg)))
+        body = encode(msg)
+        # the heartbeat thread sends too: a counter is taken and published under one lock, so
+        # counters leave in the order they were taken
+        with self._up_lock:
+            self._last_up = time.monotonic()
+            if self.key is None:
+                self.bus.publish(key, body)
+            else:
+                self._up_ctr += 1
+                self.bus.publish(key, seal_counted(self.key, key, self._up_ctr, body))
         self.stats["sent"] += 1 if isinstance(msg, Pose) else 0
+
+    def beat_if_idle(self) -> None:
+        """(Heartbeat thread.) An authenticated heartbeat if nothing was sent for
+        BEAT_PERIOD: the world's evidence that this agent lives, which (unlike its liveliness
+        token) nobody else can produce. Every message counts as one."""
+        if time.monotonic() - self._last_up >= BEAT_PERIOD:
+            self._up(Beat(self.robot))
 
     def _command(self, cmd: Command) -> None:
         """Send a decision (loop thread: the fix filter is not shared with the decider)."""
@@ -355,10 +401,9 @@ class RobotAgent:
             keys.world_alive(self.run_id), lambda k: None, lambda k: box.put(_WORLD_GONE)
         )
         tok = self.bus.token(keys.alive(self.run_id, self.robot))
-        beat: asyncio.Task[None] | None = None
         try:
             self._up(Hello(self.robot))
-            beat = asyncio.create_task(self._beat())
+            _HEART.add(self)
             self.ready.set()
             if self.cfg.clock == "lockstep":
                 await self._lockstep(box)
@@ -367,23 +412,11 @@ class RobotAgent:
             self.stats["plan_reused"] = self.plans.hits
             self._up(Bye(self.robot, {**self.stats, "mailbox_dropped": box.dropped}))
         finally:
-            if beat is not None:
-                beat.cancel()
+            _HEART.remove(self)
             world_tok.undeclare()
             sub.undeclare()
             tok.undeclare()
         return self.stats
-
-    async def _beat(self) -> None:
-        """An authenticated heartbeat whenever nothing else was sent for BEAT_PERIOD: the
-        world's evidence that this agent lives, which (unlike its liveliness token) nobody
-        else can produce. Every message counts as one, so a busy agent sends none."""
-        while True:
-            idle = time.monotonic() - self._last_up
-            if idle >= BEAT_PERIOD:
-                self._up(Beat(self.robot))
-                idle = 0.0
-            await asyncio.sleep(BEAT_PERIOD - idle)  # a period, not a synchronisation
 
     def _rule(self) -> DecisionRule:
         assert self.cfg is not None
