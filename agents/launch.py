@@ -382,7 +382,7 @@ async def _run_distributed(
             wt = tg.create_task(world.run())
             if hands is not None:
                 hands.tg = tg
-                world.processes = hands.all_procs  # type: ignore[attr-defined]
+                world.processes = hands.all_procs
                 for i in world.initial_robots():  # in robot order, processes too
                     if agents == "processes":
                         await hands._spawn(i)

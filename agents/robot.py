@@ -14,22 +14,21 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import math
 import secrets
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 
-from dsd.decision import STAY_MODES, DecisionRule, PlanCache, RobotView, decide
+from dsd.decision import DecisionRule, PlanCache, RobotView, decide
 from dsd.environment import Environment
 from dsd.errors import DsdError
 
 from . import keys
 from .auth import LinkGuard, seal_counted, unseal, unseal_counted
+from .belief import Fix, Track
 from .bus import Bus
 from .config import RunConfig, decode_bootstrap
 from .mailbox import Mailbox
@@ -46,6 +45,7 @@ from .messages import (
     decode,
     encode,
 )
+from .neighbours import Neighbours
 
 __all__ = ["AgentError", "RobotAgent"]
 
@@ -114,112 +114,6 @@ def _decider() -> ThreadPoolExecutor:
         return _DECIDER
 
 
-def _believed(
-    env: Environment, est: tuple[float, float], cell: tuple[int, int]
-) -> tuple[tuple[int, int], tuple[float, float]]:
-    """A belief's cell and point: the point's cell when that is free, else ``cell`` (the
-    world's, which is never inside a wall)."""
-    c = env.cell_of(est)
-    return (c if env.free[c] else cell), est
-
-
-class _Fix:
-    """Lockstep: where a robot believes it is, from the world's localisation fixes.
-
-    While the robot holds its cell (its last command meant "stay", which the world carries
-    out as no motion) every fix is a noisy sample of one true position, so the belief is
-    their mean: its error shrinks as ``sigma / sqrt(n)`` instead of jumping between cells
-    with every fix. A command to move ends the average; while moving each fix stands alone.
-    Used only where the localisation is noisy; the believed cell is the mean's cell when
-    that is free, else the world's.
-    """
-
-    def __init__(self, env: Environment) -> None:
-        self.env = env
-        self.holding = False
-        self._n = 0
-        self._first = (0.0, 0.0)
-        self._sum = [0.0, 0.0]  # offsets from the first fix: exact when the fixes agree
-
-    def command(self, cmd: Command) -> None:
-        """The robot's new command: one that means stay starts an average with the next fix."""
-        holding = cmd.mode in STAY_MODES
-        if holding and not self.holding:
-            self._n = 0
-        self.holding = holding
-
-    def update(
-        self, cell: tuple[int, int], xy: tuple[float, float], t: float
-    ) -> tuple[tuple[int, int], tuple[float, float]]:
-        if not self.holding or self._n == 0:
-            self._n, self._first, self._sum = 1, xy, [0.0, 0.0]
-            return cell, xy
-        self._n += 1
-        self._sum[0] += xy[0] - self._first[0]
-        self._sum[1] += xy[1] - self._first[1]
-        est = (self._first[0] + self._sum[0] / self._n, self._first[1] + self._sum[1] / self._n)
-        return _believed(self.env, est, cell)
-
-
-class _Track:
-    """Realtime: where a robot believes it is, from its fixes and its own motion.
-
-    Under the realtime clock a robot is mostly on the move, so averaging fixes only while it
-    holds its cell is not enough. This is a Kalman filter with one variance for both axes:
-    between fixes the belief moves toward the commanded cell's centre at the world's speed
-    limit (the robot knows its command and its speed), with a variance that grows by a
-    quarter of that step squared (the world may have blocked it, or stepped it elsewhere);
-    each fix then pulls the belief by the Kalman gain ``P / (P + sigma^2)``. At rest the gain
-    falls like ``1 / n``, as for the average, down to 0.05 (a small variance added per fix
-    keeps the belief listening); while moving it settles near ``step / (2 sigma)``.
-    """
-
-    def __init__(self, env: Environment, sigma: float, speed: float) -> None:
-        self.env = env
-        self.r = sigma * sigma
-        self.q = (0.05 * sigma) ** 2  # per fix: the belief never stops listening altogether
-        self.speed = speed
-        self.est: tuple[float, float] | None = None
-        self.p = 0.0
-        self.t = 0.0
-        self.goal: tuple[int, int] | None = None  # None: holding
-
-    def command(self, cmd: Command) -> None:
-        self.goal = None if cmd.mode in STAY_MODES else cmd.target
-
-    def update(
-        self, cell: tuple[int, int], xy: tuple[float, float], t: float
-    ) -> tuple[tuple[int, int], tuple[float, float]]:
-        if self.est is None:
-            self.est, self.p, self.t = xy, self.r, t
-            return cell, xy
-        ex, ey = self.est
-        if self.goal is not None:
-            g = self.env.centre(self.goal)
-            dx, dy = float(g[0]) - ex, float(g[1]) - ey
-            dist = math.hypot(dx, dy)
-            step = min(self.speed * max(t - self.t, 0.0), dist)
-            if dist > 0:
-                ex, ey = ex + dx / dist * step, ey + dy / dist * step
-            self.p += 0.25 * step * step
-        self.p += self.q
-        self.t = t
-        k = self.p / (self.p + self.r)
-        ex, ey = ex + k * (xy[0] - ex), ey + k * (xy[1] - ey)
-        self.p *= 1.0 - k
-        self.est = (ex, ey)
-        return _believed(self.env, self.est, cell)
-
-
-@dataclass
-class _Known:
-    cell: tuple[int, int]
-    xy: tuple[float, float]
-    seq: int
-    k_sent: int
-    time_sent: float
-
-
 class RobotAgent:
     """Robot ``robot`` of run ``run`` on ``bus``. ``await run()`` returns its counters."""
 
@@ -239,7 +133,7 @@ class RobotAgent:
         self.bootstrap_timeout = bootstrap_timeout
         self.env: Environment | None = None
         self.cfg: RunConfig | None = None
-        self.known: dict[int, _Known] = {}
+        self.neighbours: Neighbours | None = None  # what it knows of the others (bootstrap)
         self.stats = {
             "sent": 0,
             "received": 0,
@@ -268,8 +162,8 @@ class RobotAgent:
         self._up_ctr = -1
         self._last_up = 0.0  # when this agent last sent anything (for its heartbeat)
         self._up_lock = threading.Lock()
-        # under localisation noise: _Fix (lockstep) or _Track (realtime), set at bootstrap
-        self.belief: _Fix | _Track | None = None
+        # under localisation noise: Fix (lockstep) or Track (realtime), set at bootstrap
+        self.belief: Fix | Track | None = None
 
     # -- plumbing -------------------------------------------------------------------------
     def _up(self, msg: Hello | Beat | Pose | Command | Bye) -> None:
@@ -324,13 +218,13 @@ class RobotAgent:
                     body = body[16:]
                 try:
                     self.env, self.cfg = decode_bootstrap(body)
-                    self._know_starts()
+                    self.neighbours = Neighbours(self.robot, self.env, self.cfg, self.stats)
                     sigma = self.cfg.localization_sigma
                     if sigma > 0:
                         self.belief = (
-                            _Fix(self.env)
+                            Fix(self.env)
                             if self.cfg.clock == "lockstep"
-                            else _Track(self.env, sigma, self.cfg.speed)
+                            else Track(self.env, sigma, self.cfg.speed)
                         )
                     return
                 except MessageError as err:
@@ -346,18 +240,6 @@ class RobotAgent:
                     f"{self.bootstrap_timeout:g} s"
                 )
             await asyncio.sleep(0.2)  # retry: the world may not be up yet (not a sync)
-
-    def _know_starts(self) -> None:
-        """Before it hears from anyone, a robot knows where every robot started (from the
-        bootstrap), as poses sent at time 0 that age like any other: under delay it does
-        not move blind through its neighbours in the first iterations. Any pose it hears
-        replaces them; without faults that is in the first iteration, so nothing changes."""
-        assert self.env is not None and self.cfg is not None
-        R, C = self.env.shape
-        for src, (r, c) in enumerate(self.cfg.starts):
-            if src != self.robot and 0 <= r < R and 0 <= c < C and self.env.free[r, c]:
-                x, y = (float(v) for v in self.env.centre((r, c)))
-                self.known.setdefault(src, _Known((r, c), (x, y), -1, 0, 0.0))
 
     async def run(self) -> dict[str, int]:
         await self.bootstrap()
@@ -440,41 +322,6 @@ class RobotAgent:
                 log.warning("robot %d: dropped malformed message: %s", self.robot, err)
             return None
 
-    def _learn(self, msg: Deliver) -> None:
-        assert self.env is not None
-        R, C = self.env.shape
-        self.stats["copies"] += len(msg.poses)
-        for src, seq, k_sent, t_sent, cell, xy in msg.poses:
-            if src == self.robot or not (0 <= cell[0] < R and 0 <= cell[1] < C):
-                continue
-            old = self.known.get(src)
-            if old is not None and old.seq >= seq:
-                # the same pose twice (duplication), or an older one than we have (reordering)
-                self.stats["duplicate" if old.seq == seq else "stale"] += 1
-                continue
-            self.known[src] = _Known(cell, xy, seq, k_sent, t_sent)
-
-    def _expire(self, now_k: int, now_t: float) -> None:
-        assert self.cfg is not None
-        lim = self.cfg.neighbour_timeout
-        for src in list(self.known):
-            kn = self.known[src]
-            age = (now_k - kn.k_sent) if self.cfg.clock == "lockstep" else (now_t - kn.time_sent)
-            if age > lim:
-                del self.known[src]
-                self.stats["expired"] += 1
-
-    def _uncertainty(self, kn: _Known) -> float:
-        """How far a neighbour may have moved since its pose was sent (metres).
-
-        Lockstep: at most one cell step (``sqrt(2) s``) per iteration of age. Realtime: at
-        most the world's speed limit times the age. The collision rule inflates its disc by
-        this much, so old information is used conservatively."""
-        assert self.cfg is not None and self.env is not None
-        if self.cfg.clock == "lockstep":
-            return max(self.k - kn.k_sent, 0) * math.sqrt(2.0) * self.env.cell_size
-        return max(self.now - kn.time_sent, 0.0) * self.cfg.speed
-
     def _views(self) -> tuple[RobotView, list[RobotView]]:
         """This robot and its neighbours as the decision rule sees them. Under localisation
         noise every position, this robot's own and each neighbour's (what it believes), may
@@ -486,12 +333,12 @@ class RobotAgent:
         assert self.cfg is not None
         loc = self.cfg.localization_sigma
         me = RobotView(self.robot, self.cell, position=self.xy, uncertainty=loc)
-        nbs = [
-            RobotView(src, kn.cell, position=kn.xy, uncertainty=self._uncertainty(kn) + loc)
-            for src, kn in sorted(self.known.items())
-            if self.env.free[kn.cell]
-        ]
-        return me, nbs
+        assert self.neighbours is not None
+        return me, self.neighbours.views(self.k, self.now, extra=loc)
+
+    def _nb(self) -> Neighbours:
+        assert self.neighbours is not None
+        return self.neighbours
 
     def _decide(self) -> Command:
         assert self.env is not None
@@ -542,9 +389,9 @@ class RobotAgent:
                     assert self.cell is not None and self.xy is not None
                     self._up(Pose(self.robot, self.seq, msg.k, msg.time, self.cell, self.xy))
                 elif isinstance(msg, Deliver):
-                    self._learn(msg)
+                    self._nb().learn(msg)
                     if msg.k == self.k and self.cell is not None:
-                        self._expire(self.k, self.now)
+                        self._nb().expire(self.k, self.now)
                         self._command(self._decide())
                 elif isinstance(msg, Stop):
                     self.stop_reason = msg.reason
@@ -566,7 +413,7 @@ class RobotAgent:
                     if isinstance(msg, Tick):
                         self._on_tick(msg)
                     elif isinstance(msg, Deliver):
-                        self._learn(msg)
+                        self._nb().learn(msg)
                     elif isinstance(msg, Stop):
                         self.stop_reason = msg.reason
                         return
@@ -579,6 +426,6 @@ class RobotAgent:
                 continue
             self.seq += 1
             self._up(Pose(self.robot, self.seq, self.k, self.now, self.cell, self.xy))
-            self._expire(self.k, self.now)
+            self._nb().expire(self.k, self.now)
             cmd = await loop.run_in_executor(_decider(), self._decide)
             self._command(cmd)

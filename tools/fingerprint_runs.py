@@ -31,7 +31,11 @@ from agents.launch import run_distributed  # noqa: E402
 from dsd import load_scenario, run_scenario_reference  # noqa: E402
 
 # summary fields that measure time or machine load, not behaviour
-_TIMING = {"wall_s", "run_s", "loop_s", "tick_lag_s", "cpus", "run_id", "world_mailbox_high_water"}
+# (world_received counts heartbeats too, which an agent sends after 0.1 s of silence)
+_TIMING = {
+    *("wall_s", "run_s", "loop_s", "tick_lag_s", "cpus", "run_id"),
+    *("world_mailbox_high_water", "world_received"),
+}
 
 
 def _strip(obj: Any) -> Any:
@@ -95,7 +99,8 @@ def main() -> int:
         return 1 if diff else 0
     if args.out is None:
         ap.error("give OUT.json or --compare BEFORE AFTER")
-    names = [args.only] if args.only else sorted(p.stem for p in (ROOT / "scenarios").glob("*.yaml"))
+    shipped = sorted(p.stem for p in (ROOT / "scenarios").glob("*.yaml"))
+    names = [args.only] if args.only else shipped
     res = fingerprint(names, args.clocks.split(","), args.processes)
     args.out.write_text(json.dumps(res, indent=1, sort_keys=True))
     return 0

@@ -84,22 +84,22 @@ def test_partition_cuts_only_across_groups_while_active() -> None:
 def test_localisation_noise_has_the_configured_spread(tmp_path: Path) -> None:
     sc = variant(tmp_path, "maze", faults={"localization": {"sigma": 0.1}})
     world = World(sc, MemoryNetwork().bus(), run="loc", clock="lockstep", out=None, seed=3)
-    draws = np.array([world._localise(0)[1] for _ in range(10_000)]) - world.xy[0]
+    draws = np.array([world.localiser.localise(0)[1] for _ in range(10_000)]) - world.xy[0]
     assert np.all(np.abs(draws.mean(axis=0)) < 0.005)
     assert np.all(np.abs(draws.std(axis=0) - 0.1) < 0.005)
-    cells = {world._localise(0)[0] for _ in range(200)}
+    cells = {world.localiser.localise(0)[0] for _ in range(200)}
     assert len(cells) > 1 and all(world.env.free[c] for c in cells)
 
 
 def test_a_holding_robot_averages_its_fixes_and_a_moving_one_does_not(tmp_path: Path) -> None:
+    from agents.belief import Fix
     from agents.messages import Command
-    from agents.robot import _Fix
 
     env = build_environment(variant(tmp_path, "maze"))
     free = [tuple(int(v) for v in c) for c in np.argwhere(env.free)]
     cell = next(c for c in free if all(env.free[n] for n in env.neighbours(c)))  # type: ignore[arg-type]
     x, y = (float(v) for v in env.centre(cell))  # type: ignore[arg-type]
-    fix = _Fix(env)
+    fix = Fix(env)
     assert fix.update(cell, (x + 0.3, y), 0.0) == (
         cell,
         (x + 0.3, y),
@@ -125,8 +125,8 @@ def test_a_holding_robot_averages_its_fixes_and_a_moving_one_does_not(tmp_path: 
 
 
 def test_a_realtime_robot_tracks_itself_with_its_motion_and_its_fixes(tmp_path: Path) -> None:
+    from agents.belief import Track
     from agents.messages import Command
-    from agents.robot import _Track
 
     env = build_environment(variant(tmp_path, "maze"))
     free = [tuple(int(v) for v in c) for c in np.argwhere(env.free)]
@@ -135,7 +135,7 @@ def test_a_realtime_robot_tracks_itself_with_its_motion_and_its_fixes(tmp_path: 
     pa, pb = (np.asarray(env.centre(c), float) for c in (a, b))  # type: ignore[arg-type]
     sigma, speed, dt = 0.25, 1.0, 0.05
     rng = np.random.default_rng(1)
-    tr = _Track(env, sigma, speed)
+    tr = Track(env, sigma, speed)
     tr.update(a, (float(pa[0]), float(pa[1])), 0.0)
     # holding: the belief converges on the true point
     for n in range(1, 201):

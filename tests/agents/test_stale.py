@@ -7,7 +7,8 @@ import math
 from pathlib import Path
 
 from agents.bus import MemoryNetwork
-from agents.robot import RobotAgent, _Known
+from agents.neighbours import Known, Neighbours
+from agents.robot import RobotAgent
 from agents.world import World
 from dsd import DecisionRule, decide
 from tests.agents.helpers import variant
@@ -18,6 +19,7 @@ def agent_for(tmp: Path, clock: str) -> RobotAgent:
     world = World(sc, MemoryNetwork().bus(), run="stale", clock=clock, out=None, seed=0)
     a = RobotAgent(MemoryNetwork().bus(), run="stale", robot=0)
     a.env, a.cfg = world.env, dataclasses.replace(world.cfg, clock=clock)
+    a.neighbours = Neighbours(0, a.env, a.cfg, a.stats)
     return a
 
 
@@ -25,12 +27,13 @@ def test_uncertainty_is_speed_times_age(tmp_path: Path) -> None:
     a = agent_for(tmp_path, "realtime")
     assert a.cfg is not None and a.env is not None
     a.k, a.now = 50, 5.0
-    kn = _Known((10, 10), (1.0, 1.0), seq=1, k_sent=40, time_sent=4.25)
-    assert math.isclose(a._uncertainty(kn), 0.75 * a.cfg.speed)
+    kn = Known((10, 10), (1.0, 1.0), seq=1, k_sent=40, time_sent=4.25)
+    assert math.isclose(a.neighbours.uncertainty(kn, a.k, a.now), 0.75 * a.cfg.speed)
     a = agent_for(tmp_path, "lockstep")
     a.k, a.now = 50, 50.0
     assert a.env is not None
-    assert math.isclose(a._uncertainty(kn), 10 * math.sqrt(2) * a.env.cell_size)
+    u = a.neighbours.uncertainty(kn, a.k, a.now)
+    assert math.isclose(u, 10 * math.sqrt(2) * a.env.cell_size)
 
 
 def test_a_stale_neighbour_blocks_a_move_a_fresh_one_does_not(tmp_path: Path) -> None:
@@ -59,10 +62,10 @@ def test_a_stale_neighbour_blocks_a_move_a_fresh_one_does_not(tmp_path: Path) ->
     cell = env.cell_of(q)
     assert env.free[cell]
     a.now = 10.0
-    fresh = _Known(cell, (float(q[0]), float(q[1])), 1, 0, 10.0)
+    fresh = Known(cell, (float(q[0]), float(q[1])), 1, 0, 10.0)
     stale = dataclasses.replace(fresh, time_sent=10.0 - env.cell_size / cfg.speed)  # 1 cell
     for kn, blocked in ((fresh, False), (stale, True)):
-        a.known = {1: kn}
+        a.neighbours.known = {1: kn}
         me, nbs = a._views()
         d = decide(env, me, nbs, rule)
         assert (d.mode == "blocked") == blocked, (kn, d.mode)

@@ -1,0 +1,347 @@
+"""The world of one run: it wires its parts together and runs the clock.
+
+Robots never talk to each other directly. Each sends its pose up to the world, which applies
+the channel model (:mod:`agents.channel`) per directed link and delivers the surviving copies
+down to each neighbour; the world also tells each robot where it is (its localisation).
+
+The parts, one job each:
+
+- :mod:`.links` — the authenticated links: up messages checked on the transport thread,
+  down messages sealed, the map query answered;
+- :mod:`.inbox` — what each message does to the run (checked, or dropped by reason);
+- :mod:`.roster` — who is in the run: states, liveliness tokens, heartbeats, crashes,
+  scheduled faults;
+- :mod:`.localisation` — the pose each robot is told, and what it may report back;
+- :mod:`.arena` — true positions and the kinematics (no two discs ever overlap);
+- :mod:`.clocks` — lockstep and realtime, the loops that advance the run;
+- :mod:`.results` — the summary, its checkpoints and the ``state`` stream.
+
+This module keeps what joins them: the inbox loop (:meth:`World.pump`), the start (every
+agent joins) and the end of a run (``stop``, then every agent's ``bye``, before the results
+are final: "closed" is not "flushed").
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+from dsd.build import build_environment, start_cells, start_warnings
+from dsd.errors import DsdError
+from dsd.methods import decision_environment
+from dsd.outcome import HELD_MODES, format_ids
+from dsd.record import RunRecorder, Summary
+from dsd.scenario import Scenario
+
+from .. import keys
+from ..bus import Bus
+from ..channel import Channel
+from ..config import encode_bootstrap, run_config
+from ..mailbox import Mailbox
+from ..messages import Command, Deliver, Pose, Stop
+from . import inbox, results
+from .arena import Arena
+from .clocks import CLOCKS
+from .links import DropLog, Links
+from .localisation import Localiser
+from .roster import ARENA, BEAT_CHECK, Actuator, Roster
+
+__all__ = ["World", "WorldError"]
+
+log = logging.getLogger("dsd.world")
+
+
+class WorldError(DsdError):
+    """The run cannot proceed (agents did not join, ...)."""
+
+
+class World:
+    """One run's world. Create, then ``await run()``; it returns the summary.
+
+    Parameters
+    ----------
+    scenario
+        The scenario (map, robots, runtime, faults).
+    bus
+        The world's bus (a router-mode Zenoh session in production).
+    run
+        Run id; every key is namespaced by it.
+    clock
+        A name in :data:`agents.world.clocks.CLOCKS` (``"lockstep"``, ``"realtime"``).
+    out
+        Results folder, or None.
+    seed
+        Seed of the channel (and of anything stochastic the world does).
+    agents_mode
+        How the agents run (``tasks``, ``processes``, ``external``), for the summary.
+    actuator
+        Starts and kills agents the launcher owns (scheduled crashes, restarts, late joins).
+    secret
+        The run's secret (:mod:`agents.auth`); None: no authentication (in-memory tests).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        bus: Bus,
+        *,
+        run: str,
+        clock: str,
+        out: Path | None,
+        seed: int,
+        agents_mode: str = "tasks",
+        actuator: Actuator | None = None,
+        secret: bytes | None = None,
+    ) -> None:
+        if clock not in CLOCKS:
+            raise WorldError(f"clock must be one of {', '.join(CLOCKS)}, got {clock!r}")
+        self.sc = scenario
+        self.bus = bus
+        self.run_id = keys.check_run_id(run)
+        self.clock = clock
+        self.out = out
+        self.seed = int(seed)
+        self.agents_mode = agents_mode
+        self.env = build_environment(scenario)
+        starts = start_cells(scenario, self.env)
+        self.warnings = start_warnings(self.env, starts)
+        for w in self.warnings:
+            log.warning("%s: %s", scenario.name, w)
+        self.n = len(starts)
+        self.cfg = run_config(
+            scenario, self.env, run=run, clock=clock, seed=self.seed, starts=starts
+        )
+        self.method = scenario.method
+        # the robots decide on the method's environment; the world measures on the true one
+        self.env_m = decision_environment(self.env, self.method)
+        self.boot = encode_bootstrap(self.env_m, self.cfg)
+        self.faults = scenario.faults
+        self.links = Links(bus, self.run_id, self.n, secret)
+        self.channel = Channel(
+            scenario.faults, lockstep=clock == "lockstep", seed=self.seed, n=self.n, env=self.env
+        )
+        self.arena = Arena(self.env, [(int(r), int(c)) for r, c in starts], scenario.robots.radius)
+        self.roster = Roster(
+            self.n,
+            scenario.faults,
+            join_timeout=scenario.runtime.join_timeout,
+            actuator=actuator,
+            channel=self.channel,
+        )
+        keep = 4 if clock == "lockstep" else max(64, int(5 * scenario.runtime.world_hz))
+        self.localiser = Localiser(
+            self.env,
+            self.arena,
+            sigma=scenario.faults.localization_sigma,
+            seed=self.seed,
+            clock=clock,
+            keep=keep,
+        )
+        self.recorder = RunRecorder(
+            self.env,
+            scenario_name=scenario.name,
+            engine=f"zenoh-{clock}",
+            radius=scenario.robots.radius,
+            ids=list(range(self.n)),
+            out=out,
+            seed=self.seed,
+        )
+        self.drop = DropLog()
+        self.invalid_commands = 0
+        self.timeouts = 0
+        self.k = 0
+        self.now = 0.0
+        self.converged_at: float | None = None  # realtime: when the robots came to rest
+        self.poses: dict[int, Pose] = {}
+        self.cmds: dict[int, Command] = {}
+        self._last_seq: dict[int, int] = {}  # newest pose/cmd sequence number per robot
+        self.last: dict[int, tuple[str | None, int | None]] = {}  # each robot's last decision
+        self.tick_lag: list[float] = []
+        self.ready = asyncio.Event()  # set once the world listens (agents may query)
+        self.endpoint: list[str] = []
+        self.cpus: list[int] | None = None  # the CPUs the run was kept to (agents.placement)
+        self.processes: list[Any] = []  # the agent processes the launcher started, if any
+        self._decls: list[Any] = []
+        self.summary: Summary | None = None
+        self.stopping = False
+        self.loop_s = 0.0  # seconds in the clock loop (start-up and shutdown excluded)
+        self._last_ckpt = 0.0
+
+    # -- the parts' state, as observers and tests read it ---------------------------------
+    @property
+    def cells(self) -> list[tuple[int, int]]:
+        return self.arena.cells
+
+    @property
+    def xy(self) -> Any:
+        return self.arena.xy
+
+    @property
+    def state(self) -> list[str]:
+        return self.roster.state
+
+    @property
+    def alive(self) -> list[bool]:
+        return self.roster.alive
+
+    @property
+    def crash_snapshots(self) -> list[dict[str, Any]]:
+        return self.roster.crash_snapshots
+
+    @property
+    def keys(self) -> list[bytes] | None:
+        return self.links.keys
+
+    def initial_robots(self) -> list[int]:
+        """Robots whose agents start with the run (not those that join late)."""
+        return self.roster.initial()
+
+    # -- inbox ----------------------------------------------------------------------------
+    def declare(self) -> None:
+        """Declare queryable, subscriptions and token (call from the running loop)."""
+        box: Mailbox[tuple[Any, ...]] = Mailbox(asyncio.get_running_loop(), maxlen=1 << 18)
+        self.links.box = box
+        self._decls = [
+            self.bus.serve(keys.env(self.run_id), self.links.on_query),
+            self.bus.subscribe(keys.up_all(self.run_id), self.links.on_up),
+            self.bus.watch_tokens(
+                keys.alive_all(self.run_id),
+                lambda k: box.put(("join", k)),
+                lambda k: box.put(("leave", k)),
+            ),
+            self.bus.token(keys.world_alive(self.run_id)),
+        ]
+        self.ready.set()
+
+    async def pump(self, timeout: float | None) -> None:
+        """Handle what has arrived (waiting up to ``timeout`` s for something), then look at
+        the heartbeats."""
+        box = self.links.box
+        assert box is not None
+        if timeout is not None:
+            timeout = min(timeout, BEAT_CHECK)  # wake to look at the heartbeats
+        for item in await box.get_all(timeout):
+            inbox.handle(self, item)
+        if not self.stopping:
+            for i in self.roster.lost_heartbeats():
+                self.crash(i, cause="heartbeat lost")
+
+    # -- what the clocks use --------------------------------------------------------------
+    def crash(self, rid: int, *, cause: str) -> None:
+        self.roster.crash(
+            rid,
+            cause=cause,
+            k=self.k,
+            now=self.now,
+            cells=self.arena.cells_now(lockstep=self.clock == "lockstep"),
+        )
+
+    def apply_events(self) -> None:
+        """Carry out the scheduled robot faults due now."""
+        self.roster.apply_events(self.now, self.arena, self.k, self.crash)
+
+    def deliver(self, j: int, k: int, now: float, *, always: bool) -> None:
+        """Send robot ``j`` every pose copy due by ``now`` (an empty one too if ``always``)."""
+        due: list[Pose] = self.channel.due(j, now)  # type: ignore[assignment]
+        if due or always:
+            self.links.send(
+                j, Deliver(k, now, tuple((p.robot, p.seq, p.k, p.time, p.cell, p.xy) for p in due))
+            )
+
+    def H(self) -> float:
+        return results.true_cost(self)
+
+    def held(self) -> bool:
+        """Whether a robot in the arena last decided to stay for another robot's sake."""
+        return any(self.last.get(i, (None, None))[0] in HELD_MODES for i in self.roster.in_arena())
+
+    def publish_state(self, H: float) -> None:
+        results.publish_state(self, H)
+
+    def checkpoint(self, force: bool = False) -> None:
+        """Every 2 s, ``summary.json`` as it stands (``finished: false``): if the world is
+        killed, what is on disk is readable and says the run did not finish."""
+        now = time.monotonic()
+        if not force and now - self._last_ckpt < 2.0:
+            return
+        self._last_ckpt = now
+        self.recorder.checkpoint(results.checkpoint_fields(self))
+
+    # -- a run, start to end --------------------------------------------------------------
+    async def _wait_join(self) -> None:
+        needs_hands = {e.action for e in self.faults.events} & {"crash", "restart", "join"}
+        if needs_hands and self.roster.actuator is None:
+            raise WorldError(
+                f"faults.robots: {', '.join(sorted(needs_hands))} need agents that the launcher "
+                "owns (dsd run with --agents tasks or processes), not external agents"
+            )
+        roster = self.roster
+        first = roster.initial()
+        deadline = time.monotonic() + self.sc.runtime.join_timeout
+        while not all(i in roster.hello and i in roster.tokens for i in first):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                missing = [i for i in first if i not in roster.hello]
+                raise WorldError(
+                    f"only {len(first) - len(missing)} of {len(first)} agents joined within "
+                    f"{self.sc.runtime.join_timeout:g} s (missing: {format_ids(missing, 10)})"
+                )
+            await self.pump(min(left, 0.5))
+
+    async def run(self) -> Summary:
+        """Wait for the agents, run the clock, stop the agents, write the results."""
+        if self.links.box is None:
+            self.declare()
+        t_start = time.perf_counter()
+        finished = False
+        reason = "interrupted"
+        converged = False
+        itc: int | None = None
+        try:
+            await self._wait_join()
+            H0 = self.H()
+            self.recorder.sample(0, self.arena.xy, H0)
+            self.publish_state(H0)
+            self.checkpoint(force=True)
+            t_start = time.perf_counter()
+            converged, itc, reason = await CLOCKS[self.clock](self)
+            self.loop_s = time.perf_counter() - t_start
+            finished = True
+        except WorldError as err:
+            reason = f"error: {err}"
+            raise
+        finally:
+            # The end of a run is acknowledged (stop, then every bye) even while this task
+            # is being cancelled, more than once if need be: _stop_agents gives up by itself
+            # after 5 s, so this cannot hang.
+            stopping = asyncio.ensure_future(self._stop_agents(reason))
+            while not stopping.done():
+                try:
+                    await asyncio.shield(stopping)
+                except asyncio.CancelledError:
+                    continue
+                except BaseException:
+                    break
+            self.summary = results.summarise(
+                self, converged, itc, finished, reason, time.perf_counter() - t_start
+            )
+            for d in reversed(self._decls):
+                d.undeclare()
+            self._decls = []
+        return self.summary
+
+    async def _stop_agents(self, reason: str) -> None:
+        self.stopping = True
+        roster = self.roster
+        live = roster.in_arena() + [i for i in roster.joining if i in roster.hello]
+        for i in live:
+            self.links.send(i, Stop(reason[:200]))
+        deadline = time.monotonic() + 5.0
+        while any(i not in roster.byes and roster.state[i] in ARENA for i in live):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            await self.pump(min(left, 0.2))

@@ -1,0 +1,99 @@
+"""The world's inbox: what each message a robot sends does to the run.
+
+Every item of the world's mailbox is a map query, a liveliness token that came or went, or a
+robot's message whose tag and link counter :class:`~agents.world.links.Links` has already
+checked. A message must name its sender, decode, be newer than the last one taken, and (a
+pose) be what the world told that robot; what fails is dropped and counted by reason
+(``world_dropped`` in the summary). A token that goes, of a robot that said hello, is a crash.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from .. import keys
+from ..messages import Beat, Bye, Command, Hello, MessageError, Pose, decode
+from .roster import ARENA
+
+if TYPE_CHECKING:
+    from .core import World
+
+__all__ = ["handle"]
+
+
+def handle(w: World, item: tuple[Any, ...]) -> None:
+    """One item of the world's mailbox: a map query, a token that came or went, or a
+    robot's message (already authenticated by :class:`.links.Links`)."""
+    kind = item[0]
+    if kind == "query":
+        w.links.answer(item[1], item[2], w.boot)
+    elif kind in ("join", "leave"):
+        _token(w, kind, item[1])
+    else:
+        _up(w, *item[1:])
+
+
+def _token(w: World, kind: str, key: str) -> None:
+    roster = w.roster
+    rid = keys.robot_of(key, run=w.run_id, kind="alive")
+    if rid is None or not 0 <= rid < w.n:
+        w.drop("bad_key", f"liveliness token {key!r} is no robot of this run")
+        return
+    if kind == "join":
+        roster.tokens.add(rid)
+    else:
+        roster.tokens.discard(rid)
+        if roster.state[rid] in ARENA and rid in roster.hello and not w.stopping:
+            w.crash(rid, cause="liveliness lost")
+
+
+def _up(w: World, key: str, payload: bytes, ctr: int) -> None:
+    roster = w.roster
+    rid = keys.robot_of(key, run=w.run_id, kind="up")
+    try:
+        msg = decode(payload)
+    except MessageError as err:
+        w.drop("malformed", f"{key}: {err}")
+        return
+    robot = getattr(msg, "robot", None)
+    if rid is None or robot != rid or not 0 <= rid < w.n:
+        w.drop("spoofed", f"{key}: message claims robot {robot!r}")
+        return
+    lie = isinstance(msg, Pose) and not w.localiser.plausible(rid, msg)
+    if not w.links.take(rid, ctr):
+        w.drop("replayed", f"robot {rid}: link counter {ctr} already taken")
+        return
+    if not lie:
+        # a lie is not taken: its counter, however high, does not shut out the robot's
+        # real messages, nor does it count as a sign of life
+        w.links.taken(rid, ctr)
+        roster.heard_from(rid)
+    state = roster.state[rid]
+    if isinstance(msg, Beat):
+        return
+    if isinstance(msg, Hello):
+        roster.hello.add(rid)
+    elif isinstance(msg, Bye):
+        roster.byes[rid] = msg
+    elif state == "frozen":
+        w.drop("from_frozen", f"robot {rid} is frozen (a scheduled fault)")
+    elif state not in ARENA:
+        w.drop("from_dead", f"robot {rid} is not in the run ({state})")
+    elif isinstance(msg, Pose | Command) and msg.seq <= w._last_seq.get(rid, -1):
+        w.drop("replayed", f"robot {rid}: seq {msg.seq} is not newer than the last")
+    elif lie and isinstance(msg, Pose):
+        w.drop(
+            "misreported",
+            f"robot {rid}: pose {msg.cell} {msg.xy} for tick {msg.k} is not what it was told",
+        )
+    elif isinstance(msg, Pose):
+        w._last_seq[rid] = msg.seq
+        if w.clock == "realtime":
+            w.channel.send(rid, msg, w.now, roster.live(), w.arena.xy)
+        else:
+            w.poses[rid] = msg
+    elif isinstance(msg, Command):
+        w._last_seq[rid] = msg.seq
+        w.cmds[rid] = msg
+    else:
+        w.drop("unexpected", f"{key}: {type(msg).__name__} is not for the world")

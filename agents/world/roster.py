@@ -1,0 +1,185 @@
+"""The roster: which robots are in the run, and the evidence that their agents live.
+
+Each robot is in one state: ``up`` (in the arena and talking), ``frozen`` (in the arena,
+silent: a scheduled fault), ``absent`` (not joined yet: a late join) or ``down`` (crashed).
+A robot is crashed when its liveliness token goes, when its agent has sent nothing
+authenticated for ``BEAT_LEASE`` (a stranger may hold a token with its name, but cannot forge
+its tag), or by a scheduled crash. Scheduled faults (``faults.robots``) freeze, unfreeze,
+crash, restart and late-join robots; robots the launcher owns are started and killed through
+an :class:`Actuator`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any, Protocol
+
+from dsd.scenario import FaultsSpec
+
+from .arena import Arena
+
+__all__ = ["BEAT_LEASE", "Actuator", "Roster"]
+
+# seconds without an authenticated message after which a robot is crashed; its agent sends a
+# heartbeat when it has sent nothing for BEAT_PERIOD (agents.robot), and its liveliness token
+# (1 s lease) remains the fast path when nobody masks it. The lease only runs while the world
+# itself runs: after a pause of its own loop (which also holds up agents that are tasks in
+# it) every robot gets a fresh lease.
+BEAT_LEASE = 0.8
+BEAT_CHECK = 0.1  # seconds between looks at the heartbeats
+ARENA = ("up", "frozen")  # robot states whose disc is in the arena
+
+log = logging.getLogger("dsd.world")
+
+
+class Actuator(Protocol):
+    """The world's hands on agents the launcher owns (scheduled crash, restart, late join)."""
+
+    def start(self, robot: int) -> None:
+        """Start robot ``robot``'s agent (it then bootstraps and says hello)."""
+
+    def kill(self, robot: int) -> None:
+        """Stop it at once, as a crash would (SIGKILL for a process)."""
+
+
+class Roster:
+    """States of ``n`` robots under ``faults``; ``channel`` forgets a robot that leaves."""
+
+    def __init__(
+        self,
+        n: int,
+        faults: FaultsSpec,
+        *,
+        join_timeout: float,
+        actuator: Actuator | None,
+        channel: Any,
+    ) -> None:
+        self.n = n
+        self.join_timeout = join_timeout
+        self.actuator = actuator
+        self.channel = channel
+        first = {e.robot: e.action for e in reversed(faults.events)}
+        self.state = ["absent" if first.get(i) == "join" else "up" for i in range(n)]
+        self.events = list(faults.events)
+        self.hello: set[int] = set()
+        self.tokens: set[int] = set()
+        self.byes: dict[int, Any] = {}
+        self.crashes: list[dict[str, Any]] = []
+        self.crash_snapshots: list[dict[str, Any]] = []
+        self.fault_log: list[dict[str, Any]] = []
+        self.joining: dict[int, float] = {}  # spawned, waiting for its hello: deadline
+        self.respawn: dict[int, float] = {}  # start once the old token is gone: deadline
+        # when each robot was last heard from by an authenticated message (its heartbeat
+        # among them): the evidence of life a stranger cannot forge or mask
+        self.heard: dict[int, float] = {}
+        self._beat_checked = time.monotonic()
+
+    # -- who is where ---------------------------------------------------------------------
+    def live(self) -> list[int]:
+        """Robots in the arena and talking (not frozen)."""
+        return [i for i in range(self.n) if self.state[i] == "up"]
+
+    def in_arena(self) -> list[int]:
+        """Robots whose disc is in the arena (frozen ones too)."""
+        return [i for i, st in enumerate(self.state) if st in ARENA]
+
+    @property
+    def alive(self) -> list[bool]:
+        """Per robot, whether its disc is in the arena (running or frozen)."""
+        return [st in ARENA for st in self.state]
+
+    def initial(self) -> list[int]:
+        """Robots whose agents start with the run (not those that join late)."""
+        return [i for i in range(self.n) if self.state[i] == "up"]
+
+    def pending_faults(self) -> bool:
+        return bool(self.events or self.joining or self.respawn)
+
+    # -- evidence of life -----------------------------------------------------------------
+    def heard_from(self, rid: int) -> None:
+        """An authenticated message of robot ``rid`` was taken."""
+        if self.state[rid] != "frozen":
+            self.heard[rid] = time.monotonic()
+
+    def lost_heartbeats(self) -> list[int]:
+        """Talking robots that have sent nothing authenticated for ``BEAT_LEASE``."""
+        now = time.monotonic()
+        if now - self._beat_checked > 3 * BEAT_CHECK:
+            # the world's own loop was held up: what did not arrive meanwhile says nothing
+            for i in self.heard:
+                self.heard[i] = max(self.heard[i], now - BEAT_CHECK)
+        self._beat_checked = now
+        return [
+            i
+            for i in self.live()
+            if i in self.hello
+            and (last := self.heard.get(i)) is not None
+            and now - last > BEAT_LEASE
+        ]
+
+    def crash(self, rid: int, *, cause: str, k: int, now: float, cells: list) -> None:
+        """Robot ``rid`` is out; ``cells`` is where everyone stood (survivors' reference
+        runs start there)."""
+        self.state[rid] = "down"
+        self.hello.discard(rid)
+        self.channel.drop_receiver(rid)
+        when = {"robot": rid, "iteration": k, "time": round(now, 3), "cause": cause}
+        self.crashes.append(when)
+        self.crash_snapshots.append({**when, "cells": cells, "alive": list(self.alive)})
+        log.warning("robot %d left the run (%s) at %s", rid, cause, when)
+
+    # -- scheduled faults -----------------------------------------------------------------
+    def fault(self, rid: int, what: str, k: int, now: float) -> None:
+        self.fault_log.append({"robot": rid, "event": what, "iteration": k, "time": round(now, 3)})
+
+    def apply_events(self, t: float, arena: Arena, k: int, crash: Any) -> None:
+        """Carry out every scheduled robot fault due at clock time ``t``; ``crash(i, cause)``
+        takes a robot out."""
+        while self.events and self.events[0].at <= t + 1e-12:
+            ev = self.events.pop(0)
+            i = ev.robot
+            if ev.action == "crash" and self.state[i] in ("up", "frozen"):
+                assert self.actuator is not None
+                self.actuator.kill(i)
+                crash(i, cause="scheduled crash")
+                self.fault(i, "crash", k, t)
+            elif ev.action == "freeze" and self.state[i] == "up":
+                self.state[i] = "frozen"
+                self.channel.drop_receiver(i)  # it gets nothing
+                self.fault(i, "freeze", k, t)
+            elif ev.action == "unfreeze" and self.state[i] == "frozen":
+                self.state[i] = "up"
+                self.heard[i] = time.monotonic()  # nothing got through while it was frozen
+                self.fault(i, "unfreeze", k, t)
+            elif ev.action in ("join", "restart") and self.state[i] in ("absent", "down"):
+                self.respawn[i] = time.monotonic() + self.join_timeout
+                self.fault(i, f"{ev.action} requested", k, t)
+        for i in sorted(self.respawn):
+            if i in self.tokens:  # the old incarnation's token is not gone yet
+                if time.monotonic() > self.respawn[i]:
+                    del self.respawn[i]
+                    self.fault(i, "restart failed: the old agent's token never went away", k, t)
+                continue
+            del self.respawn[i]
+            assert self.actuator is not None
+            self.hello.discard(i)
+            self.actuator.start(i)
+            self.joining[i] = time.monotonic() + self.join_timeout
+        self.admit(arena, k, t)
+
+    def admit(self, arena: Arena, k: int, now: float) -> None:
+        """Let robots that have said hello into the arena, where their disc fits."""
+        for i in sorted(self.joining):
+            if not (i in self.hello and i in self.tokens):
+                if time.monotonic() > self.joining[i]:
+                    del self.joining[i]
+                    self.fault(i, "join failed: no hello in time", k, now)
+                    log.warning("robot %d did not (re)join within the join timeout", i)
+                continue
+            if not arena.place(i, [j for j in self.in_arena() if j != i]):
+                continue  # its place is taken for now: try again later
+            del self.joining[i]
+            self.state[i] = "up"
+            self.heard[i] = time.monotonic()
+            self.fault(i, "joined", k, now)
