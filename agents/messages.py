@@ -21,13 +21,27 @@ state      world -> all   k, time, cells [[r, c], ...], xy [[x, y], ...], alive 
 
 ``k`` is the iteration (lockstep clock) or the world tick (realtime clock); ``time`` is
 seconds since the run started (the iteration number under lockstep).
+
+**Adding a message type** is one declaration: a frozen dataclass decorated with
+:func:`message`, each field annotated with its codec (``Annotated[int, RobotId]``, or a
+:class:`Field` of its own)::
+
+    @message("ping", "robot -> world")
+    @dataclass(frozen=True)
+    class Ping:
+        robot: Annotated[int, RobotId]
+        note: Annotated[str, Text(32)]
+
+gives :func:`encode` and :func:`decode` for it, every field's type and range checked (declare
+it at module level: its annotations are read in its module's namespace).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any
+from collections.abc import Callable
+from dataclasses import MISSING, dataclass, field, fields
+from typing import Annotated, Any, TypeVar, get_type_hints
 
 import msgpack
 
@@ -35,20 +49,29 @@ from dsd.errors import DsdError
 
 __all__ = [
     "MAX_MESSAGE_BYTES",
+    "MESSAGES",
     "SCHEMA_VERSION",
     "Beat",
     "Bye",
     "Command",
+    "Count",
     "Deliver",
+    "Field",
     "Hello",
+    "Int",
     "Message",
     "MessageError",
+    "Number",
     "Pose",
+    "RobotId",
     "State",
     "Stop",
+    "Text",
     "Tick",
     "decode",
     "encode",
+    "message",
+    "unregister",
 ]
 
 SCHEMA_VERSION = 1
@@ -61,136 +84,8 @@ class MessageError(DsdError):
     """A payload that is not a valid message of this schema."""
 
 
-@dataclass(frozen=True)
-class Hello:
-    robot: int
-
-
-@dataclass(frozen=True)
-class Beat:
-    """An agent's heartbeat: authenticated evidence that it lives (a liveliness token is
-    not: anyone may hold one with its name)."""
-
-    robot: int
-
-
-@dataclass(frozen=True)
-class Pose:
-    robot: int
-    seq: int
-    k: int
-    time: float
-    cell: tuple[int, int]
-    xy: tuple[float, float]
-
-
-@dataclass(frozen=True)
-class Command:
-    robot: int
-    seq: int
-    k: int
-    target: tuple[int, int]
-    mode: str
-    by: int | None = None  # the robot that blocks this one, or that it gives way to
-
-
-@dataclass(frozen=True)
-class Bye:
-    robot: int
-    stats: dict[str, int] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class Tick:
-    k: int
-    time: float
-    cell: tuple[int, int]
-    xy: tuple[float, float]
-
-
-@dataclass(frozen=True)
-class Deliver:
-    """Poses delivered to one robot: ``(src, seq, k_sent, time_sent, cell, xy)`` each."""
-
-    k: int
-    time: float
-    poses: tuple[tuple[int, int, int, float, tuple[int, int], tuple[float, float]], ...]
-
-
-@dataclass(frozen=True)
-class Stop:
-    reason: str
-
-
-@dataclass(frozen=True)
-class State:
-    k: int
-    time: float
-    cells: tuple[tuple[int, int], ...]
-    xy: tuple[tuple[float, float], ...]
-    alive: tuple[bool, ...]
-    H: float
-
-
-Message = Hello | Beat | Pose | Command | Bye | Tick | Deliver | Stop | State
-
-_TYPE = {
-    Hello: "hello",
-    Beat: "beat",
-    Pose: "pose",
-    Command: "cmd",
-    Bye: "bye",
-    Tick: "tick",
-    Deliver: "deliver",
-    Stop: "stop",
-    State: "state",
-}
-
-
-def encode(msg: Message) -> bytes:
-    """msgpack bytes of ``msg``."""
-    d: dict[str, Any] = {"v": SCHEMA_VERSION, "t": _TYPE[type(msg)]}
-    if isinstance(msg, Hello | Beat):
-        d["robot"] = msg.robot
-    elif isinstance(msg, Pose):
-        d.update(
-            robot=msg.robot,
-            seq=msg.seq,
-            k=msg.k,
-            time=msg.time,
-            cell=list(msg.cell),
-            xy=list(msg.xy),
-        )
-    elif isinstance(msg, Command):
-        d.update(robot=msg.robot, seq=msg.seq, k=msg.k, target=list(msg.target), mode=msg.mode)
-        if msg.by is not None:
-            d["by"] = msg.by
-    elif isinstance(msg, Bye):
-        d.update(robot=msg.robot, stats=dict(msg.stats))
-    elif isinstance(msg, Tick):
-        d.update(k=msg.k, time=msg.time, cell=list(msg.cell), xy=list(msg.xy))
-    elif isinstance(msg, Deliver):
-        d.update(
-            k=msg.k,
-            time=msg.time,
-            poses=[[s, q, k, t, c[0], c[1], p[0], p[1]] for s, q, k, t, c, p in msg.poses],
-        )
-    elif isinstance(msg, Stop):
-        d["reason"] = msg.reason
-    else:
-        d.update(
-            k=msg.k,
-            time=msg.time,
-            cells=[list(c) for c in msg.cells],
-            xy=[list(p) for p in msg.xy],
-            alive=list(msg.alive),
-            H=msg.H,
-        )
-    return msgpack.packb(d, use_bin_type=True)
-
-
-def _int(d: dict, k: str, lo: int = 0, hi: int = 2**62) -> int:
-    v = d.get(k)
+# -- field codecs -------------------------------------------------------------------------
+def _int_of(v: Any, k: str, lo: int = 0, hi: int = 2**62) -> int:
     if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
         raise MessageError(f"field '{k}' must be an integer in [{lo}, {hi}], got {v!r:.40}")
     return v
@@ -218,21 +113,240 @@ def _xy(v: Any, k: str) -> tuple[float, float]:
     return (_float(v[0], k), _float(v[1], k))
 
 
-def _str(d: dict, k: str, max_len: int = 64) -> str:
-    v = d.get(k)
-    if not isinstance(v, str) or len(v) > max_len:
-        raise MessageError(f"field '{k}' must be a string of at most {max_len} characters")
-    return v
-
-
-def _list(d: dict, k: str) -> list:
-    v = d.get(k)
+def _list_of(v: Any, k: str) -> list:
     if not isinstance(v, list) or len(v) > _MAX_ITEMS:
         raise MessageError(f"field '{k}' must be a list of at most {_MAX_ITEMS} items")
     return v
 
 
-def decode(payload: bytes, *, max_bytes: int = MAX_MESSAGE_BYTES) -> Message:
+@dataclass(frozen=True)
+class Field:
+    """How one field goes on the wire: ``dec(value, name)`` checks what arrives (raising
+    :class:`MessageError`), ``enc`` makes it msgpack-able; ``optional``: None is left out."""
+
+    dec: Callable[[Any, str], Any]
+    enc: Callable[[Any], Any] = lambda v: v
+    optional: bool = False
+
+
+def Int(lo: int = 0, hi: int = 2**62) -> Field:
+    return Field(lambda v, k: _int_of(v, k, lo, hi))
+
+
+def Text(max_len: int) -> Field:
+    def dec(v: Any, k: str) -> str:
+        if not isinstance(v, str) or len(v) > max_len:
+            raise MessageError(f"field '{k}' must be a string of at most {max_len} characters")
+        return v
+
+    return Field(dec)
+
+
+def _stats(v: Any, k: str) -> dict[str, int]:
+    if (
+        not isinstance(v, dict)
+        or len(v) > 64
+        or not all(
+            isinstance(a, str) and isinstance(b, int) and not isinstance(b, bool)
+            for a, b in v.items()
+        )
+    ):
+        raise MessageError(f"field '{k}' must map names to integers")
+    return dict(v)
+
+
+def _poses(v: Any, k: str) -> tuple:
+    poses = []
+    for i, p in enumerate(_list_of(v, k)):
+        if not isinstance(p, list) or len(p) != 8:
+            raise MessageError(f"{k}[{i}] must have 8 fields")
+        poses.append(
+            (
+                _int_of(p[0], "s", 0, _MAX_ID),
+                _int_of(p[1], "q"),
+                _int_of(p[2], "k"),
+                _float(p[3], "time_sent"),
+                _cell(p[4:6], "cell"),
+                _xy(p[6:8], "xy"),
+            )
+        )
+    return tuple(poses)
+
+
+RobotId = Int(0, _MAX_ID)
+Count = Int()
+Number = Field(_float)
+CellF = Field(_cell, list)
+XY = Field(_xy, list)
+Stats = Field(_stats, dict)
+Poses = Field(_poses, lambda ps: [[s, q, k, t, c[0], c[1], p[0], p[1]] for s, q, k, t, c, p in ps])
+Cells = Field(
+    lambda v, k: tuple(_cell(c, k) for c in _list_of(v, k)), lambda v: [list(c) for c in v]
+)
+XYs = Field(lambda v, k: tuple(_xy(p, k) for p in _list_of(v, k)), lambda v: [list(p) for p in v])
+Flags = Field(lambda v, k: tuple(_list_of(v, k)), list)
+MaybeRobot = Field(RobotId.dec, optional=True)
+
+
+# -- the registry -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Kind:
+    name: str  # the "t" field
+    cls: type
+    direction: str
+    fields: tuple[tuple[str, Field], ...]
+    check: Callable[[Any], None] | None  # a check across fields, after each field's own
+    defaults: frozenset[str]  # fields with a default, which may be left out
+
+
+#: every message type, by its ``t``
+MESSAGES: dict[str, _Kind] = {}
+_BY_CLASS: dict[type, _Kind] = {}
+T = TypeVar("T")
+
+
+def message(
+    name: str, direction: str, *, check: Callable[[Any], None] | None = None
+) -> Callable[[type[T]], type[T]]:
+    """Register a frozen dataclass as message type ``name`` (see the module docstring)."""
+
+    def register(cls: type[T]) -> type[T]:
+        if name in MESSAGES:
+            raise ValueError(f"message type {name!r} is already registered")
+        hints = get_type_hints(cls, include_extras=True)
+        codecs = []
+        for f in fields(cls):  # type: ignore[arg-type]
+            meta = [m for m in getattr(hints[f.name], "__metadata__", ()) if isinstance(m, Field)]
+            if len(meta) != 1:
+                raise TypeError(f"{cls.__name__}.{f.name}: annotate it as Annotated[type, Field]")
+            codecs.append((f.name, meta[0]))
+        has_default = frozenset(
+            f.name
+            for f in fields(cls)  # type: ignore[arg-type]
+            if f.default is not MISSING or f.default_factory is not MISSING
+        )
+        kind = _Kind(name, cls, direction, tuple(codecs), check, has_default)
+        MESSAGES[name] = kind
+        _BY_CLASS[cls] = kind
+        return cls
+
+    return register
+
+
+def unregister(name: str) -> None:
+    """Remove message type ``name`` (for tests that declare a toy one)."""
+    kind = MESSAGES.pop(name)
+    del _BY_CLASS[kind.cls]
+
+
+# -- the messages -------------------------------------------------------------------------
+@message("hello", "robot -> world")
+@dataclass(frozen=True)
+class Hello:
+    robot: Annotated[int, RobotId]
+
+
+@message("beat", "robot -> world")
+@dataclass(frozen=True)
+class Beat:
+    """An agent's heartbeat: authenticated evidence that it lives (a liveliness token is
+    not: anyone may hold one with its name)."""
+
+    robot: Annotated[int, RobotId]
+
+
+@message("pose", "robot -> world")
+@dataclass(frozen=True)
+class Pose:
+    robot: Annotated[int, RobotId]
+    seq: Annotated[int, Count]
+    k: Annotated[int, Count]
+    time: Annotated[float, Number]
+    cell: Annotated[tuple[int, int], CellF]
+    xy: Annotated[tuple[float, float], XY]
+
+
+@message("cmd", "robot -> world")
+@dataclass(frozen=True)
+class Command:
+    robot: Annotated[int, RobotId]
+    seq: Annotated[int, Count]
+    k: Annotated[int, Count]
+    target: Annotated[tuple[int, int], CellF]
+    mode: Annotated[str, Text(64)]
+    # the robot that blocks this one, or that it gives way to
+    by: Annotated[int | None, MaybeRobot] = None
+
+
+@message("bye", "robot -> world")
+@dataclass(frozen=True)
+class Bye:
+    robot: Annotated[int, RobotId]
+    stats: Annotated[dict[str, int], Stats] = field(default_factory=dict)
+
+
+@message("tick", "world -> robot")
+@dataclass(frozen=True)
+class Tick:
+    k: Annotated[int, Count]
+    time: Annotated[float, Number]
+    cell: Annotated[tuple[int, int], CellF]
+    xy: Annotated[tuple[float, float], XY]
+
+
+PoseCopy = tuple[int, int, int, float, tuple[int, int], tuple[float, float]]
+
+
+@message("deliver", "world -> robot")
+@dataclass(frozen=True)
+class Deliver:
+    """Poses delivered to one robot: ``(src, seq, k_sent, time_sent, cell, xy)`` each."""
+
+    k: Annotated[int, Count]
+    time: Annotated[float, Number]
+    poses: Annotated[tuple[PoseCopy, ...], Poses]
+
+
+@message("stop", "world -> robot")
+@dataclass(frozen=True)
+class Stop:
+    reason: Annotated[str, Text(200)]
+
+
+def _same_lengths(st: State) -> None:
+    if not (len(st.cells) == len(st.xy) == len(st.alive)) or not all(
+        isinstance(a, bool) for a in st.alive
+    ):
+        raise MessageError("cells, xy and alive must have the same length")
+
+
+@message("state", "world -> all", check=_same_lengths)
+@dataclass(frozen=True)
+class State:
+    k: Annotated[int, Count]
+    time: Annotated[float, Number]
+    cells: Annotated[tuple[tuple[int, int], ...], Cells]
+    xy: Annotated[tuple[tuple[float, float], ...], XYs]
+    alive: Annotated[tuple[bool, ...], Flags]
+    H: Annotated[float, Number]
+
+
+Message = Hello | Beat | Pose | Command | Bye | Tick | Deliver | Stop | State
+
+
+def encode(msg: Any) -> bytes:
+    """msgpack bytes of ``msg`` (an instance of a registered message type)."""
+    kind = _BY_CLASS[type(msg)]
+    d: dict[str, Any] = {"v": SCHEMA_VERSION, "t": kind.name}
+    for name, f in kind.fields:
+        v = getattr(msg, name)
+        if v is None and f.optional:
+            continue
+        d[name] = f.enc(v)
+    return msgpack.packb(d, use_bin_type=True)
+
+
+def decode(payload: bytes, *, max_bytes: int = MAX_MESSAGE_BYTES) -> Any:
     """Parse and validate one message; raises :class:`MessageError` on anything wrong."""
     if not isinstance(payload, bytes | bytearray | memoryview):
         raise MessageError("payload must be bytes")
@@ -256,77 +370,16 @@ def decode(payload: bytes, *, max_bytes: int = MAX_MESSAGE_BYTES) -> Message:
     if d.get("v") != SCHEMA_VERSION:
         raise MessageError(f"schema version {d.get('v')!r:.20} is not {SCHEMA_VERSION}")
     t = d.get("t")
-    if t == "hello":
-        return Hello(_int(d, "robot", 0, _MAX_ID))
-    if t == "beat":
-        return Beat(_int(d, "robot", 0, _MAX_ID))
-    if t == "pose":
-        return Pose(
-            _int(d, "robot", 0, _MAX_ID),
-            _int(d, "seq"),
-            _int(d, "k"),
-            _float(d.get("time"), "time"),
-            _cell(d.get("cell"), "cell"),
-            _xy(d.get("xy"), "xy"),
-        )
-    if t == "cmd":
-        return Command(
-            _int(d, "robot", 0, _MAX_ID),
-            _int(d, "seq"),
-            _int(d, "k"),
-            _cell(d.get("target"), "target"),
-            _str(d, "mode"),
-            None if d.get("by") is None else _int(d, "by", 0, _MAX_ID),
-        )
-    if t == "bye":
-        stats = d.get("stats", {})
-        if (
-            not isinstance(stats, dict)
-            or len(stats) > 64
-            or not all(
-                isinstance(a, str) and isinstance(b, int) and not isinstance(b, bool)
-                for a, b in stats.items()
-            )
-        ):
-            raise MessageError("field 'stats' must map names to integers")
-        return Bye(_int(d, "robot", 0, _MAX_ID), dict(stats))
-    if t == "tick":
-        return Tick(
-            _int(d, "k"),
-            _float(d.get("time"), "time"),
-            _cell(d.get("cell"), "cell"),
-            _xy(d.get("xy"), "xy"),
-        )
-    if t == "deliver":
-        poses = []
-        for i, p in enumerate(_list(d, "poses")):
-            if not isinstance(p, list) or len(p) != 8:
-                raise MessageError(f"poses[{i}] must have 8 fields")
-            poses.append(
-                (
-                    _int({"s": p[0]}, "s", 0, _MAX_ID),
-                    _int({"q": p[1]}, "q"),
-                    _int({"k": p[2]}, "k"),
-                    _float(p[3], "time_sent"),
-                    _cell(p[4:6], "cell"),
-                    _xy(p[6:8], "xy"),
-                )
-            )
-        return Deliver(_int(d, "k"), _float(d.get("time"), "time"), tuple(poses))
-    if t == "stop":
-        return Stop(_str(d, "reason", 200))
-    if t == "state":
-        cells = tuple(_cell(c, "cells") for c in _list(d, "cells"))
-        xy = tuple(_xy(p, "xy") for p in _list(d, "xy"))
-        alive = _list(d, "alive")
-        if not (len(cells) == len(xy) == len(alive)) or not all(isinstance(a, bool) for a in alive):
-            raise MessageError("cells, xy and alive must have the same length")
-        return State(
-            _int(d, "k"),
-            _float(d.get("time"), "time"),
-            cells,
-            xy,
-            tuple(alive),
-            _float(d.get("H"), "H"),
-        )
-    raise MessageError(f"unknown message type {t!r:.20}")
+    kind = MESSAGES.get(t) if isinstance(t, str) else None
+    if kind is None:
+        raise MessageError(f"unknown message type {t!r:.20}")
+    values: dict[str, Any] = {}
+    for name, f in kind.fields:
+        if name not in d and name in kind.defaults:
+            continue  # left out: the dataclass's default
+        v = d.get(name)
+        values[name] = None if v is None and f.optional else f.dec(v, name)
+    msg = kind.cls(**values)
+    if kind.check is not None:
+        kind.check(msg)
+    return msg

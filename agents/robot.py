@@ -303,7 +303,7 @@ class RobotAgent:
     def _rule(self) -> DecisionRule:
         assert self.cfg is not None
         deadband: Literal["descent", "none"] = "none" if self.cfg.deadband == "none" else "descent"
-        method: Literal["gvd", "geodesic", "euclidean"] = self.cfg.method  # type: ignore[assignment]
+        method = self.cfg.method
         return DecisionRule(
             radius=self.cfg.radius, margin=self.cfg.margin, deadband=deadband, method=method
         )

@@ -202,9 +202,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def summary_outcome_line(summary: Summary) -> str:
     """The run's outcome in one line (the CLI's last line), from its summary."""
+    from .methods import METHODS
     from .outcome import outcome_line
 
-    roadmap = summary.extra.get("method", "gvd") != "euclidean"
+    spec = METHODS.get(summary.extra.get("method", "gvd"))
+    roadmap = spec is None or spec.roadmap
     return outcome_line(
         summary.outcome or summary.stop_reason, summary.extra.get("final", []), roadmap=roadmap
     )

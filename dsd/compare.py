@@ -85,12 +85,13 @@ def method_metrics(
 
 
 def compare_methods(
-    scenario: Scenario, out: Path, run: Runner, methods: Sequence[str] = METHODS
+    scenario: Scenario, out: Path, run: Runner, methods: Sequence[str] | None = None
 ) -> list[dict[str, Any]]:
-    """Run every method of ``methods`` with ``run`` and return one row per method."""
+    """Run every method of ``methods`` (default: every registered one, :data:`METHODS`)
+    with ``run`` and return one row per method."""
     rows = []
-    for m in methods:
-        sc = dataclasses.replace(scenario, method=m, name=f"{scenario.name}-{m}")  # type: ignore[arg-type]
+    for m in list(METHODS) if methods is None else methods:
+        sc = dataclasses.replace(scenario, method=m, name=f"{scenario.name}-{m}")
         summary, positions, env = run(sc, out / m)
         rows.append({"method": m, **method_metrics(env, summary, positions)})
     gvd = next((r for r in rows if r["method"] == "gvd"), None)

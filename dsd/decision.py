@@ -62,7 +62,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -74,6 +74,7 @@ from .cost import cell_costs
 from .dijkstra import search
 from .environment import Environment
 from .errors import GraphError
+from .methods import METHODS, euclidean_cells, free_centres
 from .neighbours import relevant_sources
 
 __all__ = [
@@ -135,11 +136,11 @@ class DecisionRule:
     radius: float
     margin: float
     deadband: Literal["descent", "none"] = "descent"
-    method: Literal["gvd", "geodesic", "euclidean"] = "gvd"
+    method: str = "gvd"  # a name in dsd.methods.METHODS
 
     def __post_init__(self) -> None:
-        if self.method not in ("gvd", "geodesic", "euclidean"):
-            raise GraphError(f"`method` must be gvd, geodesic or euclidean, got {self.method!r}")
+        if self.method not in METHODS:
+            raise GraphError(f"`method` must be one of {', '.join(METHODS)}, got {self.method!r}")
         if self.deadband not in ("descent", "none"):
             raise GraphError(f"`deadband` must be 'descent' or 'none', got {self.deadband!r}")
         if not (math.isfinite(self.radius) and self.radius > 0):
@@ -356,8 +357,6 @@ def _plan_euclidean(
     env: Environment, me: RobotView, others: Sequence[RobotView], rule: DecisionRule
 ) -> _Plan:
     """Lloyd's step on the grid: to the neighbour that most lowers the own cell's cost."""
-    from .methods import euclidean_cells, free_centres
-
     cells = [me.cell] + [nb.cell for nb in others]
     idx, _, own = euclidean_cells(env, env.centres(cells), [me.id] + [nb.id for nb in others])
     ours = own == 0
@@ -389,6 +388,12 @@ def _plan_euclidean(
     return plan
 
 
+#: step rules other than the paper's roadmap step, by the name a MethodSpec gives in ``step``
+STEPS: dict[str, Callable[[Environment, RobotView, Sequence[RobotView], DecisionRule], _Plan]] = {
+    "lloyd": _plan_euclidean
+}
+
+
 def _footprints(
     env: Environment, others: Sequence[RobotView], rule: DecisionRule
 ) -> NDArray[np.bool_]:
@@ -415,8 +420,9 @@ def _plan(
     env: Environment, me: RobotView, others: Sequence[RobotView], rule: DecisionRule
 ) -> _Plan:
     cell = me.cell
-    if rule.method == "euclidean":
-        return _plan_euclidean(env, me, others, rule)
+    rule_kind = METHODS[rule.method].step
+    if rule_kind != "roadmap":
+        return STEPS[rule_kind](env, me, others, rule)
     if not env.vgvd[cell]:
         # The nearest VGVD cell clear of the robots already on the VGVD, by a path clear of
         # every robot's disc; failing that, the paper's "closest cell not occupied", by a
@@ -479,7 +485,7 @@ def _plan_key(
     env: Environment, me: RobotView, others: Sequence[RobotView], rule: DecisionRule
 ) -> tuple[object, ...]:
     seen: tuple[object, ...]
-    if rule.method == "euclidean" or not env.vgvd[me.cell]:
+    if METHODS[rule.method].step != "roadmap" or not env.vgvd[me.cell]:
         seen = tuple(sorted((nb.id, nb.cell) for nb in others))
     else:
         # only the robots on the VGVD enter the modified Dijkstra

@@ -14,12 +14,18 @@
 
 The metric each method optimises differs, so :func:`plain_geodesic_cost` (shortest path in
 metres through free cells, W1 = W2 = 1) puts them on one scale.
+
+**One registry**, :data:`METHODS`: a :class:`MethodSpec` says everything a method is — the
+environment its robots decide on (its metric), its cost and cells, its step rule, whether
+its robots rest on the VGVD. To add one, register a spec (``register_method``); the scenario
+loader (``method:``), the decision rule, both engines, the outcome and the figures read it.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -31,23 +37,112 @@ from .environment import Environment
 __all__ = [
     "METHODS",
     "Method",
+    "MethodSpec",
     "decision_environment",
     "euclidean_cells",
     "free_centres",
     "method_cost",
     "method_owner",
     "plain_geodesic_cost",
+    "register_method",
+    "spec_of",
 ]
 
-Method = Literal["gvd", "geodesic", "euclidean"]
-METHODS: tuple[str, ...] = ("gvd", "geodesic", "euclidean")
+Method = Literal["gvd", "geodesic", "euclidean"]  # the shipped ones (METHODS may hold more)
+Cells = Sequence[tuple[int, int]]
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """What a deployment method is.
+
+    name
+        Its name (``method:`` in a scenario).
+    summary
+        One line for ``--help`` and the docs.
+    decision_env
+        The environment its robots decide on, from the true one (its metric: weights and
+        roadmap).
+    partition
+        ``"graph"``: the modified-Dijkstra cells and cost of :mod:`dsd.cost` on that
+        environment; ``"euclidean"``: Euclidean Voronoi cells, cost ``sum phi |q - p|^2``.
+    step
+        ``"roadmap"``: the paper's step (to the VGVD, then the gradient of H* along it);
+        ``"lloyd"``: to the free neighbouring cell that most lowers the own cell's cost.
+        The step rules themselves live in :mod:`dsd.decision` (``STEPS``).
+    roadmap
+        Whether its robots come to rest on the VGVD (what "converged" asks of them).
+    cells_label
+        How its cells are named in figure titles.
+    """
+
+    name: str
+    summary: str
+    decision_env: Callable[[Environment], Environment]
+    partition: Literal["graph", "euclidean"] = "graph"
+    step: str = "roadmap"
+    roadmap: bool = True
+    cells_label: str = ""
+
+
+#: every deployment method, by name
+METHODS: dict[str, MethodSpec] = {}
+
+
+def register_method(spec: MethodSpec) -> MethodSpec:
+    """Add ``spec`` to :data:`METHODS` (a name may be registered once)."""
+    if spec.name in METHODS:
+        raise ValueError(f"method {spec.name!r} is already registered")
+    if spec.partition not in ("graph", "euclidean"):
+        raise ValueError(f"method {spec.name!r}: partition must be graph or euclidean")
+    METHODS[spec.name] = spec
+    return spec
+
+
+def spec_of(method: str) -> MethodSpec:
+    """The spec of ``method``; ``KeyError`` naming the choices for an unknown one."""
+    try:
+        return METHODS[method]
+    except KeyError:
+        raise KeyError(f"unknown method {method!r}; one of {', '.join(METHODS)}") from None
+
+
+def _geodesic_env(env: Environment) -> Environment:
+    return dataclasses.replace(env, vgvd=env.free.copy(), w1=env.w2)
+
+
+register_method(
+    MethodSpec(
+        "gvd",
+        "the paper: W2 on the VGVD, W1 >> W2 elsewhere; robots first drive to the VGVD",
+        lambda env: env,
+        cells_label="GGVD*",
+    )
+)
+register_method(
+    MethodSpec(
+        "geodesic",
+        "geodesic Voronoi coverage: one weight everywhere, every free cell is roadmap",
+        _geodesic_env,
+        cells_label="geodesic cells",
+    )
+)
+register_method(
+    MethodSpec(
+        "euclidean",
+        "Lloyd's coverage: Euclidean Voronoi cells (through walls), steps to the centroid",
+        lambda env: env,
+        partition="euclidean",
+        step="lloyd",
+        roadmap=False,
+        cells_label="euclidean cells",
+    )
+)
 
 
 def decision_environment(env: Environment, method: str) -> Environment:
     """The environment the method's robots decide on (the true one for ``gvd``)."""
-    if method == "geodesic":
-        return dataclasses.replace(env, vgvd=env.free.copy(), w1=env.w2)
-    return env
+    return spec_of(method).decision_env(env)
 
 
 def free_centres(env: Environment) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
@@ -91,7 +186,7 @@ def method_cost(
     """H under the method's own metric (``env``: its decision environment)."""
     if not cells:
         return 0.0
-    if method == "euclidean":
+    if spec_of(method).partition == "euclidean":
         idv = list(range(len(cells))) if ids is None else list(ids)
         idx, d2, _ = euclidean_cells(env, env.centres(cells), idv)
         return float(np.dot(d2, env.density.ravel()[idx]) * env.cell_area)
@@ -102,7 +197,7 @@ def method_owner(
     env: Environment, cells: Sequence[tuple[int, int]], method: str
 ) -> tuple[NDArray[np.int64], float]:
     """Each cell's owner (index into ``cells``, -1 where none) and H, for the figures."""
-    if method == "euclidean":
+    if spec_of(method).partition == "euclidean":
         idx, d2, own = euclidean_cells(env, env.centres(cells), list(range(len(cells))))
         owner = np.full(env.shape[0] * env.shape[1], -1, dtype=np.int64)
         owner[idx] = own

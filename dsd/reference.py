@@ -23,7 +23,7 @@ from .build import (
 )
 from .decision import Decision, DecisionRule, PlanCache, RobotView, decide
 from .environment import Environment
-from .methods import decision_environment, method_cost
+from .methods import METHODS, decision_environment, method_cost
 from .outcome import HELD_MODES, Outcome, RestTest, last_of, run_outcome
 from .record import RunRecorder, Summary
 from .scenario import Scenario
@@ -162,7 +162,7 @@ def run_reference(
         converged=run.at_rest,
         interrupted=run.interrupted,
         ids=idv,
-        roadmap=rule.method != "euclidean",
+        roadmap=METHODS[rule.method].roadmap,
     )
     run.converged = run.outcome.name == "converged"
     return run

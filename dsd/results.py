@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .environment import Environment
-from .methods import decision_environment, method_owner
+from .methods import METHODS, decision_environment, method_owner
 from .plotting import plot_cost, plot_tessellation, plot_trajectories
 from .record import Summary
 
@@ -38,7 +38,7 @@ def write_figures(
         cells = [env.cell_of(p) for p in pos[k]]
         owner, H = method_owner(env_m, cells, method)
         it = 0 if k == 0 else len(pos) - 1
-        what = "GGVD*" if method == "gvd" else f"{method} cells"
+        what = METHODS[method].cells_label or f"{method} cells"
         plot_tessellation(
             env,
             out / name,

@@ -18,6 +18,7 @@ from ._yaml import did_you_mean, load_yaml
 from .density import Density, Gaussian, ImageDensity, Mixture, Uniform
 from .errors import ScenarioError, file_problem
 from .maps import DEFAULT_SPECKLE_PX
+from .methods import METHODS
 
 __all__ = [
     "DelaySpec",
@@ -410,7 +411,7 @@ class Scenario:
     runtime: RuntimeSpec = field(default_factory=RuntimeSpec)
     faults: FaultsSpec = field(default_factory=FaultsSpec)
     description: str = ""
-    method: Literal["gvd", "geodesic", "euclidean"] = "gvd"  # see dsd.methods
+    method: str = "gvd"  # a name in dsd.methods.METHODS
     # "image": metres from the image's lower-left corner; "map": the ROS map frame (the
     # map's origin added), for positions, density centres and every output
     frame: Literal["image", "map"] = "image"
@@ -752,7 +753,7 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
     if not isinstance(description, str):
         raise top.err("description", "must be a string")
     seed = top.number("seed", 0, lo=0, hi=2**63 - 1, integer=True)
-    method = top.choice("method", ("gvd", "geodesic", "euclidean"), "gvd")
+    method = top.choice("method", tuple(METHODS), "gvd")  # dsd.methods' registry
     units: Units = top.choice("units", ("cells", "m"))  # type: ignore[assignment]
     frame = top.choice("frame", ("image", "map"), "image")
     map_spec = _read_map(top.section("map"))
@@ -805,7 +806,7 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
         runtime=runtime,
         faults=faults,
         description=description,
-        method=method,  # type: ignore[arg-type]
+        method=method,
         frame=frame,  # type: ignore[arg-type]
     )
 

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from dsd.methods import method_cost
+from dsd.methods import METHODS, method_cost
 from dsd.outcome import run_outcome
 from dsd.record import Summary
 from dsd.reference import graph_stats
@@ -91,7 +91,7 @@ def summarise(
         interrupted=not finished,
         xy=w.arena.xy,
         alive=w.roster.alive,
-        roadmap=w.method != "euclidean",
+        roadmap=METHODS[w.method].roadmap,
     )
     if oc.name == "max_iterations" and reason == "max_time":
         oc = dataclasses.replace(oc, name="max_time")

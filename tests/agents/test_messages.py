@@ -1,6 +1,8 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Annotated
 
 import msgpack
 import pytest
@@ -8,17 +10,22 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from agents.messages import (
+    MESSAGES,
     Bye,
     Command,
     Deliver,
     Hello,
     MessageError,
     Pose,
+    RobotId,
     State,
     Stop,
+    Text,
     Tick,
     decode,
     encode,
+    message,
+    unregister,
 )
 
 ids = st.integers(0, 10_000)
@@ -129,3 +136,30 @@ def test_invalid_fields_are_named(doc: object, match: str) -> None:
 def test_oversized_payload_rejected_before_parsing() -> None:
     with pytest.raises(MessageError, match="exceeds"):
         decode(b"\x00" * (2 << 20))
+
+
+def test_a_new_message_type_is_one_declaration() -> None:
+    # issue 11: a message type used to take four edits; now the dataclass is the declaration
+    # (annotations are read in this module's namespace: Annotated, RobotId and Text are
+    # imported at its top)
+    @message("ping", "robot -> world")
+    @dataclass(frozen=True)
+    class Ping:
+        robot: Annotated[int, RobotId]
+        note: Annotated[str, Text(8)]
+
+    try:
+        assert MESSAGES["ping"].cls is Ping
+        assert decode(encode(Ping(3, "hi"))) == Ping(3, "hi")
+        wire = {"v": 1, "t": "ping", "robot": 3, "note": "hi"}
+        assert msgpack.unpackb(encode(Ping(3, "hi"))) == wire
+        with pytest.raises(MessageError, match="'note' must be a string of at most 8"):
+            decode(msgpack.packb({"v": 1, "t": "ping", "robot": 3, "note": "far too long"}))
+        with pytest.raises(MessageError, match="'robot' must be an integer"):
+            decode(msgpack.packb({"v": 1, "t": "ping", "robot": -1, "note": ""}))
+        with pytest.raises(ValueError, match="already registered"):
+            message("ping", "robot -> world")(Ping)
+    finally:
+        unregister("ping")
+    with pytest.raises(MessageError, match="unknown message type"):
+        decode(msgpack.packb({"v": 1, "t": "ping", "robot": 3, "note": "hi"}))

@@ -109,3 +109,39 @@ def test_method_is_a_scenario_key(tmp_path: Path) -> None:
 
     with pytest.raises(ScenarioError, match="method"):
         variant(tmp_path, "maze", method="voronoi")
+
+
+def test_a_new_method_is_one_registration(tmp_path: Path) -> None:
+    # issue 11: a method used to take seven edits (five `if method == "euclidean"`); now one
+    # MethodSpec says what it is, and the loader, the decision rule, the engine, the outcome
+    # and the figures read it
+    from dsd.methods import METHODS, MethodSpec, register_method
+
+    register_method(
+        MethodSpec(
+            "toy_heavy",
+            "the paper's method with leaving the VGVD 50 times dearer",
+            lambda env: dataclasses.replace(env, w1=50 * env.w2),
+            cells_label="heavy cells",
+        )
+    )
+    try:
+        with pytest.raises(ValueError, match="already registered"):
+            register_method(METHODS["toy_heavy"])
+        doc = (SCENARIOS / "maze.yaml").read_text() + "\nmethod: toy_heavy\n"
+        (tmp_path / "maze_toy.yaml").write_text(doc.replace("maps/", str(SCENARIOS / "maps") + "/"))
+        sc = load_scenario(tmp_path / "maze_toy.yaml")
+        summary, _, _ = run_scenario_reference(sc, None)
+        gvd, _, _ = run_scenario_reference(load_scenario(SCENARIOS / "maze.yaml"), None)
+        assert summary.outcome == "converged" and summary.collisions == 0
+        assert summary.H[0] != gvd.H[0]  # its own metric: W1 = 50 W2 off the VGVD
+        from dsd.cli import main
+
+        out = tmp_path / "out"
+        argv = ["run", str(tmp_path / "maze_toy.yaml"), "--engine", "reference", "--out", str(out)]
+        assert main(argv) == 0
+        assert (out / "tessellation_final.png").exists()
+    finally:
+        METHODS.pop("toy_heavy")
+    with pytest.raises(Exception, match="method"):
+        load_scenario(tmp_path / "maze_toy.yaml")
