@@ -21,6 +21,7 @@ import re
 from dsd.errors import DsdError
 
 __all__ = [
+    "ANY_RUN",
     "alive",
     "alive_all",
     "check_run_id",
@@ -81,6 +82,10 @@ def down(run: str, robot: int) -> str:
 
 def state(run: str) -> str:
     return f"{ROOT}/{run}/state"
+
+
+#: the run segment that matches every run, for access-control lists (:mod:`agents.secure`)
+ANY_RUN = "*"
 
 
 _ID_RE = re.compile(r"(0|[1-9][0-9]{0,8})")  # ASCII decimal, no leading zeros, < 10**9

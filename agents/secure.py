@@ -27,11 +27,13 @@ import secrets
 from pathlib import Path
 from typing import Any
 
+from . import keys
 from .auth import write_private
 
 __all__ = ["write_secure_configs"]
 
 _PUB = ["put", "delete"]
+A = keys.ANY_RUN  # the rules hold for every run
 
 
 def _rule(rid: str, messages: list[str], flow: str, keys: list[str]) -> dict[str, Any]:
@@ -46,38 +48,38 @@ def _rule(rid: str, messages: list[str], flow: str, keys: list[str]) -> dict[str
 
 def _robot_rules(i: int) -> list[dict[str, Any]]:
     return [
-        _rule(f"r{i}_out", _PUB, "ingress", [f"dsd/*/up/{i}"]),
-        _rule(f"r{i}_token", ["liveliness_token"], "ingress", [f"dsd/*/alive/{i}"]),
-        _rule(f"r{i}_sub", ["declare_subscriber"], "ingress", [f"dsd/*/down/{i}"]),
-        _rule(f"r{i}_query", ["query"], "ingress", ["dsd/*/world/env"]),
+        _rule(f"r{i}_out", _PUB, "ingress", [keys.up(A, i)]),
+        _rule(f"r{i}_token", ["liveliness_token"], "ingress", [keys.alive(A, i)]),
+        _rule(f"r{i}_sub", ["declare_subscriber"], "ingress", [keys.down(A, i)]),
+        _rule(f"r{i}_query", ["query"], "ingress", [keys.env(A)]),
         _rule(
             f"r{i}_watch",
             ["declare_liveliness_subscriber", "liveliness_query"],
             "ingress",
-            ["dsd/*/world/alive"],
+            [keys.world_alive(A)],
         ),
-        _rule(f"r{i}_in", ["put"], "egress", [f"dsd/*/down/{i}"]),
+        _rule(f"r{i}_in", ["put"], "egress", [keys.down(A, i)]),
         # the world's subscription to up/* must reach the agent, or its session would see
         # no subscriber for up/<i> and drop its own puts (writer-side filtering)
-        _rule(f"r{i}_upsub", ["declare_subscriber"], "egress", ["dsd/*/up/*"]),
-        _rule(f"r{i}_reply", ["reply"], "egress", ["dsd/*/world/env"]),
-        _rule(f"r{i}_world", ["liveliness_token"], "egress", ["dsd/*/world/alive"]),
+        _rule(f"r{i}_upsub", ["declare_subscriber"], "egress", [keys.up_all(A)]),
+        _rule(f"r{i}_reply", ["reply"], "egress", [keys.env(A)]),
+        _rule(f"r{i}_world", ["liveliness_token"], "egress", [keys.world_alive(A)]),
     ]
 
 
 def _observer_rules() -> list[dict[str, Any]]:
     return [
-        _rule("obs_sub", ["declare_subscriber"], "ingress", ["dsd/*/state"]),
-        _rule("obs_query", ["query"], "ingress", ["dsd/*/world/env"]),
+        _rule("obs_sub", ["declare_subscriber"], "ingress", [keys.state(A)]),
+        _rule("obs_query", ["query"], "ingress", [keys.env(A)]),
         _rule(
             "obs_watch",
             ["declare_liveliness_subscriber", "liveliness_query"],
             "ingress",
-            ["dsd/*/world/alive"],
+            [keys.world_alive(A)],
         ),
-        _rule("obs_state", ["put"], "egress", ["dsd/*/state"]),
-        _rule("obs_reply", ["reply"], "egress", ["dsd/*/world/env"]),
-        _rule("obs_world", ["liveliness_token"], "egress", ["dsd/*/world/alive"]),
+        _rule("obs_state", ["put"], "egress", [keys.state(A)]),
+        _rule("obs_reply", ["reply"], "egress", [keys.env(A)]),
+        _rule("obs_world", ["liveliness_token"], "egress", [keys.world_alive(A)]),
     ]
 
 
