@@ -1,11 +1,9 @@
-"""The full ``dsd`` command line: the library's commands plus the distributed runtime.
+"""The ``dsd`` command line: the library's commands plus the distributed runtime's.
 
-dsd run SCENARIO [--engine zenoh|reference] [--clock lockstep|realtime]
-                 [--agents tasks|processes] [--seed N] [--out DIR] [--force]
-dsd world SCENARIO --listen ENDPOINT [--clock ...] [--run-id ID] [--out DIR]
-dsd agent --connect ENDPOINT --robot ID [--run ID]
-dsd experiment SWEEP --out DIR [--jobs N] [--force]
-dsd inspect SCENARIO [--out DIR]
+Every command is in :data:`COMMANDS`; ``python -m agents.cli`` with no arguments, or
+:func:`dsd.cli.usage` of that list, prints one usage line for each (the README's list is
+checked against it by a test). ``dsd run`` uses the Zenoh engine unless ``--engine
+reference``; ``dsd compare`` uses the reference engine unless ``--engine zenoh``.
 """
 
 from __future__ import annotations
@@ -24,6 +22,8 @@ from dsd import cli as core_cli
 from dsd.errors import DsdError
 from dsd.record import Summary
 
+from .world.clocks import CLOCKS
+
 if TYPE_CHECKING:
     import numpy as np
     from numpy.typing import NDArray
@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 
     from .world import World
 
-__all__ = ["main"]
+__all__ = ["COMMANDS", "main"]
 
 
 def _zenoh_args(p: argparse.ArgumentParser) -> None:
@@ -108,7 +108,7 @@ def _distributed(
     if agents != "external":
         agent_configs(args.zenoh_config, sc.n_robots)  # a file the agents cannot use fails here
     out = Path(args.out) if args.out else Path("runs") / sc.name
-    core_cli._prepare_out(out, args.force)
+    core_cli.prepare_out(out, args.force)
     clock = args.clock or sc.runtime.clock
     if agents != "external":
         print(
@@ -151,7 +151,7 @@ def _distributed(
 
 def _cmd_run(args: argparse.Namespace) -> int:
     if args.engine == "reference":
-        return core_cli._cmd_run(args)
+        return core_cli.run_reference(args)
     return _distributed(args, args.agents)
 
 
@@ -163,7 +163,7 @@ def _cmd_world(args: argparse.Namespace) -> int:
 
     sc = load_scenario(args.scenario)
     out = Path(args.out) if args.out else Path("runs") / sc.name
-    core_cli._prepare_out(out, args.force)
+    core_cli.prepare_out(out, args.force)
     secret = new_secret()
     key_files = write_agent_keys(out / "keys", secret, sc.n_robots)
 
@@ -220,7 +220,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     clock = args.clock
 
     def run(sc: Scenario, out: Path) -> tuple[Summary, list[NDArray[np.float64]], Environment]:
-        core_cli._prepare_out(out, args.force)
+        core_cli.prepare_out(out, args.force)
         summary, world = _run_async(
             run_distributed(sc, out=out, clock=clock or sc.runtime.clock, agents=args.agents)
         )
@@ -291,118 +291,133 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
     return 1 if res["failed"] else 0
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = core_cli._parser()
-    sub = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
-    pr = sub.choices["run"]
-    for act in pr._actions:
-        if act.dest == "engine":
-            act.choices = ["zenoh", "reference"]
-            act.default = "zenoh"
-            act.help = (
-                "zenoh (default): world and agents over Zenoh; reference: synchronous "
-                "rounds, perfect information"
-            )
-    pr.add_argument(
+def _add_run(p: argparse.ArgumentParser) -> None:
+    core_cli.add_run(p, engines=("zenoh", "reference"))
+    p.add_argument(
         "--clock",
-        choices=["lockstep", "realtime"],
+        choices=list(CLOCKS),
         default=None,
         help="default: the scenario's runtime.clock (lockstep)",
     )
-    pr.add_argument(
+    p.add_argument(
         "--agents",
         choices=["tasks", "processes"],
         default="tasks",
         help="agents as asyncio tasks in this process, or one OS process each",
     )
-    pr.add_argument(
+    p.add_argument(
         "--seed", type=core_cli.seed_arg, default=None, help="default: the scenario's seed"
     )
-    pr.add_argument(
+    p.add_argument(
         "--listen",
         type=_endpoint,
         default="tcp/127.0.0.1:0",
         help="the world's endpoint (default: loopback, any free port)",
     )
-    pr.add_argument("--run-id", default=None, help="default: a random id")
-    pr.add_argument(
+    p.add_argument("--run-id", default=None, help="default: a random id")
+    p.add_argument(
         "--cpus",
         default="auto",
         help="CPUs this run's process keeps to: auto (default: one CPU for a lockstep run "
         "with agents as tasks, which is sequential; else no change), all, or e.g. 0,2 or 0-3",
     )
-    _zenoh_args(pr)
-    pr.set_defaults(func=_cmd_run)
-    pw = sub.add_parser("world", help="run the world alone; agents join from elsewhere")
-    pw.add_argument("scenario")
-    pw.add_argument("--listen", type=_endpoint, required=True, help="e.g. tcp/10.0.0.1:7447")
-    pw.add_argument("--clock", choices=["lockstep", "realtime"], default=None)
-    pw.add_argument("--seed", type=core_cli.seed_arg, default=None)
-    pw.add_argument("--run-id", default=None)
-    pw.add_argument("--out", default=None)
-    pw.add_argument("--force", action="store_true")
-    pw.add_argument("--animate", action="store_true", help="also write deployment.gif")
-    _zenoh_args(pw)
-    pw.set_defaults(func=_cmd_world)
-    pa = sub.add_parser("agent", help="run one robot agent against a world")
-    pa.add_argument(
+    _zenoh_args(p)
+
+
+def _add_world(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario")
+    p.add_argument("--listen", type=_endpoint, required=True, help="e.g. tcp/10.0.0.1:7447")
+    p.add_argument("--clock", choices=list(CLOCKS), default=None)
+    p.add_argument("--seed", type=core_cli.seed_arg, default=None)
+    p.add_argument("--run-id", default=None)
+    p.add_argument("--out", default=None)
+    p.add_argument("--force", action="store_true")
+    p.add_argument("--animate", action="store_true", help="also write deployment.gif")
+    _zenoh_args(p)
+
+
+def _add_agent(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
         "--connect", type=_endpoint, action="append", required=True, help="the world's endpoint"
     )
-    pa.add_argument("--robot", type=int, required=True)
-    pa.add_argument("--run", default=None, help="the run id the world printed")
-    pa.add_argument(
+    p.add_argument("--robot", type=int, required=True)
+    p.add_argument("--run", default=None, help="the run id the world printed")
+    p.add_argument(
         "--timeout", type=float, default=60.0, help="seconds to wait for the world to answer"
     )
-    pa.add_argument(
+    p.add_argument(
         "--key-file",
         type=Path,
         default=None,
         help="this robot's key, as written by dsd world (default: $DSD_AGENT_KEY)",
     )
-    _zenoh_args(pa)
-    pa.set_defaults(func=_cmd_agent)
-    pc = sub.choices["compare"]
-    for act in pc._actions:
-        if act.dest == "engine":
-            act.choices = ["reference", "zenoh"]
-    pc.add_argument("--clock", choices=["lockstep", "realtime"], default=None)
-    pc.add_argument("--agents", choices=["tasks", "processes"], default="tasks")
-    pc.set_defaults(func=_cmd_compare)
-    pv = sub.add_parser("watch", help="draw a running deployment live (a pure observer)")
-    pv.add_argument(
+    _zenoh_args(p)
+
+
+def _add_compare(p: argparse.ArgumentParser) -> None:
+    core_cli.add_compare(p, engines=("reference", "zenoh"))
+    p.add_argument("--clock", choices=list(CLOCKS), default=None)
+    p.add_argument("--agents", choices=["tasks", "processes"], default="tasks")
+
+
+def _add_watch(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
         "--connect", type=_endpoint, action="append", required=True, help="the world's endpoint"
     )
-    pv.add_argument("--run", default=None, help="run id (default: the only run there)")
-    pv.add_argument("--out", default=None, help="write PNG frames and watch.gif here")
-    pv.add_argument("--fps", type=float, default=4.0, help="frames per second at most")
-    pv.add_argument("--seconds", type=float, default=None, help="stop after this long")
-    pv.add_argument("--no-gif", action="store_true", help="PNG frames only")
-    _zenoh_args(pv)
-    pv.set_defaults(func=_cmd_watch)
-    ps = sub.add_parser(
-        "secure", help="write Zenoh configs with user/password auth and access control"
-    )
-    ps.add_argument("scenario", nargs="?", default=None, help="scenario (for its robot count)")
-    ps.add_argument("--robots", type=int, default=None, help="robot count, without a scenario")
-    ps.add_argument("--out", required=True, help="folder for the configs and credentials")
-    ps.set_defaults(func=_cmd_secure)
-    pe = sub.add_parser(
-        "experiment", help="run a sweep of scenarios (faults, robots, weights, seeds)"
-    )
-    pe.add_argument("sweep", help="sweep YAML file")
-    pe.add_argument("--out", required=True, help="results folder (resumed if it holds this sweep)")
-    pe.add_argument("--jobs", type=int, default=1, help="runs at a time (processes)")
-    pe.add_argument(
+    p.add_argument("--run", default=None, help="run id (default: the only run there)")
+    p.add_argument("--out", default=None, help="write PNG frames and watch.gif here")
+    p.add_argument("--fps", type=float, default=4.0, help="frames per second at most")
+    p.add_argument("--seconds", type=float, default=None, help="stop after this long")
+    p.add_argument("--no-gif", action="store_true", help="PNG frames only")
+    _zenoh_args(p)
+
+
+def _add_secure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", nargs="?", default=None, help="scenario (for its robot count)")
+    p.add_argument("--robots", type=int, default=None, help="robot count, without a scenario")
+    p.add_argument("--out", required=True, help="folder for the configs and credentials")
+
+
+def _add_experiment(p: argparse.ArgumentParser) -> None:
+    p.add_argument("sweep", help="sweep YAML file")
+    p.add_argument("--out", required=True, help="results folder (resumed if it holds this sweep)")
+    p.add_argument("--jobs", type=int, default=1, help="runs at a time (processes)")
+    p.add_argument(
         "--force", action="store_true", help="start over a folder that holds a different sweep"
     )
-    pe.set_defaults(func=_cmd_experiment)
-    return p
+
+
+_INSPECT, _RUN, _COMPARE = core_cli.LIBRARY_COMMANDS
+Command = core_cli.Command
+
+#: every ``dsd`` command, in the order ``--help`` lists them (the one list; the parser is
+#: built from it by :func:`dsd.cli.build_parser`)
+COMMANDS: tuple[core_cli.Command, ...] = (
+    _INSPECT,
+    Command(_RUN.name, _RUN.help, _add_run, _cmd_run),
+    Command("world", "run the world alone; agents join from elsewhere", _add_world, _cmd_world),
+    Command("agent", "run one robot agent against a world", _add_agent, _cmd_agent),
+    Command(_COMPARE.name, _COMPARE.help, _add_compare, _cmd_compare),
+    Command(
+        "experiment",
+        "run a sweep of scenarios (faults, robots, weights, seeds)",
+        _add_experiment,
+        _cmd_experiment,
+    ),
+    Command("watch", "draw a running deployment live (a pure observer)", _add_watch, _cmd_watch),
+    Command(
+        "secure",
+        "write Zenoh configs with user/password auth and access control",
+        _add_secure,
+        _cmd_secure,
+    ),
+)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``dsd`` console script."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    return core_cli.main(argv, parser=_parser())
+    return core_cli.main(argv, commands=COMMANDS)
 
 
 if __name__ == "__main__":

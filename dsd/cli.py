@@ -1,11 +1,11 @@
-"""The ``dsd`` command line.
+"""The library's commands, and the one place a ``dsd`` command line is built.
 
-    dsd inspect SCENARIO [--out DIR]
-    dsd run SCENARIO [--engine reference] [--out DIR] [--force]
-    dsd compare SCENARIO [--out DIR] [--force]
-
-Errors in files or arguments print one line naming the file and key and exit with status 2;
-Ctrl-C during a run writes the results gathered so far and exits with status 130.
+A command is a :class:`Command`: its name, its help, a function that adds its arguments and
+one that runs it. :func:`build_parser` makes the parser of a list of them; :func:`main`
+parses, runs, and turns user errors into one line (exit status 2) and Ctrl-C or SIGTERM into
+"results gathered so far were written" (exit status 130). The library's own commands
+(:data:`LIBRARY_COMMANDS`: ``inspect``, ``run`` and ``compare`` on the reference engine) are
+here; the ``dsd`` console script (:mod:`agents.cli`) lists them with the runtime's.
 """
 
 from __future__ import annotations
@@ -16,7 +16,8 @@ import json
 import signal
 import sys
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -31,7 +32,20 @@ if TYPE_CHECKING:
     from .record import Summary
     from .scenario import Scenario
 
-__all__ = ["main"]
+__all__ = [
+    "LIBRARY_COMMANDS",
+    "Command",
+    "build_parser",
+    "compare_command",
+    "interrupt_flag",
+    "main",
+    "prepare_out",
+    "reference_runner",
+    "run_reference",
+    "seed_arg",
+    "summary_outcome_line",
+    "usage",
+]
 
 _RESULT_FILES = ("summary.json", "trajectories.csv")
 
@@ -98,7 +112,7 @@ def _terminate(signum: int, frame: object) -> None:
     signal.raise_signal(signal.SIGINT)
 
 
-def _prepare_out(out: Path, force: bool) -> None:
+def prepare_out(out: Path, force: bool) -> None:
     """Create ``out``; refuse one that holds a previous run unless ``force``."""
     if out.exists() and not out.is_dir():
         raise DsdError(f"{out}: output path exists and is not a folder")
@@ -157,14 +171,15 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
+def run_reference(args: argparse.Namespace) -> int:
+    """``dsd run --engine reference``."""
     from .reference import run_scenario_reference
     from .results import write_figures
     from .scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     out = Path(args.out) if args.out else Path("runs") / sc.name
-    _prepare_out(out, args.force)
+    prepare_out(out, args.force)
     print(
         f"dsd: running {sc.name} ({sc.n_robots} robots) with the {args.engine} engine into {out}/",
         flush=True,
@@ -218,7 +233,7 @@ def reference_runner(force: bool) -> Runner:
     from .results import write_figures
 
     def run(sc: Scenario, out: Path) -> tuple[Summary, list[NDArray[np.float64]], Environment]:
-        _prepare_out(out, force)
+        prepare_out(out, force)
         summary, ref, env = run_scenario_reference(sc, out)
         positions = [env.centres(c) for c in ref.cells]
         write_figures(env, out, summary, positions, sc.robots.radius, sc.method)
@@ -234,10 +249,12 @@ def compare_command(args: argparse.Namespace, runner: Runner, unit: str) -> int:
 
     sc = load_scenario(args.scenario)
     out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-compare"
-    _prepare_out(out, True)
+    prepare_out(out, True)
     if (out / "compare.csv").exists() and not args.force:
         raise DsdError(f"{out}: holds a previous comparison; pass --force to overwrite it")
-    print(f"dsd: comparing gvd, geodesic and euclidean on {sc.name} into {out}/", flush=True)
+    from .methods import METHODS
+
+    print(f"dsd: comparing {', '.join(METHODS)} on {sc.name} into {out}/", flush=True)
     rows = compare_methods(sc, out, runner)
     print(write_compare(out, sc, rows, unit))
     print(f"dsd: table in {out}/compare.md and compare.csv; each method's run in {out}/<method>/")
@@ -248,49 +265,97 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return compare_command(args, reference_runner(args.force), "iterations")
 
 
-def _parser() -> argparse.ArgumentParser:
+@dataclass(frozen=True)
+class Command:
+    """One ``dsd`` command: ``add(parser)`` declares its arguments, ``run(args)`` carries it
+    out and returns the exit status."""
+
+    name: str
+    help: str
+    add: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+
+
+def build_parser(commands: Sequence[Command]) -> argparse.ArgumentParser:
+    """The parser of ``commands`` (the only place a ``dsd`` parser is made)."""
     p = argparse.ArgumentParser(
         prog="dsd",
         description="Distributed safe deployment of robot "
         "networks on the Generalized Voronoi Diagram.",
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    pi = sub.add_parser("inspect", help="draw a scenario's map, GVD, VGVD, density and robots")
-    pi.add_argument("scenario", help="scenario YAML file")
-    pi.add_argument("--out", help="folder for inspect.png (default runs/NAME)")
-    pi.set_defaults(func=_cmd_inspect)
-    pr = sub.add_parser("run", help="run a scenario and write its results folder")
-    pr.add_argument("scenario", help="scenario YAML file")
-    pr.add_argument(
-        "--engine",
-        choices=["reference"],
-        default="reference",
-        help="reference: synchronous rounds, perfect information",
-    )
-    pr.add_argument("--out", help="results folder (default runs/NAME)")
-    pr.add_argument(
-        "--force", action="store_true", help="overwrite a results folder that holds a previous run"
-    )
-    pr.add_argument(
-        "--animate", action="store_true", help="also write deployment.gif (after the run)"
-    )
-    pr.set_defaults(func=_cmd_run)
-    pc = sub.add_parser(
-        "compare", help="run the gvd, geodesic and euclidean methods and tabulate them"
-    )
-    pc.add_argument("scenario", help="scenario YAML file")
-    pc.add_argument("--out", help="folder (default runs/NAME-compare)")
-    pc.add_argument("--engine", choices=["reference"], default="reference")
-    pc.add_argument("--force", action="store_true", help="overwrite a previous comparison")
-    pc.set_defaults(func=_cmd_compare)
+    for c in commands:
+        sp = sub.add_parser(c.name, help=c.help, description=c.help)
+        c.add(sp)
+        sp.set_defaults(func=c.run)
     return p
 
 
-def main(
-    argv: Sequence[str] | None = None, *, parser: argparse.ArgumentParser | None = None
-) -> int:
+def usage(commands: Sequence[Command]) -> str:
+    """One usage line per command, as each command's ``--help`` prints it."""
+    lines = []
+    for c in commands:
+        p = argparse.ArgumentParser(prog=f"dsd {c.name}")
+        c.add(p)
+        lines.append(" ".join(p.format_usage().split()).removeprefix("usage: "))
+    return "\n".join(lines)
+
+
+def add_inspect(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help="scenario YAML file")
+    p.add_argument("--out", help="folder for inspect.png (default runs/NAME)")
+
+
+def add_run(p: argparse.ArgumentParser, engines: Sequence[str] = ("reference",)) -> None:
+    """``run``'s arguments; ``engines``: the engines on offer, the first the default."""
+    p.add_argument("scenario", help="scenario YAML file")
+    p.add_argument(
+        "--engine",
+        choices=list(engines),
+        default=engines[0],
+        help="reference: synchronous rounds, perfect information"
+        + ("; zenoh: world and agents over Zenoh" if "zenoh" in engines else "")
+        + f" (default: {engines[0]})",
+    )
+    p.add_argument("--out", help="results folder (default runs/NAME)")
+    p.add_argument(
+        "--force", action="store_true", help="overwrite a results folder that holds a previous run"
+    )
+    p.add_argument(
+        "--animate", action="store_true", help="also write deployment.gif (after the run)"
+    )
+
+
+def add_compare(p: argparse.ArgumentParser, engines: Sequence[str] = ("reference",)) -> None:
+    p.add_argument("scenario", help="scenario YAML file")
+    p.add_argument("--out", help="folder (default runs/NAME-compare)")
+    p.add_argument(
+        "--engine", choices=list(engines), default=engines[0], help=f"default: {engines[0]}"
+    )
+    p.add_argument("--force", action="store_true", help="overwrite a previous comparison")
+
+
+#: the library's commands (the reference engine only)
+LIBRARY_COMMANDS: tuple[Command, ...] = (
+    Command(
+        "inspect",
+        "draw a scenario's map, GVD, VGVD, density and robots",
+        add_inspect,
+        _cmd_inspect,
+    ),
+    Command("run", "run a scenario and write its results folder", add_run, run_reference),
+    Command(
+        "compare",
+        "run every deployment method on a scenario and tabulate them",
+        add_compare,
+        _cmd_compare,
+    ),
+)
+
+
+def main(argv: Sequence[str] | None = None, *, commands: Sequence[Command] | None = None) -> int:
     """Entry point: parse, run, and turn user errors into one line and exit status 2."""
-    args = (parser or _parser()).parse_args(argv)
+    args = build_parser(LIBRARY_COMMANDS if commands is None else commands).parse_args(argv)
     if threading.current_thread() is threading.main_thread():
         # SIGTERM (a scheduler, `kill`) stops a run like Ctrl-C: results flushed, exit 130
         signal.signal(signal.SIGTERM, _terminate)

@@ -12,7 +12,7 @@ import pytest
 from agents.cli import main
 from dsd import Environment
 from dsd.build import start_warnings
-from tests.conftest import SCENARIOS
+from tests.conftest import ROOT, SCENARIOS
 
 MAZE = str(SCENARIOS / "maze.yaml")
 
@@ -184,3 +184,22 @@ def test_a_map_image_that_is_a_folder_says_so(
     err = capsys.readouterr().err
     assert code == 2 and "key 'map.image'" in err and "is a folder, not a file" in err, err
     assert "Traceback" not in err and not (tmp_path / "o").exists()
+
+
+def test_the_readme_lists_every_command_and_option() -> None:
+    # issue 11: the command list was written by hand in three places and had drifted (the
+    # CLI's docstring named 5 of the 8 commands); now the parser is built from one list
+    import argparse
+
+    from agents.cli import COMMANDS
+
+    text = (ROOT / "README.md").read_text()
+    block = text[text.index("### Commands") :]
+    block = block[: block.index("```", block.index("```") + 3)]
+    for c in COMMANDS:
+        assert f"dsd {c.name} " in block, c.name
+        p = argparse.ArgumentParser()
+        c.add(p)
+        for opt in (o for a in p._actions for o in a.option_strings if o.startswith("--")):
+            if opt != "--help":
+                assert opt in block, (c.name, opt)
