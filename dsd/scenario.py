@@ -14,11 +14,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from ._yaml import did_you_mean, load_yaml
+from ._yaml import load_yaml
 from .density import Density, Gaussian, ImageDensity, Mixture, Uniform
-from .errors import ScenarioError, file_problem
+from .errors import ScenarioError
 from .maps import DEFAULT_SPECKLE_PX
 from .methods import METHODS
+from .schema import Section, num, number, one_of, read_spec, short, whole
 
 __all__ = [
     "DelaySpec",
@@ -40,162 +41,6 @@ __all__ = [
 ]
 
 Units = Literal["cells", "m"]
-_MISSING = object()
-
-
-class _Section:
-    """Reads one mapping, remembering which keys were used."""
-
-    def __init__(self, data: Any, file: Path | None, key: str) -> None:
-        self.file = file
-        self.key = key
-        if not isinstance(data, dict):
-            raise ScenarioError(f"must be a mapping, got {_kind(data)}", file=file, key=key or None)
-        for k in data:
-            if not isinstance(k, str):
-                at = f"{key}.{k!r}" if key else repr(k)
-                raise ScenarioError(f"keys must be strings, got {k!r}", file=file, key=at)
-        self.data: dict[str, Any] = data
-        self.used: set[str] = set()
-
-    def _k(self, name: str) -> str:
-        return f"{self.key}.{name}" if self.key else name
-
-    def err(self, name: str, message: str) -> ScenarioError:
-        return ScenarioError(message, file=self.file, key=self._k(name))
-
-    def has(self, name: str) -> bool:
-        self.used.add(name)
-        return name in self.data
-
-    def raw(self, name: str, default: Any = _MISSING) -> Any:
-        self.used.add(name)
-        if name in self.data:
-            return self.data[name]
-        if default is _MISSING:
-            import difflib
-
-            close = difflib.get_close_matches(
-                name, [k for k in self.data if k != name], n=1, cutoff=0.6
-            )
-            hint = f" (found unknown key '{close[0]}': did you mean '{name}'?)" if close else ""
-            raise ScenarioError(f"missing required key{hint}", file=self.file, key=self._k(name))
-        return default
-
-    def section(self, name: str, *, required: bool = True) -> _Section:
-        val = self.raw(name, _MISSING if required else {})
-        if val is None and not required:
-            val = {}
-        return _Section(val, self.file, self._k(name))
-
-    def number(
-        self,
-        name: str,
-        default: Any = _MISSING,
-        *,
-        lo: float | None = None,
-        hi: float | None = None,
-        lo_open: bool = False,
-        integer: bool = False,
-        allow_none: bool = False,
-    ) -> Any:
-        val = self.raw(name, default)
-        if val is None and allow_none:
-            return None
-        return _number(
-            val, self.file, self._k(name), lo=lo, hi=hi, lo_open=lo_open, integer=integer
-        )
-
-    def boolean(self, name: str, default: Any = _MISSING) -> bool:
-        val = self.raw(name, default)
-        if val in (0, 1) and not isinstance(val, float):
-            return bool(val)
-        raise self.err(name, f"must be true or false, got {val!r}")
-
-    def choice(self, name: str, choices: tuple[str, ...], default: Any = _MISSING) -> str:
-        val = self.raw(name, default)
-        if not isinstance(val, str) or val not in choices:
-            opts = ", ".join(repr(c) for c in choices)
-            hint = did_you_mean(val, choices) if isinstance(val, str) else ""
-            raise self.err(name, f"must be one of {opts}, got {val!r}{hint}")
-        return val
-
-    def string(self, name: str, default: Any = _MISSING, *, max_len: int = 200) -> str:
-        val = self.raw(name, default)
-        if not isinstance(val, str) or not val.strip() or len(val) > max_len:
-            raise self.err(
-                name,
-                f"must be a non-empty string of at most {max_len} characters, got {_short(val)}",
-            )
-        return val
-
-    def path(self, name: str, default: Any = _MISSING, *, must_exist: bool = True) -> Path:
-        val = self.raw(name, default)
-        if not isinstance(val, str) or not val or "\x00" in val:
-            raise self.err(name, f"must be a file path, got {_short(val)}")
-        base = self.file.parent if self.file is not None else Path.cwd()
-        p = (base / val).resolve()
-        bad = file_problem(p) if must_exist else None
-        if bad:
-            raise self.err(name, f"file {p} {bad}")
-        return p
-
-    def pair(self, val: Any, key: str, *, integer: bool = False) -> tuple[float, float]:
-        if not isinstance(val, list | tuple) or len(val) != 2:
-            raise ScenarioError(
-                f"must be a pair [a, b], got {_short(val)}", file=self.file, key=key
-            )
-        a = _number(val[0], self.file, f"{key}[0]", integer=integer)
-        b = _number(val[1], self.file, f"{key}[1]", integer=integer)
-        return (a, b)
-
-    def done(self) -> None:
-        extra = [k for k in self.data if k not in self.used]
-        if extra:
-            k = extra[0]
-            hint = did_you_mean(k, sorted(self.used))
-            shown = k if k.strip() and k.isprintable() else repr(k)  # '' or control characters
-            raise ScenarioError(f"unknown key{hint}", file=self.file, key=self._k(shown))
-
-
-def _kind(v: Any) -> str:
-    return "null" if v is None else type(v).__name__
-
-
-def _short(v: Any) -> str:
-    s = repr(v)
-    return s if len(s) <= 60 else s[:57] + "..."
-
-
-def _number(
-    val: Any,
-    file: Path | None,
-    key: str,
-    *,
-    lo: float | None = None,
-    hi: float | None = None,
-    lo_open: bool = False,
-    integer: bool = False,
-) -> Any:
-    if isinstance(val, bool) or not isinstance(val, int | float):
-        raise ScenarioError(f"must be a number, got {_kind(val)} {_short(val)}", file=file, key=key)
-    if isinstance(val, float) and not math.isfinite(val):
-        raise ScenarioError(f"must be a finite number, got {val!r}", file=file, key=key)
-    if integer:
-        if isinstance(val, float):
-            if not val.is_integer():
-                raise ScenarioError(f"must be a whole number, got {val!r}", file=file, key=key)
-            val = int(val)
-    else:
-        val = float(val)
-    if abs(val) > 1e12:
-        raise ScenarioError(f"is out of range ({val!r})", file=file, key=key)
-    if lo is not None and (val < lo or (lo_open and val == lo)):
-        rel = ">" if lo_open else ">="
-        raise ScenarioError(f"must be {rel} {lo:g}, got {val!r}", file=file, key=key)
-    if hi is not None and val > hi:
-        raise ScenarioError(f"must be <= {hi:g}, got {val!r}", file=file, key=key)
-    return val
 
 
 @dataclass(frozen=True)
@@ -216,23 +61,32 @@ class MapSpec:
 class GridSpec:
     """``grid:`` — ``cell_px`` image pixels per cell (the paper: 10)."""
 
-    cell_px: int = 10
+    cell_px: int = field(default=10, metadata=whole(lo=1, hi=1000, help="image pixels per cell"))
 
 
 @dataclass(frozen=True)
 class GvdSpec:
     """``gvd:`` — separation rule and spur pruning (metres)."""
 
-    min_separation_px: float | None = None  # default: the robot diameter in pixels, >= 3
-    prune_length: float | None = None  # metres; default 4 cells
+    min_separation_px: float | None = field(
+        default=None,
+        metadata=num(
+            lo=1.0, hi=1e6, none=True, help="default: the robot diameter in pixels, at least 3"
+        ),
+    )
+    prune_length: float | None = field(
+        default=None, metadata=num(lo=0.0, none=True, help="metres; default 4 cells")
+    )
 
 
 @dataclass(frozen=True)
 class MetricSpec:
     """``metric:`` — eq. 9 weights, ``w1 >= w2 > 0``."""
 
-    w1: float = 10.0
-    w2: float = 1.0
+    w1: float = field(
+        default=10.0, metadata=num(lo=0.0, lo_open=True, hi=1e9, help="off the VGVD, >= w2")
+    )
+    w2: float = field(default=1.0, metadata=num(lo=0.0, lo_open=True, hi=1e9, help="on the VGVD"))
 
 
 @dataclass(frozen=True)
@@ -256,9 +110,13 @@ class RobotsSpec:
 class RunSpec:
     """``run:`` — iteration limits, convergence test and dead-band."""
 
-    max_iterations: int = 500
-    convergence_window: int = 3
-    deadband: Literal["descent", "none"] = "descent"
+    max_iterations: int = field(default=500, metadata=whole(lo=1, hi=1_000_000))
+    convergence_window: int = field(
+        default=3, metadata=whole(lo=1, hi=10_000, help="iterations without a move = at rest")
+    )
+    deadband: Literal["descent", "none"] = field(
+        default="descent", metadata=one_of("descent", "none", help="none: the paper's rule")
+    )
 
 
 @dataclass(frozen=True)
@@ -268,16 +126,50 @@ class RuntimeSpec:
     Times are iterations under the lockstep clock and seconds under the realtime clock.
     """
 
-    clock: Literal["lockstep", "realtime"] = "lockstep"
-    world_hz: float = 20.0  # realtime: kinematics integration rate
-    agent_hz: float = 10.0  # realtime: each agent's decision rate
-    agent_jitter: float = 0.2  # realtime: +- this fraction of the agent period, uniform
-    speed: float | None = None  # realtime: m/s; default two cells per second
-    neighbour_timeout: float | None = None  # forget a neighbour not heard for this long
-    settle_time: float = 3.0  # realtime: at rest this many seconds = converged
-    max_time: float = 600.0  # realtime: seconds before giving up
-    step_timeout: float = 10.0  # seconds to wait for a live robot's message in a phase
-    join_timeout: float = 60.0  # seconds to wait for every agent to join
+    clock: Literal["lockstep", "realtime"] = field(
+        default="lockstep", metadata=one_of("lockstep", "realtime", help="--clock overrides")
+    )
+    world_hz: float = field(
+        default=20.0, metadata=num(lo=1.0, hi=1000.0, help="realtime: kinematics rate")
+    )
+    agent_hz: float = field(
+        default=10.0, metadata=num(lo=0.1, hi=1000.0, help="realtime: each agent's decision rate")
+    )
+    agent_jitter: float = field(
+        default=0.2,
+        metadata=num(lo=0.0, hi=0.9, help="realtime: +- this fraction of the period, uniform"),
+    )
+    speed: float | None = field(
+        default=None,
+        metadata=num(
+            lo=0.0, lo_open=True, hi=100.0, none=True, help="m/s; default two cells per second"
+        ),
+    )
+    neighbour_timeout: float | None = field(
+        default=None,
+        metadata=num(
+            lo=0.0,
+            lo_open=True,
+            hi=1e6,
+            none=True,
+            help="forget a neighbour not heard for this long (iterations | seconds)",
+        ),
+    )
+    settle_time: float = field(
+        default=3.0,
+        metadata=num(lo=0.0, lo_open=True, hi=1e5, help="realtime: at rest this long = converged"),
+    )
+    max_time: float = field(
+        default=600.0, metadata=num(lo=0.0, lo_open=True, hi=1e6, help="realtime: seconds")
+    )
+    step_timeout: float = field(
+        default=10.0,
+        metadata=num(lo=0.0, lo_open=True, hi=3600.0, help="s to wait for a robot's message"),
+    )
+    join_timeout: float = field(
+        default=60.0,
+        metadata=num(lo=0.0, lo_open=True, hi=3600.0, help="s to wait for every agent to join"),
+    )
 
 
 @dataclass(frozen=True)
@@ -340,6 +232,18 @@ class PartitionSpec:
 
 
 ROBOT_ACTIONS = ("crash", "restart", "freeze", "unfreeze", "join")
+
+#: The robot lifecycle, one table for the loader (which checks that a scenario's events make
+#: sense in time order) and the world (which carries them out): for each scheduled action,
+#: the states a robot may be in for it, the state it leaves the robot in, and why not.
+#: States: ``up`` (running), ``frozen``, ``absent`` (not joined yet), ``down`` (crashed).
+LIFECYCLE: dict[str, tuple[tuple[str, ...], str, str]] = {
+    "join": (("absent",), "up", "a late join must be the robot's first event"),
+    "crash": (("up", "frozen"), "down", "only a running or frozen robot can crash"),
+    "restart": (("down",), "up", "only a crashed robot can restart"),
+    "freeze": (("up",), "frozen", "only a running robot can freeze"),
+    "unfreeze": (("frozen",), "up", "only a frozen robot can unfreeze"),
+}
 
 
 @dataclass(frozen=True)
@@ -422,7 +326,7 @@ class Scenario:
         return len(self.robots.starts)
 
 
-def _read_density(sec: _Section) -> Density:
+def _read_density(sec: Section) -> Density:
     kind = sec.choice("kind", ("gaussian", "uniform", "mixture", "image"))
     if kind == "uniform":
         d: Density = Uniform(sec.number("value", 1.0, lo=0.0))
@@ -434,7 +338,7 @@ def _read_density(sec: _Section) -> Density:
             raise sec.err("components", "must be a non-empty list of gaussian/uniform entries")
         parts: list[Gaussian | Uniform] = []
         for i, c in enumerate(comps):
-            sub = _Section(c, sec.file, f"{sec._k('components')}[{i}]")
+            sub = Section(c, sec.file, f"{sec._k('components')}[{i}]")
             k = sub.choice("kind", ("gaussian", "uniform"))
             parts.append(
                 _read_gaussian(sub)
@@ -449,7 +353,7 @@ def _read_density(sec: _Section) -> Density:
     return d
 
 
-def _read_gaussian(sec: _Section) -> Gaussian:
+def _read_gaussian(sec: Section) -> Gaussian:
     amp = sec.number("amplitude", 1.0, lo=0.0)
     x0, y0 = sec.pair(sec.raw("center"), sec._k("center"))
     has_sigma, has_var = sec.has("sigma"), sec.has("variance")
@@ -468,7 +372,7 @@ def _read_gaussian(sec: _Section) -> Gaussian:
     return Gaussian(amp, x0, y0, sx, sy)
 
 
-def _read_map(sec: _Section) -> MapSpec:
+def _read_map(sec: Section) -> MapSpec:
     if sec.has("image") == sec.has("ros"):
         raise ScenarioError(
             "give exactly one of `image` (a PNG/PGM) or `ros` (a map_server YAML)",
@@ -512,7 +416,7 @@ def _read_map(sec: _Section) -> MapSpec:
     return spec
 
 
-def _read_robots(sec: _Section) -> RobotsSpec:
+def _read_robots(sec: Section) -> RobotsSpec:
     radius = sec.number("radius", lo=0.0, lo_open=True, hi=100.0)
     margin = sec.number("margin", None, lo=0.0, allow_none=True)
     if sec.has("positions") == sec.has("cells"):
@@ -560,26 +464,7 @@ _TOP = (
 )
 
 
-def _read_runtime(sec: _Section) -> RuntimeSpec:
-    spec = RuntimeSpec(
-        clock=sec.choice("clock", ("lockstep", "realtime"), "lockstep"),  # type: ignore[arg-type]
-        world_hz=sec.number("world_hz", 20.0, lo=1.0, hi=1000.0),
-        agent_hz=sec.number("agent_hz", 10.0, lo=0.1, hi=1000.0),
-        agent_jitter=sec.number("agent_jitter", 0.2, lo=0.0, hi=0.9),
-        speed=sec.number("speed", None, lo=0.0, lo_open=True, hi=100.0, allow_none=True),
-        neighbour_timeout=sec.number(
-            "neighbour_timeout", None, lo=0.0, lo_open=True, hi=1e6, allow_none=True
-        ),
-        settle_time=sec.number("settle_time", 3.0, lo=0.0, lo_open=True, hi=1e5),
-        max_time=sec.number("max_time", 600.0, lo=0.0, lo_open=True, hi=1e6),
-        step_timeout=sec.number("step_timeout", 10.0, lo=0.0, lo_open=True, hi=3600.0),
-        join_timeout=sec.number("join_timeout", 60.0, lo=0.0, lo_open=True, hi=3600.0),
-    )
-    sec.done()
-    return spec
-
-
-def _read_faults(sec: _Section) -> FaultsSpec:
+def _read_faults(sec: Section) -> FaultsSpec:
     ds = sec.section("delay", required=False)
     jitter = ds.choice("jitter", ("none", "uniform", "exponential", "lognormal"), "none")
     delay = DelaySpec(
@@ -608,7 +493,7 @@ def _read_faults(sec: _Section) -> FaultsSpec:
     return spec
 
 
-def _read_loss(sec: _Section) -> LossSpec:
+def _read_loss(sec: Section) -> LossSpec:
     raw = sec.raw("loss", 0.0)
     if not isinstance(raw, dict):
         return LossSpec(p=sec.number("loss", 0.0, lo=0.0, hi=1.0))
@@ -628,20 +513,18 @@ def _read_loss(sec: _Section) -> LossSpec:
     return out
 
 
-def _robot_id(sec: _Section, val: Any, key: str) -> int:
-    v = _number(val, sec.file, key, lo=0, hi=9_999, integer=True)
+def _robot_id(sec: Section, val: Any, key: str) -> int:
+    v = number(val, sec.file, key, lo=0, hi=9_999, integer=True)
     return int(v)
 
 
-def _read_partitions(sec: _Section) -> tuple[PartitionSpec, ...]:
+def _read_partitions(sec: Section) -> tuple[PartitionSpec, ...]:
     items = sec.raw("partitions", [])
     if not isinstance(items, list):
-        raise sec.err(
-            "partitions", f"must be a list of {{groups, start, end}}, got {_short(items)}"
-        )
+        raise sec.err("partitions", f"must be a list of {{groups, start, end}}, got {short(items)}")
     out = []
     for i, it in enumerate(items):
-        ps = _Section(it, sec.file, f"{sec._k('partitions')}[{i}]")
+        ps = Section(it, sec.file, f"{sec._k('partitions')}[{i}]")
         groups_raw = ps.raw("groups")
         if not isinstance(groups_raw, list) or len(groups_raw) < 2:
             raise ps.err("groups", "must be a list of at least two lists of robot ids")
@@ -666,13 +549,13 @@ def _read_partitions(sec: _Section) -> tuple[PartitionSpec, ...]:
     return tuple(out)
 
 
-def _read_events(sec: _Section) -> tuple[RobotEvent, ...]:
+def _read_events(sec: Section) -> tuple[RobotEvent, ...]:
     items = sec.raw("robots", [])
     if not isinstance(items, list):
-        raise sec.err("robots", f"must be a list of {{robot, at, do}}, got {_short(items)}")
+        raise sec.err("robots", f"must be a list of {{robot, at, do}}, got {short(items)}")
     out: list[RobotEvent] = []
     for i, it in enumerate(items):
-        es = _Section(it, sec.file, f"{sec._k('robots')}[{i}]")
+        es = Section(it, sec.file, f"{sec._k('robots')}[{i}]")
         ev = RobotEvent(
             at=float(es.number("at", lo=0.0, hi=1e9)),
             robot=_robot_id(es, es.raw("robot"), es._k("robot")),
@@ -689,37 +572,18 @@ def _read_events(sec: _Section) -> tuple[RobotEvent, ...]:
         state = "absent" if evs[0][1].action == "join" else "up"
         for n_ev, (i, ev) in enumerate(evs):
             key = f"{sec._k('robots')}[{i}].do"
-            ok = {
-                "join": state == "absent" and n_ev == 0,
-                "crash": state in ("up", "frozen"),
-                "restart": state == "down",
-                "freeze": state == "up",
-                "unfreeze": state == "frozen",
-            }[ev.action]
-            if not ok:
-                why = {
-                    "join": "a late join must be the robot's first event",
-                    "crash": "only a running or frozen robot can crash",
-                    "restart": "only a crashed robot can restart",
-                    "freeze": "only a running robot can freeze",
-                    "unfreeze": "only a frozen robot can unfreeze",
-                }[ev.action]
+            before, after, why = LIFECYCLE[ev.action]
+            if state not in before or (ev.action == "join" and n_ev != 0):
                 raise ScenarioError(
                     f"robot {ev.robot} cannot {ev.action} at {ev.at:g}: it is {state} then ({why})",
                     file=sec.file,
                     key=key,
                 )
-            state = {
-                "join": "up",
-                "crash": "down",
-                "restart": "up",
-                "freeze": "frozen",
-                "unfreeze": "up",
-            }[ev.action]
+            state = after
     return tuple(sorted(out, key=lambda e: e.at))
 
 
-def _read_localization(sec: _Section) -> float:
+def _read_localization(sec: Section) -> float:
     ls = sec.section("localization", required=False)
     sigma = ls.number("sigma", 0.0, lo=0.0, hi=100.0)
     ls.done()
@@ -747,7 +611,7 @@ def _check_fault_robots(f: FaultsSpec, n: int, file: Path | None) -> None:
 
 def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
     """Validate a scenario document (already parsed from YAML)."""
-    top = _Section(doc, file, "")
+    top = Section(doc, file, "")
     name = top.string("name", file.stem if file is not None else "scenario")
     description = top.raw("description", "")
     if not isinstance(description, str):
@@ -763,31 +627,18 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
             "`frame: map` (the ROS map frame) needs `units: m` and a ROS map (`map.ros`), "
             f"got units {units!r} and {'a ROS map' if map_spec.ros else 'a plain image'}",
         )
-    gs = top.section("grid", required=False)
-    grid = GridSpec(cell_px=gs.number("cell_px", 10, lo=1, hi=1000, integer=True))
-    gs.done()
-    gv = top.section("gvd", required=False)
-    gvd = GvdSpec(
-        min_separation_px=gv.number("min_separation_px", None, lo=1.0, hi=1e6, allow_none=True),
-        prune_length=gv.number("prune_length", None, lo=0.0, allow_none=True),
-    )
-    gv.done()
+    grid = read_spec(top.section("grid", required=False), GridSpec)
+    gvd = read_spec(top.section("gvd", required=False), GvdSpec)
     ms = top.section("metric", required=False)
-    w1 = ms.number("w1", 10.0, lo=0.0, lo_open=True, hi=1e9)
-    w2 = ms.number("w2", 1.0, lo=0.0, lo_open=True, hi=1e9)
+    metric = read_spec(ms, MetricSpec, done=False)
+    w1, w2 = metric.w1, metric.w2
     if w1 < w2:
         raise ms.err("w1", f"must be at least w2 ({w2}), the paper takes W1 >> W2; got {w1}")
     ms.done()
     density = DensitySpec(_read_density(top.section("density")))
     robots = _read_robots(top.section("robots"))
-    rs = top.section("run", required=False)
-    run = RunSpec(
-        max_iterations=rs.number("max_iterations", 500, lo=1, hi=1_000_000, integer=True),
-        convergence_window=rs.number("convergence_window", 3, lo=1, hi=10_000, integer=True),
-        deadband=rs.choice("deadband", ("descent", "none"), "descent"),  # type: ignore[arg-type]
-    )
-    rs.done()
-    runtime = _read_runtime(top.section("runtime", required=False))
+    run = read_spec(top.section("run", required=False), RunSpec)
+    runtime = read_spec(top.section("runtime", required=False), RuntimeSpec)
     faults = _read_faults(top.section("faults", required=False))
     _check_fault_robots(faults, len(robots.starts), file)
     top.done()
@@ -799,7 +650,7 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
         map=map_spec,
         grid=grid,
         gvd=gvd,
-        metric=MetricSpec(w1, w2),
+        metric=metric,
         density=density,
         robots=robots,
         run=run,

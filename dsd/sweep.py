@@ -43,6 +43,7 @@ import numpy as np
 from ._yaml import load_yaml
 from .errors import ScenarioError, file_problem
 from .scenario import parse_scenario
+from .schema import Section
 
 __all__ = [
     "RunSpec",
@@ -198,23 +199,9 @@ def parse_sweep(doc: Any, file: Path | None = None) -> Sweep:
 
             raise _err(file, str(k), f"unknown key{did_you_mean(str(k), _TOP)}")
 
-    def choice(key: str, opts: tuple[str, ...], default: str) -> str:
-        v = doc.get(key, default)
-        if v not in opts:
-            raise _err(file, key, f"must be one of {', '.join(opts)}, got {v!r}")
-        return str(v)
-
-    def integer(key: str, default: int, lo: int, hi: int) -> int:
-        v = doc.get(key, default)
-        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-            raise _err(file, key, f"must be an integer in [{lo}, {hi}], got {v!r}")
-        return v
-
-    def boolean(key: str, default: bool) -> bool:
-        v = doc.get(key, default)
-        if not isinstance(v, bool):
-            raise _err(file, key, f"must be true or false, got {v!r}")
-        return v
+    # the scenario loader's reader: one rule for numbers, booleans and choices in every file
+    top = Section(doc, file, "")
+    top.used.update(doc)  # unknown keys were refused above, against _TOP
 
     name = doc.get("name", file.stem if file else "sweep")
     if not isinstance(name, str) or not name.strip() or len(name) > 100:
@@ -231,13 +218,13 @@ def parse_sweep(doc: Any, file: Path | None = None) -> Sweep:
     if not isinstance(base_doc, dict):
         raise _err(base, "", "a scenario must be a mapping")
     _absolute_paths(base_doc, base.parent)
-    clock = choice("clock", ("lockstep", "realtime"), "lockstep")
-    engine = choice("engine", ("zenoh", "reference"), "zenoh")
-    agents = choice("agents", ("tasks", "processes"), "tasks")
+    clock = top.choice("clock", ("lockstep", "realtime"), "lockstep")
+    engine = top.choice("engine", ("zenoh", "reference"), "zenoh")
+    agents = top.choice("agents", ("tasks", "processes"), "tasks")
     if engine == "reference" and clock != "lockstep":
         raise _err(file, "clock", "the reference engine has synchronous rounds: use lockstep")
-    reps = integer("repetitions", 1, 1, 10_000)
-    seed0 = integer("seed", 0, 0, 2**62)
+    reps = int(top.number("repetitions", 1, lo=1, hi=10_000, integer=True))
+    seed0 = int(top.number("seed", 0, lo=0, hi=2**62, integer=True))
     sets = doc.get("set", {}) or {}
     if not isinstance(sets, dict):
         raise _err(file, "set", "must be a mapping of scenario sections to merge in")
@@ -264,8 +251,8 @@ def parse_sweep(doc: Any, file: Path | None = None) -> Sweep:
         repetitions=reps,
         seed=seed0,
         axes=axes,
-        baseline=boolean("baseline", True),
-        survivor_reference=boolean("survivor_reference", False),
+        baseline=top.boolean("baseline", True),
+        survivor_reference=top.boolean("survivor_reference", False),
         base_doc=base_doc,
         description=str(doc.get("description", "")),
     )

@@ -15,7 +15,7 @@ import logging
 import time
 from typing import Any, Protocol
 
-from dsd.scenario import FaultsSpec
+from dsd.scenario import LIFECYCLE, FaultsSpec
 
 from .arena import Arena
 
@@ -139,20 +139,27 @@ class Roster:
         while self.events and self.events[0].at <= t + 1e-12:
             ev = self.events.pop(0)
             i = ev.robot
-            if ev.action == "crash" and self.state[i] in ("up", "frozen"):
+            # the scenario's table (checked by the loader); a robot whose join or restart
+            # failed is still absent or down, and starting it again is the same act
+            allowed = LIFECYCLE[ev.action][0]
+            if ev.action in ("join", "restart"):
+                allowed = ("absent", "down")
+            if self.state[i] not in allowed:
+                continue  # not in a state for it now (it crashed by itself, say)
+            if ev.action == "crash":
                 assert self.actuator is not None
                 self.actuator.kill(i)
                 crash(i, cause="scheduled crash")
                 self.fault(i, "crash", k, t)
-            elif ev.action == "freeze" and self.state[i] == "up":
+            elif ev.action == "freeze":
                 self.state[i] = "frozen"
                 self.channel.drop_receiver(i)  # it gets nothing
                 self.fault(i, "freeze", k, t)
-            elif ev.action == "unfreeze" and self.state[i] == "frozen":
+            elif ev.action == "unfreeze":
                 self.state[i] = "up"
                 self.heard[i] = time.monotonic()  # nothing got through while it was frozen
                 self.fault(i, "unfreeze", k, t)
-            elif ev.action in ("join", "restart") and self.state[i] in ("absent", "down"):
+            else:  # join, restart: started now, in the arena once it says hello
                 self.respawn[i] = time.monotonic() + self.join_timeout
                 self.fault(i, f"{ev.action} requested", k, t)
         for i in sorted(self.respawn):

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -174,3 +175,34 @@ def test_a_density_with_no_mass_on_the_map_is_refused(tmp_path: Path) -> None:
     )
     with pytest.raises(ScenarioError, match=r"key 'density'.*no mass on the map"):
         build_environment(sc)
+
+
+def test_declared_sections_have_one_default_and_one_range(tmp_path: Path) -> None:
+    # issue 11: a default was written in the dataclass and again in the reader; now the
+    # reader takes the dataclass's, and the JSON Schema comes from the same declaration
+    from dsd.scenario import GridSpec, GvdSpec, MetricSpec, RunSpec, RuntimeSpec
+    from dsd.schema import Section, read_spec, spec_schema
+
+    for cls in (GridSpec, GvdSpec, MetricSpec, RunSpec, RuntimeSpec):
+        assert read_spec(Section({}, None, "x"), cls) == cls()
+        schema = spec_schema(cls)
+        for name, prop in schema["properties"].items():
+            assert prop["default"] == getattr(cls(), name)
+            bad = prop.get("maximum", prop.get("anyOf", [{}])[0].get("maximum"))
+            if bad is not None:  # one past the declared range is refused by the reader
+                with pytest.raises(ScenarioError, match=f"x.{name}"):
+                    read_spec(Section({name: bad * 2 + 1}, None, "x"), cls)
+
+
+@pytest.mark.parametrize("value", [True, 1, 0, False])
+def test_scenario_and_sweep_read_booleans_alike(tmp_path: Path, value: object) -> None:
+    # issue 11: the sweep loader refused 0 and 1, the scenario loader took them
+    from dsd.sweep import load_sweep
+
+    (tmp_path / "s.yaml").write_text(
+        (SCENARIOS / "maze.yaml").read_text().replace("maps/", f"{SCENARIOS / 'maps'}/")
+        + f"faults: {{line_of_sight: {json.dumps(value)}}}\n"
+    )
+    assert load_scenario(tmp_path / "s.yaml").faults.line_of_sight is bool(value)
+    (tmp_path / "w.yaml").write_text(f"base: s.yaml\nbaseline: {json.dumps(value)}\n")
+    assert load_sweep(tmp_path / "w.yaml").baseline is bool(value)
