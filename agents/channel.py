@@ -112,12 +112,8 @@ class Channel:
     def _delays(self, n: int) -> NDArray[np.float64]:
         d = self.faults.delay
         base = np.full(n, float(d.fixed))
-        if d.jitter == "uniform":
-            base += self.rng.uniform(d.low, d.high, n)
-        elif d.jitter == "exponential":
-            base += self.rng.exponential(d.mean, n)
-        elif d.jitter == "lognormal":
-            base += self.rng.lognormal(d.mu, d.sigma, n)
+        if d.jitter != "none":  # no draw without jitter: the stream stays as it was
+            base += d.draw(self.rng, n)
         if self.lockstep:
             base = np.floor(base + 0.5)
         return base

@@ -54,13 +54,7 @@ class RunConfig:
 
 def mean_delay(d: DelaySpec) -> float:
     """The mean of a link delay (clock units)."""
-    jitter = {
-        "none": 0.0,
-        "uniform": (d.low + d.high) / 2.0,
-        "exponential": d.mean,
-        "lognormal": math.exp(d.mu + d.sigma**2 / 2.0),
-    }[d.jitter]
-    return d.fixed + jitter
+    return d.mean
 
 
 def run_config(

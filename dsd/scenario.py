@@ -17,8 +17,10 @@ from typing import Any, Literal
 from ._yaml import load_yaml
 from .density import Density, Gaussian, ImageDensity, Mixture, Uniform
 from .errors import ScenarioError
+from .jitter import JITTERS
 from .maps import DEFAULT_SPECKLE_PX
 from .methods import METHODS
+from .schema import REQUIRED as _REQUIRED
 from .schema import Section, num, number, one_of, read_spec, short, whole
 
 __all__ = [
@@ -177,12 +179,27 @@ class DelaySpec:
     """Per-message link delay: ``fixed`` plus a jitter draw (in the clock's unit)."""
 
     fixed: float = 0.0
-    jitter: Literal["none", "uniform", "exponential", "lognormal"] = "none"
-    low: float = 0.0  # uniform
-    high: float = 0.0  # uniform
-    mean: float = 0.0  # exponential
-    mu: float = 0.0  # lognormal (of the underlying normal)
-    sigma: float = 0.0  # lognormal
+    jitter: str = "none"  # a name in dsd.jitter.JITTERS
+    params: tuple[tuple[str, float], ...] = ()  # the jitter model's parameters
+
+    @classmethod
+    def of(cls, fixed: float = 0.0, jitter: str = "none", **params: float) -> DelaySpec:
+        """``DelaySpec.of(fixed=0.2, jitter="uniform", low=0.0, high=0.4)``."""
+        return cls(float(fixed), jitter, tuple(sorted((k, float(v)) for k, v in params.items())))
+
+    @property
+    def p(self) -> dict[str, float]:
+        """The jitter model's parameters by name."""
+        return dict(self.params)
+
+    def draw(self, rng: Any, n: int) -> Any:
+        """``n`` jitter draws (clock units), from ``rng``."""
+        return JITTERS[self.jitter].draw(rng, self.p, n)
+
+    @property
+    def mean(self) -> float:
+        """The mean delay, ``fixed`` plus the jitter's mean."""
+        return self.fixed + JITTERS[self.jitter].mean(self.p)
 
 
 @dataclass(frozen=True)
@@ -466,18 +483,17 @@ _TOP = (
 
 def _read_faults(sec: Section) -> FaultsSpec:
     ds = sec.section("delay", required=False)
-    jitter = ds.choice("jitter", ("none", "uniform", "exponential", "lognormal"), "none")
-    delay = DelaySpec(
-        fixed=ds.number("fixed", 0.0, lo=0.0, hi=1e6),
-        jitter=jitter,  # type: ignore[arg-type]
-        low=ds.number("low", 0.0, lo=0.0, hi=1e6) if jitter == "uniform" else 0.0,
-        high=ds.number("high", 0.0, lo=0.0, hi=1e6) if jitter == "uniform" else 0.0,
-        mean=ds.number("mean", lo=0.0, lo_open=True, hi=1e6) if jitter == "exponential" else 0.0,
-        mu=ds.number("mu", 0.0, lo=-1e3, hi=1e3) if jitter == "lognormal" else 0.0,
-        sigma=ds.number("sigma", lo=0.0, lo_open=True, hi=10.0) if jitter == "lognormal" else 0.0,
-    )
-    if delay.high < delay.low:
-        raise ds.err("high", f"must be at least low ({delay.low}), got {delay.high}")
+    jitter = ds.choice("jitter", tuple(JITTERS), "none")  # dsd.jitter's registry
+    model = JITTERS[jitter]
+    fixed = ds.number("fixed", 0.0, lo=0.0, hi=1e6)
+    params = {}
+    for pname, opts in model.params.items():
+        o = dict(opts)
+        params[pname] = ds.number(pname, o.pop("default", _REQUIRED), **o)
+    bad = model.check(params)
+    if bad:
+        raise ds.err(*bad)
+    delay = DelaySpec.of(fixed, jitter, **params)
     ds.done()
     spec = FaultsSpec(
         delay=delay,

@@ -24,6 +24,7 @@ from ._yaml import did_you_mean
 from .errors import ScenarioError, file_problem
 
 __all__ = [
+    "REQUIRED",
     "Section",
     "flag",
     "kind_of",
@@ -37,6 +38,7 @@ __all__ = [
 ]
 
 _MISSING = object()
+REQUIRED = _MISSING  # the default of a key that must be given
 
 
 class Section:

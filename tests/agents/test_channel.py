@@ -1,11 +1,13 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from agents.channel import Channel
+from dsd.errors import ScenarioError
 from dsd.scenario import DelaySpec, FaultsSpec, LossSpec
 
 
@@ -28,9 +30,9 @@ def test_bernoulli_loss_rate_within_binomial_bound() -> None:
 @pytest.mark.parametrize(
     "jitter",
     [
-        DelaySpec(fixed=0.2, jitter="uniform", low=0.0, high=0.4),
-        DelaySpec(fixed=0.1, jitter="exponential", mean=0.3),
-        DelaySpec(fixed=0.05, jitter="lognormal", mu=-2.0, sigma=0.5),
+        DelaySpec.of(fixed=0.2, jitter="uniform", low=0.0, high=0.4),
+        DelaySpec.of(fixed=0.1, jitter="exponential", mean=0.3),
+        DelaySpec.of(fixed=0.05, jitter="lognormal", mu=-2.0, sigma=0.5),
     ],
 )
 def test_delay_never_shorter_than_its_minimum(jitter: DelaySpec) -> None:
@@ -39,7 +41,7 @@ def test_delay_never_shorter_than_its_minimum(jitter: DelaySpec) -> None:
     d = np.array(ch.stats.delays)
     assert d.min() >= jitter.fixed
     if jitter.jitter == "uniform":
-        assert d.max() <= jitter.fixed + jitter.high
+        assert d.max() <= jitter.fixed + jitter.p["high"]
         assert abs(d.mean() - (jitter.fixed + 0.2)) < 0.01
     if jitter.jitter == "exponential":
         assert abs(d.mean() - (jitter.fixed + 0.3)) < 0.02
@@ -47,7 +49,7 @@ def test_delay_never_shorter_than_its_minimum(jitter: DelaySpec) -> None:
 
 def test_jitter_reorders_and_due_returns_in_delivery_order() -> None:
     ch = Channel(
-        FaultsSpec(delay=DelaySpec(jitter="uniform", low=0, high=5)), lockstep=False, seed=3
+        FaultsSpec(delay=DelaySpec.of(jitter="uniform", low=0, high=5)), lockstep=False, seed=3
     )
     pos = np.zeros((2, 2))
     for k in range(200):
@@ -58,7 +60,7 @@ def test_jitter_reorders_and_due_returns_in_delivery_order() -> None:
 
 def test_lockstep_delays_are_whole_iterations_and_seeded() -> None:
     spec = FaultsSpec(
-        delay=DelaySpec(fixed=1, jitter="uniform", low=0, high=2), loss=LossSpec(p=0.2)
+        delay=DelaySpec.of(fixed=1, jitter="uniform", low=0, high=2), loss=LossSpec(p=0.2)
     )
     a, b = (Channel(spec, lockstep=True, seed=7) for _ in range(2))
     flood(a, 300)
@@ -73,3 +75,33 @@ def test_range_cuts_links() -> None:
     ch.send(0, "x", 0.0, [0, 1, 2], pos)
     assert ch.due(1, 0.0) == ["x"] and ch.due(2, 0.0) == []
     assert ch.stats.out_of_range == 1
+
+
+def test_a_new_jitter_model_is_one_registration(tmp_path: Path) -> None:
+    # issue 11: a fault model used to be an if-chain in three places (loader, channel, mean)
+    from dsd import load_scenario
+    from dsd.jitter import JITTERS, Jitter, register_jitter
+    from tests.conftest import SCENARIOS
+
+    register_jitter(
+        Jitter(
+            "toy_steps",
+            {"step": {"lo": 0.0, "lo_open": True, "hi": 10.0}, "steps": {"default": 3.0, "lo": 1}},
+            lambda rng, p, n: p["step"] * rng.integers(0, int(p["steps"]), n),
+            lambda p: p["step"] * (p["steps"] - 1) / 2.0,
+        )
+    )
+    try:
+        doc = (SCENARIOS / "maze.yaml").read_text().replace("maps/", f"{SCENARIOS / 'maps'}/")
+        (tmp_path / "s.yaml").write_text(doc + "faults: {delay: {jitter: toy_steps, step: 0.5}}\n")
+        sc = load_scenario(tmp_path / "s.yaml")
+        assert sc.faults.delay.p == {"step": 0.5, "steps": 3.0}
+        assert sc.faults.delay.mean == 0.5
+        ch = Channel(sc.faults, lockstep=False, seed=4)
+        flood(ch, 3000, receivers=1)
+        assert set(np.round(ch.stats.delays, 9)) == {0.0, 0.5, 1.0}
+        (tmp_path / "t.yaml").write_text(doc + "faults: {delay: {jitter: toy_steps}}\n")
+        with pytest.raises(ScenarioError, match=r"faults\.delay\.step"):
+            load_scenario(tmp_path / "t.yaml")
+    finally:
+        JITTERS.pop("toy_steps")

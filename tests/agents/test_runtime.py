@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import os
 import signal
@@ -13,6 +14,7 @@ import pytest
 
 from agents import keys
 from agents.bus import MemoryNetwork
+from agents.config import encode_bootstrap
 from agents.launch import run_distributed
 from agents.messages import State, decode
 from agents.robot import RobotAgent
@@ -50,6 +52,39 @@ async def test_world_and_agents_on_the_in_memory_bus() -> None:
     assert summary.H == ref.H
     assert cells_per_iteration(world) == run.cells
     assert sorted(summary.extra["byes"]) == list(range(world.n))
+
+
+@pytest.mark.asyncio
+async def test_a_new_clock_is_one_registration() -> None:
+    # issue 11: a clock is a loop over the world's parts, registered by name
+    from agents.world.clocks import CLOCKS, lockstep
+
+    async def three_rounds(w: World) -> tuple[bool, int | None, str]:
+        """Lockstep, but only three iterations (a toy)."""
+        w.sc = dataclasses.replace(w.sc, run=dataclasses.replace(w.sc.run, max_iterations=3))
+        return await lockstep(w)
+
+    CLOCKS["three_rounds"] = three_rounds
+    try:
+        sc = load_scenario(SCENARIOS / "maze.yaml")
+        net = MemoryNetwork()
+        world = World(sc, net.bus(), run="mem", clock="three_rounds", out=None, seed=0)
+        world.declare()
+        # its agents decide as under lockstep: the bootstrap tells them the clock's name
+        world.cfg = dataclasses.replace(world.cfg, clock="lockstep")
+        world.boot = encode_bootstrap(world.env_m, world.cfg)
+        agents = [RobotAgent(net.bus(), run="mem", robot=i) for i in range(world.n)]
+        async with asyncio.TaskGroup() as tg:
+            wt = tg.create_task(world.run())
+            for a in agents:
+                tg.create_task(a.run())
+        summary = wt.result()
+        ref, _ = reference("maze")
+        assert summary.H == ref.H[:4] and summary.outcome == "max_iterations"
+    finally:
+        del CLOCKS["three_rounds"]
+    with pytest.raises(DsdError, match="clock must be one of lockstep, realtime"):
+        World(sc, MemoryNetwork().bus(), run="m", clock="three_rounds", out=None, seed=0)
 
 
 @pytest.mark.slow
