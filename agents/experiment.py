@@ -31,7 +31,8 @@ import yaml
 
 from dsd.errors import DsdError
 from dsd.record import write_summary
-from dsd.sweep import RunSpec, Sweep, plot_sweep, result_row, write_runs_csv, write_summary_md
+from dsd.sweep import Sweep, SweepRun
+from dsd.sweep_results import plot_sweep, result_row, write_runs_csv, write_summary_md
 
 __all__ = ["run_sweep"]
 
@@ -166,13 +167,13 @@ def run_sweep(sweep: Sweep, out: Path, *, jobs: int = 1, force: bool = False) ->
         )
         + "\n"
     )
-    todo: list[tuple[RunSpec, Path]] = [
+    todo: list[tuple[SweepRun, Path]] = [
         (b, out / "baselines" / b.run_id) for b in sweep.baselines.values()
     ]
     todo += [(r, out / "runs" / r.run_id) for r in sweep.runs]
     results: dict[str, dict[str, Any]] = {}
     failures: dict[str, str] = {}
-    pending: list[tuple[RunSpec, Path]] = []
+    pending: list[tuple[SweepRun, Path]] = []
     for spec, folder in todo:
         got = _finished(folder)
         if got is not None:
