@@ -23,6 +23,7 @@ from agents.world import World
 from dsd import DecisionRule, load_scenario, run_reference, run_scenario_reference
 from dsd.build import build_environment, margin
 from dsd.errors import DsdError
+from dsd.record import Summary
 from tests.agents.helpers import variant
 from tests.conftest import SCENARIOS
 
@@ -30,6 +31,17 @@ from tests.conftest import SCENARIOS
 def reference(name: str):  # type: ignore[no-untyped-def]
     summary, run, _ = run_scenario_reference(load_scenario(SCENARIOS / f"{name}.yaml"), None)
     return summary, run
+
+
+async def run_in_memory(net: MemoryNetwork, world: World) -> Summary:
+    """``world`` and one agent per robot, as tasks on the in-memory network ``net``."""
+    world.declare()
+    agents = [RobotAgent(net.bus(), run=world.run_id, robot=i) for i in range(world.n)]
+    async with asyncio.TaskGroup() as tg:
+        wt = tg.create_task(world.run())
+        for a in agents:
+            tg.create_task(a.run())
+    return wt.result()
 
 
 def cells_per_iteration(world: World) -> list[list[tuple[int, int]]]:
@@ -41,13 +53,7 @@ async def test_world_and_agents_on_the_in_memory_bus() -> None:
     sc = load_scenario(SCENARIOS / "maze.yaml")
     net = MemoryNetwork()
     world = World(sc, net.bus(), run="mem", clock="lockstep", out=None, seed=0)
-    world.declare()
-    agents = [RobotAgent(net.bus(), run="mem", robot=i) for i in range(world.n)]
-    async with asyncio.TaskGroup() as tg:
-        wt = tg.create_task(world.run())
-        for a in agents:
-            tg.create_task(a.run())
-    summary = wt.result()
+    summary = await run_in_memory(net, world)
     ref, run = reference("maze")
     assert summary.H == ref.H
     assert cells_per_iteration(world) == run.cells
@@ -69,16 +75,10 @@ async def test_a_new_clock_is_one_registration() -> None:
         sc = load_scenario(SCENARIOS / "maze.yaml")
         net = MemoryNetwork()
         world = World(sc, net.bus(), run="mem", clock="three_rounds", out=None, seed=0)
-        world.declare()
         # its agents decide as under lockstep: the bootstrap tells them the clock's name
         world.cfg = dataclasses.replace(world.cfg, clock="lockstep")
         world.boot = encode_bootstrap(world.env_m, world.cfg)
-        agents = [RobotAgent(net.bus(), run="mem", robot=i) for i in range(world.n)]
-        async with asyncio.TaskGroup() as tg:
-            wt = tg.create_task(world.run())
-            for a in agents:
-                tg.create_task(a.run())
-        summary = wt.result()
+        summary = await run_in_memory(net, world)
         ref, _ = reference("maze")
         assert summary.H == ref.H[:4] and summary.outcome == "max_iterations"
     finally:
