@@ -145,6 +145,17 @@ def _distributed(
             times=rec.times if clock == "realtime" else None,
             alive=rec.alive,
         )
+    core_cli.write_recording(
+        getattr(args, "mcap", None),
+        world.env,
+        rec.positions,
+        summary,
+        sc.robots.radius,
+        sc.method,
+        times=rec.times if clock == "realtime" else None,
+        alive=rec.alive,
+        modes=rec.modes,
+    )
     _print_result(summary, out)
     return 0 if summary.finished else 1
 
@@ -333,6 +344,7 @@ def _add_world(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None)
     p.add_argument("--force", action="store_true")
     p.add_argument("--animate", action="store_true", help="also write deployment.gif")
+    p.add_argument("--mcap", type=Path, default=None, metavar="FILE", help="MCAP recording")
     _zenoh_args(p)
 
 

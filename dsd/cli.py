@@ -192,6 +192,15 @@ def run_reference(args: argparse.Namespace) -> int:
         from .animate import write_gif
 
         write_gif(env, out / "deployment.gif", positions, sc.robots.radius, method=sc.method)
+    write_recording(
+        getattr(args, "mcap", None),
+        env,
+        positions,
+        summary,
+        sc.robots.radius,
+        sc.method,
+        modes=[None] + [[d.mode for d in ds] for ds in run.decisions],
+    )
     if not summary.finished:
         print(
             f"dsd: interrupted after {summary.iterations} iterations; results so far in {out}/",
@@ -323,6 +332,34 @@ def add_run(p: argparse.ArgumentParser, engines: Sequence[str] = ("reference",))
     )
     p.add_argument(
         "--animate", action="store_true", help="also write deployment.gif (after the run)"
+    )
+    p.add_argument(
+        "--mcap",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also write an MCAP recording for Foxglove (map, GVD, robots, cells, H*)",
+    )
+
+
+def write_recording(
+    path: Path | None,
+    env: Environment,
+    positions: list[NDArray[np.float64]],
+    summary: Summary,
+    radius: float,
+    method: str,
+    **samples: object,
+) -> None:
+    """``--mcap FILE``: the run's MCAP recording (after the run: recording never slows it)."""
+    if path is None:
+        return
+    from .recording import write_mcap
+
+    counts = write_mcap(path, env, positions, summary.H, radius, method=method, **samples)  # type: ignore[arg-type]
+    print(
+        f"dsd: recording in {path} ({sum(counts.values())} messages; open it in Foxglove: "
+        "Open local file)"
     )
 
 

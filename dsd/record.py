@@ -173,6 +173,7 @@ class RunRecorder:
         self.positions: list[NDArray[np.float64]] = []
         self.times: list[float] = []
         self.alive: list[NDArray[np.bool_]] = []  # per sample: which robots were in the run
+        self.modes: list[list[str | None] | None] = []  # per sample: decision modes, if known
         self._on_vgvd = 0
         self._samples = 0
         self._t0 = time.perf_counter()
@@ -196,8 +197,10 @@ class RunRecorder:
         *,
         t: float | None = None,
         alive: Sequence[bool] | None = None,
+        modes: Sequence[str | None] | None = None,
     ) -> None:
-        """Record robot positions (``(n, 2)`` metres) and H* after ``iteration``."""
+        """Record robot positions (``(n, 2)`` metres) and H* after ``iteration``, and each
+        robot's last decision mode if known (for the recordings, not the CSV)."""
         pts = np.asarray(points, dtype=np.float64).reshape(self.n, 2)
         live = np.ones(self.n, bool) if alive is None else np.asarray(alive, bool)
         s = self.summary
@@ -224,6 +227,7 @@ class RunRecorder:
         s.on_vgvd_final = float(np.mean(on_now)) if on_now else 0.0
         self.positions.append(pts.copy())
         self.alive.append(live.copy())
+        self.modes.append(None if modes is None else list(modes))
         tt = float(iteration) if t is None else float(t)
         self.times.append(tt)
         if self._writer is not None:

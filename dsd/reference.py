@@ -147,7 +147,7 @@ def run_reference(
         run.H.append(H)
         run.decisions.append(decisions)
         if recorder is not None:
-            recorder.sample(it, env.centres(cells), H)
+            recorder.sample(it, env.centres(cells), H, modes=[d.mode for d in decisions])
         if on_iteration is not None:
             on_iteration(it, list(cells), H)  # type: ignore[arg-type]
         held = any(d.mode in HELD_MODES for d in decisions)

@@ -113,7 +113,7 @@ async def lockstep(w: World) -> Outcome:
         before = list(arena.cells)
         arena.apply_moves(targets, roster.in_arena())
         H = w.H()
-        w.recorder.sample(k, arena.xy, H, alive=roster.alive)
+        w.recorder.sample(k, arena.xy, H, alive=roster.alive, modes=w.modes())
         w.publish_state(H)
         w.checkpoint()
         moved = arena.cells != before or len(roster.fault_log) != before_faults
@@ -168,7 +168,7 @@ async def realtime(w: World) -> Outcome:
             cells_now = arena.cells_now(lockstep=False)
             ids = roster.in_arena()
             H = method_cost(w.env_m, [cells_now[i] for i in ids], ids, w.method)
-            w.recorder.sample(tick, arena.xy, H, t=w.now, alive=roster.alive)
+            w.recorder.sample(tick, arena.xy, H, t=w.now, alive=roster.alive, modes=w.modes())
             w.publish_state(H)
             w.checkpoint()
         if not roster.in_arena() and not roster.pending_faults():

@@ -254,6 +254,10 @@ class World:
     def H(self) -> float:
         return results.true_cost(self)
 
+    def modes(self) -> list[str | None]:
+        """Each robot's last decision mode (None: none yet)."""
+        return [self.last.get(i, (None, None))[0] for i in range(self.n)]
+
     def held(self) -> bool:
         """Whether a robot in the arena last decided to stay for another robot's sake."""
         return any(self.last.get(i, (None, None))[0] in HELD_MODES for i in self.roster.in_arena())

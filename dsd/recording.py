@@ -1,0 +1,252 @@
+"""MCAP recordings of a run, for Foxglove (https://foxglove.dev), written with the official
+``foxglove-sdk`` (the ``dsd[foxglove]`` extra).
+
+Topics, all in frame ``map`` (metres, the image frame: origin at the map's lower-left corner;
+under ``frame: map`` the ROS map frame's origin is in the channel metadata):
+
+==================  =====================  ==================================================
+topic               schema                 what
+==================  =====================  ==================================================
+``/map``            foxglove.Grid          once: per cell ``occupied`` (uint8 0/1), ``vgvd``
+                                           (uint8 0/1), ``density`` (float32, phi)
+``/gvd``            foxglove.Grid          once: the GVD at image resolution (uint8 0/1)
+``/robots``         foxglove.SceneUpdate   per sample: each robot's disc (a cylinder of its
+                                           radius) and its id; a crashed robot is deleted
+``/robots/poses``   foxglove.PosesInFrame  per sample: every robot in the run, in id order
+``/tessellation``   foxglove.Grid          when it changes: each cell's owner (int16, -1 none)
+``/metrics``        JSON                   per sample: ``iteration``, ``time``, ``H``
+``/decisions``      JSON                   per sample, if known: each robot's decision mode
+==================  =====================  ==================================================
+
+Timestamps are simulated time: the iteration number as seconds under the lockstep clock and
+the reference engine, seconds since the start under the realtime clock.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .environment import Environment
+from .errors import DsdError
+
+__all__ = ["TOPICS", "write_mcap"]
+
+TOPICS = ("/map", "/gvd", "/robots", "/robots/poses", "/tessellation", "/metrics", "/decisions")
+_FRAME = "map"
+
+_METRICS_SCHEMA = {
+    "type": "object",
+    "properties": {
+        "iteration": {"type": "integer"},
+        "time": {"type": "number"},
+        "H": {"type": "number", "description": "the deployment cost H* (eq. 11)"},
+    },
+}
+_DECISIONS_SCHEMA = {
+    "type": "object",
+    "properties": {
+        "iteration": {"type": "integer"},
+        "modes": {"type": "array", "items": {"type": ["string", "null"]}},
+    },
+}
+
+
+def _sdk() -> Any:
+    try:
+        import foxglove
+    except ImportError as err:  # an optional extra
+        raise DsdError(
+            "MCAP recordings need the foxglove extra: pip install 'dsd[foxglove]'"
+        ) from err
+    return foxglove
+
+
+def _ns(t: float) -> int:
+    return round(t * 1e9)
+
+
+def _grid(m: Any, t: float, cell: float, layers: list[tuple[str, NDArray[Any]]]) -> Any:
+    """A foxglove Grid of ``layers`` (name, 2D array in image orientation: row 0 on top)."""
+    R, C = layers[0][1].shape
+    types = {
+        np.dtype(np.uint8): m.PackedElementFieldNumericType.Uint8,
+        np.dtype(np.int16): m.PackedElementFieldNumericType.Int16,
+        np.dtype(np.float32): m.PackedElementFieldNumericType.Float32,
+    }
+    fields, offset = [], 0
+    for name, arr in layers:
+        fields.append(m.PackedElementField(name=name, offset=offset, type=types[arr.dtype]))
+        offset += arr.dtype.itemsize
+    # Foxglove's grid rows grow along +y: the image's bottom row first
+    packed = np.zeros((R, C), dtype=[(n, a.dtype) for n, a in layers])
+    for name, arr in layers:
+        packed[name] = arr[::-1]
+    sec, nsec = divmod(_ns(t), 1_000_000_000)
+    return m.Grid(
+        timestamp=m.Timestamp(sec=sec, nsec=nsec),
+        frame_id=_FRAME,
+        pose=m.Pose(
+            position=m.Vector3(x=0.0, y=0.0, z=0.0),
+            orientation=m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+        ),
+        column_count=C,
+        cell_size=m.Vector2(x=cell, y=cell),
+        row_stride=C * offset,
+        cell_stride=offset,
+        fields=fields,
+        data=packed.tobytes(),
+    )
+
+
+def _pose(m: Any, x: float, y: float, z: float = 0.0) -> Any:
+    return m.Pose(
+        position=m.Vector3(x=x, y=y, z=z), orientation=m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+    )
+
+
+def write_mcap(
+    path: Path,
+    env: Environment,
+    positions: Sequence[NDArray[np.float64]],
+    H: Sequence[float],
+    radius: float,
+    *,
+    times: Sequence[float] | None = None,
+    alive: Sequence[NDArray[np.bool_]] | None = None,
+    modes: Sequence[Sequence[str | None] | None] | None = None,
+    method: str = "gvd",
+    ids: Sequence[int] | None = None,
+) -> dict[str, int]:
+    """Write the run (one sample per entry of ``positions``) to ``path``; returns the number
+    of messages per topic."""
+    fg = _sdk()
+    from foxglove import messages as m
+
+    from .methods import decision_environment, method_owner
+
+    n_samples = len(positions)
+    if n_samples == 0:
+        raise DsdError(f"{path}: nothing to record (the run has no samples)")
+    ts = [float(k) for k in range(n_samples)] if times is None else [float(t) for t in times]
+    n = positions[0].shape[0]
+    idv = list(range(n)) if ids is None else list(ids)
+    counts = dict.fromkeys(TOPICS, 0)
+    ctx = fg.Context()  # its own: nothing else logs into this file
+    meta = {"frame": _FRAME, "method": method}
+    if env.frame_origin is not None:
+        meta["map_frame_origin"] = json.dumps(list(env.frame_origin))
+    ch = {
+        "/map": fg.channels.GridChannel("/map", context=ctx, metadata=meta),
+        "/gvd": fg.channels.GridChannel("/gvd", context=ctx, metadata=meta),
+        "/robots": fg.channels.SceneUpdateChannel("/robots", context=ctx, metadata=meta),
+        "/robots/poses": fg.channels.PosesInFrameChannel(
+            "/robots/poses", context=ctx, metadata=meta
+        ),
+        "/tessellation": fg.channels.GridChannel("/tessellation", context=ctx, metadata=meta),
+        "/metrics": fg.Channel(
+            "/metrics",
+            schema=fg.Schema(
+                name="dsd.Metrics", encoding="jsonschema", data=json.dumps(_METRICS_SCHEMA).encode()
+            ),
+            message_encoding="json",
+            context=ctx,
+            metadata=meta,
+        ),
+        "/decisions": fg.Channel(
+            "/decisions",
+            schema=fg.Schema(
+                name="dsd.Decisions",
+                encoding="jsonschema",
+                data=json.dumps(_DECISIONS_SCHEMA).encode(),
+            ),
+            message_encoding="json",
+            context=ctx,
+            metadata=meta,
+        ),
+    }
+
+    def log(topic: str, msg: Any, t: float) -> None:
+        ch[topic].log(msg, log_time=_ns(t))
+        counts[topic] += 1
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    env_m = decision_environment(env, method)
+    with fg.open_mcap(str(path), allow_overwrite=True, context=ctx):
+        t0 = ts[0]
+        occupied = (~env.free).astype(np.uint8)
+        layers: list[tuple[str, NDArray[Any]]] = [
+            ("occupied", occupied),
+            ("vgvd", env.vgvd.astype(np.uint8)),
+            ("density", env.density.astype(np.float32)),
+        ]
+        log("/map", _grid(m, t0, env.cell_size, layers), t0)
+        if env.gvd is not None and env.occupancy is not None:
+            gvd = [("gvd", env.gvd.mask.astype(np.uint8))]
+            log("/gvd", _grid(m, t0, env.occupancy.resolution, gvd), t0)
+        last_owner: NDArray[Any] | None = None
+        for k in range(n_samples):
+            t = ts[k]
+            pts = np.asarray(positions[k], dtype=np.float64)
+            live = np.ones(n, bool) if alive is None else np.asarray(alive[k], bool)
+            sec, nsec = divmod(_ns(t), 1_000_000_000)
+            stamp = m.Timestamp(sec=sec, nsec=nsec)
+            entities = []
+            for i in range(n):
+                if not live[i]:
+                    continue
+                x, y = float(pts[i, 0]), float(pts[i, 1])
+                entities.append(
+                    m.SceneEntity(
+                        timestamp=stamp,
+                        frame_id=_FRAME,
+                        id=f"robot/{idv[i]}",
+                        cylinders=[
+                            m.CylinderPrimitive(
+                                pose=_pose(m, x, y, 0.05),
+                                size=m.Vector3(x=2 * radius, y=2 * radius, z=0.1),
+                                bottom_scale=1.0,
+                                top_scale=1.0,
+                                color=m.Color(r=0.1, g=0.1, b=0.1, a=0.9),
+                            )
+                        ],
+                        texts=[
+                            m.TextPrimitive(
+                                pose=_pose(m, x + radius, y + radius, 0.2),
+                                billboard=True,
+                                font_size=14.0,
+                                scale_invariant=True,
+                                color=m.Color(r=1.0, g=1.0, b=1.0, a=1.0),
+                                text=str(idv[i]),
+                            )
+                        ],
+                    )
+                )
+            gone = [
+                m.SceneEntityDeletion(
+                    timestamp=stamp, type=m.SceneEntityDeletionType.MatchingId, id=f"robot/{idv[i]}"
+                )
+                for i in range(n)
+                if not live[i]
+            ]
+            log("/robots", m.SceneUpdate(deletions=gone, entities=entities), t)
+            poses = [_pose(m, float(pts[i, 0]), float(pts[i, 1])) for i in range(n) if live[i]]
+            log("/robots/poses", m.PosesInFrame(timestamp=stamp, frame_id=_FRAME, poses=poses), t)
+            in_run = [i for i in range(n) if live[i]]
+            if in_run:
+                owner, _ = method_owner(env_m, [env.cell_of(pts[i]) for i in in_run], method)
+                robot_of = np.array([idv[i] for i in in_run], dtype=np.int64)
+                owner = np.where(owner >= 0, robot_of[np.maximum(owner, 0)], -1)
+                if last_owner is None or not np.array_equal(owner, last_owner):
+                    grid = _grid(m, t, env.cell_size, [("owner", owner.astype(np.int16))])
+                    log("/tessellation", grid, t)
+                    last_owner = owner
+            log("/metrics", {"iteration": k, "time": t, "H": float(H[k])}, t)
+            if modes is not None and modes[k] is not None:
+                log("/decisions", {"iteration": k, "modes": list(modes[k])}, t)  # type: ignore[arg-type]
+    return counts

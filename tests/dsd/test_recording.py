@@ -1,0 +1,78 @@
+"""MCAP recordings for Foxglove, read back with the mcap reader."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from dsd.recording import TOPICS
+from tests.conftest import SCENARIOS
+
+mcap_reader = pytest.importorskip("mcap.reader")
+mcap_protobuf = pytest.importorskip("mcap_protobuf.decoder")
+
+
+class _JsonDecoder:
+    """The mcap reader's decoder factory interface, for the JSON channels."""
+
+    def decoder_for(self, message_encoding: str, schema: object) -> object:
+        return json.loads if message_encoding == "json" else None
+
+
+def _read(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, object]]]]:
+    """Schema name per topic, and every decoded message per topic with its log time."""
+    with path.open("rb") as f:
+        r = mcap_reader.make_reader(
+            f, decoder_factories=[mcap_protobuf.DecoderFactory(), _JsonDecoder()]
+        )
+        summary = r.get_summary()
+        assert summary is not None
+        schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        msgs: dict[str, list[tuple[int, object]]] = {}
+        for _schema, channel, message, decoded in r.iter_decoded_messages():
+            msgs.setdefault(channel.topic, []).append((message.log_time, decoded))
+    return schemas, msgs
+
+
+def _trajectories(folder: Path) -> dict[tuple[int, int], tuple[float, float]]:
+    with (folder / "trajectories.csv").open() as f:
+        return {
+            (int(r["iteration"]), int(r["robot"])): (float(r["x"]), float(r["y"]))
+            for r in csv.DictReader(f)
+        }
+
+
+@pytest.mark.parametrize("engine", ["reference", "zenoh"])
+def test_a_run_recorded_as_mcap_reads_back(tmp_path: Path, engine: str) -> None:
+    from agents.cli import main
+
+    out = tmp_path / "run"
+    argv = ["run", str(SCENARIOS / "maze.yaml"), "--engine", engine, "--out", str(out)]
+    assert main([*argv, "--mcap", str(tmp_path / "run.mcap")]) == 0
+    schemas, msgs = _read(tmp_path / "run.mcap")
+    assert set(schemas) == set(TOPICS)
+    assert schemas["/map"] == schemas["/gvd"] == schemas["/tessellation"] == "foxglove.Grid"
+    assert schemas["/robots"] == "foxglove.SceneUpdate"
+    assert schemas["/robots/poses"] == "foxglove.PosesInFrame"
+    assert schemas["/metrics"] == "dsd.Metrics"
+    summary = json.loads((out / "summary.json").read_text())
+    samples = len(summary["H"])
+    assert len(msgs["/map"]) == len(msgs["/gvd"]) == 1
+    assert len(msgs["/robots"]) == len(msgs["/robots/poses"]) == len(msgs["/metrics"]) == samples
+    assert 1 <= len(msgs["/tessellation"]) <= samples  # only when the cells change
+    assert [m["H"] for _, m in msgs["/metrics"]] == summary["H"]
+    # simulated time: iteration k at k seconds
+    assert [t for t, _ in msgs["/robots/poses"]] == [k * 10**9 for k in range(samples)]
+    traj = _trajectories(out)
+    k = samples // 2
+    _, poses = msgs["/robots/poses"][k]
+    for robot, pose in enumerate(poses.poses):  # type: ignore[attr-defined]
+        x, y = traj[(k, robot)]
+        assert (pose.position.x, pose.position.y) == pytest.approx((x, y), abs=1e-6)
+    grid = msgs["/map"][0][1]
+    assert [f.name for f in grid.fields] == ["occupied", "vgvd", "density"]  # type: ignore[attr-defined]
+    modes = [m["modes"] for _, m in msgs["/decisions"]]
+    assert modes and all(len(ms) == 4 for ms in modes) and "gradient" in modes[0]
