@@ -255,6 +255,14 @@ def _cmd_watch(args: argparse.Namespace) -> int:
         gif=not args.no_gif,
         zenoh_config=args.zenoh_config,
         on_ready=lambda run, n: print(f"dsd: watching run {run} ({n} robots)", flush=True),
+        wait=args.wait,
+        foxglove_port=args.foxglove,
+        on_waiting=lambda what: print(f"dsd: {what}", flush=True),
+        on_serving=lambda port: print(
+            f"dsd: Foxglove live view on ws://127.0.0.1:{port} (in Foxglove: Open connection, "
+            "Foxglove WebSocket)",
+            flush=True,
+        ),
     )
     where = f"; {res['gif']}" if res["gif"] else ""
     print(
@@ -381,6 +389,18 @@ def _add_watch(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fps", type=float, default=4.0, help="frames per second at most")
     p.add_argument("--seconds", type=float, default=None, help="stop after this long")
     p.add_argument("--no-gif", action="store_true", help="PNG frames only")
+    p.add_argument(
+        "--wait", type=float, default=30.0, help="seconds to wait for a run to appear (30)"
+    )
+    p.add_argument(
+        "--foxglove",
+        type=int,
+        nargs="?",
+        const=8765,
+        default=None,
+        metavar="PORT",
+        help="serve the run to Foxglove over WebSocket on 127.0.0.1:PORT (8765; 0: any free)",
+    )
     _zenoh_args(p)
 
 

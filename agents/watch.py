@@ -6,8 +6,10 @@ H*. It publishes nothing and declares no token, so it cannot change the run; dra
 in the watcher's own process, off the world's and the agents' loops.
 
 Where there is a display it opens a window; otherwise (or with ``--out``) it writes PNG frames
-and, at the end, ``watch.gif``. It ends when the world's liveliness token goes (the run is
-over), on Ctrl-C, or after ``--seconds``.
+and, at the end, ``watch.gif``. With ``--foxglove [PORT]`` it serves the run instead over
+Foxglove's WebSocket protocol on 127.0.0.1 (the topics of :mod:`dsd.recording`), for the
+Foxglove app to connect to. It waits up to ``--wait`` seconds for a run to appear, and ends
+when the world's liveliness token goes (the run is over), on Ctrl-C, or after ``--seconds``.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from dsd.errors import DsdError
 from . import keys
 from .config import decode_bootstrap
 from .messages import MessageError, State, decode
-from .transport import open_bus
+from .transport import TransportError, open_bus
 
 __all__ = ["find_runs", "watch"]
 
@@ -60,18 +62,53 @@ def watch(
     gif: bool = True,
     zenoh_config: Path | None = None,
     on_ready: Callable[[str, int], None] | None = None,
+    wait: float = 30.0,
+    foxglove_port: int | None = None,
+    on_waiting: Callable[[str], None] | None = None,
+    on_serving: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
-    """Attach to a run and draw it until it ends; returns counts (frames, states seen).
+    """Attach to a run and draw it (or serve it to Foxglove) until it ends; returns counts
+    (frames, states seen).
 
-    ``on_ready(run, n_robots)`` is called once subscribed."""
-    bus = open_bus(mode="client", connect=connect, config_file=zenoh_config)
+    ``on_waiting(what)`` is called while no run is there yet, ``on_ready(run, n_robots)`` once
+    subscribed, ``on_serving(port)`` once the Foxglove server listens."""
+    where = ", ".join(connect)
+    deadline = time.monotonic() + wait
+    try:  # a world already there: at once
+        bus = open_bus(
+            mode="client", connect=connect, config_file=zenoh_config, connect_timeout_ms=1000
+        )
+    except TransportError:
+        if on_waiting is not None:
+            on_waiting(f"waiting up to {wait:g} s for a run on {where}")
+        left = max(deadline - time.monotonic(), 0.1)
+        try:
+            bus = open_bus(
+                mode="client",
+                connect=connect,
+                config_file=zenoh_config,
+                connect_timeout_ms=int(left * 1000),
+            )
+        except TransportError as err:
+            raise DsdError(
+                f"no world listening on {where} within {wait:g} s; start one with dsd run "
+                "--listen or dsd world, or give --wait"
+            ) from err
     try:
         if run is None:
-            runs = find_runs(bus)
+            runs = find_runs(bus, wait=min(2.0, wait))
+            if not runs and on_waiting is not None:
+                on_waiting(f"waiting up to {wait:g} s for a run on {where}")
+            while not runs and time.monotonic() < deadline:
+                runs = find_runs(bus, wait=min(1.0, max(deadline - time.monotonic(), 0.05)))
             if not runs:
-                raise DsdError(f"no run found at {', '.join(connect)} (no world token)")
+                raise DsdError(
+                    f"no run appeared on {where} within {wait:g} s (waited for a world's "
+                    f"token on {keys.world_alive_any()}); start one with dsd run --listen "
+                    "or dsd world, or give --wait"
+                )
             if len(runs) > 1:
-                raise DsdError(f"several runs at {', '.join(connect)}: {runs}; pick one with --run")
+                raise DsdError(f"several runs on {where}: {runs}; pick one with --run")
             run = runs[0]
         keys.check_run_id(run)
         replies = bus.query(keys.env(run), timeout=5.0)
@@ -108,6 +145,20 @@ def watch(
         if on_ready is not None:
             on_ready(run, cfg.n_robots)
         try:
+            if foxglove_port is not None:
+                return _serve(
+                    env,
+                    cfg,
+                    run,
+                    latest,
+                    lock,
+                    ended,
+                    seen,
+                    fps,
+                    seconds,
+                    foxglove_port,
+                    on_serving,
+                )
             return _draw(env, cfg, run, latest, lock, ended, seen, out, fps, seconds, gif)
         finally:
             sub.undeclare()
@@ -193,4 +244,72 @@ def _draw(
         "malformed": seen[1],
         "ended": ended.is_set(),
         "gif": str(gif_path) if gif_path else None,
+    }
+
+
+def _serve(
+    env: Any,
+    cfg: Any,
+    run: str,
+    latest: list[State | None],
+    lock: threading.Lock,
+    ended: threading.Event,
+    seen: list[int],
+    fps: float,
+    seconds: float | None,
+    port: int,
+    on_serving: Callable[[int], None] | None,
+) -> dict[str, Any]:
+    """Serve the run over Foxglove's WebSocket protocol until it ends (loopback only)."""
+    from dsd.recording import FoxgloveScene, _sdk
+
+    fg = _sdk()
+    ctx = fg.Context()
+    want_env = threading.Event()
+    want_env.set()
+
+    class _Listener(fg.ServerListener):  # type: ignore[name-defined]
+        def on_subscribe(self, client: Any, channel: Any) -> None:
+            if channel.topic in ("/map", "/gvd"):
+                want_env.set()  # a new viewer: send the map again (a server does not latch)
+
+    try:
+        server = fg.start_server(
+            name=f"dsd {run}", host="127.0.0.1", port=port, context=ctx, server_listener=_Listener()
+        )
+    except Exception as err:  # the port is taken, say
+        raise DsdError(f"--foxglove {port}: cannot serve there ({err})") from err
+    scene = FoxgloveScene(
+        ctx, env, cfg.radius, method=getattr(cfg, "method", "gvd"), ids=range(cfg.n_robots)
+    )
+    if on_serving is not None:
+        on_serving(server.port)
+    last_k = -1
+    t_end = None if seconds is None else time.monotonic() + seconds
+    sent = 0
+    try:
+        while not ended.is_set() and (t_end is None or time.monotonic() < t_end):
+            time.sleep(1.0 / fps)
+            with lock:
+                st = latest[0]
+            if want_env.is_set():
+                want_env.clear()
+                scene.environment(st.time if st is not None else 0.0)
+            if st is None or st.k == last_k:
+                continue
+            last_k = st.k
+            scene.sample(st.k, st.time, np.asarray(st.xy, dtype=np.float64), st.H, alive=st.alive)
+            sent += 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+    return {
+        "run": run,
+        "frames": sent,
+        "states": seen[0],
+        "malformed": seen[1],
+        "ended": ended.is_set(),
+        "gif": None,
+        "port": server.port,
     }

@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from .environment import Environment
 from .errors import DsdError
 
-__all__ = ["TOPICS", "write_mcap"]
+__all__ = ["TOPICS", "FoxgloveScene", "write_mcap"]
 
 TOPICS = ("/map", "/gvd", "/robots", "/robots/poses", "/tessellation", "/metrics", "/decisions")
 _FRAME = "map"
@@ -110,6 +110,149 @@ def _pose(m: Any, x: float, y: float, z: float = 0.0) -> Any:
     )
 
 
+class FoxgloveScene:
+    """A run's Foxglove channels (the topics above) on one ``foxglove.Context``: the MCAP
+    file and the live server (``dsd watch --foxglove``) log through the same scene."""
+
+    def __init__(
+        self,
+        ctx: Any,
+        env: Environment,
+        radius: float,
+        *,
+        method: str = "gvd",
+        ids: Sequence[int],
+    ) -> None:
+        fg = _sdk()
+        from foxglove import messages
+
+        from .methods import decision_environment
+
+        self.m = messages
+        self.env = env
+        self.env_m = decision_environment(env, method)
+        self.method = method
+        self.radius = radius
+        self.ids = list(ids)
+        self.counts = dict.fromkeys(TOPICS, 0)
+        self._last_owner: NDArray[Any] | None = None
+        meta = {"frame": _FRAME, "method": method}
+        if env.frame_origin is not None:
+            meta["map_frame_origin"] = json.dumps(list(env.frame_origin))
+
+        def js(topic: str, name: str, schema: dict[str, Any]) -> Any:
+            return fg.Channel(
+                topic,
+                schema=fg.Schema(
+                    name=name, encoding="jsonschema", data=json.dumps(schema).encode()
+                ),
+                message_encoding="json",
+                context=ctx,
+                metadata=meta,
+            )
+
+        c = fg.channels
+        self.ch = {
+            "/map": c.GridChannel("/map", context=ctx, metadata=meta),
+            "/gvd": c.GridChannel("/gvd", context=ctx, metadata=meta),
+            "/robots": c.SceneUpdateChannel("/robots", context=ctx, metadata=meta),
+            "/robots/poses": c.PosesInFrameChannel("/robots/poses", context=ctx, metadata=meta),
+            "/tessellation": c.GridChannel("/tessellation", context=ctx, metadata=meta),
+            "/metrics": js("/metrics", "dsd.Metrics", _METRICS_SCHEMA),
+            "/decisions": js("/decisions", "dsd.Decisions", _DECISIONS_SCHEMA),
+        }
+
+    def _log(self, topic: str, msg: Any, t: float) -> None:
+        self.ch[topic].log(msg, log_time=_ns(t))
+        self.counts[topic] += 1
+
+    def environment(self, t: float) -> None:
+        """The map (occupancy, VGVD, density) and the GVD, at time ``t``."""
+        env, m = self.env, self.m
+        layers: list[tuple[str, NDArray[Any]]] = [
+            ("occupied", (~env.free).astype(np.uint8)),
+            ("vgvd", env.vgvd.astype(np.uint8)),
+            ("density", env.density.astype(np.float32)),
+        ]
+        self._log("/map", _grid(m, t, env.cell_size, layers), t)
+        if env.gvd is not None and env.occupancy is not None:
+            gvd = [("gvd", env.gvd.mask.astype(np.uint8))]
+            self._log("/gvd", _grid(m, t, env.occupancy.resolution, gvd), t)
+
+    def sample(
+        self,
+        k: int,
+        t: float,
+        points: NDArray[np.float64],
+        H: float,
+        *,
+        alive: Sequence[bool] | NDArray[np.bool_] | None = None,
+        modes: Sequence[str | None] | None = None,
+    ) -> None:
+        """The robots, their cells (when they changed), H* and the decision modes at ``t``."""
+        m, env, idv, radius = self.m, self.env, self.ids, self.radius
+        pts = np.asarray(points, dtype=np.float64)
+        n = pts.shape[0]
+        live = np.ones(n, bool) if alive is None else np.asarray(alive, bool)
+        sec, nsec = divmod(_ns(t), 1_000_000_000)
+        stamp = m.Timestamp(sec=sec, nsec=nsec)
+        entities = []
+        for i in range(n):
+            if not live[i]:
+                continue
+            x, y = float(pts[i, 0]), float(pts[i, 1])
+            entities.append(
+                m.SceneEntity(
+                    timestamp=stamp,
+                    frame_id=_FRAME,
+                    id=f"robot/{idv[i]}",
+                    cylinders=[
+                        m.CylinderPrimitive(
+                            pose=_pose(m, x, y, 0.05),
+                            size=m.Vector3(x=2 * radius, y=2 * radius, z=0.1),
+                            bottom_scale=1.0,
+                            top_scale=1.0,
+                            color=m.Color(r=0.1, g=0.1, b=0.1, a=0.9),
+                        )
+                    ],
+                    texts=[
+                        m.TextPrimitive(
+                            pose=_pose(m, x + radius, y + radius, 0.2),
+                            billboard=True,
+                            font_size=14.0,
+                            scale_invariant=True,
+                            color=m.Color(r=1.0, g=1.0, b=1.0, a=1.0),
+                            text=str(idv[i]),
+                        )
+                    ],
+                )
+            )
+        gone = [
+            m.SceneEntityDeletion(
+                timestamp=stamp, type=m.SceneEntityDeletionType.MatchingId, id=f"robot/{idv[i]}"
+            )
+            for i in range(n)
+            if not live[i]
+        ]
+        self._log("/robots", m.SceneUpdate(deletions=gone, entities=entities), t)
+        poses = [_pose(m, float(pts[i, 0]), float(pts[i, 1])) for i in range(n) if live[i]]
+        self._log("/robots/poses", m.PosesInFrame(timestamp=stamp, frame_id=_FRAME, poses=poses), t)
+        in_run = [i for i in range(n) if live[i]]
+        if in_run:
+            from .methods import method_owner
+
+            owner, _ = method_owner(self.env_m, [env.cell_of(pts[i]) for i in in_run], self.method)
+            robot_of = np.array([idv[i] for i in in_run], dtype=np.int64)
+            owner = np.where(owner >= 0, robot_of[np.maximum(owner, 0)], -1)
+            if self._last_owner is None or not np.array_equal(owner, self._last_owner):
+                grid = _grid(m, t, env.cell_size, [("owner", owner.astype(np.int16))])
+                self._log("/tessellation", grid, t)
+                self._last_owner = owner
+        self._log("/metrics", {"iteration": int(k), "time": float(t), "H": float(H)}, t)
+        if modes is not None:
+            self._log("/decisions", {"iteration": int(k), "modes": list(modes)}, t)
+
+
 def write_mcap(
     path: Path,
     env: Environment,
@@ -126,127 +269,25 @@ def write_mcap(
     """Write the run (one sample per entry of ``positions``) to ``path``; returns the number
     of messages per topic."""
     fg = _sdk()
-    from foxglove import messages as m
-
-    from .methods import decision_environment, method_owner
-
     n_samples = len(positions)
     if n_samples == 0:
         raise DsdError(f"{path}: nothing to record (the run has no samples)")
     ts = [float(k) for k in range(n_samples)] if times is None else [float(t) for t in times]
     n = positions[0].shape[0]
-    idv = list(range(n)) if ids is None else list(ids)
-    counts = dict.fromkeys(TOPICS, 0)
     ctx = fg.Context()  # its own: nothing else logs into this file
-    meta = {"frame": _FRAME, "method": method}
-    if env.frame_origin is not None:
-        meta["map_frame_origin"] = json.dumps(list(env.frame_origin))
-    ch = {
-        "/map": fg.channels.GridChannel("/map", context=ctx, metadata=meta),
-        "/gvd": fg.channels.GridChannel("/gvd", context=ctx, metadata=meta),
-        "/robots": fg.channels.SceneUpdateChannel("/robots", context=ctx, metadata=meta),
-        "/robots/poses": fg.channels.PosesInFrameChannel(
-            "/robots/poses", context=ctx, metadata=meta
-        ),
-        "/tessellation": fg.channels.GridChannel("/tessellation", context=ctx, metadata=meta),
-        "/metrics": fg.Channel(
-            "/metrics",
-            schema=fg.Schema(
-                name="dsd.Metrics", encoding="jsonschema", data=json.dumps(_METRICS_SCHEMA).encode()
-            ),
-            message_encoding="json",
-            context=ctx,
-            metadata=meta,
-        ),
-        "/decisions": fg.Channel(
-            "/decisions",
-            schema=fg.Schema(
-                name="dsd.Decisions",
-                encoding="jsonschema",
-                data=json.dumps(_DECISIONS_SCHEMA).encode(),
-            ),
-            message_encoding="json",
-            context=ctx,
-            metadata=meta,
-        ),
-    }
-
-    def log(topic: str, msg: Any, t: float) -> None:
-        ch[topic].log(msg, log_time=_ns(t))
-        counts[topic] += 1
-
+    scene = FoxgloveScene(
+        ctx, env, radius, method=method, ids=list(range(n)) if ids is None else ids
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
-    env_m = decision_environment(env, method)
     with fg.open_mcap(str(path), allow_overwrite=True, context=ctx):
-        t0 = ts[0]
-        occupied = (~env.free).astype(np.uint8)
-        layers: list[tuple[str, NDArray[Any]]] = [
-            ("occupied", occupied),
-            ("vgvd", env.vgvd.astype(np.uint8)),
-            ("density", env.density.astype(np.float32)),
-        ]
-        log("/map", _grid(m, t0, env.cell_size, layers), t0)
-        if env.gvd is not None and env.occupancy is not None:
-            gvd = [("gvd", env.gvd.mask.astype(np.uint8))]
-            log("/gvd", _grid(m, t0, env.occupancy.resolution, gvd), t0)
-        last_owner: NDArray[Any] | None = None
+        scene.environment(ts[0])
         for k in range(n_samples):
-            t = ts[k]
-            pts = np.asarray(positions[k], dtype=np.float64)
-            live = np.ones(n, bool) if alive is None else np.asarray(alive[k], bool)
-            sec, nsec = divmod(_ns(t), 1_000_000_000)
-            stamp = m.Timestamp(sec=sec, nsec=nsec)
-            entities = []
-            for i in range(n):
-                if not live[i]:
-                    continue
-                x, y = float(pts[i, 0]), float(pts[i, 1])
-                entities.append(
-                    m.SceneEntity(
-                        timestamp=stamp,
-                        frame_id=_FRAME,
-                        id=f"robot/{idv[i]}",
-                        cylinders=[
-                            m.CylinderPrimitive(
-                                pose=_pose(m, x, y, 0.05),
-                                size=m.Vector3(x=2 * radius, y=2 * radius, z=0.1),
-                                bottom_scale=1.0,
-                                top_scale=1.0,
-                                color=m.Color(r=0.1, g=0.1, b=0.1, a=0.9),
-                            )
-                        ],
-                        texts=[
-                            m.TextPrimitive(
-                                pose=_pose(m, x + radius, y + radius, 0.2),
-                                billboard=True,
-                                font_size=14.0,
-                                scale_invariant=True,
-                                color=m.Color(r=1.0, g=1.0, b=1.0, a=1.0),
-                                text=str(idv[i]),
-                            )
-                        ],
-                    )
-                )
-            gone = [
-                m.SceneEntityDeletion(
-                    timestamp=stamp, type=m.SceneEntityDeletionType.MatchingId, id=f"robot/{idv[i]}"
-                )
-                for i in range(n)
-                if not live[i]
-            ]
-            log("/robots", m.SceneUpdate(deletions=gone, entities=entities), t)
-            poses = [_pose(m, float(pts[i, 0]), float(pts[i, 1])) for i in range(n) if live[i]]
-            log("/robots/poses", m.PosesInFrame(timestamp=stamp, frame_id=_FRAME, poses=poses), t)
-            in_run = [i for i in range(n) if live[i]]
-            if in_run:
-                owner, _ = method_owner(env_m, [env.cell_of(pts[i]) for i in in_run], method)
-                robot_of = np.array([idv[i] for i in in_run], dtype=np.int64)
-                owner = np.where(owner >= 0, robot_of[np.maximum(owner, 0)], -1)
-                if last_owner is None or not np.array_equal(owner, last_owner):
-                    grid = _grid(m, t, env.cell_size, [("owner", owner.astype(np.int16))])
-                    log("/tessellation", grid, t)
-                    last_owner = owner
-            log("/metrics", {"iteration": k, "time": t, "H": float(H[k])}, t)
-            if modes is not None and modes[k] is not None:
-                log("/decisions", {"iteration": k, "modes": list(modes[k])}, t)  # type: ignore[arg-type]
-    return counts
+            scene.sample(
+                k,
+                ts[k],
+                positions[k],
+                float(H[k]),
+                alive=None if alive is None else alive[k],
+                modes=None if modes is None else modes[k],
+            )
+    return scene.counts

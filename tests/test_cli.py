@@ -203,3 +203,15 @@ def test_the_readme_lists_every_command_and_option() -> None:
         for opt in (o for a in p._actions for o in a.option_strings if o.startswith("--")):
             if opt != "--help":
                 assert opt in block, (c.name, opt)
+
+
+def test_watch_before_any_world_waits_then_says_what_it_waited_for(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # issue 15, item 3: it failed after about 30 s with a Rust source path in the error
+    code = main(["watch", "--connect", "tcp/127.0.0.1:9", "--wait", "2"])
+    out, err = capsys.readouterr()
+    assert code == 2
+    assert "waiting up to 2 s for a run on tcp/127.0.0.1:9" in out
+    assert "no world listening on tcp/127.0.0.1:9 within 2 s" in err
+    assert ".rs:" not in err and "Traceback" not in err

@@ -1,0 +1,85 @@
+"""``dsd watch --foxglove``: a running deployment served over Foxglove's WebSocket protocol,
+checked with a plain WebSocket client as the Foxglove app would connect."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import struct
+import threading
+from typing import Any
+
+import pytest
+
+from agents.launch import run_distributed
+from agents.watch import watch
+from agents.world import World
+from dsd import load_scenario
+from tests.conftest import SCENARIOS
+
+websockets = pytest.importorskip("websockets")
+pytest.importorskip("foxglove")
+
+
+async def _client(port: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Connect, read the advertised channels, subscribe to /metrics, take one message."""
+    uri = f"ws://127.0.0.1:{port}"
+    async with websockets.connect(uri, subprotocols=["foxglove.sdk.v1"]) as ws:
+        channels: dict[str, Any] = {}
+        while "/metrics" not in channels or "/robots" not in channels:
+            msg = json.loads(await asyncio.wait_for(ws.recv(), 30))
+            if msg.get("op") == "advertise":
+                channels.update({c["topic"]: c for c in msg["channels"]})
+        sub = {
+            "op": "subscribe",
+            "subscriptions": [{"id": 7, "channelId": channels["/metrics"]["id"]}],
+        }
+        await ws.send(json.dumps(sub))
+        while True:
+            data = await asyncio.wait_for(ws.recv(), 30)
+            if isinstance(data, bytes) and data[0] == 1:  # MessageData
+                sub_id, _ts = struct.unpack_from("<IQ", data, 1)
+                assert sub_id == 7
+                return channels, json.loads(data[13:])
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_the_live_view_serves_the_run_to_a_foxglove_client() -> None:
+    sc = load_scenario(SCENARIOS / "paper_simple_room.yaml")
+    ports: list[int] = []
+    served = threading.Event()
+    result: dict[str, Any] = {}
+
+    def observe(world: World) -> None:
+        def run() -> None:
+            result.update(
+                watch(
+                    connect=world.endpoint,
+                    run=None,
+                    out=None,
+                    fps=10.0,
+                    foxglove_port=0,
+                    on_serving=lambda p: (ports.append(p), served.set()),
+                )
+            )
+
+        threading.Thread(target=run, daemon=True).start()
+
+    run = asyncio.create_task(
+        run_distributed(sc, out=None, clock="realtime", agents="tasks", on_ready=observe)
+    )
+    assert await asyncio.to_thread(served.wait, 60), "the live view never started serving"
+    channels, metric = await _client(ports[0])
+    summary, _ = await run
+    assert {"/map", "/gvd", "/robots", "/robots/poses", "/tessellation", "/metrics"} <= set(
+        channels
+    )
+    assert channels["/robots"]["schemaName"] == "foxglove.SceneUpdate"
+    assert channels["/map"]["schemaName"] == "foxglove.Grid"
+    assert metric["H"] in summary.H  # a state the world published, as it recorded it
+    for _ in range(100):  # the view ends with the run
+        if result:
+            break
+        await asyncio.sleep(0.1)
+    assert result["ended"] and result["frames"] > 0
