@@ -163,7 +163,17 @@ def _distributed(
 def _cmd_run(args: argparse.Namespace) -> int:
     if args.engine == "reference":
         return core_cli.run_reference(args)
-    return _distributed(args, args.agents)
+
+    def ready(world: World) -> None:
+        # where an observer finds the run: the endpoint actually bound (port 0 picks one)
+        eps = [e for e in world.endpoint if not e.startswith("unixsock")] or world.endpoint
+        print(
+            f"dsd: world of run {world.run_id} listening on {' '.join(eps)} "
+            f"(dsd watch --connect {eps[0]} --run {world.run_id})",
+            flush=True,
+        )
+
+    return _distributed(args, args.agents, ready)
 
 
 def _cmd_world(args: argparse.Namespace) -> int:

@@ -215,3 +215,18 @@ def test_watch_before_any_world_waits_then_says_what_it_waited_for(
     assert "waiting up to 2 s for a run on tcp/127.0.0.1:9" in out
     assert "no world listening on tcp/127.0.0.1:9 within 2 s" in err
     assert ".rs:" not in err and "Traceback" not in err
+
+
+def test_dsd_run_prints_the_endpoint_it_bound_and_its_run_id(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # issue 15, item 3: with port 0 an observer had to guess the port and the run id
+    import re
+
+    out = tmp_path / "o"
+    argv = ["run", MAZE, "--listen", "tcp/127.0.0.1:0", "--run-id", "seeme", "--out", str(out)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    m = re.search(r"world of run seeme listening on tcp/127\.0\.0\.1:(\d+) ", text)
+    assert m is not None and int(m.group(1)) > 0, text
+    assert f"dsd watch --connect tcp/127.0.0.1:{m.group(1)} --run seeme" in text
