@@ -104,7 +104,7 @@ def _distributed(
     from .placement import parse_cpus
 
     cpus = parse_cpus(getattr(args, "cpus", "auto"))  # a bad --cpus fails before anything runs
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, getattr(args, "set", ()))
     if agents != "external":
         agent_configs(args.zenoh_config, sc.n_robots)  # a file the agents cannot use fails here
     out = Path(args.out) if args.out else Path("runs") / sc.name
@@ -182,7 +182,7 @@ def _cmd_world(args: argparse.Namespace) -> int:
     from .auth import new_secret
     from .launch import write_agent_keys
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, getattr(args, "set", ()))
     out = Path(args.out) if args.out else Path("runs") / sc.name
     core_cli.prepare_out(out, args.force)
     secret = new_secret()
@@ -303,7 +303,7 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
 
     from .experiment import run_sweep
 
-    sweep = load_sweep(args.sweep)
+    sweep = load_sweep(args.sweep, args.set)
     out = Path(args.out)
     n = len(sweep.runs) + len(sweep.baselines)
     print(
@@ -363,6 +363,7 @@ def _add_world(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true")
     p.add_argument("--animate", action="store_true", help="also write deployment.gif")
     p.add_argument("--mcap", type=Path, default=None, metavar="FILE", help="MCAP recording")
+    core_cli.add_set(p)
     _zenoh_args(p)
 
 
@@ -427,6 +428,7 @@ def _add_experiment(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--force", action="store_true", help="start over a folder that holds a different sweep"
     )
+    core_cli.add_set(p)
 
 
 _INSPECT, _RUN, _COMPARE = core_cli.LIBRARY_COMMANDS

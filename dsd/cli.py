@@ -35,6 +35,7 @@ if TYPE_CHECKING:
 __all__ = [
     "LIBRARY_COMMANDS",
     "Command",
+    "add_set",
     "build_parser",
     "compare_command",
     "interrupt_flag",
@@ -137,7 +138,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     from .reference import graph_stats
     from .scenario import load_scenario
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, getattr(args, "set", ()))
     env = build_environment(sc)
     placed, problems = check_starts(sc, env)
     bad_keys = {p.key for p in problems}
@@ -177,7 +178,7 @@ def run_reference(args: argparse.Namespace) -> int:
     from .results import write_figures
     from .scenario import load_scenario
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, getattr(args, "set", ()))
     out = Path(args.out) if args.out else Path("runs") / sc.name
     prepare_out(out, args.force)
     print(
@@ -256,7 +257,7 @@ def compare_command(args: argparse.Namespace, runner: Runner, unit: str) -> int:
     from .compare import compare_methods, write_compare
     from .scenario import load_scenario
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, getattr(args, "set", ()))
     out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-compare"
     prepare_out(out, True)
     if (out / "compare.csv").exists() and not args.force:
@@ -310,9 +311,22 @@ def usage(commands: Sequence[Command]) -> str:
     return "\n".join(lines)
 
 
+def add_set(p: argparse.ArgumentParser) -> None:
+    """``--set KEY=VALUE`` (repeatable): change a scenario key (:mod:`dsd.overrides`)."""
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="change a scenario key, e.g. --set faults.loss=0.2 (dotted key, YAML value; "
+        "repeatable)",
+    )
+
+
 def add_inspect(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="scenario YAML file")
     p.add_argument("--out", help="folder for inspect.png (default runs/NAME)")
+    add_set(p)
 
 
 def add_run(p: argparse.ArgumentParser, engines: Sequence[str] = ("reference",)) -> None:
@@ -340,6 +354,7 @@ def add_run(p: argparse.ArgumentParser, engines: Sequence[str] = ("reference",))
         metavar="FILE",
         help="also write an MCAP recording for Foxglove (map, GVD, robots, cells, H*)",
     )
+    add_set(p)
 
 
 def write_recording(
@@ -370,6 +385,7 @@ def add_compare(p: argparse.ArgumentParser, engines: Sequence[str] = ("reference
         "--engine", choices=list(engines), default=engines[0], help=f"default: {engines[0]}"
     )
     p.add_argument("--force", action="store_true", help="overwrite a previous comparison")
+    add_set(p)
 
 
 #: the library's commands (the reference engine only)

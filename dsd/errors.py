@@ -48,6 +48,7 @@ class ScenarioError(DsdError):
     def __init__(self, message: str, *, file: object = None, key: str | None = None) -> None:
         self.file = None if file is None else str(file)
         self.key = key
+        self.message = message
         where = []
         if self.file is not None:
             where.append(self.file)

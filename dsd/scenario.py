@@ -10,6 +10,7 @@ See ``scenarios/README.md`` (and the project README) for the schema.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -678,14 +679,27 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
     )
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Load and validate a scenario YAML file.
+def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
+    """Load and validate a scenario YAML file, with ``--set KEY=VALUE`` ``overrides``
+    (:mod:`dsd.overrides`) applied first.
 
     Raises
     ------
     ScenarioError
-        On any problem, naming the file and the key.
+        On any problem, naming the file and the key (and the ``--set`` it came from).
     """
     p = Path(path)
     doc = load_yaml(p, ScenarioError)
-    return parse_scenario(doc, p)
+    if not overrides:
+        return parse_scenario(doc, p)
+    from .overrides import apply_overrides
+
+    changed = apply_overrides(doc, overrides)
+    try:
+        return parse_scenario(doc, p)
+    except ScenarioError as err:
+        k = err.key or ""
+        src = next((c for c in changed if k == c or k.startswith((c + ".", c + "["))), None)
+        if src is None:
+            raise
+        raise ScenarioError(err.message, file=f"{p} with --set {src}", key=err.key) from None

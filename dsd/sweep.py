@@ -32,12 +32,14 @@ import hashlib
 import itertools
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ._yaml import load_yaml
 from .errors import ScenarioError, file_problem
+from .overrides import apply_overrides, set_dotted
 from .scenario import parse_scenario
 from .schema import Section
 
@@ -143,18 +145,9 @@ def _set_dotted(doc: dict[str, Any], key: str, value: Any, file: Path | None, wh
             )
         robots[lists[0]] = have[:value]  # type: ignore[index]
         return
-    parts = key.split(".")
-    if not all(parts):
-        raise _err(file, where, f"'{key}' is not a dotted key like faults.loss")
-    cur = doc
-    for p in parts[:-1]:
-        nxt = cur.get(p)
-        if nxt is None:
-            nxt = cur[p] = {}
-        if not isinstance(nxt, dict):
-            raise _err(file, where, f"'{key}': '{p}' is not a section of the scenario")
-        cur = nxt
-    cur[parts[-1]] = copy.deepcopy(value)
+    bad = set_dotted(doc, key, value)
+    if bad:
+        raise _err(file, where, bad)
 
 
 def _merge(dst: dict[str, Any], src: dict[str, Any]) -> None:
@@ -178,8 +171,10 @@ def label(v: Any) -> str:
     return str(v)
 
 
-def parse_sweep(doc: Any, file: Path | None = None) -> Sweep:
-    """Validate a sweep document and expand it into runs (each scenario validated)."""
+def parse_sweep(doc: Any, file: Path | None = None, overrides: Sequence[str] = ()) -> Sweep:
+    """Validate a sweep document and expand it into runs (each scenario validated);
+    ``overrides`` (``--set KEY=VALUE``) change every run's scenario after the sweep's own
+    ``set:`` and before its axes."""
     if not isinstance(doc, dict):
         raise _err(file, "", "a sweep file must be a mapping")
     for k in doc:
@@ -251,6 +246,7 @@ def parse_sweep(doc: Any, file: Path | None = None) -> Sweep:
         point = f"p{p_i:0{width}d}"
         pdoc = copy.deepcopy(base_doc)
         _merge(pdoc, sets)
+        apply_overrides(pdoc, overrides)
         values = dict(zip(keys, combo, strict=True))
         for k, v in values.items():
             _set_dotted(pdoc, k, v, file, f"axes.{k}[{axes[k].index(v)}]")
@@ -298,7 +294,7 @@ def parse_sweep(doc: Any, file: Path | None = None) -> Sweep:
     return sw
 
 
-def load_sweep(path: str | Path) -> Sweep:
+def load_sweep(path: str | Path, overrides: Sequence[str] = ()) -> Sweep:
     """Load, validate and expand a sweep file; errors name the file and key."""
     p = Path(path)
-    return parse_sweep(load_yaml(p, ScenarioError), p)
+    return parse_sweep(load_yaml(p, ScenarioError), p, overrides)

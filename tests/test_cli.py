@@ -230,3 +230,32 @@ def test_dsd_run_prints_the_endpoint_it_bound_and_its_run_id(
     m = re.search(r"world of run seeme listening on tcp/127\.0\.0\.1:(\d+) ", text)
     assert m is not None and int(m.group(1)) > 0, text
     assert f"dsd watch --connect tcp/127.0.0.1:{m.group(1)} --run seeme" in text
+
+
+def test_set_changes_a_key_through_the_strict_loader(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # issue 15, item 2: no way to change a parameter from the command line
+    out = tmp_path / "o"
+    base = ["run", MAZE, "--engine", "reference", "--out", str(out)]
+    assert main([*base, "--set", "run.max_iterations=3", "--set", "metric.w1=20"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["iterations"] == 3 and summary["outcome"] == "max_iterations"
+    capsys.readouterr()
+    for bad, words in (
+        ("faults.los=0.1", "with --set faults.los: key 'faults.los': unknown key (did you mean"),
+        ("metric.w1=-1", "with --set metric.w1: key 'metric.w1': must be > 0"),
+        ("nothing", "--set 'nothing': give KEY=VALUE"),
+        ("robots.radius=[1", "--set robots.radius: the value '[1' is not YAML"),
+    ):
+        code = main([*base, "--force", "--set", bad])
+        err = capsys.readouterr().err
+        assert code == 2 and words in err and "Traceback" not in err, (bad, err)
+
+
+def test_set_on_a_sweep_changes_every_run(tmp_path: Path) -> None:
+    from dsd.sweep import load_sweep
+
+    (tmp_path / "w.yaml").write_text(f"base: {MAZE}\naxes: {{faults.loss: [0.0, 0.1]}}\n")
+    sw = load_sweep(tmp_path / "w.yaml", ["run.max_iterations=7"])
+    assert [r.doc["run"]["max_iterations"] for r in sw.runs] == [7, 7]
