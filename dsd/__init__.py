@@ -9,6 +9,7 @@ metres, x along columns, y up, origin at the map's lower-left corner; the centre
 
 from __future__ import annotations
 
+from .api import Result, run
 from .build import build_environment, load_occupancy, start_cells
 from .cost import Tessellation, cell_costs, deployment_cost, tessellate
 from .decision import Decision, DecisionRule, PlanCache, RobotView, decide, default_margin
@@ -37,6 +38,7 @@ __all__ = [
     "OccupancyMap",
     "PlanCache",
     "ReferenceRun",
+    "Result",
     "RobotView",
     "RunRecorder",
     "Scenario",
@@ -58,6 +60,7 @@ __all__ = [
     "load_scenario",
     "modified_dijkstra",
     "parse_scenario",
+    "run",
     "run_reference",
     "run_scenario_reference",
     "start_cells",
