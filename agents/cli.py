@@ -415,6 +415,28 @@ def _add_watch(p: argparse.ArgumentParser) -> None:
     _zenoh_args(p)
 
 
+def _add_new(p: argparse.ArgumentParser) -> None:
+    p.add_argument("name", help="scenario name: writes NAME.yaml")
+    p.add_argument("--map", type=Path, default=None, help="a ROS map YAML or an image")
+    p.add_argument("--resolution", type=float, default=None, help="m/px, for an image map")
+    p.add_argument("--robots", type=int, default=4, help="how many robots (4)")
+    p.add_argument("--out", default=".", help="folder to write into (the current one)")
+
+
+def _cmd_new(args: argparse.Namespace) -> int:
+    from dsd.template import write_new
+
+    path = write_new(
+        args.name,
+        Path(args.out),
+        map_file=args.map,
+        resolution=args.resolution,
+        robots=args.robots,
+    )
+    print(f"dsd: wrote {path}; run it with: dsd run {path}")
+    return 0
+
+
 def _add_secure(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", nargs="?", default=None, help="scenario (for its robot count)")
     p.add_argument("--robots", type=int, default=None, help="robot count, without a scenario")
@@ -437,6 +459,7 @@ Command = core_cli.Command
 #: every ``dsd`` command, in the order ``--help`` lists them (the one list; the parser is
 #: built from it by :func:`dsd.cli.build_parser`)
 COMMANDS: tuple[core_cli.Command, ...] = (
+    Command("new", "write a commented scenario that runs as it is", _add_new, _cmd_new),
     _INSPECT,
     Command(_RUN.name, _RUN.help, _add_run, _cmd_run),
     Command("world", "run the world alone; agents join from elsewhere", _add_world, _cmd_world),

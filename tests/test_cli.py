@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from agents.cli import main
-from dsd import Environment
+from dsd import Environment, load_scenario
 from dsd.build import start_warnings
 from tests.conftest import ROOT, SCENARIOS
 
@@ -259,3 +259,29 @@ def test_set_on_a_sweep_changes_every_run(tmp_path: Path) -> None:
     (tmp_path / "w.yaml").write_text(f"base: {MAZE}\naxes: {{faults.loss: [0.0, 0.1]}}\n")
     sw = load_sweep(tmp_path / "w.yaml", ["run.max_iterations=7"])
     assert [r.doc["run"]["max_iterations"] for r in sw.runs] == [7, 7]
+
+
+def test_dsd_new_writes_a_scenario_that_runs_as_is(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # issue 15, item 2: no template to start a scenario from
+    assert main(["new", "demo", "--out", str(tmp_path)]) == 0
+    text = (tmp_path / "demo.yaml").read_text()
+    assert text.count("#") > 20 and (tmp_path / "demo_map.png").exists()
+    out = tmp_path / "run"
+    assert (
+        main(["run", str(tmp_path / "demo.yaml"), "--engine", "reference", "--out", str(out)]) == 0
+    )
+    assert json.loads((out / "summary.json").read_text())["outcome"] == "converged"
+    ros = SCENARIOS / "maps" / "aws_small_warehouse.yaml"
+    assert main(["new", "wh", "--map", str(ros), "--robots", "6", "--out", str(tmp_path)]) == 0
+    sc = load_scenario(tmp_path / "wh.yaml")
+    assert sc.n_robots == 6 and sc.map.ros
+    capsys.readouterr()
+    img = SCENARIOS / "maps" / "maze.png"
+    for argv, words in (
+        (["new", "m", "--map", str(img)], "--resolution: required for an image map"),
+        (["new", "demo"], "demo.yaml: exists"),
+    ):
+        assert main([*argv, "--out", str(tmp_path)]) == 2
+        assert words in capsys.readouterr().err
