@@ -437,6 +437,24 @@ def _cmd_new(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_schema(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, default=None, help="write it to this file (default: print)")
+
+
+def _cmd_schema(args: argparse.Namespace) -> int:
+    import json
+
+    from dsd.scenario import scenario_schema
+
+    text = json.dumps(scenario_schema(), indent=2)
+    if args.out is None:
+        print(text)
+    else:
+        args.out.write_text(text + "\n", encoding="utf-8")
+        print(f"dsd: wrote {args.out} (yaml-language-server: $schema={args.out})")
+    return 0
+
+
 def _add_secure(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", nargs="?", default=None, help="scenario (for its robot count)")
     p.add_argument("--robots", type=int, default=None, help="robot count, without a scenario")
@@ -460,6 +478,7 @@ Command = core_cli.Command
 #: built from it by :func:`dsd.cli.build_parser`)
 COMMANDS: tuple[core_cli.Command, ...] = (
     Command("new", "write a commented scenario that runs as it is", _add_new, _cmd_new),
+    Command("schema", "print the JSON Schema of scenario files", _add_schema, _cmd_schema),
     _INSPECT,
     Command(_RUN.name, _RUN.help, _add_run, _cmd_run),
     Command("world", "run the world alone; agents join from elsewhere", _add_world, _cmd_world),

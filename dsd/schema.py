@@ -267,10 +267,13 @@ def spec_schema(cls: type) -> dict[str, Any]:
         default = _default(f)
         if kind == "number":
             t: dict[str, Any] = {"type": "integer" if opts.get("integer") else "number"}
-            if opts.get("lo") is not None:
-                t["exclusiveMinimum" if opts.get("lo_open") else "minimum"] = opts["lo"]
-            if opts.get("hi") is not None:
-                t["maximum"] = opts["hi"]
+            lo, hi = opts.get("lo"), opts.get("hi")
+            # number() refuses anything beyond 1e12 whatever the key's own range
+            if lo is None:
+                t["minimum"] = -1e12
+            else:
+                t["exclusiveMinimum" if opts.get("lo_open") else "minimum"] = lo
+            t["maximum"] = 1e12 if hi is None else min(hi, 1e12)
             if opts.get("allow_none"):
                 t = {"anyOf": [t, {"type": "null"}]}
         elif kind == "choice":
