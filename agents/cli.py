@@ -144,6 +144,8 @@ def _distributed(
             method=sc.method,
             times=rec.times if clock == "realtime" else None,
             alive=rec.alive,
+            H=summary.H,
+            name=sc.name,
         )
     core_cli.write_recording(
         getattr(args, "mcap", None),

@@ -47,6 +47,15 @@ class FrameRenderer:
             c = Circle((0, 0), radius, facecolor=self.pal[i], edgecolor="black", lw=0.8, zorder=5)
             self.ax.add_patch(c)
             self.discs.append(c)
+        # robot ids beside the discs (up to as many robots as the still figures label)
+        from .plotting import LABELLED_ROBOTS
+
+        self.ids = [
+            self.ax.annotate(
+                str(i), (0, 0), xytext=(4, 4), textcoords="offset points", fontsize=7, zorder=6
+            )
+            for i in range(n if n <= LABELLED_ROBOTS else 0)
+        ]
         self.title = self.ax.set_title("")
 
     def frame(
@@ -72,6 +81,9 @@ class FrameRenderer:
         for i in range(n):
             self.discs[i].center = (float(points[i][0]), float(points[i][1]))
             self.discs[i].set_visible(i in live)
+            if i < len(self.ids):
+                self.ids[i].xy = self.discs[i].center
+                self.ids[i].set_visible(i in live)
             if trail is not None:
                 self.trails[i].set_data(trail[:, i, 0], trail[:, i, 1])
         self.title.set_text(title)
@@ -94,8 +106,11 @@ def write_gif(
     alive: Sequence[Sequence[bool]] | Sequence[NDArray[np.bool_]] | None = None,
     fps: float = 8.0,
     max_frames: int = 160,
+    H: Sequence[float] | None = None,
+    name: str = "",
 ) -> Path:
-    """Write ``path`` (a GIF) from recorded positions (samples x robots x 2, metres)."""
+    """Write ``path`` (a GIF) from recorded positions (samples x robots x 2, metres); each
+    frame's title gives the scenario ``name``, the time and the deployment cost ``H``."""
     pos = np.asarray(positions, dtype=np.float64)
     T = pos.shape[0]
     picks = np.unique(np.linspace(0, T - 1, min(T, max_frames)).round().astype(int))
@@ -104,12 +119,14 @@ def write_gif(
         frames = []
         for k in picks:
             label = f"t = {times[k]:.1f} s" if times is not None else f"iteration {k}"
+            cost = f", deployment cost (H*) {H[k]:.4g}" if H is not None else ""
+            head = f"{name}: " if name else ""
             frames.append(
                 r.frame(
                     pos[k],
                     pos[: k + 1],
                     None if alive is None else alive[k],
-                    f"{label} ({method})",
+                    f"{head}{label}{cost} ({method})",
                 )
             )
     finally:

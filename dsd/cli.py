@@ -154,7 +154,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
         cells=cells,
         bad=bad,
         radius=sc.robots.radius,
-        title=f"{sc.name}: map, GVD (red), VGVD (blue), density, robots",
+        title=f"{sc.name}: the map, its roadmap and the robots' starts",
     )
     stats = graph_stats(env)
     stats["robots"] = len(placed)
@@ -192,7 +192,15 @@ def run_reference(args: argparse.Namespace) -> int:
     if getattr(args, "animate", False):
         from .animate import write_gif
 
-        write_gif(env, out / "deployment.gif", positions, sc.robots.radius, method=sc.method)
+        write_gif(
+            env,
+            out / "deployment.gif",
+            positions,
+            sc.robots.radius,
+            method=sc.method,
+            H=summary.H,
+            name=sc.name,
+        )
     write_recording(
         getattr(args, "mcap", None),
         env,

@@ -116,7 +116,7 @@ register_method(
         "gvd",
         "the paper: W2 on the VGVD, W1 >> W2 elsewhere; robots first drive to the VGVD",
         lambda env: env,
-        cells_label="GGVD*",
+        cells_label="each robot's cell on the GVD metric (GGVD*)",
     )
 )
 register_method(
@@ -124,7 +124,7 @@ register_method(
         "geodesic",
         "geodesic Voronoi coverage: one weight everywhere, every free cell is roadmap",
         _geodesic_env,
-        cells_label="geodesic cells",
+        cells_label="each robot's geodesic Voronoi cell",
     )
 )
 register_method(
@@ -135,7 +135,7 @@ register_method(
         partition="euclidean",
         step="lloyd",
         roadmap=False,
-        cells_label="euclidean cells",
+        cells_label="each robot's Euclidean Voronoi cell",
     )
 )
 

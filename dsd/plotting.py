@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -35,8 +36,23 @@ def _extent(env: Environment) -> tuple[float, float, float, float]:
     return (0.0, C * env.cell_size, 0.0, R * env.cell_size)
 
 
+def _view(env: Environment) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The part of the map the robots can be in, with a margin (a SLAM map is mostly
+    unknown around it): ``((x0, x1), (y0, y1))`` metres."""
+    R, C = env.shape
+    s = env.cell_size
+    rows, cols = np.nonzero(env.free)
+    if not rows.size:
+        return (0.0, C * s), (0.0, R * s)
+    pad = max(2, round(0.03 * max(R, C)))
+    c0, c1 = max(int(cols.min()) - pad, 0), min(int(cols.max()) + 1 + pad, C)
+    r0, r1 = max(int(rows.min()) - pad, 0), min(int(rows.max()) + 1 + pad, R)
+    return (c0 * s, c1 * s), ((R - r1) * s, (R - r0) * s)
+
+
 def _background(ax, env: Environment, *, vgvd: bool = True, density: bool = True) -> None:
     R, C = env.shape
+    view = _view(env)
     if env.occupancy is not None:
         occ = env.occupancy
         H, W = occ.shape
@@ -64,27 +80,53 @@ def _background(ax, env: Environment, *, vgvd: bool = True, density: bool = True
         rgba[env.vgvd] = (0.2, 0.6, 1.0, 0.35)
         ax.imshow(rgba, extent=_extent(env), interpolation="nearest", zorder=1)
     if env.gvd is not None and env.occupancy is not None:
-        rr, cc = np.nonzero(env.gvd.mask)
+        # the GVD as a raster at image resolution, thickened so it reads at figure size
+        # (about 2 px of the saved figure wide, whatever the map's size)
+        from scipy.ndimage import binary_dilation
+
+        mask = env.gvd.mask
         res = env.occupancy.resolution
-        H = env.occupancy.shape[0]
-        ax.scatter(
-            (cc + 0.5) * res,
-            (H - rr - 0.5) * res,
-            s=0.3,
-            c="red",
-            marker=".",
-            linewidths=0,
-            zorder=2,
-        )
+        Hpx, Wpx = mask.shape
+        shown = max(view[0][1] - view[0][0], view[1][1] - view[1][0]) / res  # image px in view
+        grow = max(0, round(shown / 700) - 1)
+        if grow:
+            mask = binary_dilation(mask, np.ones((3, 3), bool), iterations=grow)
+        rgba = np.zeros((Hpx, Wpx, 4))
+        rgba[mask] = (0.85, 0.05, 0.05, 1.0)
+        ax.imshow(rgba, extent=(0, Wpx * res, 0, Hpx * res), interpolation="nearest", zorder=2)
     if density and float(env.density.max()) > float(env.density.min()):
         s = env.cell_size
         x = (np.arange(C) + 0.5) * s
         y = (R - np.arange(R) - 0.5) * s
         ax.contour(x, y, env.density, levels=6, colors="darkorange", linewidths=0.7, zorder=3)
-    ax.set_xlim(0, C * env.cell_size)
-    ax.set_ylim(0, R * env.cell_size)
+    (x0, x1), (y0, y1) = view
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
     _frame_axes(ax, env)
+
+
+def _legend(ax, env: Environment, *, vgvd: bool = True, extra: Sequence = ()) -> None:
+    """A legend for what :func:`_background` drew (and ``extra`` handles), below the axes."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    items: list[Any] = [Patch(facecolor=(0.25, 0.25, 0.25), label="obstacle")]
+    if vgvd:
+        items.append(Patch(facecolor=(0.2, 0.6, 1.0, 0.35), label="VGVD cells (the roadmap)"))
+    if env.gvd is not None:
+        items.append(Line2D([], [], color=(0.85, 0.05, 0.05), lw=2, label="GVD (max clearance)"))
+    if float(env.density.max()) > float(env.density.min()):
+        items.append(Line2D([], [], color="darkorange", lw=1, label="density (phi) contours"))
+    items += list(extra)
+    ax.legend(
+        handles=items,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.08),
+        ncol=min(3, len(items)),
+        fontsize=8,
+        frameon=False,
+    )
 
 
 def _frame_axes(ax, env: Environment) -> None:
@@ -159,19 +201,28 @@ def plot_environment(
     _background(ax, env)
     if cells:
         _robots(ax, env.centres(cells), radius or env.cell_size / 2)
+    extra = []
+    if cells:
+        from matplotlib.lines import Line2D
+
+        extra.append(
+            Line2D([], [], marker="o", ls="", color="black", label="robot start (disc to scale)")
+        )
     if bad:
         pts = env.centres(bad)
-        ax.scatter(
-            pts[:, 0],
-            pts[:, 1],
-            s=120,
-            marker="x",
-            c="red",
-            linewidths=2.5,
-            zorder=7,
-            label="bad start",
+        extra.append(
+            ax.scatter(
+                pts[:, 0],
+                pts[:, 1],
+                s=120,
+                marker="x",
+                c="red",
+                linewidths=2.5,
+                zorder=7,
+                label="bad start",
+            )
         )
-        ax.legend(loc="upper right", fontsize=8)
+    _legend(ax, env, extra=extra)
     ax.set_title(title or "map, GVD, VGVD and density")
     fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)
@@ -204,6 +255,14 @@ def plot_tessellation(
     rgba[ok, 3] = 0.45
     ax.imshow(rgba, extent=_extent(env), interpolation="nearest", zorder=1)
     _robots(ax, env.centres(cells), radius, colors=list(pal))
+    from matplotlib.patches import Patch
+
+    _legend(
+        ax,
+        env,
+        vgvd=False,
+        extra=[Patch(facecolor=(0.5, 0.5, 0.5, 0.45), label="a robot's cell, in its colour")],
+    )
     ax.set_title(title)
     fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)
@@ -223,8 +282,8 @@ def plot_cost(
         )
         ax.legend()
     ax.set_xlabel("iteration")
-    ax.set_ylabel("H*")
-    ax.set_title(title or "deployment functional H*")
+    ax.set_ylabel("deployment cost (H*)")
+    ax.set_title(title or "deployment cost (H*), lower is better")
     ax.grid(alpha=0.3)
     fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)
@@ -244,6 +303,17 @@ def plot_trajectories(
     ax.add_collection(LineCollection(list(pos.transpose(1, 0, 2)), colors=pal, lw=1.4, zorder=4))
     ax.scatter(pos[0, :, 0], pos[0, :, 1], marker="x", c=pal, s=36, linewidths=1.2, zorder=4)
     _robots(ax, pos[-1], radius, colors=list(pal))
-    ax.set_title(title or "trajectories (x: start)")
+    from matplotlib.lines import Line2D
+
+    _legend(
+        ax,
+        env,
+        extra=[
+            Line2D([], [], marker="x", ls="", color="black", label="start"),
+            Line2D([], [], color="black", lw=1.4, label="path"),
+            Line2D([], [], marker="o", ls="", color="black", label="end (disc to scale)"),
+        ],
+    )
+    ax.set_title(title or "trajectories")
     fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)

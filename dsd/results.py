@@ -33,7 +33,12 @@ def write_figures(
     pos = np.asarray(positions, dtype=np.float64)
     title = summary.scenario
     conv = summary.iterations_to_converge if summary.converged else None
-    plot_cost(summary.H, out / "cost.png", title=f"{title}: H*", converged_at=conv)
+    plot_cost(
+        summary.H,
+        out / "cost.png",
+        title=f"{title}: deployment cost (H*), lower is better",
+        converged_at=conv,
+    )
     for name, k in (("tessellation_initial.png", 0), ("tessellation_final.png", -1)):
         cells = [env.cell_of(p) for p in pos[k]]
         owner, H = method_owner(env_m, cells, method)
@@ -45,7 +50,7 @@ def write_figures(
             owner=owner,
             cells=cells,
             radius=radius,
-            title=f"{title}: {what} at iteration {it} (H = {H:.4g})",
+            title=f"{title}: {what} at iteration {it}, deployment cost (H*) {H:.4g}",
         )
     plot_trajectories(
         env, out / "trajectories.png", positions=pos, radius=radius, title=f"{title}: trajectories"
