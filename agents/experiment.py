@@ -115,8 +115,18 @@ def _history(summary: dict[str, Any], clock: str) -> tuple[list[float], list[flo
 class _Progress:
     def __init__(self, total: int, done: int) -> None:
         self.total, self.done, self.failed = total, done, 0
+        self.already = done  # finished before this invocation (a resumed sweep)
         self.tty = sys.stderr.isatty()
         self.t0 = time.monotonic()
+
+    def eta(self) -> str:
+        """Time left at the pace of the runs finished in this invocation."""
+        ran = self.done - self.already
+        left = self.total - self.done
+        if ran <= 0 or left <= 0:
+            return ""
+        s = (time.monotonic() - self.t0) / ran * left
+        return f", about {s / 60:.0f} min left" if s >= 90 else f", about {s:.0f} s left"
 
     def show(self, last: str) -> None:
         w = 30
@@ -124,7 +134,7 @@ class _Progress:
         bar = "#" * k + "-" * (w - k)
         msg = (
             f"[{bar}] {self.done}/{self.total} runs, {self.failed} failed, "
-            f"{time.monotonic() - self.t0:.0f} s; last: {last}"
+            f"{time.monotonic() - self.t0:.0f} s{self.eta()}; last: {last}"
         )
         if self.tty:
             sys.stderr.write("\r" + msg[:150].ljust(150))

@@ -275,7 +275,10 @@ def compare_command(args: argparse.Namespace, runner: Runner, unit: str) -> int:
     print(f"dsd: comparing {', '.join(METHODS)} on {sc.name} into {out}/", flush=True)
     rows = compare_methods(sc, out, runner)
     print(write_compare(out, sc, rows, unit))
-    print(f"dsd: table in {out}/compare.md and compare.csv; each method's run in {out}/<method>/")
+    print(
+        f"dsd: table in {out}/compare.md and compare.csv, figure {out}/compare.png; each "
+        f"method's run in {out}/<method>/"
+    )
     return 0
 
 

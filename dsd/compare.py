@@ -90,10 +90,12 @@ def compare_methods(
     """Run every method of ``methods`` (default: every registered one, :data:`METHODS`)
     with ``run`` and return one row per method."""
     rows = []
+    runs = []
     for m in list(METHODS) if methods is None else methods:
         sc = dataclasses.replace(scenario, method=m, name=f"{scenario.name}-{m}")
         summary, positions, env = run(sc, out / m)
         rows.append({"method": m, **method_metrics(env, summary, positions)})
+        runs.append((m, summary, positions, env))
     gvd = next((r for r in rows if r["method"] == "gvd"), None)
     for r in rows:
         r["H_geodesic_vs_gvd"] = (
@@ -101,7 +103,56 @@ def compare_methods(
             if gvd is not None and gvd["H_final_geodesic"]
             else None
         )
+    plot_compare(out / "compare.png", scenario, rows, runs)
     return rows
+
+
+def plot_compare(
+    path: Path,
+    scenario: Scenario,
+    rows: Sequence[dict[str, Any]],
+    runs: Sequence[tuple[str, Summary, Sequence[NDArray[np.float64]], Environment]],
+) -> None:
+    """One figure: each method's trajectories side by side, then its clearance and its final
+    H* on the common geodesic scale (lower is better)."""
+    from .plotting import _background, _legend, _mpl, _robots, _view
+
+    plt = _mpl()
+    k = len(runs)
+    env0 = runs[0][3]
+    (x0, x1), (y0, y1) = _view(env0)
+    map_h = max(2.5, min(7.0, 4.2 * (y1 - y0) / max(x1 - x0, 1e-9)))
+    fig = plt.figure(figsize=(4.2 * k, map_h + 4.2))
+    grid = fig.add_gridspec(2, 1, height_ratios=[map_h + 0.6, 3.0])
+    top = grid[0].subgridspec(1, k)
+    bottom = grid[1].subgridspec(1, 2)
+    for j, (m, summary, positions, env) in enumerate(runs):
+        ax = fig.add_subplot(top[0, j])
+        _background(ax, env, vgvd=METHODS[m].roadmap)
+        pos = np.asarray(positions, dtype=np.float64)
+        for i in range(pos.shape[1]):
+            ax.plot(pos[:, i, 0], pos[:, i, 1], lw=1.1, zorder=4)
+        _robots(ax, pos[-1], scenario.robots.radius, labels=False)
+        ax.set_title(f"{m}: min clearance {summary.min_clearance_m:.3g} m", fontsize=9)
+        if j == k // 2:
+            _legend(ax, env)
+    names = [r["method"] for r in rows]
+    for col, (key, what) in enumerate(
+        (
+            ("min_clearance_m", "min clearance to obstacles (m), higher is safer"),
+            ("H_final_geodesic", "final deployment cost (H*), geodesic metres, lower is better"),
+        )
+    ):
+        ax = fig.add_subplot(bottom[0, col])
+        vals = [float(r[key]) for r in rows]
+        bars = ax.bar(names, vals, color=["tab:red" if n == "gvd" else "tab:gray" for n in names])
+        ax.bar_label(bars, fmt="%.3g", fontsize=8)
+        ax.set_title(what, fontsize=9)
+        ax.grid(axis="y", alpha=0.3)
+    fig.suptitle(f"{scenario.name}: the deployment methods compared")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def _fmt(v: Any) -> str:

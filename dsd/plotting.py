@@ -122,7 +122,7 @@ def _legend(ax, env: Environment, *, vgvd: bool = True, extra: Sequence = ()) ->
     ax.legend(
         handles=items,
         loc="upper center",
-        bbox_to_anchor=(0.5, -0.08),
+        bbox_to_anchor=(0.5, -0.13),
         ncol=min(3, len(items)),
         fontsize=8,
         frameon=False,

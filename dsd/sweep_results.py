@@ -16,7 +16,14 @@ import numpy as np
 
 from .sweep import Sweep, SweepRun, label
 
-__all__ = ["ROW_FIELDS", "plot_sweep", "result_row", "write_runs_csv", "write_summary_md"]
+__all__ = [
+    "ROW_FIELDS",
+    "plot_sweep",
+    "readable",
+    "result_row",
+    "write_runs_csv",
+    "write_summary_md",
+]
 
 
 ROW_FIELDS = (
@@ -129,8 +136,9 @@ def write_summary_md(path: Path, sweep: Sweep, rows: Sequence[dict[str, Any]]) -
         *([sweep.description.strip(), ""] if sweep.description.strip() else []),
         f"Base scenario `{sweep.base.name}`, {sweep.clock} clock, {sweep.engine} engine, "
         f"agents as {sweep.agents}; {sweep.repetitions} seed(s) per point from {sweep.seed}. "
-        "Cells: median [min, max] over the seeds. H ratio: H_final over the fault-free "
-        "H_final of the same scenario and seed (lower is better coverage).",
+        "Cells: median [min, max] over the seeds. H* ratio: the final deployment cost over "
+        "the fault-free one of the same scenario and seed (lower is better; above 1, the "
+        "faults cost coverage).",
         "",
     ]
     head = [
@@ -140,7 +148,7 @@ def write_summary_md(path: Path, sweep: Sweep, rows: Sequence[dict[str, Any]]) -
         "converged",
         f"time to converge ({unit})",
         "H_final",
-        "H ratio",
+        "H* ratio (lower is better)",
         "H / survivors' reference",
         "collisions",
         "interferences",
@@ -152,7 +160,8 @@ def write_summary_md(path: Path, sweep: Sweep, rows: Sequence[dict[str, Any]]) -
         by_point.setdefault(r["point"], []).append(r)
     for point, rs in by_point.items():
         done = [r for r in rs if r.get("status") == "finished"]
-        vals = [label(v) for v in next(x for x in sweep.runs if x.point == point).values.values()]
+        point_values = next(x for x in sweep.runs if x.point == point).values.values()
+        vals = [readable(v) for v in point_values]
         conv = sum(1 for r in done if r.get("converged"))
         cells = [
             point,
@@ -174,6 +183,18 @@ def write_summary_md(path: Path, sweep: Sweep, rows: Sequence[dict[str, Any]]) -
     path.write_text("\n".join(lines), encoding="utf-8")
 
 
+def readable(v: Any) -> str:
+    """An axis value for people: ``fixed 0.3, jitter uniform, low 0, high 0.4`` rather than
+    its JSON, ``[0, 1]`` for a list."""
+    if isinstance(v, dict):
+        return ", ".join(f"{k} {readable(x)}" for k, x in v.items()) or "{}"
+    if isinstance(v, list):
+        return "[" + ", ".join(readable(x) for x in v) + "]"
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)
+
+
 def plot_sweep(
     out: Path, sweep: Sweep, rows: Sequence[dict[str, Any]], histories: dict[str, Any]
 ) -> list[Path]:
@@ -185,13 +206,15 @@ def plot_sweep(
 
     written: list[Path] = []
     done = [r for r in rows if r.get("status") == "finished"]
+    from matplotlib.lines import Line2D
+
     unit = "s" if sweep.clock == "realtime" else "iterations"
     for axis, values in sweep.axes.items():
         labels = [label(v) for v in values]
         fig, axs = plt.subplots(1, 2, figsize=(10, 4))
         for ax, col, title in (
-            (axs[0], "H_ratio", "H_final / fault-free H_final"),
-            (axs[1], "time_to_converge", f"time to converge ({unit})"),
+            (axs[0], "H_ratio", "final H* / fault-free final H* (lower is better)"),
+            (axs[1], "time_to_converge", f"time to come to rest ({unit})"),
         ):
             med, lo, hi = [], [], []
             for lab in labels:
@@ -212,12 +235,17 @@ def plot_sweep(
                 fmt="o-",
                 capsize=4,
             )
-            ax.set_xticks(x, [lab if len(lab) < 18 else lab[:15] + "..." for lab in labels])
+            ticks = ["\n".join(textwrap.wrap(readable(v), 16)[:4]) for v in values]
+            ax.set_xticks(x, ticks, fontsize=8)
             ax.set_xlabel(axis)
-            ax.set_title(title)
+            ax.set_title(title, fontsize=10)
             ax.grid(alpha=0.3)
+            handles = [Line2D([], [], marker="o", label="median over seeds")]
+            handles.append(Line2D([], [], color="C0", lw=1, label="bar: min to max"))
             if col == "H_ratio":
                 ax.axhline(1.0, color="grey", lw=0.8)
+                handles.append(Line2D([], [], color="grey", lw=0.8, label="as without faults"))
+            ax.legend(handles=handles, fontsize=7, loc="best")
         fig.suptitle(f"{sweep.name}: median and range over seeds")
         fig.tight_layout()
         p = out / f"sweep_{axis.replace('.', '_')}.png"
@@ -236,13 +264,13 @@ def plot_sweep(
                 t, H = histories[r["run_id"]]
                 ax.plot(t, H, lw=1, label=f"seed {r['seed']}")
             vals = next(x for x in sweep.runs if x.point == point).values
-            title = (
-                point + ": " + ", ".join(f"{k.split('.')[-1]}={label(v)}" for k, v in vals.items())
-            )
+            title = point + ": " + ", ".join(f"{k}: {readable(v)}" for k, v in vals.items())
             ax.set_title("\n".join(textwrap.wrap(title, 60)[:3]), fontsize=7)
             ax.set_xlabel(unit)
-            ax.set_ylabel("H*")
+            ax.set_ylabel("deployment cost (H*)")
             ax.grid(alpha=0.3)
+            if ax.lines:
+                ax.legend(fontsize=6, loc="upper right")
         for ax in axs.ravel()[len(points) :]:
             ax.axis("off")
         fig.tight_layout()

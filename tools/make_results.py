@@ -72,8 +72,9 @@ def main() -> int:
             tables.append(
                 f"### `{name}`\n\n{table}\n\n"
                 f"gvd's min clearance {gvd['min_clearance_m']:.3g} m {rel} "
-                f"{best_other:.3g} m for the others; its coverage under the common geodesic "
-                f"metric is {cost:.2f}x that of the best other method.{note}\n"
+                f"{best_other:.3g} m for the others; its H* ratio under the common geodesic "
+                f"metric is {cost:.2f} against the best other method (lower is better: the "
+                f"price of its clearance in coverage).{note}\n"
             )
             if name in PAPER:
                 paper_iters, fig = PAPER[name]
@@ -102,7 +103,7 @@ def main() -> int:
         "(W1 = W2, no roadmap); `euclidean` is Lloyd's method with Euclidean distance, robots "
         "kept in free cells. Clearance is from a robot's centre to the nearest obstacle. "
         "H (geodesic) scores every method's final positions with plain shortest paths in "
-        "metres, so coverage is comparable (lower is better). `dsd compare SCENARIO` makes "
+        "metres, so the H* values are comparable (lower is better). `dsd compare SCENARIO` makes "
         "one of these tables.",
         "",
         *tables,

@@ -84,6 +84,7 @@ def test_gvd_keeps_the_largest_clearance_on_every_shipped_scenario(
 ) -> None:
     sc = load_scenario(SCENARIOS / f"{name}.yaml")
     rows = {r["method"]: r for r in compare_methods(sc, tmp_path, reference_runner(True))}
+    assert (tmp_path / "compare.png").stat().st_size > 10_000  # the comparison figure
     gvd = rows["gvd"]["min_clearance_m"]
     if name == "narrow_corridor":
         # every robot must cross the 0.75 m single-file corridor: half its width bounds the
