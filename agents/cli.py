@@ -446,7 +446,7 @@ def _add_schema(p: argparse.ArgumentParser) -> None:
 def _cmd_schema(args: argparse.Namespace) -> int:
     import json
 
-    from dsd.scenario import scenario_schema
+    from dsd.scenario_schema import scenario_schema
 
     text = json.dumps(scenario_schema(), indent=2)
     if args.out is None:

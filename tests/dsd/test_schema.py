@@ -13,7 +13,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dsd.errors import ScenarioError
-from dsd.scenario import parse_scenario, scenario_schema
+from dsd.scenario import parse_scenario
+from dsd.scenario_schema import scenario_schema
 from tests.conftest import ROOT, SCENARIOS
 
 jsonschema = pytest.importorskip("jsonschema")

@@ -1,0 +1,223 @@
+"""The JSON Schema of scenario files (``dsd schema``).
+
+The declared sections come from their dataclasses (:func:`dsd.schema.spec_schema`), the
+choices from the registries (methods, jitter models, robot actions); the sections that
+:mod:`dsd.scenario` reads by hand get their fragment here, one function per reader, named
+after it. ``tests/dsd/test_schema.py`` checks that the schema and the loader accept and
+reject the same documents.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from .jitter import JITTERS
+from .maps import DEFAULT_SPECKLE_PX
+from .methods import METHODS
+from .scenario import ROBOT_ACTIONS, GridSpec, GvdSpec, MetricSpec, RunSpec, RuntimeSpec
+
+__all__ = ["scenario_schema"]
+
+_BIG = 1e12  # the loader refuses any number beyond this (dsd.schema.number)
+_NUM = {"type": "number", "minimum": -_BIG, "maximum": _BIG}
+_PAIR = {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2}
+_FLAG = {"anyOf": [{"type": "boolean"}, {"enum": [0, 1]}]}
+
+
+def _obj(props: dict[str, Any], required: Sequence[str] = ()) -> dict[str, Any]:
+    out: dict[str, Any] = {"type": "object", "properties": props, "additionalProperties": False}
+    if required:
+        out["required"] = list(required)
+    return out
+
+
+def _map_schema() -> dict[str, Any]:
+    speckle = {"type": "integer", "minimum": 0, "default": DEFAULT_SPECKLE_PX}
+    image = _obj(
+        {
+            "image": {"type": "string", "description": "PNG/PGM, relative to the scenario"},
+            "resolution": {"type": "number", "exclusiveMinimum": 0, "maximum": 100},
+            "negate": _FLAG,
+            "occupied_thresh": {"type": "number", "minimum": 0, "maximum": 1, "default": 0.65},
+            "free_thresh": {"type": "number", "minimum": 0, "maximum": 1, "default": 0.25},
+            "mode": {"enum": ["trinary", "scale", "raw"], "default": "trinary"},
+            "speckle_px": speckle,
+        },
+        ["image", "resolution"],
+    )
+    ros = _obj(
+        {"ros": {"type": "string", "description": "a ROS map_server YAML"}, "speckle_px": speckle},
+        ["ros"],
+    )
+    return {"oneOf": [image, ros], "description": "the occupancy map"}
+
+
+def _density_schema() -> dict[str, Any]:
+    sigma = {"anyOf": [{"type": "number", "exclusiveMinimum": 0, "maximum": _BIG}, _PAIR]}
+    gauss = {
+        "kind": {"const": "gaussian"},
+        "amplitude": {"type": "number", "minimum": 0, "maximum": _BIG, "default": 1.0},
+        "center": _PAIR,
+        "sigma": sigma,
+        "variance": {"type": "number", "exclusiveMinimum": 0, "maximum": _BIG},
+    }
+    uniform = {
+        "kind": {"const": "uniform"},
+        "value": {"type": "number", "minimum": 0, "maximum": _BIG},
+    }
+    g = _obj(gauss, ["kind", "center"])
+    g["oneOf"] = [{"required": ["sigma"]}, {"required": ["variance"]}]  # one, not both
+    u = _obj(uniform, ["kind"])
+    mix = _obj(
+        {
+            "kind": {"const": "mixture"},
+            "components": {"type": "array", "minItems": 1, "items": {"oneOf": [g, u]}},
+        },
+        ["kind", "components"],
+    )
+    img = _obj(
+        {
+            "kind": {"const": "image"},
+            "image": {"type": "string"},
+            "scale": {"type": "number", "minimum": 0},
+        },
+        ["kind", "image"],
+    )
+    return {"oneOf": [g, u, mix, img], "description": "phi, where coverage matters"}
+
+
+def _robots_schema() -> dict[str, Any]:
+    common = {
+        "radius": {"type": "number", "exclusiveMinimum": 0, "maximum": 100},
+        "margin": {"anyOf": [{"type": "number", "minimum": 0, "maximum": _BIG}, {"type": "null"}]},
+    }
+    starts = {"type": "array", "minItems": 1, "maxItems": 10_000, "items": _PAIR}
+    cells = {
+        "type": "array",
+        "minItems": 1,
+        "maxItems": 10_000,
+        "items": {
+            "type": "array",
+            "items": {"type": "integer", "minimum": 0},
+            "minItems": 2,
+            "maxItems": 2,
+        },
+    }
+    return {
+        "oneOf": [
+            _obj({**common, "positions": starts}, ["radius", "positions"]),
+            _obj({**common, "cells": cells}, ["radius", "cells"]),
+        ]
+    }
+
+
+def _faults_schema() -> dict[str, Any]:
+    p01 = {"type": "number", "minimum": 0, "maximum": 1}
+    delays = []
+    for name, model in JITTERS.items():
+        props: dict[str, Any] = {
+            "fixed": {"type": "number", "minimum": 0, "maximum": 1e6, "default": 0.0},
+            "jitter": {"const": name},
+        }
+        req = ["jitter"] if name != "none" else []
+        for pname, o in model.params.items():
+            t: dict[str, Any] = {"type": "number"}
+            if o.get("lo") is not None:
+                t["exclusiveMinimum" if o.get("lo_open") else "minimum"] = o["lo"]
+            if o.get("hi") is not None:
+                t["maximum"] = o["hi"]
+            if "default" in o:
+                t["default"] = o["default"]
+            else:
+                req.append(pname)
+            props[pname] = t
+        delays.append(_obj(props, req))
+    delays.append(_obj({"fixed": {"type": "number", "minimum": 0, "maximum": 1e6}}))
+    loss = {
+        "anyOf": [
+            p01,
+            _obj({"model": {"const": "bernoulli"}, "p": p01}, ["p"]),
+            _obj(
+                {
+                    "model": {"const": "gilbert_elliott"},
+                    "p_good_bad": p01,
+                    "p_bad_good": {"type": "number", "exclusiveMinimum": 0, "maximum": 1},
+                    "loss_good": p01,
+                    "loss_bad": p01,
+                },
+                ["model", "p_good_bad", "p_bad_good"],
+            ),
+        ]
+    }
+    rid = {"type": "integer", "minimum": 0, "maximum": 9_999}
+    part = _obj(
+        {
+            "groups": {
+                "type": "array",
+                "minItems": 2,
+                "items": {"type": "array", "minItems": 1, "items": rid},
+            },
+            "start": {"type": "number", "minimum": 0, "maximum": 1e9},
+            "end": {"anyOf": [{"type": "number", "minimum": 0, "maximum": 1e9}, {"type": "null"}]},
+        },
+        ["groups", "start"],
+    )
+    event = _obj(
+        {
+            "at": {"type": "number", "minimum": 0, "maximum": 1e9},
+            "robot": rid,
+            "do": {"enum": list(ROBOT_ACTIONS)},
+        },
+        ["at", "robot", "do"],
+    )
+    return _obj(
+        {
+            "delay": {"anyOf": delays},
+            "loss": loss,
+            "duplicate": p01,
+            "range": {
+                "anyOf": [
+                    {"type": "number", "exclusiveMinimum": 0, "maximum": 1e6},
+                    {"type": "null"},
+                ]
+            },
+            "line_of_sight": _FLAG,
+            "partitions": {"type": "array", "items": part},
+            "robots": {"type": "array", "items": event, "description": "scheduled robot faults"},
+            "localization": _obj({"sigma": {"type": "number", "minimum": 0, "maximum": 100}}),
+        }
+    )
+
+
+def scenario_schema() -> dict[str, Any]:
+    """The JSON Schema of a scenario file (for editors: yaml-language-server, VS Code).
+
+    It expresses each key's type, range, choices and default; a few rules across keys (W1 >=
+    W2, ``free_thresh`` <= ``occupied_thresh``, a fault's robot within the robot count, the
+    order of a robot's faults, start positions on free cells) only the loader checks."""
+    from .schema import spec_schema
+
+    top = _obj(
+        {
+            "name": {"type": "string", "pattern": "\\S", "maxLength": 200},
+            "description": {"type": "string"},
+            "seed": {"type": "integer", "minimum": 0, "maximum": _BIG, "default": 0},
+            "units": {"enum": ["cells", "m"]},
+            "method": {"enum": list(METHODS), "default": "gvd"},
+            "frame": {"enum": ["image", "map"], "default": "image"},
+            "map": _map_schema(),
+            "grid": spec_schema(GridSpec),
+            "gvd": spec_schema(GvdSpec),
+            "metric": spec_schema(MetricSpec),
+            "density": _density_schema(),
+            "robots": _robots_schema(),
+            "run": spec_schema(RunSpec),
+            "runtime": spec_schema(RuntimeSpec),
+            "faults": _faults_schema(),
+        },
+        ["units", "map", "density", "robots"],
+    )
+    top["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    top["title"] = "dsd scenario"
+    return top
