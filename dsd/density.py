@@ -7,13 +7,14 @@ Densities are evaluated at cell centres by :func:`density_grid`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .errors import MapError
+from .schema import num
 
 __all__ = [
     "Density",
@@ -29,7 +30,7 @@ __all__ = [
 class Gaussian:
     """``amplitude * exp(-((x-x0)^2 / (2 sx^2) + (y-y0)^2 / (2 sy^2)))`` (paper, Fig. 1b)."""
 
-    amplitude: float
+    amplitude: float = field(metadata=num(lo=0.0))  # default 1.0 in a scenario file
     x0: float
     y0: float
     sigma_x: float
@@ -46,7 +47,7 @@ class Gaussian:
 class Uniform:
     """A constant density."""
 
-    value: float = 1.0
+    value: float = field(default=1.0, metadata=num(lo=0.0))
 
     def __call__(self, x: NDArray[np.floating], y: NDArray[np.floating]) -> NDArray[np.float64]:
         return np.full(np.broadcast(x, y).shape, float(self.value))
@@ -74,7 +75,7 @@ class ImageDensity:
     """
 
     path: Path
-    scale: float = 1.0
+    scale: float = field(default=1.0, metadata=num(lo=0.0))
 
 
 Density = Gaussian | Uniform | Mixture | ImageDensity

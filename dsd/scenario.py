@@ -22,7 +22,7 @@ from .jitter import JITTERS
 from .maps import DEFAULT_SPECKLE_PX
 from .methods import METHODS
 from .schema import REQUIRED as _REQUIRED
-from .schema import Section, num, number, one_of, read_spec, short, whole
+from .schema import Section, flag, num, number, one_of, read_field, read_spec, short, whole
 
 __all__ = [
     "DelaySpec",
@@ -52,12 +52,19 @@ class MapSpec:
 
     path: Path
     ros: bool
-    resolution: float | None = None
-    negate: bool = False
-    occupied_thresh: float = 0.65
-    free_thresh: float = 0.25
-    mode: Literal["trinary", "scale", "raw"] = "trinary"
-    speckle_px: int = DEFAULT_SPECKLE_PX
+    resolution: float | None = field(
+        default=None, metadata=num(lo=0.0, lo_open=True, hi=100.0, help="m/px (plain images)")
+    )
+    negate: bool = field(default=False, metadata=flag(help="dark is free (as map_server)"))
+    occupied_thresh: float = field(default=0.65, metadata=num(lo=0.0, hi=1.0))
+    free_thresh: float = field(default=0.25, metadata=num(lo=0.0, hi=1.0))
+    mode: Literal["trinary", "scale", "raw"] = field(
+        default="trinary", metadata=one_of("trinary", "scale", "raw")
+    )
+    speckle_px: int = field(
+        default=DEFAULT_SPECKLE_PX,
+        metadata=whole(lo=0, help="> 0 removes obstacle blobs that small (off)"),
+    )
 
 
 @dataclass(frozen=True)
@@ -104,8 +111,10 @@ class DensitySpec:
 class RobotsSpec:
     """``robots:`` — radius and margin in metres; starts as cells or points in ``units``."""
 
-    radius: float
-    margin: float | None
+    radius: float = field(metadata=num(lo=0.0, lo_open=True, hi=100.0, help="metres"))
+    margin: float | None = field(
+        metadata=num(lo=0.0, none=True, help="metres beyond 2 r; default 0.15 m")
+    )
     starts: tuple[tuple[Literal["cell", "point"], tuple[float, float]], ...]
 
 
@@ -213,12 +222,14 @@ class LossSpec:
     ``loss_good`` or ``loss_bad``: losses come in bursts of mean length ``1 / p_bad_good``.
     """
 
-    model: Literal["bernoulli", "gilbert_elliott"] = "bernoulli"
-    p: float = 0.0
-    p_good_bad: float = 0.0
-    p_bad_good: float = 1.0
-    loss_good: float = 0.0
-    loss_bad: float = 1.0
+    model: Literal["bernoulli", "gilbert_elliott"] = field(
+        default="bernoulli", metadata=one_of("bernoulli", "gilbert_elliott")
+    )
+    p: float = field(default=0.0, metadata=num(lo=0.0, hi=1.0))
+    p_good_bad: float = field(default=0.0, metadata=num(lo=0.0, hi=1.0))
+    p_bad_good: float = field(default=1.0, metadata=num(lo=0.0, lo_open=True, hi=1.0))
+    loss_good: float = field(default=0.0, metadata=num(lo=0.0, hi=1.0))
+    loss_bad: float = field(default=1.0, metadata=num(lo=0.0, hi=1.0))
 
     @property
     def mean(self) -> float:
@@ -287,12 +298,15 @@ class FaultsSpec:
 
     delay: DelaySpec = field(default_factory=DelaySpec)
     loss: LossSpec = field(default_factory=LossSpec)
-    duplicate: float = 0.0  # probability that a delivered copy arrives a second time
-    range: float | None = None  # metres; robots farther apart do not hear each other
-    line_of_sight: bool = False  # no talking through occupied cells
+    # probability that a delivered copy arrives a second time
+    duplicate: float = field(default=0.0, metadata=num(lo=0.0, hi=1.0))
+    # metres; robots farther apart do not hear each other
+    range: float | None = field(default=None, metadata=num(lo=0.0, lo_open=True, hi=1e6, none=True))
+    line_of_sight: bool = field(default=False, metadata=flag(help="no talking through walls"))
     partitions: tuple[PartitionSpec, ...] = ()
     events: tuple[RobotEvent, ...] = ()
-    localization_sigma: float = 0.0  # metres, Gaussian noise on the pose the world gives
+    # metres, Gaussian noise on the pose the world gives (faults.localization.sigma)
+    localization_sigma: float = field(default=0.0, metadata=num(lo=0.0, hi=100.0))
 
     @property
     def channel_faults(self) -> bool:
@@ -347,7 +361,7 @@ class Scenario:
 def _read_density(sec: Section) -> Density:
     kind = sec.choice("kind", ("gaussian", "uniform", "mixture", "image"))
     if kind == "uniform":
-        d: Density = Uniform(sec.number("value", 1.0, lo=0.0))
+        d: Density = Uniform(read_field(sec, Uniform, "value"))
     elif kind == "gaussian":
         d = _read_gaussian(sec)
     elif kind == "mixture":
@@ -361,18 +375,18 @@ def _read_density(sec: Section) -> Density:
             parts.append(
                 _read_gaussian(sub)
                 if k == "gaussian"
-                else Uniform(sub.number("value", 1.0, lo=0.0))
+                else Uniform(read_field(sub, Uniform, "value"))
             )
             sub.done()
         d = Mixture(tuple(parts))
     else:
-        d = ImageDensity(sec.path("image"), sec.number("scale", 1.0, lo=0.0))
+        d = ImageDensity(sec.path("image"), read_field(sec, ImageDensity, "scale"))
     sec.done()
     return d
 
 
 def _read_gaussian(sec: Section) -> Gaussian:
-    amp = sec.number("amplitude", 1.0, lo=0.0)
+    amp = read_field(sec, Gaussian, "amplitude", default=1.0)
     x0, y0 = sec.pair(sec.raw("center"), sec._k("center"))
     has_sigma, has_var = sec.has("sigma"), sec.has("variance")
     if has_sigma and has_var:
@@ -407,36 +421,32 @@ def _read_map(sec: Section) -> MapSpec:
                 f"names an image ({ros.name}); point it at the map's ROS YAML file{hint}, "
                 "or give a plain image as `map.image` with its `resolution`",
             )
-        spec = MapSpec(
-            path=ros,
-            ros=True,
-            speckle_px=sec.number("speckle_px", DEFAULT_SPECKLE_PX, lo=0, integer=True),
-        )
+        spec = MapSpec(path=ros, ros=True, speckle_px=read_field(sec, MapSpec, "speckle_px"))
         for k in ("resolution", "negate", "occupied_thresh", "free_thresh", "mode"):
             if sec.has(k):
                 raise sec.err(k, "comes from the ROS map file; do not set it here")
     else:
-        occ = sec.number("occupied_thresh", 0.65, lo=0.0, hi=1.0)
-        fre = sec.number("free_thresh", 0.25, lo=0.0, hi=1.0)
+        occ = read_field(sec, MapSpec, "occupied_thresh")
+        fre = read_field(sec, MapSpec, "free_thresh")
         if fre > occ:
             raise sec.err("free_thresh", f"must not exceed occupied_thresh ({occ}), got {fre}")
         spec = MapSpec(
             path=sec.path("image"),
             ros=False,
-            resolution=sec.number("resolution", lo=0.0, lo_open=True, hi=100.0),
-            negate=sec.boolean("negate", False),
+            resolution=read_field(sec, MapSpec, "resolution", default=_REQUIRED),
+            negate=read_field(sec, MapSpec, "negate"),
             occupied_thresh=occ,
             free_thresh=fre,
-            mode=sec.choice("mode", ("trinary", "scale", "raw"), "trinary"),  # type: ignore[arg-type]
-            speckle_px=sec.number("speckle_px", DEFAULT_SPECKLE_PX, lo=0, integer=True),
+            mode=read_field(sec, MapSpec, "mode"),
+            speckle_px=read_field(sec, MapSpec, "speckle_px"),
         )
     sec.done()
     return spec
 
 
 def _read_robots(sec: Section) -> RobotsSpec:
-    radius = sec.number("radius", lo=0.0, lo_open=True, hi=100.0)
-    margin = sec.number("margin", None, lo=0.0, allow_none=True)
+    radius = read_field(sec, RobotsSpec, "radius")
+    margin = read_field(sec, RobotsSpec, "margin", default=None)
     if sec.has("positions") == sec.has("cells"):
         raise ScenarioError(
             "give exactly one of `positions` ([x, y] in `units`) or `cells` ([row, col])",
@@ -499,9 +509,9 @@ def _read_faults(sec: Section) -> FaultsSpec:
     spec = FaultsSpec(
         delay=delay,
         loss=_read_loss(sec),
-        duplicate=sec.number("duplicate", 0.0, lo=0.0, hi=1.0),
-        range=sec.number("range", None, lo=0.0, lo_open=True, hi=1e6, allow_none=True),
-        line_of_sight=sec.boolean("line_of_sight", False),
+        duplicate=read_field(sec, FaultsSpec, "duplicate"),
+        range=read_field(sec, FaultsSpec, "range"),
+        line_of_sight=read_field(sec, FaultsSpec, "line_of_sight"),
         partitions=_read_partitions(sec),
         events=_read_events(sec),
         localization_sigma=_read_localization(sec),
@@ -513,18 +523,18 @@ def _read_faults(sec: Section) -> FaultsSpec:
 def _read_loss(sec: Section) -> LossSpec:
     raw = sec.raw("loss", 0.0)
     if not isinstance(raw, dict):
-        return LossSpec(p=sec.number("loss", 0.0, lo=0.0, hi=1.0))
+        return LossSpec(p=read_field(sec, LossSpec, "p", key="loss"))
     ls = sec.section("loss")
-    model = ls.choice("model", ("bernoulli", "gilbert_elliott"), "bernoulli")
+    model = read_field(ls, LossSpec, "model")
     if model == "bernoulli":
-        out = LossSpec(p=ls.number("p", lo=0.0, hi=1.0))
+        out = LossSpec(p=read_field(ls, LossSpec, "p", default=_REQUIRED))
     else:
         out = LossSpec(
             model="gilbert_elliott",
-            p_good_bad=ls.number("p_good_bad", lo=0.0, hi=1.0),
-            p_bad_good=ls.number("p_bad_good", lo=0.0, lo_open=True, hi=1.0),
-            loss_good=ls.number("loss_good", 0.0, lo=0.0, hi=1.0),
-            loss_bad=ls.number("loss_bad", 1.0, lo=0.0, hi=1.0),
+            p_good_bad=read_field(ls, LossSpec, "p_good_bad", default=_REQUIRED),
+            p_bad_good=read_field(ls, LossSpec, "p_bad_good", default=_REQUIRED),
+            loss_good=read_field(ls, LossSpec, "loss_good"),
+            loss_bad=read_field(ls, LossSpec, "loss_bad"),
         )
     ls.done()
     return out
@@ -602,7 +612,7 @@ def _read_events(sec: Section) -> tuple[RobotEvent, ...]:
 
 def _read_localization(sec: Section) -> float:
     ls = sec.section("localization", required=False)
-    sigma = ls.number("sigma", 0.0, lo=0.0, hi=100.0)
+    sigma = read_field(ls, FaultsSpec, "localization_sigma", key="sigma")
     ls.done()
     return float(sigma)
 

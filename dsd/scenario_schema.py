@@ -12,10 +12,22 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+from .density import Gaussian, ImageDensity, Uniform
 from .jitter import JITTERS
-from .maps import DEFAULT_SPECKLE_PX
 from .methods import METHODS
-from .scenario import ROBOT_ACTIONS, GridSpec, GvdSpec, MetricSpec, RunSpec, RuntimeSpec
+from .scenario import (
+    ROBOT_ACTIONS,
+    FaultsSpec,
+    GridSpec,
+    GvdSpec,
+    LossSpec,
+    MapSpec,
+    MetricSpec,
+    RobotsSpec,
+    RunSpec,
+    RuntimeSpec,
+)
+from .schema import REQUIRED, field_schema
 
 __all__ = ["scenario_schema"]
 
@@ -33,15 +45,15 @@ def _obj(props: dict[str, Any], required: Sequence[str] = ()) -> dict[str, Any]:
 
 
 def _map_schema() -> dict[str, Any]:
-    speckle = {"type": "integer", "minimum": 0, "default": DEFAULT_SPECKLE_PX}
+    speckle = field_schema(MapSpec, "speckle_px")
     image = _obj(
         {
             "image": {"type": "string", "description": "PNG/PGM, relative to the scenario"},
-            "resolution": {"type": "number", "exclusiveMinimum": 0, "maximum": 100},
-            "negate": _FLAG,
-            "occupied_thresh": {"type": "number", "minimum": 0, "maximum": 1, "default": 0.65},
-            "free_thresh": {"type": "number", "minimum": 0, "maximum": 1, "default": 0.25},
-            "mode": {"enum": ["trinary", "scale", "raw"], "default": "trinary"},
+            "resolution": field_schema(MapSpec, "resolution", default=REQUIRED),
+            **{
+                k: field_schema(MapSpec, k)
+                for k in ("negate", "occupied_thresh", "free_thresh", "mode")
+            },
             "speckle_px": speckle,
         },
         ["image", "resolution"],
@@ -57,14 +69,14 @@ def _density_schema() -> dict[str, Any]:
     sigma = {"anyOf": [{"type": "number", "exclusiveMinimum": 0, "maximum": _BIG}, _PAIR]}
     gauss = {
         "kind": {"const": "gaussian"},
-        "amplitude": {"type": "number", "minimum": 0, "maximum": _BIG, "default": 1.0},
+        "amplitude": field_schema(Gaussian, "amplitude", default=1.0),
         "center": _PAIR,
         "sigma": sigma,
         "variance": {"type": "number", "exclusiveMinimum": 0, "maximum": _BIG},
     }
     uniform = {
         "kind": {"const": "uniform"},
-        "value": {"type": "number", "minimum": 0, "maximum": _BIG},
+        "value": field_schema(Uniform, "value"),
     }
     g = _obj(gauss, ["kind", "center"])
     g["oneOf"] = [{"required": ["sigma"]}, {"required": ["variance"]}]  # one, not both
@@ -80,7 +92,7 @@ def _density_schema() -> dict[str, Any]:
         {
             "kind": {"const": "image"},
             "image": {"type": "string"},
-            "scale": {"type": "number", "minimum": 0},
+            "scale": field_schema(ImageDensity, "scale"),
         },
         ["kind", "image"],
     )
@@ -89,8 +101,8 @@ def _density_schema() -> dict[str, Any]:
 
 def _robots_schema() -> dict[str, Any]:
     common = {
-        "radius": {"type": "number", "exclusiveMinimum": 0, "maximum": 100},
-        "margin": {"anyOf": [{"type": "number", "minimum": 0, "maximum": _BIG}, {"type": "null"}]},
+        "radius": field_schema(RobotsSpec, "radius"),
+        "margin": field_schema(RobotsSpec, "margin", default=None),
     }
     starts = {"type": "array", "minItems": 1, "maxItems": 10_000, "items": _PAIR}
     cells = {
@@ -113,7 +125,6 @@ def _robots_schema() -> dict[str, Any]:
 
 
 def _faults_schema() -> dict[str, Any]:
-    p01 = {"type": "number", "minimum": 0, "maximum": 1}
     delays = []
     for name, model in JITTERS.items():
         props: dict[str, Any] = {
@@ -134,18 +145,17 @@ def _faults_schema() -> dict[str, Any]:
             props[pname] = t
         delays.append(_obj(props, req))
     delays.append(_obj({"fixed": {"type": "number", "minimum": 0, "maximum": 1e6}}))
+
+    def loss_key(name: str, **kw: Any) -> dict[str, Any]:
+        return field_schema(LossSpec, name, **kw)
+
+    ge = ("p_good_bad", "p_bad_good", "loss_good", "loss_bad")
     loss = {
         "anyOf": [
-            p01,
-            _obj({"model": {"const": "bernoulli"}, "p": p01}, ["p"]),
+            loss_key("p"),
+            _obj({"model": {"const": "bernoulli"}, "p": loss_key("p", default=REQUIRED)}, ["p"]),
             _obj(
-                {
-                    "model": {"const": "gilbert_elliott"},
-                    "p_good_bad": p01,
-                    "p_bad_good": {"type": "number", "exclusiveMinimum": 0, "maximum": 1},
-                    "loss_good": p01,
-                    "loss_bad": p01,
-                },
+                {"model": {"const": "gilbert_elliott"}, **{k: loss_key(k) for k in ge}},
                 ["model", "p_good_bad", "p_bad_good"],
             ),
         ]
@@ -175,17 +185,12 @@ def _faults_schema() -> dict[str, Any]:
         {
             "delay": {"anyOf": delays},
             "loss": loss,
-            "duplicate": p01,
-            "range": {
-                "anyOf": [
-                    {"type": "number", "exclusiveMinimum": 0, "maximum": 1e6},
-                    {"type": "null"},
-                ]
-            },
-            "line_of_sight": _FLAG,
+            "duplicate": field_schema(FaultsSpec, "duplicate"),
+            "range": field_schema(FaultsSpec, "range"),
+            "line_of_sight": field_schema(FaultsSpec, "line_of_sight"),
             "partitions": {"type": "array", "items": part},
             "robots": {"type": "array", "items": event, "description": "scheduled robot faults"},
-            "localization": _obj({"sigma": {"type": "number", "minimum": 0, "maximum": 100}}),
+            "localization": _obj({"sigma": field_schema(FaultsSpec, "localization_sigma")}),
         }
     )
 

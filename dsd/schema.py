@@ -26,11 +26,13 @@ from .errors import ScenarioError, file_problem
 __all__ = [
     "REQUIRED",
     "Section",
+    "field_schema",
     "flag",
     "kind_of",
     "num",
     "number",
     "one_of",
+    "read_field",
     "read_spec",
     "short",
     "spec_schema",
@@ -243,17 +245,60 @@ def _default(f: dataclasses.Field[Any]) -> Any:
     return _MISSING
 
 
+def _decl(cls: type, name: str) -> tuple[dataclasses.Field[Any], str, dict[str, Any], str]:
+    for f, kind, opts, help_ in _declared(cls):
+        if f.name == name:
+            return f, kind, opts, help_
+    raise KeyError(f"{cls.__name__}.{name} is not declared")
+
+
+_FIELD = object()  # read_field's default: the field's own
+
+
+def read_field(
+    sec: Section, cls: type, name: str, *, key: str | None = None, default: Any = _FIELD
+) -> Any:
+    """The declared field ``name`` of ``cls`` read from ``sec`` (as key ``key``, default the
+    field's name), with the field's default, or ``default`` if given (``REQUIRED``: none)."""
+    f, kind, opts, _help = _decl(cls, name)
+    d = _default(f) if default is _FIELD else default
+    k = key or name
+    if kind == "number":
+        return sec.number(k, d, **opts)
+    if kind == "choice":
+        return sec.choice(k, tuple(opts["choices"]), d)
+    return sec.boolean(k, d)
+
+
+def field_schema(cls: type, name: str, *, default: Any = _FIELD) -> dict[str, Any]:
+    """JSON Schema of the declared field ``name`` of ``cls`` (its default, or ``default``)."""
+    f, kind, opts, help_ = _decl(cls, name)
+    d = _default(f) if default is _FIELD else default
+    if kind == "number":
+        t: dict[str, Any] = {"type": "integer" if opts.get("integer") else "number"}
+        lo, hi = opts.get("lo"), opts.get("hi")
+        # number() refuses anything beyond 1e12 whatever the key's own range
+        if lo is None:
+            t["minimum"] = -1e12
+        else:
+            t["exclusiveMinimum" if opts.get("lo_open") else "minimum"] = lo
+        t["maximum"] = 1e12 if hi is None else min(hi, 1e12)
+        if opts.get("allow_none"):
+            t = {"anyOf": [t, {"type": "null"}]}
+    elif kind == "choice":
+        t = {"enum": list(opts["choices"])}
+    else:
+        t = {"anyOf": [{"type": "boolean"}, {"enum": [0, 1]}]}
+    if help_:
+        t["description"] = help_
+    if d is not _MISSING:
+        t["default"] = d
+    return t
+
+
 def read_spec(sec: Section, cls: type, *, done: bool = True) -> Any:
     """An instance of the declared dataclass ``cls`` from ``sec`` (then ``sec.done()``)."""
-    values: dict[str, Any] = {}
-    for f, kind, opts, _help in _declared(cls):
-        default = _default(f)
-        if kind == "number":
-            values[f.name] = sec.number(f.name, default, **opts)
-        elif kind == "choice":
-            values[f.name] = sec.choice(f.name, tuple(opts["choices"]), default)
-        else:
-            values[f.name] = sec.boolean(f.name, default)
+    values = {f.name: read_field(sec, cls, f.name) for f, *_ in _declared(cls)}
     if done:
         sec.done()
     return cls(**values)
@@ -261,32 +306,8 @@ def read_spec(sec: Section, cls: type, *, done: bool = True) -> Any:
 
 def spec_schema(cls: type) -> dict[str, Any]:
     """JSON Schema of the declared dataclass ``cls`` (one object, no other keys)."""
-    props: dict[str, Any] = {}
-    required = []
-    for f, kind, opts, help_ in _declared(cls):
-        default = _default(f)
-        if kind == "number":
-            t: dict[str, Any] = {"type": "integer" if opts.get("integer") else "number"}
-            lo, hi = opts.get("lo"), opts.get("hi")
-            # number() refuses anything beyond 1e12 whatever the key's own range
-            if lo is None:
-                t["minimum"] = -1e12
-            else:
-                t["exclusiveMinimum" if opts.get("lo_open") else "minimum"] = lo
-            t["maximum"] = 1e12 if hi is None else min(hi, 1e12)
-            if opts.get("allow_none"):
-                t = {"anyOf": [t, {"type": "null"}]}
-        elif kind == "choice":
-            t = {"enum": list(opts["choices"])}
-        else:
-            t = {"anyOf": [{"type": "boolean"}, {"enum": [0, 1]}]}
-        if help_:
-            t["description"] = help_
-        if default is _MISSING:
-            required.append(f.name)
-        else:
-            t["default"] = default
-        props[f.name] = t
+    props = {f.name: field_schema(cls, f.name) for f, *_ in _declared(cls)}
+    required = [f.name for f, *_ in _declared(cls) if _default(f) is _MISSING]
     out: dict[str, Any] = {"type": "object", "properties": props, "additionalProperties": False}
     if required:
         out["required"] = required

@@ -54,7 +54,8 @@ _KEYS = [
     "robots.radius", "robots.margin", "density.amplitude", "density.sigma",
     "faults.duplicate", "faults.loss", "faults.range", "faults.line_of_sight",
     "faults.localization.sigma", "faults.delay.fixed", "map.resolution", "map.mode",
-    "map.negate", "map.speckle_px",
+    "map.negate", "map.speckle_px", "faults.loss.p", "faults.loss.model",
+    "faults.loss.p_bad_good", "density.value", "faults.partitions",
     "grid.cell_pxx", "runtime.clok", "faults.los", "bogus",  # unknown keys
 ]  # fmt: skip
 _VALUES = st.one_of(
