@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from skimage.draw import line as draw_line
 
 from dsd.environment import Environment
+from dsd.loss import LOSS_MODELS
 from dsd.scenario import FaultsSpec
 
 __all__ = ["Channel", "ChannelStats"]
@@ -100,11 +101,7 @@ class Channel:
         # generator is then never drawn from; with nothing to draw for, that changes nothing.
         d = faults.delay
         self._perfect = (
-            faults.loss.model == "bernoulli"
-            and faults.loss.p == 0
-            and d.fixed == 0
-            and d.jitter == "none"
-            and faults.duplicate == 0
+            faults.loss.perfect and d.fixed == 0 and d.jitter == "none" and faults.duplicate == 0
         )
         self._los: dict[tuple[tuple[int, int], tuple[int, int]], bool] = {}
 
@@ -120,15 +117,10 @@ class Channel:
 
     def _losses(self, src: int, rec: list[int]) -> NDArray[np.bool_]:
         ls = self.faults.loss
-        u = self.rng.random(len(rec))
-        if ls.model == "bernoulli":
-            return u < ls.p
-        idx = np.asarray(rec)
-        bad = self._bad[src, idx]
-        flip = self.rng.random(len(rec))
-        bad = np.where(bad, flip >= ls.p_bad_good, flip < ls.p_good_bad)
-        self._bad[src, idx] = bad
-        return u < np.where(bad, ls.loss_bad, ls.loss_good)
+        lost: NDArray[np.bool_] = LOSS_MODELS[ls.model].draw(
+            self.rng, ls.param, self._bad, src, np.asarray(rec, dtype=np.int64)
+        )
+        return lost
 
     def line_of_sight(self, a: tuple[int, int], b: tuple[int, int]) -> bool:
         """Whether no opaque cell lies on the digital line between cells ``a`` and ``b``."""

@@ -19,6 +19,7 @@ from ._yaml import load_yaml
 from .density import Density, Gaussian, ImageDensity, Mixture, Uniform
 from .errors import ScenarioError
 from .jitter import JITTERS
+from .loss import LOSS_MODELS
 from .maps import DEFAULT_SPECKLE_PX
 from .methods import METHODS
 from .schema import REQUIRED as _REQUIRED
@@ -214,37 +215,40 @@ class DelaySpec:
 
 @dataclass(frozen=True)
 class LossSpec:
-    """Per-message loss on every directed link.
+    """Per-message loss on every directed link: a model of :data:`dsd.loss.LOSS_MODELS`
+    (``bernoulli``, ``gilbert_elliott``) and its parameters by name."""
 
-    ``bernoulli``: each copy is lost independently with probability ``p``.
-    ``gilbert_elliott``: each directed link is a two-state Markov chain stepped once per copy
-    (good -> bad with ``p_good_bad``, bad -> good with ``p_bad_good``), losing a copy with
-    ``loss_good`` or ``loss_bad``: losses come in bursts of mean length ``1 / p_bad_good``.
-    """
+    model: str = "bernoulli"
+    params: tuple[tuple[str, float], ...] = (("p", 0.0),)
 
-    model: Literal["bernoulli", "gilbert_elliott"] = field(
-        default="bernoulli", metadata=one_of("bernoulli", "gilbert_elliott")
-    )
-    p: float = field(default=0.0, metadata=num(lo=0.0, hi=1.0))
-    p_good_bad: float = field(default=0.0, metadata=num(lo=0.0, hi=1.0))
-    p_bad_good: float = field(default=1.0, metadata=num(lo=0.0, lo_open=True, hi=1.0))
-    loss_good: float = field(default=0.0, metadata=num(lo=0.0, hi=1.0))
-    loss_bad: float = field(default=1.0, metadata=num(lo=0.0, hi=1.0))
+    @classmethod
+    def of(cls, model: str = "bernoulli", **params: float) -> LossSpec:
+        """``LossSpec.of(p=0.2)``, ``LossSpec.of("gilbert_elliott", p_good_bad=0.05, ...)``
+        (a parameter left out takes the model's default)."""
+        m = LOSS_MODELS[model]
+        full = {k: o["default"] for k, o in m.params.items() if "default" in o}
+        full.update(params)
+        if model == "bernoulli":
+            full.setdefault("p", 0.0)
+        return cls(model, tuple(sorted((k, float(v)) for k, v in full.items())))
+
+    @property
+    def param(self) -> dict[str, float]:
+        return dict(self.params)
 
     @property
     def mean(self) -> float:
         """The long-run share of copies lost."""
-        if self.model == "bernoulli":
-            return self.p
-        s = self.p_good_bad + self.p_bad_good
-        bad = self.p_good_bad / s if s > 0 else 0.0
-        return (1 - bad) * self.loss_good + bad * self.loss_bad
+        return LOSS_MODELS[self.model].mean(self.param)
 
     @property
     def any(self) -> bool:
-        if self.model == "bernoulli":
-            return self.p > 0
-        return self.loss_good > 0 or (self.p_good_bad > 0 and self.loss_bad > 0)
+        return LOSS_MODELS[self.model].lossy(self.param)
+
+    @property
+    def perfect(self) -> bool:
+        """No copy is ever lost, and nothing needs drawing to know it."""
+        return LOSS_MODELS[self.model].perfect(self.param)
 
 
 @dataclass(frozen=True)
@@ -522,22 +526,16 @@ def _read_faults(sec: Section) -> FaultsSpec:
 
 def _read_loss(sec: Section) -> LossSpec:
     raw = sec.raw("loss", 0.0)
-    if not isinstance(raw, dict):
-        return LossSpec(p=read_field(sec, LossSpec, "p", key="loss"))
+    if not isinstance(raw, dict):  # `loss: 0.2`: Bernoulli
+        return LossSpec.of(p=sec.number("loss", 0.0, **LOSS_MODELS["bernoulli"].params["p"]))
     ls = sec.section("loss")
-    model = read_field(ls, LossSpec, "model")
-    if model == "bernoulli":
-        out = LossSpec(p=read_field(ls, LossSpec, "p", default=_REQUIRED))
-    else:
-        out = LossSpec(
-            model="gilbert_elliott",
-            p_good_bad=read_field(ls, LossSpec, "p_good_bad", default=_REQUIRED),
-            p_bad_good=read_field(ls, LossSpec, "p_bad_good", default=_REQUIRED),
-            loss_good=read_field(ls, LossSpec, "loss_good"),
-            loss_bad=read_field(ls, LossSpec, "loss_bad"),
-        )
+    model = ls.choice("model", tuple(LOSS_MODELS), "bernoulli")  # dsd.loss's registry
+    params = {}
+    for pname, opts in LOSS_MODELS[model].params.items():
+        o = dict(opts)
+        params[pname] = ls.number(pname, o.pop("default", _REQUIRED), **o)
     ls.done()
-    return out
+    return LossSpec.of(model, **params)
 
 
 def _robot_id(sec: Section, val: Any, key: str) -> int:

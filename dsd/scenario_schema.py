@@ -14,13 +14,13 @@ from typing import Any
 
 from .density import Gaussian, ImageDensity, Uniform
 from .jitter import JITTERS
+from .loss import LOSS_MODELS
 from .methods import METHODS
 from .scenario import (
     ROBOT_ACTIONS,
     FaultsSpec,
     GridSpec,
     GvdSpec,
-    LossSpec,
     MapSpec,
     MetricSpec,
     RobotsSpec,
@@ -42,6 +42,21 @@ def _obj(props: dict[str, Any], required: Sequence[str] = ()) -> dict[str, Any]:
     if required:
         out["required"] = list(required)
     return out
+
+
+def _number(opts: dict[str, Any], **extra: Any) -> dict[str, Any]:
+    """A number key of a registry's parameters (``Section.number`` options)."""
+    t: dict[str, Any] = {"type": "integer" if opts.get("integer") else "number"}
+    lo, hi = opts.get("lo"), opts.get("hi")
+    if lo is None:
+        t["minimum"] = -1e12
+    else:
+        t["exclusiveMinimum" if opts.get("lo_open") else "minimum"] = lo
+    t["maximum"] = 1e12 if hi is None else min(hi, 1e12)
+    if "default" in opts:
+        t["default"] = opts["default"]
+    t.update(extra)
+    return t
 
 
 def _map_schema() -> dict[str, Any]:
@@ -133,33 +148,22 @@ def _faults_schema() -> dict[str, Any]:
         }
         req = ["jitter"] if name != "none" else []
         for pname, o in model.params.items():
-            t: dict[str, Any] = {"type": "number"}
-            if o.get("lo") is not None:
-                t["exclusiveMinimum" if o.get("lo_open") else "minimum"] = o["lo"]
-            if o.get("hi") is not None:
-                t["maximum"] = o["hi"]
-            if "default" in o:
-                t["default"] = o["default"]
-            else:
+            props[pname] = _number(o)
+            if "default" not in o:
                 req.append(pname)
-            props[pname] = t
         delays.append(_obj(props, req))
     delays.append(_obj({"fixed": {"type": "number", "minimum": 0, "maximum": 1e6}}))
 
-    def loss_key(name: str, **kw: Any) -> dict[str, Any]:
-        return field_schema(LossSpec, name, **kw)
-
-    ge = ("p_good_bad", "p_bad_good", "loss_good", "loss_bad")
-    loss = {
-        "anyOf": [
-            loss_key("p"),
-            _obj({"model": {"const": "bernoulli"}, "p": loss_key("p", default=REQUIRED)}, ["p"]),
-            _obj(
-                {"model": {"const": "gilbert_elliott"}, **{k: loss_key(k) for k in ge}},
-                ["model", "p_good_bad", "p_bad_good"],
-            ),
-        ]
-    }
+    losses: list[dict[str, Any]] = [_number(LOSS_MODELS["bernoulli"].params["p"], default=0.0)]
+    for name, lm in LOSS_MODELS.items():
+        props = {"model": {"const": name}}
+        req = ["model"] if name != "bernoulli" else []
+        for pname, o in lm.params.items():
+            props[pname] = _number(o)
+            if "default" not in o:
+                req.append(pname)
+        losses.append(_obj(props, req))
+    loss = {"anyOf": losses}
     rid = {"type": "integer", "minimum": 0, "maximum": 9_999}
     part = _obj(
         {

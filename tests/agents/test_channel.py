@@ -19,7 +19,7 @@ def flood(ch: Channel, n_msgs: int, receivers: int = 2) -> None:
 
 def test_bernoulli_loss_rate_within_binomial_bound() -> None:
     p, n = 0.3, 10_000
-    ch = Channel(FaultsSpec(loss=LossSpec(p=p)), lockstep=False, seed=1)
+    ch = Channel(FaultsSpec(loss=LossSpec.of(p=p)), lockstep=False, seed=1)
     flood(ch, n, receivers=1)
     copies = ch.stats.copies
     sd = math.sqrt(copies * p * (1 - p))
@@ -60,7 +60,7 @@ def test_jitter_reorders_and_due_returns_in_delivery_order() -> None:
 
 def test_lockstep_delays_are_whole_iterations_and_seeded() -> None:
     spec = FaultsSpec(
-        delay=DelaySpec.of(fixed=1, jitter="uniform", low=0, high=2), loss=LossSpec(p=0.2)
+        delay=DelaySpec.of(fixed=1, jitter="uniform", low=0, high=2), loss=LossSpec.of(p=0.2)
     )
     a, b = (Channel(spec, lockstep=True, seed=7) for _ in range(2))
     flood(a, 300)
@@ -105,3 +105,33 @@ def test_a_new_jitter_model_is_one_registration(tmp_path: Path) -> None:
             load_scenario(tmp_path / "t.yaml")
     finally:
         JITTERS.pop("toy_steps")
+
+
+def test_a_new_loss_model_is_one_registration(tmp_path: Path) -> None:
+    # issue 11: the loss models were if-chains in the loader, the channel and the summary
+    from dsd import load_scenario
+    from dsd.loss import LOSS_MODELS, LossModel, register_loss_model
+    from tests.conftest import SCENARIOS
+
+    def every_kth(rng: object, p: dict, state: object, src: int, rec: np.ndarray) -> np.ndarray:
+        return (rec % int(p["k"])) == 0  # loses the copies to every k-th robot id
+
+    register_loss_model(
+        LossModel(
+            "toy_every_kth",
+            {"k": {"lo": 1, "hi": 100, "integer": True}},
+            every_kth,  # type: ignore[arg-type]
+            lambda p: 1.0 / p["k"],
+            lambda p: True,
+        )
+    )
+    try:
+        doc = (SCENARIOS / "maze.yaml").read_text().replace("maps/", f"{SCENARIOS / 'maps'}/")
+        (tmp_path / "s.yaml").write_text(doc + "faults: {loss: {model: toy_every_kth, k: 2}}\n")
+        sc = load_scenario(tmp_path / "s.yaml")
+        assert sc.faults.loss.mean == 0.5 and sc.faults.any
+        ch = Channel(sc.faults, lockstep=False, seed=4, n=4)
+        flood(ch, 100, receivers=3)
+        assert ch.stats.lost > 0 and ch.stats.lost + len(ch.stats.delays) == ch.stats.copies
+    finally:
+        LOSS_MODELS.pop("toy_every_kth")

@@ -34,7 +34,7 @@ def flood(ch: Channel, n_msgs: int, receivers: int = 1) -> None:
 
 # -- the channel, 10^4 copies ----------------------------------------------------------------
 def test_gilbert_elliott_loss_rate_and_burst_length() -> None:
-    ls = LossSpec(model="gilbert_elliott", p_good_bad=0.05, p_bad_good=0.25, loss_bad=1.0)
+    ls = LossSpec.of("gilbert_elliott", p_good_bad=0.05, p_bad_good=0.25, loss_bad=1.0)
     ch = Channel(FaultsSpec(loss=ls), lockstep=True, seed=4, n=2)
     flood(ch, 20_000)
     got = sorted(ch.due(1, 1e9))  # type: ignore[type-var]
