@@ -118,24 +118,9 @@ def watch(
             env, cfg = decode_bootstrap(replies[0])
         except MessageError as err:
             raise DsdError(f"run {run}: bad answer on {keys.env(run)}: {err}") from err
-        latest: list[State | None] = [None]
-        seen = [0, 0]  # states, malformed
-        ended = threading.Event()
-        lock = threading.Lock()
-
-        def on_state(_k: str, data: bytes) -> None:
-            try:
-                msg = decode(data)
-            except MessageError:
-                seen[1] += 1
-                return
-            if isinstance(msg, State):
-                with lock:
-                    latest[0] = msg
-                    seen[0] += 1
-
-        sub = bus.subscribe(keys.state(run), on_state)
-        tok = bus.watch_tokens(keys.world_alive(run), lambda k: None, lambda k: ended.set())
+        feed = _Feed(env, cfg, run)
+        sub = bus.subscribe(keys.state(run), feed.on_state)
+        tok = bus.watch_tokens(keys.world_alive(run), lambda k: None, lambda k: feed.ended.set())
         # Ready only once the world's router knows of the subscription: the world publishes
         # states only while someone subscribes, and a declaration travels asynchronously (on a
         # loaded machine a short run could end before it arrived, and the view saw 0 states).
@@ -146,20 +131,8 @@ def watch(
             on_ready(run, cfg.n_robots)
         try:
             if foxglove_port is not None:
-                return _serve(
-                    env,
-                    cfg,
-                    run,
-                    latest,
-                    lock,
-                    ended,
-                    seen,
-                    fps,
-                    seconds,
-                    foxglove_port,
-                    on_serving,
-                )
-            return _draw(env, cfg, run, latest, lock, ended, seen, out, fps, seconds, gif)
+                return _serve(feed, fps, seconds, foxglove_port, on_serving)
+            return _draw(feed, out, fps, seconds, gif)
         finally:
             sub.undeclare()
             tok.undeclare()
@@ -167,14 +140,44 @@ def watch(
         bus.close()
 
 
+class _Feed:
+    """What the observer has heard of run ``run``: the newest state (on Zenoh's thread),
+    how many states and malformed messages, and whether the world's token went."""
+
+    def __init__(self, env: Any, cfg: Any, run: str) -> None:
+        self.env, self.cfg, self.run = env, cfg, run
+        self.latest: State | None = None
+        self.seen = [0, 0]  # states, malformed
+        self.ended = threading.Event()
+        self.lock = threading.Lock()
+
+    def on_state(self, _k: str, data: bytes) -> None:
+        try:
+            msg = decode(data)
+        except MessageError:
+            self.seen[1] += 1
+            return
+        if isinstance(msg, State):
+            with self.lock:
+                self.latest = msg
+                self.seen[0] += 1
+
+    def newest(self) -> State | None:
+        with self.lock:
+            return self.latest
+
+    def counts(self, frames: int) -> dict[str, Any]:
+        return {
+            "run": self.run,
+            "frames": frames,
+            "states": self.seen[0],
+            "malformed": self.seen[1],
+            "ended": self.ended.is_set(),
+        }
+
+
 def _draw(
-    env: Any,
-    cfg: Any,
-    run: str,
-    latest: list[State | None],
-    lock: threading.Lock,
-    ended: threading.Event,
-    seen: list[int],
+    feed: _Feed,
     out: Path | None,
     fps: float,
     seconds: float | None,
@@ -197,11 +200,12 @@ def _draw(
     if not window:
         matplotlib.use("Agg")
         if out is None:
-            out = Path("watch") / run
+            out = Path("watch") / feed.run
     from dsd.animate import FrameRenderer
 
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
+    env, cfg, run = feed.env, feed.cfg, feed.run
     r = FrameRenderer(env, cfg.n_robots, cfg.radius, getattr(cfg, "method", "gvd"))
     frames: list[Any] = []
     trail: list[Any] = []
@@ -209,10 +213,9 @@ def _draw(
     n_frames = 0
     t_end = None if seconds is None else time.monotonic() + seconds
     try:
-        while not ended.is_set() and (t_end is None or time.monotonic() < t_end):
+        while not feed.ended.is_set() and (t_end is None or time.monotonic() < t_end):
             time.sleep(1.0 / fps)
-            with lock:
-                st = latest[0]
+            st = feed.newest()
             if st is None or st.k == last_k:
                 continue
             last_k = st.k
@@ -237,30 +240,18 @@ def _draw(
         frames[0].save(
             gif_path, save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0
         )
-    return {
-        "run": run,
-        "frames": n_frames,
-        "states": seen[0],
-        "malformed": seen[1],
-        "ended": ended.is_set(),
-        "gif": str(gif_path) if gif_path else None,
-    }
+    return {**feed.counts(n_frames), "gif": str(gif_path) if gif_path else None}
 
 
 def _serve(
-    env: Any,
-    cfg: Any,
-    run: str,
-    latest: list[State | None],
-    lock: threading.Lock,
-    ended: threading.Event,
-    seen: list[int],
+    feed: _Feed,
     fps: float,
     seconds: float | None,
     port: int,
     on_serving: Callable[[int], None] | None,
 ) -> dict[str, Any]:
     """Serve the run over Foxglove's WebSocket protocol until it ends (loopback only)."""
+    env, cfg, run = feed.env, feed.cfg, feed.run
     from dsd.recording import FoxgloveScene, _sdk
 
     fg = _sdk()
@@ -288,10 +279,9 @@ def _serve(
     t_end = None if seconds is None else time.monotonic() + seconds
     sent = 0
     try:
-        while not ended.is_set() and (t_end is None or time.monotonic() < t_end):
+        while not feed.ended.is_set() and (t_end is None or time.monotonic() < t_end):
             time.sleep(1.0 / fps)
-            with lock:
-                st = latest[0]
+            st = feed.newest()
             if want_env.is_set():
                 want_env.clear()
                 scene.environment(st.time if st is not None else 0.0)
@@ -304,12 +294,4 @@ def _serve(
         pass
     finally:
         server.stop()
-    return {
-        "run": run,
-        "frames": sent,
-        "states": seen[0],
-        "malformed": seen[1],
-        "ended": ended.is_set(),
-        "gif": None,
-        "port": server.port,
-    }
+    return {**feed.counts(sent), "gif": None, "port": server.port}

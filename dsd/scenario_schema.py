@@ -27,7 +27,7 @@ from .scenario import (
     RunSpec,
     RuntimeSpec,
 )
-from .schema import REQUIRED, field_schema
+from .schema import REQUIRED, field_schema, number_schema
 
 __all__ = ["scenario_schema"]
 
@@ -42,21 +42,6 @@ def _obj(props: dict[str, Any], required: Sequence[str] = ()) -> dict[str, Any]:
     if required:
         out["required"] = list(required)
     return out
-
-
-def _number(opts: dict[str, Any], **extra: Any) -> dict[str, Any]:
-    """A number key of a registry's parameters (``Section.number`` options)."""
-    t: dict[str, Any] = {"type": "integer" if opts.get("integer") else "number"}
-    lo, hi = opts.get("lo"), opts.get("hi")
-    if lo is None:
-        t["minimum"] = -1e12
-    else:
-        t["exclusiveMinimum" if opts.get("lo_open") else "minimum"] = lo
-    t["maximum"] = 1e12 if hi is None else min(hi, 1e12)
-    if "default" in opts:
-        t["default"] = opts["default"]
-    t.update(extra)
-    return t
 
 
 def _map_schema() -> dict[str, Any]:
@@ -139,30 +124,28 @@ def _robots_schema() -> dict[str, Any]:
     }
 
 
-def _faults_schema() -> dict[str, Any]:
-    delays = []
-    for name, model in JITTERS.items():
-        props: dict[str, Any] = {
-            "fixed": {"type": "number", "minimum": 0, "maximum": 1e6, "default": 0.0},
-            "jitter": {"const": name},
-        }
-        req = ["jitter"] if name != "none" else []
-        for pname, o in model.params.items():
-            props[pname] = _number(o)
+def _variants(
+    key: str, models: dict[str, Any], default: str, common: dict[str, Any]
+) -> list[dict[str, Any]]:
+    """One object per model of a registry (``key: NAME`` and the model's parameters); the
+    ``default`` model may leave ``key`` out."""
+    out = []
+    for name, m in models.items():
+        props: dict[str, Any] = {**common, key: {"const": name}}
+        req = [key] if name != default else []
+        for pname, o in m.params.items():
+            props[pname] = number_schema(o)
             if "default" not in o:
                 req.append(pname)
-        delays.append(_obj(props, req))
-    delays.append(_obj({"fixed": {"type": "number", "minimum": 0, "maximum": 1e6}}))
+        out.append(_obj(props, req))
+    return out
 
-    losses: list[dict[str, Any]] = [_number(LOSS_MODELS["bernoulli"].params["p"], default=0.0)]
-    for name, lm in LOSS_MODELS.items():
-        props = {"model": {"const": name}}
-        req = ["model"] if name != "bernoulli" else []
-        for pname, o in lm.params.items():
-            props[pname] = _number(o)
-            if "default" not in o:
-                req.append(pname)
-        losses.append(_obj(props, req))
+
+def _faults_schema() -> dict[str, Any]:
+    fixed = {"type": "number", "minimum": 0, "maximum": 1e6, "default": 0.0}
+    delays = _variants("jitter", JITTERS, "none", {"fixed": fixed})
+    shorthand = {**number_schema(LOSS_MODELS["bernoulli"].params["p"]), "default": 0.0}
+    losses = [shorthand, *_variants("model", LOSS_MODELS, "bernoulli", {})]  # `loss: 0.2` too
     loss = {"anyOf": losses}
     rid = {"type": "integer", "minimum": 0, "maximum": 9_999}
     part = _obj(

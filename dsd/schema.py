@@ -31,6 +31,7 @@ __all__ = [
     "kind_of",
     "num",
     "number",
+    "number_schema",
     "one_of",
     "read_field",
     "read_spec",
@@ -270,19 +271,28 @@ def read_field(
     return sec.boolean(k, d)
 
 
+def number_schema(opts: dict[str, Any]) -> dict[str, Any]:
+    """JSON Schema of a number key read with ``Section.number(**opts)`` (``default`` in
+    ``opts`` too, for a registry's parameters)."""
+    t: dict[str, Any] = {"type": "integer" if opts.get("integer") else "number"}
+    lo, hi = opts.get("lo"), opts.get("hi")
+    # number() refuses anything beyond 1e12 whatever the key's own range
+    if lo is None:
+        t["minimum"] = -1e12
+    else:
+        t["exclusiveMinimum" if opts.get("lo_open") else "minimum"] = lo
+    t["maximum"] = 1e12 if hi is None else min(hi, 1e12)
+    if "default" in opts:
+        t["default"] = opts["default"]
+    return t
+
+
 def field_schema(cls: type, name: str, *, default: Any = _FIELD) -> dict[str, Any]:
     """JSON Schema of the declared field ``name`` of ``cls`` (its default, or ``default``)."""
     f, kind, opts, help_ = _decl(cls, name)
     d = _default(f) if default is _FIELD else default
     if kind == "number":
-        t: dict[str, Any] = {"type": "integer" if opts.get("integer") else "number"}
-        lo, hi = opts.get("lo"), opts.get("hi")
-        # number() refuses anything beyond 1e12 whatever the key's own range
-        if lo is None:
-            t["minimum"] = -1e12
-        else:
-            t["exclusiveMinimum" if opts.get("lo_open") else "minimum"] = lo
-        t["maximum"] = 1e12 if hi is None else min(hi, 1e12)
+        t = number_schema(opts)
         if opts.get("allow_none"):
             t = {"anyOf": [t, {"type": "null"}]}
     elif kind == "choice":
