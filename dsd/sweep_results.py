@@ -190,8 +190,6 @@ def readable(v: Any) -> str:
         return ", ".join(f"{k} {readable(x)}" for k, x in v.items()) or "{}"
     if isinstance(v, list):
         return "[" + ", ".join(readable(x) for x in v) + "]"
-    if isinstance(v, float):
-        return f"{v:g}"
     return str(v)
 
 
