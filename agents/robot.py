@@ -87,6 +87,8 @@ class _Heart:
     def remove(self, agent: RobotAgent) -> None:
         with self._lock:
             self._agents.discard(agent)
+        with agent._up_lock:  # a beat under way ends before the agent closes its session
+            agent._beating = False
 
     def _run(self) -> None:
         while True:
@@ -94,7 +96,10 @@ class _Heart:
             with self._lock:
                 agents = list(self._agents)
             for a in agents:
-                a.beat_if_idle()
+                try:
+                    a.beat_if_idle()
+                except Exception:  # one agent's closing session must not stop the others'
+                    log.debug("robot %d: heartbeat not sent", a.robot, exc_info=True)
 
 
 _HEART = _Heart()
@@ -162,16 +167,19 @@ class RobotAgent:
         self._up_ctr = -1
         self._last_up = 0.0  # when this agent last sent anything (for its heartbeat)
         self._up_lock = threading.Lock()
+        self._beating = True  # until the heartbeat thread lets go of this agent
         # under localisation noise: Fix (lockstep) or Track (realtime), set at bootstrap
         self.belief: Fix | Track | None = None
 
     # -- plumbing -------------------------------------------------------------------------
-    def _up(self, msg: Hello | Beat | Pose | Command | Bye) -> None:
+    def _up(self, msg: Hello | Beat | Pose | Command | Bye, *, beat: bool = False) -> None:
         key = keys.up(self.run_id, self.robot)
         body = encode(msg)
         # the heartbeat thread sends too: a counter is taken and published under one lock, so
         # counters leave in the order they were taken
         with self._up_lock:
+            if beat and (not self._beating or time.monotonic() - self._last_up < BEAT_PERIOD):
+                return  # a heartbeat only while beating, and only after a silence
             self._last_up = time.monotonic()
             if self.key is None:
                 self.bus.publish(key, body)
@@ -184,8 +192,7 @@ class RobotAgent:
         """(Heartbeat thread.) An authenticated heartbeat if nothing was sent for
         BEAT_PERIOD: the world's evidence that this agent lives, which (unlike its liveliness
         token) nobody else can produce. Every message counts as one."""
-        if time.monotonic() - self._last_up >= BEAT_PERIOD:
-            self._up(Beat(self.robot))
+        self._up(Beat(self.robot), beat=True)
 
     def _command(self, cmd: Command) -> None:
         """Send a decision (loop thread: the fix filter is not shared with the decider)."""
