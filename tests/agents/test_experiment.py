@@ -107,7 +107,15 @@ def test_ctrl_c_keeps_finished_runs_and_the_rerun_completes(tmp_path: Path) -> N
     )
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "agents.cli", "experiment", str(p), "--out", str(out)]
-    proc = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True, stderr=subprocess.PIPE)
+    # Ctrl-C must reach it even where this suite runs with SIGINT ignored (a background job
+    # of a script ignores it, and the child would inherit that: the sweep then ran to its end)
+    proc = subprocess.Popen(
+        cmd,
+        cwd=ROOT,
+        start_new_session=True,
+        stderr=subprocess.PIPE,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     deadline = time.monotonic() + 120
 
     def finished() -> bool:  # a running world keeps a summary.json that says finished: false
