@@ -34,7 +34,6 @@ __all__ = ["scenario_schema"]
 _BIG = 1e12  # the loader refuses any number beyond this (dsd.schema.number)
 _NUM = {"type": "number", "minimum": -_BIG, "maximum": _BIG}
 _PAIR = {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2}
-_FLAG = {"anyOf": [{"type": "boolean"}, {"enum": [0, 1]}]}
 
 
 def _obj(props: dict[str, Any], required: Sequence[str] = ()) -> dict[str, Any]:
