@@ -31,6 +31,7 @@ __all__ = [
     "MODE_SETTLE_TARGETS",
     "accumulate",
     "dijkstra_grid",
+    "reset",
 ]
 
 DIR_DR = np.array([0, -1, -1, -1, 0, 1, 1, 1], dtype=np.int64)
@@ -62,16 +63,25 @@ def dijkstra_grid(
     rank,
     me,
     mode,
-    target,
+    targets,
+    excluded,
+    vgvd_targets,
     blocked,
+    mark,
     dist,
     owner,
     first,
     pred,
     order,
     settled,
+    touched,
 ):
     """Multi-source Dijkstra with canonical labels on the implicit grid.
+
+    The work is proportional to the vertices the search reaches, not to the grid: the
+    per-vertex arrays arrive in their reset state and every vertex the search writes is
+    listed in ``touched``, so a caller that keeps them between searches resets only those
+    (:func:`reset`).
 
     Parameters
     ----------
@@ -89,31 +99,63 @@ def dijkstra_grid(
         Source index for ``MODE_OWN_CELL`` (ignored otherwise).
     mode : int
         One of the ``MODE_*`` constants.
-    target : bool[V] or bool[0]
-        Targets for the two target modes.
-    blocked : bool[V] or bool[0]
-        Vertices the search never enters (e.g. cells occupied by other robots).
+    targets : int64[T]
+        Target vertices for the two target modes.
+    excluded : int64[X]
+        With ``vgvd_targets``: the special vertices that are not targets.
+    vgvd_targets : bool
+        Every special vertex but the ``excluded`` ones is a target too.
+    blocked : int64[B]
+        Vertices the search never enters (e.g. cells occupied by other robots); not sources.
+    mark : uint8[V], scratch
+        Must arrive all zero; left all zero.
     dist, owner, first, pred : arrays of size V, outputs
         Must arrive filled with ``INT64_MAX``, -1, -1, -1.
     order : int64[V], output
         Settled vertices in settling order.
     settled : bool[V], output
-        Must arrive all False; True where a vertex was settled (or blocked).
+        Must arrive all False; True where a vertex was settled.
+    touched : int64[V], output
+        The vertices whose labels were written, in the order first written.
 
     Returns
     -------
     n_settled : int
     hit : int
         The target reached in ``MODE_FIRST_TARGET`` (-1 if none).
+    n_touched : int
     """
-    V = rows * cols
     # Blocked vertices carry distance -1: no candidate (always > 0) can improve them.
-    n_blocked = 0
-    if blocked.shape[0] == V:
-        for v in range(V):
-            if blocked[v]:
-                dist[v] = -1
-                n_blocked += 1
+    for i in range(blocked.shape[0]):
+        dist[blocked[i]] = -1
+    remaining = 0
+    for i in range(targets.shape[0]):
+        v = targets[i]
+        if not mark[v] & 2:
+            mark[v] |= 2
+            remaining += 1
+    for i in range(excluded.shape[0]):
+        mark[excluded[i]] |= 4
+    n_settled, hit, n_touched = _search(
+        cols, edges, special, ticks, src, rank, me, mode, remaining, vgvd_targets, mark,
+        dist, owner, first, pred, order, settled, touched,
+    )  # fmt: skip
+    for i in range(blocked.shape[0]):
+        dist[blocked[i]] = INF
+    for i in range(targets.shape[0]):
+        mark[targets[i]] = 0
+    for i in range(excluded.shape[0]):
+        mark[excluded[i]] = 0
+    return n_settled, hit, n_touched
+
+
+@njit(cache=True, nogil=True)
+def _search(
+    cols, edges, special, ticks, src, rank, me, mode, remaining, vgvd_targets, mark,
+    dist, owner, first, pred, order, settled, touched,
+):  # fmt: skip
+    """The search proper of :func:`dijkstra_grid` (targets, exclusions and blocks marked)."""
+    n_touched = 0
     # Bucket queue of width 2**shift <= the smallest edge cost. Relaxing an edge adds at
     # least that much, so no vertex can improve another vertex of its own bucket: a bucket
     # is final when it is reached, its vertices settle at their current distance, in any
@@ -137,13 +179,8 @@ def dijkstra_grid(
     n_used = 0
     live = 0
     cnt_me = 0  # unsettled vertices tentatively labelled `me`
-    remaining = 0
-    if mode == MODE_SETTLE_TARGETS:
-        for v in range(target.shape[0]):
-            if target[v]:
-                remaining += 1
-        if remaining == 0:
-            return 0, -1
+    if mode == MODE_SETTLE_TARGETS and remaining == 0:
+        return 0, -1, 0
     offs = np.empty(8, np.int64)
     for k in range(8):
         offs[k] = DIR_DR[k] * cols + DIR_DC[k]
@@ -152,6 +189,9 @@ def dijkstra_grid(
         v = src[s]
         if dist[v] == 0 and rank[owner[v]] <= rank[s]:
             continue
+        if dist[v] == INF:
+            touched[n_touched] = v
+            n_touched += 1
         dist[v] = 0
         owner[v] = s
         first[v] = -1
@@ -173,7 +213,7 @@ def dijkstra_grid(
     n_settled = 0
     hit = -1
     if mode == MODE_OWN_CELL and cnt_me == 0:
-        return 0, -1
+        return 0, -1, n_touched
     cur = 0  # current bucket number (absolute); its slot is cur & mask
     while live > 0:
         slot = cur & mask
@@ -197,11 +237,12 @@ def dijkstra_grid(
         k_own = owner[q]
         if k_own == me:
             cnt_me -= 1
-        if mode == MODE_FIRST_TARGET and target[q]:
+        is_target = (mark[q] & 2) != 0 or (vgvd_targets and special[q] and not mark[q] & 4)
+        if mode == MODE_FIRST_TARGET and is_target:
             # Every target of this bucket is final; keep the one of smallest (key, vertex).
             if hit < 0 or key < dist[hit] or (key == dist[hit] and q < hit):
                 hit = q
-        if mode == MODE_SETTLE_TARGETS and target[q]:
+        if mode == MODE_SETTLE_TARGETS and is_target:
             remaining -= 1
             if remaining == 0:
                 break
@@ -225,7 +266,10 @@ def dijkstra_grid(
                     r_own == ro and (f_new > first[w] or (f_new == first[w] and q >= pred[w]))
                 ):
                     continue
-            if dw != INF and owner[w] == me:
+            if dw == INF:
+                touched[n_touched] = w
+                n_touched += 1
+            elif owner[w] == me:
                 cnt_me -= 1  # w leaves the robot's tentative cell
             if k_own == me:
                 cnt_me += 1
@@ -249,34 +293,41 @@ def dijkstra_grid(
             live += 1
         if mode == MODE_OWN_CELL and cnt_me == 0:
             break
-    if n_blocked:
-        for v in range(V):
-            if blocked[v]:
-                dist[v] = INF
-                settled[v] = True
-    return n_settled, hit
+    return n_settled, hit, n_touched
 
 
 @njit(cache=True, nogil=True)
-def accumulate(cols, settled, owner, first, dist, phi, src, tick, cell_size, n_src):
+def reset(touched, n_touched, dist, owner, first, pred, settled):
+    """Put back the reset state of the vertices a search wrote (see :func:`dijkstra_grid`)."""
+    for i in range(n_touched):
+        v = touched[i]
+        dist[v] = INF
+        owner[v] = -1
+        first[v] = -1
+        pred[v] = -1
+        settled[v] = False
+
+
+@njit(cache=True, nogil=True)
+def accumulate(cols, verts, owner, first, dist, phi, src, tick, cell_size, n_src):
     """Per-source H* share and gradient I (Algorithm 2, line 17) over settled vertices.
 
-    Sums run in flat-index order, so any two searches with equal labels give bit-equal
-    results. Returns ``(costs[n_src], grads[n_src, 2])`` with ``costs`` not yet multiplied by
-    the cell area.
+    ``verts`` are the settled vertices in increasing flat index, ``owner``, ``first`` and
+    ``dist`` their labels (aligned with ``verts``). Sums run in flat-index order, so any two
+    searches with equal labels give bit-equal results. Returns ``(costs[n_src],
+    grads[n_src, 2])`` with ``costs`` not yet multiplied by the cell area.
     """
     costs = np.zeros(n_src)
     grads = np.zeros((n_src, 2))
-    for v in range(settled.shape[0]):
-        if not settled[v]:
-            continue
-        o = owner[v]
+    for i in range(verts.shape[0]):
+        v = verts[i]
+        o = owner[i]
         if o < 0:
             continue
-        d = dist[v] * tick
+        d = dist[i] * tick
         wv = phi[v] * d
         costs[o] += wv * d
-        f = first[v]
+        f = first[i]
         if f >= 0:
             p = src[o]
             fr = f // cols

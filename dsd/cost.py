@@ -13,11 +13,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _kernels as K
-from .dijkstra import search, source_ranks
+from .dijkstra import local_search, search, source_ranks
 from .environment import Environment
 from .errors import GraphError
 
-__all__ = ["Tessellation", "cell_costs", "deployment_cost", "tessellate"]
+__all__ = ["Tessellation", "cell_costs", "deployment_cost", "region_cost", "tessellate"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,12 +67,13 @@ def tessellate(
     res = search(env, cl, ranks=source_ranks(env, cl, ids))
     R, C = env.shape
     src = np.array([env.flat(c) for c in cl], dtype=np.int64)
+    verts = np.flatnonzero(res.done)
     costs, grads = K.accumulate(
         C,
-        res.done,
-        res.owner,
-        res.first,
-        res.dist,
+        verts,
+        res.owner[verts],
+        res.first[verts],
+        res.dist[verts],
         env.density.ravel(),
         src,
         env.tick,
@@ -102,10 +103,18 @@ def cell_costs(env: Environment, source: tuple[int, int], region: NDArray[np.boo
     The search stops once every cell of ``region`` is settled; unreachable region cells
     make the cost infinite.
     """
-    res = search(env, [source], mode=K.MODE_SETTLE_TARGETS, target=region)
-    idx = np.flatnonzero(region.ravel())
-    dt = res.dist[idx]
-    if np.any(dt == np.iinfo(np.int64).max):
-        return float("inf")
-    dv = dt.astype(np.float64) * env.tick
-    return float(np.dot(dv * dv, env.density.ravel()[idx]) * env.cell_area)
+    return region_cost(env, source, np.flatnonzero(np.asarray(region, dtype=bool).ravel()))
+
+
+def region_cost(env: Environment, source: tuple[int, int], verts: NDArray[np.int64]) -> float:
+    """:func:`cell_costs` of the region of flat vertices ``verts`` (increasing order), at
+    the cost of the search to them rather than of the map."""
+    src = np.array([env.flat(source)], dtype=np.int64)
+    res = local_search(env, src, mode=K.MODE_SETTLE_TARGETS, targets=verts)
+    if verts.size == 0:
+        return 0.0
+    pos = np.minimum(np.searchsorted(res.verts, verts), max(res.verts.size - 1, 0))
+    if res.verts.size == 0 or np.any(res.verts[pos] != verts):
+        return float("inf")  # a region cell the search did not settle: unreachable
+    dv = res.dist[pos].astype(np.float64) * env.tick
+    return float(np.dot(dv * dv, env.density.ravel()[verts]) * env.cell_area)

@@ -27,10 +27,13 @@ Deviations from the paper's pseudo-code, both deliberate:
 from __future__ import annotations
 
 import heapq
+import math
+import threading
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,7 +44,9 @@ from .errors import GraphError
 
 __all__ = [
     "DijkstraResult",
+    "LocalResult",
     "SearchResult",
+    "local_search",
     "modified_dijkstra",
     "search",
     "source_ranks",
@@ -89,6 +94,15 @@ def source_ranks(
     return rank
 
 
+def _vertices(env: Environment, mask: NDArray[np.bool_] | None) -> NDArray[np.int64]:
+    if mask is None:
+        return _NONE
+    return np.flatnonzero(np.asarray(mask, dtype=bool).ravel()).astype(np.int64)
+
+
+_NONE = np.zeros(0, np.int64)
+
+
 def search(
     env: Environment,
     sources: Sequence[tuple[int, int]],
@@ -99,7 +113,8 @@ def search(
     target: NDArray[np.bool_] | None = None,
     blocked: NDArray[np.bool_] | None = None,
 ) -> SearchResult:
-    """Run the search core on ``env`` (see :mod:`dsd._kernels` for the modes).
+    """Run the search core on ``env`` (see :mod:`dsd._kernels` for the modes), with arrays
+    over the whole grid; :func:`local_search` costs only what the search reaches.
 
     ``blocked`` cells are never entered (sources are entered even when blocked)."""
     R, C = env.shape
@@ -112,12 +127,8 @@ def search(
     pred = np.full(V, -1, np.int64)
     order = np.empty(V, np.int64)
     done = np.zeros(V, np.bool_)
-    tgt = np.zeros(0, np.bool_) if target is None else np.ascontiguousarray(target.ravel())
-    blk = np.zeros(0, np.bool_)
-    if blocked is not None:
-        blk = np.array(blocked, dtype=bool).ravel()
-        blk[src] = False
-    n_settled, hit = K.dijkstra_grid(
+    blk = np.setdiff1d(_vertices(env, blocked), src)
+    n_settled, hit, _ = K.dijkstra_grid(
         R,
         C,
         env.edges.ravel(),
@@ -127,18 +138,140 @@ def search(
         rk,
         int(me),
         int(mode),
-        tgt,
+        _vertices(env, target),
+        _NONE,
+        False,
         blk,
+        np.zeros(V, np.uint8),
         dist,
         owner,
         first,
         pred,
         order,
         done,
+        np.empty(V, np.int64),
     )
-    if blocked is not None:
-        done &= owner >= 0
     return SearchResult(dist, owner, first, pred, order, int(n_settled), int(hit), done)
+
+
+@dataclass(frozen=True, eq=False)
+class LocalResult:
+    """What :func:`local_search` settled, as arrays over the settled vertices only.
+
+    ``verts`` are the settled vertices in increasing flat index and ``dist`` (ticks),
+    ``owner``, ``first`` their labels; ``hit`` and ``hit_first`` the target reached in
+    ``MODE_FIRST_TARGET`` and its first vertex (-1 if none); ``reach``, in that mode only (NaN
+    otherwise), the largest distance in metres from the first source's cell centre to a
+    vertex the search wrote (which bounds every vertex whose target or blocked status could
+    have changed the result).
+    """
+
+    verts: NDArray[np.int64]
+    dist: NDArray[np.int64]
+    owner: NDArray[np.int32]
+    first: NDArray[np.int64]
+    hit: int
+    hit_first: int
+    reach: float
+
+
+class _Scratch:
+    """One thread's reusable per-vertex arrays for one environment, kept in their reset
+    state between searches (each search resets what it wrote)."""
+
+    def __init__(self, V: int) -> None:
+        self.dist = np.full(V, _INF, np.int64)
+        self.owner = np.full(V, -1, np.int32)
+        self.first = np.full(V, -1, np.int64)
+        self.pred = np.full(V, -1, np.int64)
+        self.order = np.empty(V, np.int64)
+        self.done = np.zeros(V, np.bool_)
+        self.touched = np.empty(V, np.int64)
+        self.mark = np.zeros(V, np.uint8)
+
+
+_LOCAL = threading.local()
+
+
+def _scratch(env: Environment) -> _Scratch:
+    per_env = getattr(_LOCAL, "per_env", None)
+    if per_env is None:
+        per_env = _LOCAL.per_env = weakref.WeakKeyDictionary()
+    sc = per_env.get(env)
+    if sc is None:
+        R, C = env.shape
+        sc = per_env[env] = _Scratch(R * C)
+    return sc
+
+
+def local_search(
+    env: Environment,
+    src: NDArray[np.int64],
+    *,
+    ranks: NDArray[np.int64] | None = None,
+    me: int = -1,
+    mode: int = K.MODE_OWN_CELL,
+    targets: NDArray[np.int64] = _NONE,
+    excluded: NDArray[np.int64] = _NONE,
+    vgvd_targets: bool = False,
+    blocked: NDArray[np.int64] = _NONE,
+) -> LocalResult:
+    """The search core on flat source vertices ``src``, at a cost proportional to what it
+    reaches: the per-vertex arrays are this thread's scratch for ``env``, reset after use.
+
+    ``targets`` (flat vertices) and, with ``vgvd_targets``, every VGVD vertex not in
+    ``excluded`` are the targets of the target modes; ``blocked`` vertices are never entered
+    (sources are entered even when blocked).
+    """
+    R, C = env.shape
+    sc = _scratch(env)
+    rk = np.arange(len(src), dtype=np.int64) if ranks is None else ranks
+    if blocked.size:
+        blocked = blocked[~np.isin(blocked, src)]
+    n_settled, hit, n_touched = K.dijkstra_grid(
+        R,
+        C,
+        env.edges.ravel(),
+        env.vgvd.ravel(),
+        env.ticks,
+        src,
+        rk,
+        int(me),
+        int(mode),
+        targets,
+        excluded,
+        vgvd_targets,
+        blocked,
+        sc.mark,
+        sc.dist,
+        sc.owner,
+        sc.first,
+        sc.pred,
+        sc.order,
+        sc.done,
+        sc.touched,
+    )
+    try:
+        verts = np.sort(sc.order[:n_settled])
+        reach = math.nan
+        if mode == K.MODE_FIRST_TARGET and n_touched:
+            touched = sc.touched[:n_touched]
+            r0, c0 = divmod(int(src[0]), C)
+            dr, dc = touched // C - r0, touched % C - c0
+            reach = math.sqrt(int((dr * dr + dc * dc).max())) * env.cell_size
+        elif mode == K.MODE_FIRST_TARGET:
+            reach = 0.0
+        return LocalResult(
+            verts,
+            sc.dist[verts],
+            sc.owner[verts],
+            sc.first[verts],
+            int(hit),
+            int(sc.first[hit]) if hit >= 0 else -1,
+            reach,
+        )
+    finally:
+        K.reset(sc.touched, n_touched, sc.dist, sc.owner, sc.first, sc.pred, sc.done)
 
 
 class DijkstraResult:
@@ -172,10 +305,7 @@ class DijkstraResult:
     def __init__(
         self,
         env: Environment,
-        flat_dist: NDArray[np.int64],
-        flat_owner: NDArray[np.int32],
-        flat_first: NDArray[np.int64],
-        done: NDArray[np.bool_],
+        labels: LocalResult,
         gradient: NDArray[np.float64],
         next_cell: tuple[int, int] | None,
         cell_cost: float,
@@ -183,47 +313,57 @@ class DijkstraResult:
         me: int,
     ) -> None:
         self._env = env
-        self._dist = flat_dist
-        self._owner = flat_owner
-        self._first = flat_first
-        self._done = done
+        self._labels = labels
         self.gradient = gradient
         self.next_cell = next_cell
         self.cell_cost = cell_cost
         self.complete = complete
         self.me = me
 
+    def _full(self, values: NDArray[Any], fill: object, dtype: type) -> NDArray[Any]:
+        R, C = self._env.shape
+        out: NDArray[Any] = np.full(R * C, fill, dtype=dtype)
+        out[self._labels.verts] = values
+        return out.reshape(R, C)
+
     @cached_property
     def settled(self) -> NDArray[np.bool_]:
-        return self._done.reshape(self._env.shape)
+        return self._full(np.ones(self._labels.verts.size, bool), False, np.bool_)
 
     @cached_property
     def owner(self) -> NDArray[np.int64]:
-        return np.where(self._done, self._owner, -1).astype(np.int64).reshape(self._env.shape)
+        return self._full(self._labels.owner, -1, np.int64)
 
     @cached_property
     def distance(self) -> NDArray[np.float64]:
-        d = np.where(self._done, self._dist.astype(np.float64) * self._env.tick, np.inf)
-        return d.reshape(self._env.shape)
+        d = self._labels.dist.astype(np.float64) * self._env.tick
+        return self._full(d, np.inf, np.float64)
 
     @cached_property
     def first_vertex(self) -> NDArray[np.int64]:
         C = self._env.shape[1]
-        fv = np.where(self._done & (self._first >= 0), self._first, -1)
+        fv = self._full(self._labels.first, -1, np.int64).ravel()
         rc = np.stack([np.where(fv >= 0, fv // C, -1), np.where(fv >= 0, fv % C, -1)], axis=-1)
         return rc.reshape(*self._env.shape, 2)
 
+    @cached_property
+    def _own(self) -> NDArray[np.bool_]:
+        return self._labels.owner == self.me
+
     def cell_mask(self) -> NDArray[np.bool_]:
         """The robot's own cell GGVD*_me as a boolean image."""
-        return ((self._owner == self.me) & self._done).reshape(self._env.shape)
+        R, C = self._env.shape
+        out = np.zeros(R * C, bool)
+        out[self.cell_vertices()] = True
+        return out.reshape(R, C)
 
     def cell_vertices(self) -> NDArray[np.int64]:
-        """Flat indices of the robot's own cell."""
-        return np.flatnonzero((self._owner == self.me) & self._done)
+        """Flat indices of the robot's own cell, in increasing order."""
+        return self._labels.verts[self._own]
 
-    def distances_of(self, flat: NDArray[np.int64]) -> NDArray[np.float64]:
-        """d* of the given flat vertices."""
-        return self._dist[flat].astype(np.float64) * self._env.tick
+    def cell_distances(self) -> NDArray[np.float64]:
+        """d* of the robot's own cell's vertices (aligned with :meth:`cell_vertices`)."""
+        return self._labels.dist[self._own].astype(np.float64) * self._env.tick
 
 
 def _check_sources(env: Environment, sources: Sequence[object], me: int) -> list[tuple[int, int]]:
@@ -288,21 +428,22 @@ def modified_dijkstra(
         raise GraphError(f"`method` must be 'fast' or 'plain', got {method!r}")
     cells = _check_sources(env, sources, me)
     ranks = source_ranks(env, cells, ids)
+    src = np.array([env.flat(c) for c in cells], dtype=np.int64)
     if method == "fast":
         mode = K.MODE_OWN_CELL if early_stop else K.MODE_FULL
-        res = search(env, cells, ranks=ranks, me=int(me), mode=mode)
-        dist, owner, first, done = res.dist, res.owner, res.first, res.done
+        labels = local_search(env, src, ranks=ranks, me=int(me), mode=mode)
     else:
         if early_stop:
             raise GraphError("`early_stop` is only available with method='fast'")
         dist, owner, first, done = _plain(env, cells, ranks)
-    src = np.array([env.flat(c) for c in cells], dtype=np.int64)
+        verts = np.flatnonzero(done)
+        labels = LocalResult(verts, dist[verts], owner[verts], first[verts], -1, -1, np.inf)
     costs, grads = K.accumulate(
         env.shape[1],
-        done,
-        owner,
-        first,
-        dist,
+        labels.verts,
+        labels.owner,
+        labels.first,
+        labels.dist,
         env.density.ravel(),
         src,
         env.tick,
@@ -312,10 +453,7 @@ def modified_dijkstra(
     grad = np.array(grads[me])
     return DijkstraResult(
         env,
-        dist,
-        owner,
-        first,
-        done,
+        labels,
         grad,
         line_25(env, cells[me], grad),
         float(costs[me]) * env.cell_area,

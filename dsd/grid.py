@@ -170,7 +170,7 @@ def bridge_groups(
     pred = np.full(V, -1, np.int64)
     order = np.empty(V, np.int64)
     ticks = np.array([1 << 20, round((1 << 20) * math.sqrt(2.0))] * 2, dtype=np.int64)
-    none = np.zeros(0, np.bool_)
+    none = np.zeros(0, np.int64)
     K.dijkstra_grid(
         rows,
         cols,
@@ -183,12 +183,16 @@ def bridge_groups(
         K.MODE_FULL,
         none,
         none,
+        False,
+        none,
+        np.zeros(V, np.uint8),
         dist,
         owner,
         first,
         pred,
         order,
         np.zeros(V, np.bool_),
+        np.empty(V, np.int64),
     )
     lab = np.where(owner >= 0, group[np.maximum(owner, 0)], -1)
     cands: list[tuple[int, int, int]] = []

@@ -57,7 +57,7 @@ def claim_possible(
     s = env.cell_size
     x = ((cells % C) + 0.5) * s
     y = (R - cells // C - 0.5) * s
-    slack = res.distances_of(cells) - (env.w1 - env.w2) * vgvd_distance(env).ravel()[cells]
+    slack = res.cell_distances() - (env.w1 - env.w2) * vgvd_distance(env).ravel()[cells]
     pts = env.centres(candidates)
     out = np.zeros(len(candidates), dtype=bool)
     if cells.size == 0:
