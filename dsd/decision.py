@@ -70,12 +70,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _kernels as K
-from .cost import cell_costs
-from .dijkstra import search
+from .cost import region_cost
+from .crowd import Crowd, _OwnCell
+from .dijkstra import DijkstraResult, local_search
 from .environment import Environment
 from .errors import GraphError
 from .methods import METHODS, euclidean_cells, free_centres
-from .neighbours import relevant_sources
+from .neighbours import relevant_sources, vgvd_distance
 
 __all__ = [
     "STAY_MODES",
@@ -267,18 +268,22 @@ def step_allowed(
 def _blocker(
     env: Environment,
     me: RobotView,
-    neighbours: Sequence[RobotView],
+    crowd: Crowd,
     step: tuple[int, int],
     rule: DecisionRule,
     k: int,
+    skip: tuple[int, ...] = (),
 ) -> int | None:
-    """The neighbour (smallest id) against which the step is not allowed in round ``k``."""
+    """The robot of ``crowd`` (but ``me`` and ``skip``; smallest id) against which the step
+    is not allowed in round ``k``."""
     p = _pos(env, me)
     t = env.centre(step)
     far = 2.0 * rule.radius + rule.margin * 0.5 + float(math.hypot(*(t - p)))
+    reach = far + me.uncertainty + crowd.max_uncertainty
     hit: int | None = None
-    for nb in neighbours:
-        q = _pos(env, nb)
+    for j in crowd.near(p, reach * (1 + 1e-9) + 1e-9, exclude=(me.id, *skip), by="position"):
+        nb = crowd.views[j]
+        q = crowd.xy[j]
         slack = nb.uncertainty + me.uncertainty
         if math.hypot(float(q[0] - p[0]), float(q[1] - p[1])) >= far + slack:
             continue  # too far for any step to matter
@@ -300,9 +305,11 @@ class _Plan:
     # gradient steps under the dead-band: the own cell and its cost, from which the other
     # VGVD steps that also lower that cost are found when the step is blocked (then kept)
     origin: tuple[int, int] | None = None
-    region: NDArray[np.bool_] | None = None
+    region: NDArray[np.int64] | None = None  # flat vertices of the own cell
     here: float = 0.0
     alts: list[tuple[int, int]] | None = None
+    # robots farther than ``reach`` metres (cell centres) cannot change the plan
+    reach: float = math.inf
 
     def alternatives(self, env: Environment) -> list[tuple[int, int]]:
         """Other steps that lower the own cell's cost (partition fixed), best first."""
@@ -318,18 +325,18 @@ class _Plan:
 def _cheaper_steps(
     env: Environment,
     cell: tuple[int, int],
-    region: NDArray[np.bool_],
+    region: NDArray[np.int64],
     here: float,
     *,
     skip: tuple[int, int] | None = None,
 ) -> list[tuple[int, int]]:
-    """The VGVD steps from ``cell`` (but ``skip``) that lower the cost of ``region`` below
-    ``here``, cheapest first."""
+    """The VGVD steps from ``cell`` (but ``skip``) that lower the cost of ``region`` (flat
+    vertices) below ``here``, cheapest first."""
     ranked: list[tuple[float, tuple[int, int]]] = []
     for c in env.neighbours(cell):
         if c == skip or not env.vgvd[c]:
             continue
-        cost = cell_costs(env, c, region)
+        cost = region_cost(env, c, region)
         if cost < here * (1.0 - 1e-12):
             ranked.append((cost, c))
     return [c for _, c in sorted(ranked)]
@@ -395,77 +402,155 @@ STEPS: dict[str, Callable[[Environment, RobotView, Sequence[RobotView], Decision
 
 
 def _footprints(
-    env: Environment, others: Sequence[RobotView], rule: DecisionRule
-) -> NDArray[np.bool_]:
-    """Cells whose centre is within :func:`planning_clearance` of one of ``others``' cell
-    centres."""
+    env: Environment, crowd: Crowd, idx: NDArray[np.int64], rule: DecisionRule
+) -> NDArray[np.int64]:
+    """Flat vertices, sorted, whose centre is within :func:`planning_clearance` of the cell
+    centre of one of the robots ``idx``."""
+    R, C = env.shape
+    reach = planning_clearance(rule) / env.cell_size
+    k = math.ceil(reach)
+    d = np.arange(-k, k + 1, dtype=np.float64)
+    dr, dc = np.meshgrid(d, d, indexing="ij")
+    disc = dr * dr + dc * dc < reach * reach
+    orr, occ = dr[disc].astype(np.int64), dc[disc].astype(np.int64)
+    rr = crowd.rc[idx, 0][:, None] + orr[None, :]
+    cc = crowd.rc[idx, 1][:, None] + occ[None, :]
+    inside = (rr >= 0) & (rr < R) & (cc >= 0) & (cc < C)
+    return np.unique(rr[inside] * C + cc[inside])
+
+
+def _start_reach(env: Environment, rule: DecisionRule) -> float:
+    """The first radius (metres) within which a plan looks at other robots."""
+    return 16.0 * env.cell_size + 2.0 * planning_clearance(rule)
+
+
+def _plan_to_vgvd(
+    env: Environment, me: RobotView, crowd: Crowd, rule: DecisionRule, reach: float
+) -> _Plan:
+    """The step towards the VGVD (module docstring, item 1), looking at the robots within
+    ``reach`` of the robot's cell centre, then farther until the searches stay clear of
+    every robot left out (exact: a robot farther than the searches' reach, one step and
+    :func:`planning_clearance` cannot change what they see, in this configuration or in
+    any other that differs only farther away)."""
+    cell = me.cell
+    own = env.flat(cell)
+    src = np.array([own], dtype=np.int64)
+    centre = env.centre(cell)
+    clear = planning_clearance(rule)
+    total = len(crowd) - (1 if me.id in crowd.index else 0)
+    vg = env.vgvd.ravel()
+    while True:
+        idx = crowd.near(centre, reach, exclude=(me.id,))
+        occupied = np.unique(crowd.flat[idx])
+        on = crowd.on_vgvd[idx]
+        settled = _footprints(env, crowd, idx[on], rule)
+        moving = _footprints(env, crowd, idx[~on], rule)
+        # target: VGVD cells neither occupied nor near a settled robot; blocked: footprints
+        # that are not targets (the own cell is a source, never blocked)
+        excluded = np.union1d(occupied, settled)
+        foot = np.union1d(settled, moving[~vg[moving] | np.isin(moving, occupied)])
+        foot = foot[foot != own]
+        res = local_search(
+            env, src, mode=K.MODE_FIRST_TARGET, excluded=excluded, vgvd_targets=True, blocked=foot
+        )
+        seen = res.reach
+        if res.hit < 0:
+            res = local_search(
+                env,
+                src,
+                mode=K.MODE_FIRST_TARGET,
+                excluded=occupied,
+                vgvd_targets=True,
+                blocked=occupied[occupied != own],
+            )
+            seen = max(seen, res.reach)
+        # every vertex the searches looked at (written, or blocked next to one written)
+        # is within `seen` plus one diagonal step; a robot's footprint within `clear`
+        need = _tight(seen + math.sqrt(2.0) * env.cell_size + clear)
+        if len(idx) == total or need < reach:
+            break
+        reach = max(2.0 * reach, need + 2.0 * env.cell_size)
+    # the plan depends only on the robots within `need` (or on all, if none is left out)
+    need = need if need < reach else math.inf
+    if res.hit < 0:
+        return _Plan(None, "stuck", None, None, 0, reach=need)
+    step = env.unflat(res.hit_first)
+    return _Plan(step, "to_vgvd", step, None, 0, reach=need)
+
+
+def _tight(r: float) -> float:
+    """A radius just beyond ``r`` metres, clear of rounding in the distances compared."""
+    return r * (1 + 1e-6) + 1e-6
+
+
+def _claim_reach(
+    env: Environment, res: DijkstraResult | _OwnCell, centre: NDArray[np.float64]
+) -> float:
+    """Metres from ``centre`` (the robot's cell centre) beyond which no robot on the VGVD
+    can claim any of the robot's cell: the bound of :func:`dsd.neighbours.claim_possible`,
+    taken from the cell's farthest side."""
+    cells = res.cell_vertices()
+    if cells.size == 0:
+        return 0.0
     R, C = env.shape
     s = env.cell_size
-    foot = np.zeros((R, C), dtype=bool)
-    reach = planning_clearance(rule) / s
-    k = math.ceil(reach)
-    for nb in others:
-        r0, c0 = nb.cell
-        rs = np.arange(max(r0 - k, 0), min(r0 + k + 1, R))
-        cs = np.arange(max(c0 - k, 0), min(c0 + k + 1, C))
-        if rs.size == 0 or cs.size == 0:
-            continue
-        dr = (rs - r0)[:, None].astype(np.float64)
-        dc = (cs - c0)[None, :].astype(np.float64)
-        foot[rs[0] : rs[-1] + 1, cs[0] : cs[-1] + 1] |= dr * dr + dc * dc < reach * reach
-    return foot
+    x = ((cells % C) + 0.5) * s
+    y = (R - cells // C - 0.5) * s
+    slack = res.cell_distances() - (env.w1 - env.w2) * vgvd_distance(env).ravel()[cells]
+    bound = slack * (1 + 1e-9) + 1e-12
+    return float(np.max(np.hypot(x - centre[0], y - centre[1]) + bound / env.w2))
 
 
-def _plan(
-    env: Environment, me: RobotView, others: Sequence[RobotView], rule: DecisionRule
+def _shares_cells(crowd: Crowd, me: RobotView) -> bool:
+    """Whether ``me``'s cell is its cell in the crowd's shared tessellation: the crowd is
+    shared and holds ``me``, on the VGVD, as it is."""
+    k = crowd.index.get(me.id)
+    return crowd.shared and k is not None and crowd.views[k] == me
+
+
+def _plan_gradient(
+    env: Environment, me: RobotView, crowd: Crowd, rule: DecisionRule, reach: float
 ) -> _Plan:
+    """The modified Dijkstra step (module docstring, items 2-3) from the robots on the VGVD
+    within ``reach``, then farther until no robot left out could claim part of the own
+    cell (exact, :mod:`dsd.neighbours`)."""
     cell = me.cell
-    rule_kind = METHODS[rule.method].step
-    if rule_kind != "roadmap":
-        return STEPS[rule_kind](env, me, others, rule)
-    if not env.vgvd[cell]:
-        # The nearest VGVD cell clear of the robots already on the VGVD, by a path clear of
-        # every robot's disc; failing that, the paper's "closest cell not occupied", by a
-        # path not through another robot's cell (the collision rule then holds the robot
-        # until the way clears). Robots still off the VGVD do not move the target: they are
-        # on their way too, and aiming away from where they just were makes two robots
-        # side by side re-aim after each other for ever.
-        occupied = np.zeros(env.shape, dtype=bool)
-        for nb in others:
-            occupied[nb.cell] = True
-        settled = _footprints(env, [nb for nb in others if env.vgvd[nb.cell]], rule)
-        target = env.vgvd & ~occupied & ~settled
-        moving = _footprints(env, [nb for nb in others if not env.vgvd[nb.cell]], rule)
-        foot = (settled | moving) & ~target
-        foot[cell] = False
-        res = search(env, [cell], mode=K.MODE_FIRST_TARGET, target=target, blocked=foot)
-        if res.hit < 0:
-            res = search(
-                env,
-                [cell],
-                mode=K.MODE_FIRST_TARGET,
-                target=env.vgvd & ~occupied,
-                blocked=occupied,
-            )
-        if res.hit < 0:
-            return _Plan(None, "stuck", None, None, 0)
-        step = env.unflat(int(res.first[res.hit]))
-        return _Plan(step, "to_vgvd", step, None, 0)
-    on = [nb for nb in others if env.vgvd[nb.cell]]
-    res_md, _ = relevant_sources(env, cell, me.id, [(nb.id, nb.cell) for nb in on])
+    centre = env.centre(cell)
+    total = int(crowd.on_vgvd.sum()) - (
+        1 if me.id in crowd.index and crowd.on_vgvd[crowd.index[me.id]] else 0
+    )
+    res_md: DijkstraResult | _OwnCell
+    while True:
+        idx = crowd.near(centre, reach, exclude=(me.id,), on_vgvd=True)
+        # The plan depends on the robots that could claim part of the own cell and on those
+        # that shaped it (the sources used; in a shared tessellation, the robots whose cells
+        # touch it): with every robot within `need` unchanged, it is unchanged.
+        if _shares_cells(crowd, me):
+            res_md = crowd.own_cells().of(me.id)
+            shaped = res_md.sources_reach
+        else:
+            cands = [(int(crowd.ids[j]), (int(crowd.rc[j, 0]), int(crowd.rc[j, 1]))) for j in idx]
+            res_md, used = relevant_sources(env, cell, me.id, cands)
+            pts = crowd.centres[[crowd.index[i] for i in used[1:]]]
+            shaped = float(np.hypot(*(pts - centre).T).max()) if len(used) > 1 else 0.0
+        need = _tight(max(_claim_reach(env, res_md, centre), shaped))
+        if len(idx) == total or need < reach:
+            break
+        reach = max(2.0 * reach, need + 2.0 * env.cell_size)
+    reach = need if need < reach else math.inf  # what the plan depends on, as above
     grad = res_md.gradient
-    own = res_md.cell_mask()
-    size = int(own.sum())
+    own = res_md.cell_vertices()
+    size = int(own.size)
     if res_md.next_cell is None:
-        return _Plan(None, "stuck", None, grad, size)
+        return _Plan(None, "stuck", None, grad, size, reach=reach)
     step = res_md.next_cell
     if rule.deadband == "descent":
         here = res_md.cell_cost
-        there = cell_costs(env, step, own)
+        there = region_cost(env, step, own)
         if not there < here * (1.0 - 1e-12):
             alts = _cheaper_steps(env, cell, own, here, skip=step)
             if not alts:
-                return _Plan(None, "rest", step, grad, size)
+                return _Plan(None, "rest", step, grad, size, reach=reach)
             return _Plan(
                 alts[0],
                 "gradient",
@@ -476,27 +561,56 @@ def _plan(
                 region=own,
                 here=here,
                 alts=alts[1:],
+                reach=reach,
             )
-        return _Plan(step, "gradient", step, grad, size, origin=cell, region=own, here=here)
-    return _Plan(step, "gradient", step, grad, size)
+        return _Plan(
+            step, "gradient", step, grad, size, origin=cell, region=own, here=here, reach=reach
+        )
+    return _Plan(step, "gradient", step, grad, size, reach=reach)
+
+
+def _plan(
+    env: Environment, me: RobotView, crowd: Crowd, rule: DecisionRule, reach: float | None = None
+) -> _Plan:
+    """``me``'s plan from the robots of ``crowd`` but itself; ``reach``: where to start
+    looking (metres; the result does not depend on it)."""
+    rule_kind = METHODS[rule.method].step
+    if rule_kind != "roadmap":
+        others = [crowd.views[j] for j in crowd.others((me.id,))]
+        return STEPS[rule_kind](env, me, others, rule)
+    start = _start_reach(env, rule)
+    if reach is not None and math.isfinite(reach):
+        start = max(start, 1.25 * reach)  # the last plan's reach: a good guess
+    if not env.vgvd[me.cell]:
+        # The nearest VGVD cell clear of the robots already on the VGVD, by a path clear of
+        # every robot's disc; failing that, the paper's "closest cell not occupied", by a
+        # path not through another robot's cell (the collision rule then holds the robot
+        # until the way clears). Robots still off the VGVD do not move the target: they are
+        # on their way too, and aiming away from where they just were makes two robots
+        # side by side re-aim after each other for ever.
+        return _plan_to_vgvd(env, me, crowd, rule, start)
+    return _plan_gradient(env, me, crowd, rule, start)
 
 
 def _plan_key(
-    env: Environment, me: RobotView, others: Sequence[RobotView], rule: DecisionRule
+    env: Environment, me: RobotView, crowd: Crowd, rule: DecisionRule, reach: float
 ) -> tuple[object, ...]:
-    seen: tuple[object, ...]
-    if METHODS[rule.method].step != "roadmap" or not env.vgvd[me.cell]:
-        seen = tuple(sorted((nb.id, nb.cell) for nb in others))
+    """What ``me``'s plan depends on: its cell, and the cells of the robots within the
+    plan's ``reach`` that enter it (every robot for a step rule other than the roadmap's)."""
+    if METHODS[rule.method].step != "roadmap" or not math.isfinite(reach):
+        idx = crowd.others((me.id,))
+    elif not env.vgvd[me.cell]:
+        idx = crowd.near(env.centre(me.cell), reach, exclude=(me.id,))
     else:
         # only the robots on the VGVD enter the modified Dijkstra
-        seen = tuple(sorted((nb.id, nb.cell) for nb in others if env.vgvd[nb.cell]))
-    return (me.id, me.cell, rule.deadband, rule.method, seen)
+        idx = crowd.near(env.centre(me.cell), reach, exclude=(me.id,), on_vgvd=True)
+    return (me.id, me.cell, rule.deadband, rule.method, reach, crowd.seen(idx))
 
 
 def _cached_plan(
     env: Environment,
     me: RobotView,
-    others: Sequence[RobotView],
+    crowd: Crowd,
     rule: DecisionRule,
     cache: PlanCache | None,
     *,
@@ -507,14 +621,17 @@ def _cached_plan(
     ``peer``: ``me`` is a neighbour whose plan this robot predicts (the cache keeps one per
     neighbour, and counts only its own robot's hits and misses)."""
     if cache is None:
-        return _plan(env, me, others, rule)
-    key = _plan_key(env, me, others, rule)
+        return _plan(env, me, crowd, rule)
     old = cache.peers.get(me.id) if peer else (cache.key, cache.plan)
-    if old is not None and old[0] == key and old[1] is not None:
-        cache.hits += 0 if peer else 1
-        return old[1]
+    reach = None
+    if old is not None and old[0] is not None and old[1] is not None:
+        reach = old[1].reach
+        if old[0] == _plan_key(env, me, crowd, rule, reach):
+            cache.hits += 0 if peer else 1
+            return old[1]
     cache.misses += 0 if peer else 1
-    plan = _plan(env, me, others, rule)
+    plan = _plan(env, me, crowd, rule, reach)
+    key = _plan_key(env, me, crowd, rule, plan.reach)
     if peer:
         cache.peers[me.id] = (key, plan)
     else:
@@ -525,7 +642,7 @@ def _cached_plan(
 def _give_way(
     env: Environment,
     me: RobotView,
-    others: Sequence[RobotView],
+    crowd: Crowd,
     rule: DecisionRule,
     k: int,
     cache: PlanCache | None,
@@ -544,15 +661,18 @@ def _give_way(
     """
     p = _pos(env, me)
     near = 2.0 * rule.radius + rule.margin
-    for nb in sorted(others, key=lambda v: v.id):
+    wide = (near + me.uncertainty + crowd.max_uncertainty) * (1 + 1e-9) + 1e-9
+    close = crowd.near(p, wide, exclude=(me.id,), by="position")
+    for j in sorted(close.tolist(), key=lambda j: int(crowd.ids[j])):
+        nb = crowd.views[j]
         if not has_way(nb.id, me.id, k):
             continue
-        q = _pos(env, nb)
+        q = crowd.xy[j]
         slack = nb.uncertainty + me.uncertainty
         if math.hypot(float(q[0] - p[0]), float(q[1] - p[1])) >= near + slack:
             continue
-        view = [me] + [o for o in others if o.id != nb.id]
-        theirs = _cached_plan(env, nb, view, rule, cache, peer=True)
+        # the neighbour's view: this robot and the others, all but itself
+        theirs = _cached_plan(env, nb, crowd, rule, cache, peer=True)
         if theirs.step is None:
             continue
         t = env.centre(theirs.step)
@@ -560,11 +680,10 @@ def _give_way(
             # Not held up by this robot. Held up by another, though, with this robot taking
             # away a step it could otherwise take (say the one way out of a dead end)? Then
             # make room: move away from it.
-            rest = [o for o in others if o.id != nb.id]
-            if _blocker(env, nb, view, theirs.step, rule, k) is None:
+            if _blocker(env, nb, crowd, theirs.step, rule, k) is None:
                 continue
             hemmed = any(
-                _blocker(env, nb, rest, c, rule, k) is None
+                _blocker(env, nb, crowd, c, rule, k, skip=(me.id,)) is None
                 and not step_allowed(rule, q, env.centre(c), p, way=True, slack=slack)
                 for c in env.neighbours(nb.cell)
             )
@@ -579,7 +698,7 @@ def _give_way(
             d_t = math.hypot(float(pc[0] - t[0]), float(pc[1] - t[1]))
             if not frees and d_t <= d_now:
                 continue  # neither frees the step nor makes room for it
-            if _blocker(env, me, others, c, rule, k) is not None:
+            if _blocker(env, me, crowd, c, rule, k) is not None:
                 continue
             score = (0 if frees else 1, 0 if env.vgvd[c] else 1, -d_t, c)
             if best is None or score < best[0]:
@@ -589,10 +708,24 @@ def _give_way(
     return None
 
 
+def _crowd(env: Environment, me: RobotView, neighbours: Sequence[RobotView] | Crowd) -> Crowd:
+    """The crowd a decision queries: ``neighbours`` itself when it is a :class:`Crowd` that
+    holds ``me`` as it is (the reference engine's, shared by every robot), else one built
+    from ``me`` and the neighbours (but any that carries ``me``'s id)."""
+    if isinstance(neighbours, Crowd):
+        k = neighbours.index.get(me.id)
+        if k is not None and neighbours.views[k] == me:
+            return neighbours
+        views: list[RobotView] = neighbours.views
+    else:
+        views = list(neighbours)
+    return Crowd(env, [me, *(nb for nb in views if nb.id != me.id)])
+
+
 def decide(
     env: Environment,
     me: RobotView,
-    neighbours: Sequence[RobotView],
+    neighbours: Sequence[RobotView] | Crowd,
     rule: DecisionRule,
     cache: PlanCache | None = None,
     *,
@@ -600,19 +733,19 @@ def decide(
 ) -> Decision:
     """Algorithm 1 for one robot: where to go from what it knows (see module docstring).
 
-    ``round`` is the iteration (lockstep) or decision number, which decides the right of
-    way between close robots (:func:`has_way`). With a ``cache`` (one per robot) the graph
-    part is re-used while no cell it depends on has changed; the result is the same as
-    without one.
+    ``neighbours``: the views of the other robots (one with ``me``'s id is ignored), or a
+    :class:`~dsd.crowd.Crowd` that may hold ``me`` too (built once, shared by many
+    decisions). ``round`` is the iteration (lockstep) or decision number, which decides the
+    right of way between close robots (:func:`has_way`). With a ``cache`` (one per robot)
+    the graph part is re-used while no cell it depends on has changed; the result is the
+    same as without one.
     """
     cell = env.check_cell(me.cell, "own cell")
     if not env.free[cell]:
         raise GraphError(f"robot {me.id} stands in {cell}, which is not a free cell")
     me = me if me.cell == cell else RobotView(me.id, cell, me.position, me.uncertainty)
-    others = [nb for nb in neighbours if nb.id != me.id]
-    for nb in others:
-        env.check_cell(nb.cell, f"robot {nb.id} cell")
-    plan = _cached_plan(env, me, others, rule, cache)
+    crowd = _crowd(env, me, neighbours)
+    plan = _cached_plan(env, me, crowd, rule, cache)
     grad, size = plan.gradient, plan.cell_size
     own: Decision
     if plan.step is None:
@@ -621,13 +754,13 @@ def decide(
         )
     else:
         step = plan.step
-        blocker = _blocker(env, me, others, step, rule, round)
+        blocker = _blocker(env, me, crowd, step, rule, round)
         if blocker is None:
             return Decision(
                 target=step, mode=plan.mode, proposed=step, gradient=grad, cell_size=size
             )
         for alt in plan.alternatives(env):
-            if _blocker(env, me, others, alt, rule, round) is None:
+            if _blocker(env, me, crowd, alt, rule, round) is None:
                 return Decision(
                     target=alt, mode=plan.mode, proposed=step, gradient=grad, cell_size=size
                 )
@@ -639,7 +772,7 @@ def decide(
             blocked_by=blocker,
             cell_size=size,
         )
-    way = _give_way(env, me, others, rule, round, cache)
+    way = _give_way(env, me, crowd, rule, round, cache)
     if way is not None:
         return Decision(
             target=way.target,

@@ -8,9 +8,10 @@ candidate) because of a lower bound on the metric of eq. 9:
     any path from a robot j standing on the VGVD to a cell x costs at least
     ``W2 |p_j - x| + (W1 - W2) h(x)``
 
-where ``h(x)`` is the Euclidean distance from x to the nearest VGVD cell centre: after the
-path last leaves the VGVD at some cell v every edge costs W1, so the cost is at least
-``W2 |p_j - v| + W1 |v - x| >= W2 |p_j - x| + (W1 - W2) |v - x|``.
+where ``h(x)`` is the length of the shortest grid path from x to a VGVD cell: after the path
+last leaves the VGVD at some cell v every edge costs W1, so with ``g`` the length of that
+part (at least ``h(x)``, and at least ``|v - x|``) the cost is at least
+``W2 |p_j - v| + W1 g >= W2 |p_j - x| + (W1 - W2) g``.
 
 If that bound exceeds ``d*_me(x)`` for every cell x of the robot's cell computed *without* j
 (a superset of its true cell), j cannot own or tie any of it, so leaving j out changes
@@ -24,8 +25,8 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import ndimage as ndi
 
+from . import _kernels as K
 from .dijkstra import DijkstraResult, modified_dijkstra
 from .environment import Environment
 
@@ -33,14 +34,49 @@ __all__ = ["claim_possible", "relevant_sources", "vgvd_distance"]
 
 
 def vgvd_distance(env: Environment) -> NDArray[np.float64]:
-    """``h``: metres from each cell centre to the nearest VGVD cell centre (cached)."""
+    """``h``: the length in metres of the shortest grid path from each cell to a VGVD cell,
+    every edge at its W1 cost (cached; ``inf`` where no VGVD cell can be reached).
+
+    It is at least the Euclidean distance to the nearest VGVD cell centre, and any path
+    leaving the VGVD at ``v`` for ``x`` costs at least ``W1 h(x)`` after ``v``; so
+    ``W2 |p_j - x| + (W1 - W2) h(x)`` is still a lower bound of the cost from ``j`` (module
+    docstring), and a far tighter one behind walls, where the nearest VGVD cell as the
+    crow flies is in the next room.
+    """
     cache = env.__dict__.setdefault("_cache", {})
     h = cache.get("vgvd_distance")
     if h is None:
-        if env.vgvd.any():
-            h = ndi.distance_transform_edt(~env.vgvd) * env.cell_size
-        else:
-            h = np.full(env.shape, np.inf)
+        R, C = env.shape
+        V = R * C
+        src = np.flatnonzero(env.vgvd.ravel()).astype(np.int64)
+        dist = np.full(V, np.iinfo(np.int64).max, np.int64)
+        if src.size:
+            none = np.zeros(0, np.int64)
+            K.dijkstra_grid(
+                R,
+                C,
+                env.edges.ravel(),
+                np.zeros(V, np.bool_),  # no W2 edge: every edge at its W1 cost
+                env.ticks,
+                src,
+                np.arange(src.size, dtype=np.int64),
+                -1,
+                K.MODE_FULL,
+                none,
+                none,
+                False,
+                none,
+                np.zeros(V, np.uint8),
+                dist,
+                np.full(V, -1, np.int32),
+                np.full(V, -1, np.int64),
+                np.full(V, -1, np.int64),
+                np.empty(V, np.int64),
+                np.zeros(V, np.bool_),
+                np.empty(V, np.int64),
+            )
+        reach = dist != np.iinfo(np.int64).max
+        h = np.where(reach, dist.astype(np.float64) * env.tick / env.w1, np.inf).reshape(R, C)
         h.setflags(write=False)
         cache["vgvd_distance"] = h
     return h

@@ -21,6 +21,7 @@ from .build import (
     start_cells,
     start_warnings,
 )
+from .crowd import Crowd
 from .decision import Decision, DecisionRule, PlanCache, RobotView, decide
 from .environment import Environment
 from .methods import METHODS, decision_environment, method_cost
@@ -91,11 +92,12 @@ def decide_all(
     once robots rest; the runtime's agents use them too.
     """
     views = [RobotView(int(i), tuple(c)) for i, c in zip(ids, cells, strict=True)]  # type: ignore[arg-type]
+    crowd = Crowd(env, views, shared=True)  # every robot knows every robot: one tessellation
     return [
         decide(
             env,
             v,
-            views[:k] + views[k + 1 :],
+            crowd,
             rule,
             None if caches is None else caches[k],
             round=round,

@@ -1,0 +1,236 @@
+"""The robots a robot knows, indexed by place, so that a decision looks only at those near it.
+
+A :class:`Crowd` holds one :class:`~dsd.decision.RobotView` per robot as arrays (ids, cells,
+cell centres, positions, uncertainties, on the VGVD or not) and answers "which robots stand
+within this distance of this point" from a list sorted by x: a binary search for the strip
+``|x - x0| < radius``, then an exact test on the strip. A decision asks only about the
+distances that can change it (the collision rule's reach, the region of the map its search
+reached), so its cost follows its neighbourhood, not the number of robots known.
+
+The reference engine builds one crowd per iteration and every robot queries it, leaving
+itself out; an agent builds one from its own knowledge.
+
+A *shared* crowd is one that every robot deciding from it knows entirely (the reference
+engine's perfect information). Then a robot's own GGVD* cell, computed from itself and the
+robots on the VGVD it knows, is its cell in the one tessellation of all the crowd's robots
+on the VGVD (the neighbour filter of :mod:`dsd.neighbours` is exact, and labels are
+canonical), so :meth:`Crowd.own_cells` computes that tessellation once for every robot.
+Sums run in flat order per robot in both, so the gradients and cell costs are bit-equal.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _kernels as K
+from .environment import Environment
+from .errors import GraphError
+
+if TYPE_CHECKING:
+    from .decision import RobotView
+
+__all__ = ["Crowd", "OwnCells"]
+
+
+class Crowd:
+    """Robot views on ``env`` with place queries (see the module docstring).
+
+    Raises
+    ------
+    GraphError
+        If a view's cell is not a ``(row, col)`` pair inside the grid, or two views share
+        an id.
+    """
+
+    def __init__(
+        self, env: Environment, views: Sequence[RobotView], *, shared: bool = False
+    ) -> None:
+        n = len(views)
+        self.env = env
+        self.shared = shared
+        self._cells: OwnCells | None = None
+        self.views = list(views)
+        self.ids = np.fromiter((v.id for v in views), np.int64, n)
+        try:
+            cells = np.array([v.cell for v in views], dtype=np.float64).reshape(n, 2)
+        except (TypeError, ValueError):
+            for v in views:
+                env.check_cell(v.cell, f"robot {v.id} cell")  # raises, naming the robot
+            raise
+        R, C = env.shape
+        bad = (cells != np.floor(cells)) | (cells < 0) | (cells >= (R, C))
+        for k in np.flatnonzero(bad.any(axis=1)).tolist():
+            env.check_cell(views[k].cell, f"robot {views[k].id} cell")  # raises, naming it
+        self.rc = cells.astype(np.int64)
+        self.flat = self.rc[:, 0] * C + self.rc[:, 1]
+        self.centres = env.centres(self.rc)
+        self.xy = self.centres.copy()
+        for k, v in enumerate(views):
+            if v.position is not None:
+                self.xy[k] = v.position
+        self.uncertainty = np.fromiter((v.uncertainty for v in views), np.float64, n)
+        self.max_uncertainty = float(self.uncertainty.max()) if n else 0.0
+        # how far a position may be from its cell centre (localisation noise, motion)
+        off = self.xy - self.centres
+        self._offset = float(np.sqrt((off * off).sum(axis=1)).max()) if n else 0.0
+        self.on_vgvd = env.vgvd[self.rc[:, 0], self.rc[:, 1]] if n else np.zeros(0, bool)
+        self.index = {int(i): k for k, i in enumerate(self.ids)}
+        if len(self.index) != n:
+            dup = sorted({int(i) for i in self.ids if (self.ids == i).sum() > 1})
+            raise GraphError(f"robot ids must be distinct, got {dup} more than once")
+        self._by_x = np.argsort(self.centres[:, 0], kind="stable")
+        self._xs = self.centres[self._by_x, 0] if n else np.zeros(0)
+
+    def __len__(self) -> int:
+        return len(self.views)
+
+    def near(
+        self,
+        point: NDArray[np.float64],
+        radius: float,
+        *,
+        exclude: Iterable[int] = (),
+        by: str = "cell",
+        on_vgvd: bool = False,
+    ) -> NDArray[np.int64]:
+        """Indices, in crowd order, of the robots whose cell centre (``by="cell"``) or
+        position (``by="position"``) is closer than ``radius`` to ``point``, but the ids in
+        ``exclude``; only those on the VGVD with ``on_vgvd``."""
+        x0, y0 = float(point[0]), float(point[1])
+        wide = radius + (self._offset if by == "position" else 0.0)
+        lo = int(np.searchsorted(self._xs, x0 - wide, side="left"))
+        hi = int(np.searchsorted(self._xs, x0 + wide, side="right"))
+        k = np.sort(self._by_x[lo:hi])
+        pts = self.xy[k] if by == "position" else self.centres[k]
+        keep = np.hypot(pts[:, 0] - x0, pts[:, 1] - y0) < radius
+        if on_vgvd:
+            keep &= self.on_vgvd[k]
+        for i in exclude:
+            j = self.index.get(int(i))
+            if j is not None:
+                keep &= k != j
+        return k[keep]
+
+    def others(self, exclude: Iterable[int]) -> NDArray[np.int64]:
+        """Indices, in crowd order, of every robot but the ids in ``exclude``."""
+        keep = np.ones(len(self.views), bool)
+        for i in exclude:
+            j = self.index.get(int(i))
+            if j is not None:
+                keep[j] = False
+        return np.flatnonzero(keep)
+
+    def own_cells(self) -> OwnCells:
+        """The GGVD* cells of the crowd's robots on the VGVD, from one search (shared crowds;
+        see the module docstring). Computed on first use."""
+        if self._cells is None:
+            self._cells = OwnCells(self.env, self)
+        return self._cells
+
+    def seen(self, idx: NDArray[np.int64]) -> tuple[tuple[int, int, int], ...]:
+        """``(id, row, col)`` of the robots ``idx``, sorted: what a plan depended on."""
+        rows = np.column_stack([self.ids[idx], self.rc[idx]])
+        rows = rows[np.lexsort((rows[:, 2], rows[:, 1], rows[:, 0]))] if len(idx) else rows
+        return tuple((int(a), int(b), int(c)) for a, b, c in rows)
+
+
+class OwnCells:
+    """The tessellation of a crowd's robots on the VGVD, per robot: its cell's vertices (flat,
+    increasing) and their d*, its gradient ``I`` (line 17), next cell (line 25) and cell cost,
+    as :class:`~dsd.dijkstra.DijkstraResult` gives them for one robot."""
+
+    def __init__(self, env: Environment, crowd: Crowd) -> None:
+        from .dijkstra import line_25, search, source_ranks
+
+        on = np.flatnonzero(crowd.on_vgvd)
+        self._env = env
+        self._row = {int(crowd.ids[k]): i for i, k in enumerate(on.tolist())}
+        self._cells = [(int(crowd.rc[k, 0]), int(crowd.rc[k, 1])) for k in on.tolist()]
+        self._line_25 = line_25
+        if on.size == 0:
+            return
+        res = search(env, self._cells, ranks=source_ranks(env, self._cells, crowd.ids[on].tolist()))
+        verts = np.flatnonzero(res.done & (res.owner >= 0))
+        owner = res.owner[verts]
+        dist = res.dist[verts]
+        src = crowd.flat[on]
+        costs, grads = K.accumulate(
+            env.shape[1],
+            verts,
+            owner,
+            res.first[verts],
+            dist,
+            env.density.ravel(),
+            src,
+            env.tick,
+            env.cell_size,
+            on.size,
+        )
+        # the robots whose cells touch each robot's cell (along an edge): with the robots
+        # that could claim part of it, they are all its cell depends on
+        full = np.full(env.shape[0] * env.shape[1], -1, np.int64)
+        full[verts] = owner
+        flat_edges = env.edges.ravel()
+        C = env.shape[1]
+        self._touching = np.zeros(on.size)
+        pts = crowd.centres[on]
+        for k in range(8):
+            u = np.flatnonzero((flat_edges >> k) & 1)
+            a, b = full[u], full[u + int(K.DIR_DR[k]) * C + int(K.DIR_DC[k])]
+            m = (a >= 0) & (b >= 0) & (a != b)
+            gap = np.hypot(*(pts[a[m]] - pts[b[m]]).T)
+            np.maximum.at(self._touching, a[m], gap)
+        by = np.argsort(owner, kind="stable")  # each robot's vertices together, in flat order
+        self._verts, self._dist = verts[by], dist[by]
+        bounds = np.searchsorted(owner[by], np.arange(on.size + 1))
+        self._span = bounds
+        self._costs = costs * env.cell_area
+        self._grads = grads
+
+    def of(self, robot: int) -> _OwnCell:
+        """Robot ``robot``'s cell (it must stand on the VGVD)."""
+        i = self._row[robot]
+        a, b = int(self._span[i]), int(self._span[i + 1])
+        grad = np.array(self._grads[i])
+        return _OwnCell(
+            self._env,
+            self._verts[a:b],
+            self._dist[a:b],
+            grad,
+            self._line_25(self._env, self._cells[i], grad),
+            float(self._costs[i]),
+            float(self._touching[i]),
+        )
+
+
+class _OwnCell:
+    """One robot's part of :class:`OwnCells`, read like a :class:`~dsd.dijkstra.DijkstraResult`."""
+
+    def __init__(
+        self,
+        env: Environment,
+        verts: NDArray[np.int64],
+        dist: NDArray[np.int64],
+        gradient: NDArray[np.float64],
+        next_cell: tuple[int, int] | None,
+        cell_cost: float,
+        sources_reach: float,
+    ) -> None:
+        self._env = env
+        self._verts = verts
+        self._dist = dist
+        self.gradient = gradient
+        self.next_cell = next_cell
+        self.cell_cost = cell_cost
+        #: metres to the farthest robot whose cell touches this one
+        self.sources_reach = sources_reach
+
+    def cell_vertices(self) -> NDArray[np.int64]:
+        return self._verts
+
+    def cell_distances(self) -> NDArray[np.float64]:
+        return self._dist.astype(np.float64) * self._env.tick

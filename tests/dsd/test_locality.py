@@ -1,0 +1,146 @@
+"""Local decisions (issue 12): the place index, the reusable search scratch, the shared
+tessellation and the plan cache's reach give the same decisions as looking at everything."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dsd import _kernels as K
+from dsd import build_environment, load_scenario
+from dsd.build import decision_rule
+from dsd.crowd import Crowd
+from dsd.decision import PlanCache, RobotView, decide
+from dsd.dijkstra import _scratch, local_search, modified_dijkstra, search
+from dsd.errors import GraphError
+from dsd.methods import decision_environment
+from dsd.neighbours import relevant_sources
+from dsd.reference import decide_all
+from dsd.stress import random_starts
+
+from .helpers import random_env, random_sources
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_near_is_a_brute_force_range_query(seed: int) -> None:
+    env = random_env(seed, 30, 40)
+    rng = np.random.default_rng(seed)
+    cells = random_sources(env, seed, 60)
+    views = [
+        RobotView(
+            i,
+            c,
+            position=tuple(env.centre(c) + rng.normal(0, 0.2, 2)) if i % 3 == 0 else None,
+            uncertainty=float(rng.random()) if i % 4 == 0 else 0.0,
+        )
+        for i, c in enumerate(cells)
+    ]
+    crowd = Crowd(env, views)
+    for _ in range(40):
+        p = rng.random(2) * (env.shape[1] * env.cell_size, env.shape[0] * env.cell_size)
+        r = float(rng.random() * 8)
+        skip = {int(i) for i in rng.choice(len(views), 3)}
+        for by, pts in (("cell", crowd.centres), ("position", crowd.xy)):
+            want = [
+                k
+                for k in range(len(views))
+                if np.hypot(*(pts[k] - p)) < r and views[k].id not in skip
+            ]
+            assert crowd.near(p, r, exclude=skip, by=by).tolist() == want
+
+
+def test_a_crowd_names_the_robot_at_fault() -> None:
+    env = random_env(0)
+    with pytest.raises(GraphError, match="robot 7 cell"):
+        Crowd(env, [RobotView(1, (0, 0)), RobotView(7, (0, 999))])
+    with pytest.raises(GraphError, match="distinct"):
+        Crowd(env, [RobotView(1, (0, 0)), RobotView(1, (1, 1))])
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_local_search_equals_the_whole_grid_search_and_leaves_its_scratch_clean(
+    seed: int,
+) -> None:
+    env = random_env(seed, 28, 33)
+    rng = np.random.default_rng(seed)
+    src_cells = random_sources(env, seed, 5)
+    src = np.array([env.flat(c) for c in src_cells], dtype=np.int64)
+    V = env.shape[0] * env.shape[1]
+    blocked = np.zeros(V, bool)
+    blocked[rng.choice(V, V // 10, replace=False)] = True
+    target = np.zeros(V, bool)
+    target[rng.choice(V, 12, replace=False)] = True
+    for mode in (K.MODE_FULL, K.MODE_OWN_CELL, K.MODE_FIRST_TARGET, K.MODE_SETTLE_TARGETS):
+        whole = search(env, src_cells, me=0, mode=mode, target=target, blocked=blocked)
+        loc = local_search(
+            env,
+            src,
+            me=0,
+            mode=mode,
+            targets=np.flatnonzero(target),
+            blocked=np.flatnonzero(blocked),
+        )
+        done = np.flatnonzero(whole.done)
+        assert np.array_equal(loc.verts, done)
+        assert np.array_equal(loc.dist, whole.dist[done])
+        assert np.array_equal(loc.owner, whole.owner[done])
+        assert np.array_equal(loc.first, whole.first[done])
+        assert loc.hit == whole.hit
+        sc = _scratch(env)
+        assert (sc.dist == np.iinfo(np.int64).max).all() and (sc.owner == -1).all()
+        assert not sc.done.any() and not sc.mark.any() and (sc.first == -1).all()
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_the_shared_tessellation_is_each_robots_own_search(seed: int) -> None:
+    """Bit for bit: cell, gradient, cell cost and next cell of every robot on the VGVD."""
+    env = random_env(seed, 30, 36, p_vgvd=0.35)
+    cells = random_sources(env, seed, 14)
+    crowd = Crowd(env, [RobotView(i, c) for i, c in enumerate(cells)], shared=True)
+    on = [i for i, c in enumerate(cells) if env.vgvd[c]]
+    for i in on:
+        mine = crowd.own_cells().of(i)
+        res, _ = relevant_sources(env, cells[i], i, [(j, cells[j]) for j in on if j != i])
+        full = modified_dijkstra(
+            env,
+            [cells[i]] + [cells[j] for j in on if j != i],
+            0,
+            ids=[i] + [j for j in on if j != i],
+        )
+        for other in (res, full):
+            assert np.array_equal(mine.cell_vertices(), other.cell_vertices())
+            assert np.array_equal(mine.cell_distances(), other.cell_distances())
+            assert mine.gradient.tobytes() == other.gradient.tobytes()
+            assert mine.cell_cost == other.cell_cost
+            assert mine.next_cell == other.next_cell
+
+
+@pytest.mark.parametrize("name", ["maze", "narrow_corridor", "paper_simple_room"])
+def test_cached_plans_and_shared_cells_decide_as_a_plain_look_at_everything(name: str) -> None:
+    """Packed starts, 60 iterations: the reference engine (shared crowd, plan caches whose
+    reach leaves far robots out) and every robot deciding alone from a list of views, with
+    no cache, take the same decisions. A cache reach that forgot the robots shaping a cell
+    failed this on the maze."""
+    sc = load_scenario(ROOT / "scenarios" / f"{name}.yaml")
+    env = build_environment(sc)
+    rule = decision_rule(sc, env)
+    denv = decision_environment(env, sc.method)
+    for seed in range(2):
+        rng = np.random.default_rng([seed, 1])
+        n = len(sc.robots.starts)
+        cells = random_starts(env, n, radius=sc.robots.radius, kind="packed", rng=rng)
+        ids = list(range(len(cells)))
+        caches = [PlanCache() for _ in ids]
+        for it in range(1, 61):
+            shared = decide_all(denv, cells, ids, rule, caches, round=it)
+            views = [RobotView(i, c) for i, c in zip(ids, cells, strict=True)]
+            alone = [
+                decide(denv, v, views[:k] + views[k + 1 :], rule, round=it)
+                for k, v in enumerate(views)
+            ]
+            assert shared == alone, f"{name} seed {seed} iteration {it}"
+            cells = [d.target for d in shared]
