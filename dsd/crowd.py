@@ -170,20 +170,9 @@ class OwnCells:
             env.cell_size,
             on.size,
         )
-        # the robots whose cells touch each robot's cell (along an edge): with the robots
-        # that could claim part of it, they are all its cell depends on
-        full = np.full(env.shape[0] * env.shape[1], -1, np.int64)
-        full[verts] = owner
-        flat_edges = env.edges.ravel()
-        C = env.shape[1]
-        self._touching = np.zeros(on.size)
-        pts = crowd.centres[on]
-        for k in range(8):
-            u = np.flatnonzero((flat_edges >> k) & 1)
-            a, b = full[u], full[u + int(K.DIR_DR[k]) * C + int(K.DIR_DC[k])]
-            m = (a >= 0) & (b >= 0) & (a != b)
-            gap = np.hypot(*(pts[a[m]] - pts[b[m]]).T)
-            np.maximum.at(self._touching, a[m], gap)
+        self._owner = np.full(env.shape[0] * env.shape[1], -1, np.int64)
+        self._owner[verts] = owner
+        self._pts = crowd.centres[on]
         by = np.argsort(owner, kind="stable")  # each robot's vertices together, in flat order
         self._verts, self._dist = verts[by], dist[by]
         bounds = np.searchsorted(owner[by], np.arange(on.size + 1))
@@ -203,8 +192,23 @@ class OwnCells:
             grad,
             self._line_25(self._env, self._cells[i], grad),
             float(self._costs[i]),
-            float(self._touching[i]),
+            self._touching(i, self._verts[a:b]),
         )
+
+    def _touching(self, i: int, verts: NDArray[np.int64]) -> float:
+        """Metres to the farthest robot whose cell touches robot ``i``'s (along an edge):
+        with the robots that could claim part of it, all its cell depends on."""
+        env = self._env
+        C = env.shape[1]
+        ed = env.edges.ravel()[verts]
+        far = 0.0
+        for k in range(8):
+            u = verts[(ed >> k) & 1 == 1]
+            o = self._owner[u + int(K.DIR_DR[k]) * C + int(K.DIR_DC[k])]
+            o = o[(o >= 0) & (o != i)]
+            if o.size:
+                far = max(far, float(np.hypot(*(self._pts[o] - self._pts[i]).T).max()))
+        return far
 
 
 class _OwnCell:
