@@ -32,6 +32,7 @@ __all__ = [
     "accumulate",
     "dijkstra_grid",
     "reset",
+    "whole_grid_search",
 ]
 
 DIR_DR = np.array([0, -1, -1, -1, 0, 1, 1, 1], dtype=np.int64)
@@ -335,3 +336,26 @@ def accumulate(cols, verts, owner, first, dist, phi, src, tick, cell_size, n_src
             grads[o, 0] += wv * ((f - fr * cols) - (p - pr * cols)) * cell_size
             grads[o, 1] -= wv * (fr - pr) * cell_size
     return costs, grads
+
+
+def whole_grid_search(
+    rows, cols, edges, special, ticks, src, rank, *,
+    me=-1, mode=MODE_FULL, targets=None, blocked=None,
+):  # fmt: skip
+    """:func:`dijkstra_grid` on freshly allocated arrays over the whole grid (plain Python).
+
+    Returns ``(dist, owner, first, pred, order, settled, n_settled, hit)``."""
+    V = rows * cols
+    none = np.zeros(0, np.int64)
+    dist = np.full(V, INF, np.int64)
+    owner = np.full(V, -1, np.int32)
+    first = np.full(V, -1, np.int64)
+    pred = np.full(V, -1, np.int64)
+    order = np.empty(V, np.int64)
+    settled = np.zeros(V, np.bool_)
+    n_settled, hit, _ = dijkstra_grid(
+        rows, cols, edges, special, ticks, src, rank, me, mode,
+        none if targets is None else targets, none, False, none if blocked is None else blocked,
+        np.zeros(V, np.uint8), dist, owner, first, pred, order, settled, np.empty(V, np.int64),
+    )  # fmt: skip
+    return dist, owner, first, pred, order, settled, n_settled, hit

@@ -118,17 +118,9 @@ def search(
 
     ``blocked`` cells are never entered (sources are entered even when blocked)."""
     R, C = env.shape
-    V = R * C
     src = np.array([env.flat(c) for c in sources], dtype=np.int64)
     rk = np.arange(len(src), dtype=np.int64) if ranks is None else ranks
-    dist = np.full(V, _INF, np.int64)
-    owner = np.full(V, -1, np.int32)
-    first = np.full(V, -1, np.int64)
-    pred = np.full(V, -1, np.int64)
-    order = np.empty(V, np.int64)
-    done = np.zeros(V, np.bool_)
-    blk = np.setdiff1d(_vertices(env, blocked), src)
-    n_settled, hit, _ = K.dijkstra_grid(
+    dist, owner, first, pred, order, done, n_settled, hit = K.whole_grid_search(
         R,
         C,
         env.edges.ravel(),
@@ -136,20 +128,10 @@ def search(
         env.ticks,
         src,
         rk,
-        int(me),
-        int(mode),
-        _vertices(env, target),
-        _NONE,
-        False,
-        blk,
-        np.zeros(V, np.uint8),
-        dist,
-        owner,
-        first,
-        pred,
-        order,
-        done,
-        np.empty(V, np.int64),
+        me=int(me),
+        mode=int(mode),
+        targets=_vertices(env, target),
+        blocked=np.setdiff1d(_vertices(env, blocked), src),
     )
     return SearchResult(dist, owner, first, pred, order, int(n_settled), int(hit), done)
 

@@ -164,35 +164,9 @@ def bridge_groups(
     vertices (sources included) per join, at most ``n_groups - 1``.
     """
     V = rows * cols
-    dist = np.full(V, np.iinfo(np.int64).max, np.int64)
-    owner = np.full(V, -1, np.int32)
-    first = np.full(V, -1, np.int64)
-    pred = np.full(V, -1, np.int64)
-    order = np.empty(V, np.int64)
     ticks = np.array([1 << 20, round((1 << 20) * math.sqrt(2.0))] * 2, dtype=np.int64)
-    none = np.zeros(0, np.int64)
-    K.dijkstra_grid(
-        rows,
-        cols,
-        flat_edges,
-        np.zeros(V, np.bool_),
-        ticks,
-        src,
-        src.copy(),
-        -1,
-        K.MODE_FULL,
-        none,
-        none,
-        False,
-        none,
-        np.zeros(V, np.uint8),
-        dist,
-        owner,
-        first,
-        pred,
-        order,
-        np.zeros(V, np.bool_),
-        np.empty(V, np.int64),
+    dist, owner, _, pred, *_ = K.whole_grid_search(
+        rows, cols, flat_edges, np.zeros(V, np.bool_), ticks, src, src.copy()
     )
     lab = np.where(owner >= 0, group[np.maximum(owner, 0)], -1)
     cands: list[tuple[int, int, int]] = []

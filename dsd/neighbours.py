@@ -51,8 +51,7 @@ def vgvd_distance(env: Environment) -> NDArray[np.float64]:
         src = np.flatnonzero(env.vgvd.ravel()).astype(np.int64)
         dist = np.full(V, np.iinfo(np.int64).max, np.int64)
         if src.size:
-            none = np.zeros(0, np.int64)
-            K.dijkstra_grid(
+            dist = K.whole_grid_search(
                 R,
                 C,
                 env.edges.ravel(),
@@ -60,21 +59,7 @@ def vgvd_distance(env: Environment) -> NDArray[np.float64]:
                 env.ticks,
                 src,
                 np.arange(src.size, dtype=np.int64),
-                -1,
-                K.MODE_FULL,
-                none,
-                none,
-                False,
-                none,
-                np.zeros(V, np.uint8),
-                dist,
-                np.full(V, -1, np.int32),
-                np.full(V, -1, np.int64),
-                np.full(V, -1, np.int64),
-                np.empty(V, np.int64),
-                np.zeros(V, np.bool_),
-                np.empty(V, np.int64),
-            )
+            )[0]
         reach = dist != np.iinfo(np.int64).max
         h = np.where(reach, dist.astype(np.float64) * env.tick / env.w1, np.inf).reshape(R, C)
         h.setflags(write=False)
