@@ -520,6 +520,10 @@ def _plan_gradient(
         1 if me.id in crowd.index and crowd.on_vgvd[crowd.index[me.id]] else 0
     )
     res_md: DijkstraResult | _OwnCell
+    if not crowd.shared:
+        # one robot's own search: its filter is vectorised over every candidate, so one
+        # pass over them all is cheaper than passes over widening circles
+        reach = math.inf
     while True:
         idx = crowd.near(centre, reach, exclude=(me.id,), on_vgvd=True)
         # The plan depends on the robots that could claim part of the own cell and on those
@@ -535,9 +539,9 @@ def _plan_gradient(
             shaped = float(np.hypot(*(pts - centre).T).max()) if len(used) > 1 else 0.0
         need = _tight(max(_claim_reach(env, res_md, centre), shaped))
         if len(idx) == total or need < reach:
-            break
+            break  # (with every candidate, `need` still keys the plan cache)
         reach = max(2.0 * reach, need + 2.0 * env.cell_size)
-    reach = need if need < reach else math.inf  # what the plan depends on, as above
+    reach = need if need < reach or len(idx) == total else math.inf  # what the plan needs
     grad = res_md.gradient
     own = res_md.cell_vertices()
     size = int(own.size)
