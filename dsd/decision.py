@@ -76,7 +76,7 @@ from .dijkstra import DijkstraResult, local_search
 from .environment import Environment
 from .errors import GraphError
 from .methods import METHODS, euclidean_cells, free_centres
-from .neighbours import relevant_sources, vgvd_distance
+from .neighbours import claim_reach, relevant_sources
 
 __all__ = [
     "STAY_MODES",
@@ -483,24 +483,6 @@ def _tight(r: float) -> float:
     return r * (1 + 1e-6) + 1e-6
 
 
-def _claim_reach(
-    env: Environment, res: DijkstraResult | _OwnCell, centre: NDArray[np.float64]
-) -> float:
-    """Metres from ``centre`` (the robot's cell centre) beyond which no robot on the VGVD
-    can claim any of the robot's cell: the bound of :func:`dsd.neighbours.claim_possible`,
-    taken from the cell's farthest side."""
-    cells = res.cell_vertices()
-    if cells.size == 0:
-        return 0.0
-    R, C = env.shape
-    s = env.cell_size
-    x = ((cells % C) + 0.5) * s
-    y = (R - cells // C - 0.5) * s
-    slack = res.cell_distances() - (env.w1 - env.w2) * vgvd_distance(env).ravel()[cells]
-    bound = slack * (1 + 1e-9) + 1e-12
-    return float(np.max(np.hypot(x - centre[0], y - centre[1]) + bound / env.w2))
-
-
 def _shares_cells(crowd: Crowd, me: RobotView) -> bool:
     """Whether ``me``'s cell is its cell in the crowd's shared tessellation: the crowd is
     shared and holds ``me``, on the VGVD, as it is."""
@@ -537,7 +519,7 @@ def _plan_gradient(
             res_md, used = relevant_sources(env, cell, me.id, cands)
             pts = crowd.centres[[crowd.index[i] for i in used[1:]]]
             shaped = float(np.hypot(*(pts - centre).T).max()) if len(used) > 1 else 0.0
-        need = _tight(max(_claim_reach(env, res_md, centre), shaped))
+        need = _tight(max(claim_reach(env, res_md, centre), shaped))
         if len(idx) == total or need < reach:
             break  # (with every candidate, `need` still keys the plan cache)
         reach = max(2.0 * reach, need + 2.0 * env.cell_size)

@@ -22,6 +22,7 @@ the test until none does.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,7 +31,7 @@ from . import _kernels as K
 from .dijkstra import DijkstraResult, modified_dijkstra
 from .environment import Environment
 
-__all__ = ["claim_possible", "relevant_sources", "vgvd_distance"]
+__all__ = ["claim_possible", "claim_reach", "relevant_sources", "vgvd_distance"]
 
 
 def vgvd_distance(env: Environment) -> NDArray[np.float64]:
@@ -67,24 +68,36 @@ def vgvd_distance(env: Environment) -> NDArray[np.float64]:
     return h
 
 
-def claim_possible(
-    env: Environment, res: DijkstraResult, candidates: Sequence[tuple[int, int]]
-) -> NDArray[np.bool_]:
-    """For each candidate cell, whether a robot there might claim part of ``res``'s cell."""
-    if not candidates:
-        return np.zeros(0, dtype=bool)
+class _CellLike(Protocol):
+    def cell_vertices(self) -> NDArray[np.int64]: ...
+    def cell_distances(self) -> NDArray[np.float64]: ...
+
+
+def _claim_bound(
+    env: Environment, res: _CellLike
+) -> tuple[NDArray[np.floating[Any]], NDArray[np.floating[Any]], NDArray[np.float64]]:
+    """``(x, y, bound)`` over the robot's cell: a robot at ``p`` might claim cell ``q`` only
+    if ``W2 |p - q| <= bound(q)``, ``d*_me(q) - (W1 - W2) h(q)`` with a relative guard."""
     cells = res.cell_vertices()
     R, C = env.shape
     s = env.cell_size
     x = ((cells % C) + 0.5) * s
     y = (R - cells // C - 0.5) * s
     slack = res.cell_distances() - (env.w1 - env.w2) * vgvd_distance(env).ravel()[cells]
+    return x, y, slack * (1 + 1e-9) + 1e-12
+
+
+def claim_possible(
+    env: Environment, res: DijkstraResult, candidates: Sequence[tuple[int, int]]
+) -> NDArray[np.bool_]:
+    """For each candidate cell, whether a robot there might claim part of ``res``'s cell."""
+    if not candidates:
+        return np.zeros(0, dtype=bool)
+    x, y, bound = _claim_bound(env, res)
     pts = env.centres(candidates)
     out = np.zeros(len(candidates), dtype=bool)
-    if cells.size == 0:
+    if x.size == 0:
         return out
-    # claimable where the lower bound does not exceed d*_me (with a relative guard)
-    bound = slack * (1 + 1e-9) + 1e-12
     # Prefilter, exact: the distance to the cell's bounding box is a lower bound of the
     # distance to any of its centres, so a candidate too far from the box cannot claim.
     gx = np.maximum(np.maximum(x.min() - pts[:, 0], pts[:, 0] - x.max()), 0.0)
@@ -94,6 +107,15 @@ def claim_possible(
         lb = env.w2 * np.hypot(x - pts[k, 0], y - pts[k, 1])
         out[k] = bool(np.any(lb <= bound))
     return out
+
+
+def claim_reach(env: Environment, res: _CellLike, centre: NDArray[np.float64]) -> float:
+    """Metres from ``centre`` (the robot's cell centre) beyond which no robot can claim any
+    of the robot's cell: :func:`claim_possible`'s bound, from the cell's farthest side."""
+    x, y, bound = _claim_bound(env, res)
+    if x.size == 0:
+        return 0.0
+    return float(np.max(np.hypot(x - centre[0], y - centre[1]) + bound / env.w2))
 
 
 def relevant_sources(
