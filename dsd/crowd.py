@@ -33,7 +33,7 @@ from .errors import GraphError
 if TYPE_CHECKING:
     from .decision import RobotView
 
-__all__ = ["Crowd", "OwnCells"]
+__all__ = ["Crowd", "OwnCell", "OwnCells"]
 
 
 class Crowd:
@@ -115,9 +115,10 @@ class Crowd:
                 keep &= k != j
         return k[keep]
 
-    def others(self, exclude: Iterable[int]) -> NDArray[np.int64]:
-        """Indices, in crowd order, of every robot but the ids in ``exclude``."""
-        keep = np.ones(len(self.views), bool)
+    def others(self, exclude: Iterable[int], *, on_vgvd: bool = False) -> NDArray[np.int64]:
+        """Indices, in crowd order, of every robot but the ids in ``exclude``; only those on
+        the VGVD with ``on_vgvd``."""
+        keep = self.on_vgvd.copy() if on_vgvd else np.ones(len(self.views), bool)
         for i in exclude:
             j = self.index.get(int(i))
             if j is not None:
@@ -180,12 +181,12 @@ class OwnCells:
         self._costs = costs * env.cell_area
         self._grads = grads
 
-    def of(self, robot: int) -> _OwnCell:
+    def of(self, robot: int) -> OwnCell:
         """Robot ``robot``'s cell (it must stand on the VGVD)."""
         i = self._row[robot]
         a, b = int(self._span[i]), int(self._span[i + 1])
         grad = np.array(self._grads[i])
-        return _OwnCell(
+        return OwnCell(
             self._env,
             self._verts[a:b],
             self._dist[a:b],
@@ -211,7 +212,7 @@ class OwnCells:
         return far
 
 
-class _OwnCell:
+class OwnCell:
     """One robot's part of :class:`OwnCells`, read like a :class:`~dsd.dijkstra.DijkstraResult`."""
 
     def __init__(

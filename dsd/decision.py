@@ -71,7 +71,7 @@ from numpy.typing import NDArray
 
 from . import _kernels as K
 from .cost import region_cost
-from .crowd import Crowd, _OwnCell
+from .crowd import Crowd, OwnCell
 from .dijkstra import DijkstraResult, local_search
 from .environment import Environment
 from .errors import GraphError
@@ -490,40 +490,27 @@ def _shares_cells(crowd: Crowd, me: RobotView) -> bool:
     return crowd.shared and k is not None and crowd.views[k] == me
 
 
-def _plan_gradient(
-    env: Environment, me: RobotView, crowd: Crowd, rule: DecisionRule, reach: float
-) -> _Plan:
-    """The modified Dijkstra step (module docstring, items 2-3) from the robots on the VGVD
-    within ``reach``, then farther until no robot left out could claim part of the own
-    cell (exact, :mod:`dsd.neighbours`)."""
+def _plan_gradient(env: Environment, me: RobotView, crowd: Crowd, rule: DecisionRule) -> _Plan:
+    """The modified Dijkstra step (module docstring, items 2-3): in a shared crowd, the
+    robot's cell in its one tessellation; else the robot's own search from the robots on
+    the VGVD it knows (the exact filter of :mod:`dsd.neighbours` picks the sources).
+
+    The plan depends on the robots that could claim part of the own cell and on those that
+    shaped it (the sources used; in a shared tessellation, the robots whose cells touch
+    it): while every robot within ``reach`` is unchanged, so is the plan."""
     cell = me.cell
     centre = env.centre(cell)
-    total = int(crowd.on_vgvd.sum()) - (
-        1 if me.id in crowd.index and crowd.on_vgvd[crowd.index[me.id]] else 0
-    )
-    res_md: DijkstraResult | _OwnCell
-    if not crowd.shared:
-        # one robot's own search: its filter is vectorised over every candidate, so one
-        # pass over them all is cheaper than passes over widening circles
-        reach = math.inf
-    while True:
-        idx = crowd.near(centre, reach, exclude=(me.id,), on_vgvd=True)
-        # The plan depends on the robots that could claim part of the own cell and on those
-        # that shaped it (the sources used; in a shared tessellation, the robots whose cells
-        # touch it): with every robot within `need` unchanged, it is unchanged.
-        if _shares_cells(crowd, me):
-            res_md = crowd.own_cells().of(me.id)
-            shaped = res_md.sources_reach
-        else:
-            cands = [(int(crowd.ids[j]), (int(crowd.rc[j, 0]), int(crowd.rc[j, 1]))) for j in idx]
-            res_md, used = relevant_sources(env, cell, me.id, cands)
-            pts = crowd.centres[[crowd.index[i] for i in used[1:]]]
-            shaped = float(np.hypot(*(pts - centre).T).max()) if len(used) > 1 else 0.0
-        need = _tight(max(claim_reach(env, res_md, centre), shaped))
-        if len(idx) == total or need < reach:
-            break  # (with every candidate, `need` still keys the plan cache)
-        reach = max(2.0 * reach, need + 2.0 * env.cell_size)
-    reach = need if need < reach or len(idx) == total else math.inf  # what the plan needs
+    res_md: DijkstraResult | OwnCell
+    if _shares_cells(crowd, me):
+        res_md = crowd.own_cells().of(me.id)
+        shaped = res_md.sources_reach
+    else:
+        idx = crowd.others((me.id,), on_vgvd=True)
+        cands = [(int(crowd.ids[j]), (int(crowd.rc[j, 0]), int(crowd.rc[j, 1]))) for j in idx]
+        res_md, used = relevant_sources(env, cell, me.id, cands)
+        pts = crowd.centres[[crowd.index[i] for i in used[1:]]]
+        shaped = float(np.hypot(*(pts - centre).T).max()) if len(used) > 1 else 0.0
+    reach = _tight(max(claim_reach(env, res_md, centre), shaped))
     grad = res_md.gradient
     own = res_md.cell_vertices()
     size = int(own.size)
@@ -558,15 +545,13 @@ def _plan_gradient(
 def _plan(
     env: Environment, me: RobotView, crowd: Crowd, rule: DecisionRule, reach: float | None = None
 ) -> _Plan:
-    """``me``'s plan from the robots of ``crowd`` but itself; ``reach``: where to start
-    looking (metres; the result does not depend on it)."""
+    """``me``'s plan from the robots of ``crowd`` but itself; ``reach``: where the search
+    for the VGVD starts looking (metres, the last plan's; the result does not depend on
+    it)."""
     rule_kind = METHODS[rule.method].step
     if rule_kind != "roadmap":
         others = [crowd.views[j] for j in crowd.others((me.id,))]
         return STEPS[rule_kind](env, me, others, rule)
-    start = _start_reach(env, rule)
-    if reach is not None and math.isfinite(reach):
-        start = max(start, 1.25 * reach)  # the last plan's reach: a good guess
     if not env.vgvd[me.cell]:
         # The nearest VGVD cell clear of the robots already on the VGVD, by a path clear of
         # every robot's disc; failing that, the paper's "closest cell not occupied", by a
@@ -574,8 +559,11 @@ def _plan(
         # until the way clears). Robots still off the VGVD do not move the target: they are
         # on their way too, and aiming away from where they just were makes two robots
         # side by side re-aim after each other for ever.
+        start = _start_reach(env, rule)
+        if reach is not None and math.isfinite(reach):
+            start = max(start, 1.25 * reach)  # the last plan's reach: a good guess
         return _plan_to_vgvd(env, me, crowd, rule, start)
-    return _plan_gradient(env, me, crowd, rule, start)
+    return _plan_gradient(env, me, crowd, rule)
 
 
 def _plan_key(
