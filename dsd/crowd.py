@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _kernels as K
+from .dijkstra import line_25, search, source_ranks
 from .environment import Environment
 from .errors import GraphError
 
@@ -145,13 +146,10 @@ class OwnCells:
     as :class:`~dsd.dijkstra.DijkstraResult` gives them for one robot."""
 
     def __init__(self, env: Environment, crowd: Crowd) -> None:
-        from .dijkstra import line_25, search, source_ranks
-
         on = np.flatnonzero(crowd.on_vgvd)
         self._env = env
         self._row = {int(crowd.ids[k]): i for i, k in enumerate(on.tolist())}
         self._cells = [(int(crowd.rc[k, 0]), int(crowd.rc[k, 1])) for k in on.tolist()]
-        self._line_25 = line_25
         if on.size == 0:
             return
         res = search(env, self._cells, ranks=source_ranks(env, self._cells, crowd.ids[on].tolist()))
@@ -191,7 +189,7 @@ class OwnCells:
             self._verts[a:b],
             self._dist[a:b],
             grad,
-            self._line_25(self._env, self._cells[i], grad),
+            line_25(self._env, self._cells[i], grad),
             float(self._costs[i]),
             self._touching(i, self._verts[a:b]),
         )
