@@ -281,7 +281,7 @@ def _blocker(
     far = 2.0 * rule.radius + rule.margin * 0.5 + float(math.hypot(*(t - p)))
     reach = far + me.uncertainty + crowd.max_uncertainty
     hit: int | None = None
-    for j in crowd.near(p, reach * (1 + 1e-9) + 1e-9, exclude=(me.id, *skip), by="position"):
+    for j in crowd.near(p, _tight(reach), exclude=(me.id, *skip), by="position"):
         nb = crowd.views[j]
         q = crowd.xy[j]
         slack = nb.uncertainty + me.uncertainty
@@ -479,7 +479,8 @@ def _plan_to_vgvd(
 
 
 def _tight(r: float) -> float:
-    """A radius just beyond ``r`` metres, clear of rounding in the distances compared."""
+    """A radius just beyond ``r`` metres, clear of rounding in the distances compared (a
+    place query with it finds a superset of what an exact test at ``r`` keeps)."""
     return r * (1 + 1e-6) + 1e-6
 
 
@@ -635,7 +636,7 @@ def _give_way(
     """
     p = _pos(env, me)
     near = 2.0 * rule.radius + rule.margin
-    wide = (near + me.uncertainty + crowd.max_uncertainty) * (1 + 1e-9) + 1e-9
+    wide = _tight(near + me.uncertainty + crowd.max_uncertainty)
     close = crowd.near(p, wide, exclude=(me.id,), by="position")
     for j in sorted(close.tolist(), key=lambda j: int(crowd.ids[j])):
         nb = crowd.views[j]
