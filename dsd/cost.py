@@ -109,10 +109,10 @@ def cell_costs(env: Environment, source: tuple[int, int], region: NDArray[np.boo
 def region_cost(env: Environment, source: tuple[int, int], verts: NDArray[np.int64]) -> float:
     """:func:`cell_costs` of the region of flat vertices ``verts`` (increasing order), at
     the cost of the search to them rather than of the map."""
-    src = np.array([env.flat(source)], dtype=np.int64)
-    res = local_search(env, src, mode=K.MODE_SETTLE_TARGETS, targets=verts)
     if verts.size == 0:
         return 0.0
+    src = np.array([env.flat(source)], dtype=np.int64)
+    res = local_search(env, src, mode=K.MODE_SETTLE_TARGETS, targets=verts)
     pos = np.minimum(np.searchsorted(res.verts, verts), max(res.verts.size - 1, 0))
     if res.verts.size == 0 or np.any(res.verts[pos] != verts):
         return float("inf")  # a region cell the search did not settle: unreachable

@@ -94,7 +94,7 @@ def source_ranks(
     return rank
 
 
-def _vertices(env: Environment, mask: NDArray[np.bool_] | None) -> NDArray[np.int64]:
+def _vertices(mask: NDArray[np.bool_] | None) -> NDArray[np.int64]:
     if mask is None:
         return _NONE
     return np.flatnonzero(np.asarray(mask, dtype=bool).ravel()).astype(np.int64)
@@ -130,8 +130,8 @@ def search(
         rk,
         me=int(me),
         mode=int(mode),
-        targets=_vertices(env, target),
-        blocked=np.setdiff1d(_vertices(env, blocked), src),
+        targets=_vertices(target),
+        blocked=np.setdiff1d(_vertices(blocked), src),
     )
     return SearchResult(dist, owner, first, pred, order, int(n_settled), int(hit), done)
 
@@ -419,7 +419,7 @@ def modified_dijkstra(
             raise GraphError("`early_stop` is only available with method='fast'")
         dist, owner, first, done = _plain(env, cells, ranks)
         verts = np.flatnonzero(done)
-        labels = LocalResult(verts, dist[verts], owner[verts], first[verts], -1, -1, np.inf)
+        labels = LocalResult(verts, dist[verts], owner[verts], first[verts], -1, -1, math.nan)
     costs, grads = K.accumulate(
         env.shape[1],
         labels.verts,
