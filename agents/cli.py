@@ -129,6 +129,7 @@ def _distributed(
             on_ready=on_ready,
             secret=secret,
             cpus=cpus,
+            hosts=getattr(args, "hosts", None),
         )
     )
     rec = world.recorder
@@ -178,11 +179,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return _distributed(args, args.agents, ready)
 
 
+_AGENT_LINES = 20  # `dsd world` prints one line per agent up to this many
+
+
 def _cmd_world(args: argparse.Namespace) -> int:
     from dsd.scenario import load_scenario
 
     from .auth import new_secret
-    from .launch import write_agent_keys
+    from .launch import span, split_hosts, write_agent_keys
 
     sc = load_scenario(args.scenario, getattr(args, "set", ()))
     out = Path(args.out) if args.out else Path("runs") / sc.name
@@ -191,27 +195,73 @@ def _cmd_world(args: argparse.Namespace) -> int:
     key_files = write_agent_keys(out / "keys", secret, sc.n_robots)
 
     def ready(world: World) -> None:
+        ep = f"--connect {world.endpoint[0]} --run {world.run_id}"
         print(
             f"dsd: world of run {world.run_id} listening on {' '.join(world.endpoint)}; "
             f"waiting for {world.n} agents (hand each its key file):",
             flush=True,
         )
-        for i in range(world.n):
+        for i in range(min(world.n, _AGENT_LINES)):
+            print(f"  dsd agent {ep} --robot {i} --key-file {key_files[i]}", flush=True)
+        if world.n > _AGENT_LINES:
             print(
-                f"  dsd agent --connect {world.endpoint[0]} --run {world.run_id} --robot {i} "
-                f"--key-file {key_files[i]}",
+                f"  ... and so on to --robot {world.n - 1} (--key-file {key_files[0].parent}/"
+                "robot_I.key)",
                 flush=True,
             )
+        if world.n > 1:
+            print("or many agents per host, for instance on two hosts:", flush=True)
+            for share in split_hosts(range(world.n), 2):
+                print(
+                    f"  dsd agent {ep} --robots {span(share)} --keys {key_files[0].parent}",
+                    flush=True,
+                )
 
     return _distributed(args, "external", ready, secret=secret)
 
 
 def _cmd_agent(args: argparse.Namespace) -> int:
-    from .launch import KEY_ENV, agent_main, read_agent_key
+    from .launch import KEY_ENV, agent_main, host_main, read_agent_key, read_agent_keys, span
+    from .placement import parse_ranges
 
     if not args.run:
         raise DsdError("--run RUN_ID is required (the world prints it when it starts)")
-    key = read_agent_key(args.key_file)
+    if (args.robot is None) == (args.robots is None):
+        raise DsdError("give --robot I (one agent) or --robots LIST (many, e.g. 0-49 or 0,3,5-9)")
+    if args.robots is not None:
+        try:
+            robots = parse_ranges(args.robots)
+        except ValueError:
+            raise DsdError(
+                f"--robots must be robot numbers such as '0-49' or '0,3,5-9', got {args.robots!r}"
+            ) from None
+        if args.key_file is not None:
+            raise DsdError("--key-file holds one robot's key; with --robots give --keys FOLDER")
+        keys = read_agent_keys(robots, args.keys)
+        res = _run_async(
+            host_main(
+                connect=args.connect,
+                run=args.run,
+                robot_keys=keys,
+                zenoh_config=args.zenoh_config,
+                bootstrap_timeout=args.timeout,
+            )
+        )
+        failed = [i for i, r in res.items() if isinstance(r, BaseException)]
+        done = [i for i in robots if i not in failed]
+        total: dict[str, int] = {}
+        for i in done:
+            for k, v in res[i].items():  # type: ignore[union-attr]
+                total[k] = total.get(k, 0) + int(v)
+        print(f"dsd: agents {span(done) or '(none)'} done: {total}", flush=True)
+        if failed:
+            print(f"dsd: agents {span(failed)} failed (see above)", flush=True)
+        return 1 if failed else 0
+    if args.keys is not None:
+        path = args.keys / f"robot_{args.robot}.key"
+        key = read_agent_key(path)
+    else:
+        key = read_agent_key(args.key_file)
     if key is None:
         # a world always authenticates its robots: without a key an agent would take any
         # answer to its map query (a stranger's, say) and then wait for ever
@@ -332,9 +382,17 @@ def _add_run(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--agents",
-        choices=["tasks", "processes"],
+        choices=["tasks", "processes", "hosts"],
         default="tasks",
-        help="agents as asyncio tasks in this process, or one OS process each",
+        help="agents as asyncio tasks in this process, one OS process each, or tasks of "
+        "--hosts processes",
+    )
+    p.add_argument(
+        "--hosts",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --agents hosts: how many agent processes (default: one per CPU)",
     )
     p.add_argument(
         "--seed", type=core_cli.seed_arg, default=None, help="default: the scenario's seed"
@@ -373,7 +431,13 @@ def _add_agent(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--connect", type=_endpoint, action="append", required=True, help="the world's endpoint"
     )
-    p.add_argument("--robot", type=int, required=True)
+    p.add_argument("--robot", type=int, default=None, help="this agent's robot")
+    p.add_argument(
+        "--robots",
+        default=None,
+        metavar="LIST",
+        help="many agents in this process, e.g. 0-49 or 0,3,5-9 (one session, one map)",
+    )
     p.add_argument("--run", default=None, help="the run id the world printed")
     p.add_argument(
         "--timeout", type=float, default=60.0, help="seconds to wait for the world to answer"
@@ -383,6 +447,14 @@ def _add_agent(p: argparse.ArgumentParser) -> None:
         type=Path,
         default=None,
         help="this robot's key, as written by dsd world (default: $DSD_AGENT_KEY)",
+    )
+    p.add_argument(
+        "--keys",
+        type=Path,
+        default=None,
+        metavar="FOLDER",
+        help="the folder of robot_<i>.key files dsd world writes (OUT/keys); default for "
+        "--robots: $DSD_AGENT_KEYS",
     )
     _zenoh_args(p)
 

@@ -19,25 +19,37 @@ import signal
 import sys
 import tempfile
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from dsd.errors import DsdError
+from dsd.outcome import format_ids
 from dsd.record import Summary
 from dsd.scenario import Scenario
 
 from . import keys
 from .auth import new_secret, robot_key, write_private
 from .placement import CpuSpec, choose_cpus, confined
-from .robot import RobotAgent
+from .robot import BootCache, RobotAgent
 from .transport import ZenohBus, open_bus, sets_identity
 from .world import World
 
-__all__ = ["agent_main", "new_run_id", "read_agent_key", "run_distributed", "write_agent_keys"]
+__all__ = [
+    "agent_main",
+    "host_main",
+    "new_run_id",
+    "read_agent_key",
+    "read_agent_keys",
+    "run_distributed",
+    "span",
+    "write_agent_keys",
+]
 
 log = logging.getLogger("dsd.launch")
 
 
 KEY_ENV = "DSD_AGENT_KEY"
+KEYS_ENV = "DSD_AGENT_KEYS"  # a host's: "ROBOT=HEX" pairs separated by commas
 
 
 def write_agent_keys(folder: Path, secret: bytes, n: int) -> list[Path]:
@@ -61,14 +73,69 @@ def read_agent_key(path: Path | None) -> bytes | None:
         text = os.environ.get(KEY_ENV, "").strip()
     if not text:
         return None
-    where = path if path is not None else f"${KEY_ENV}"
+    return _key_of(text, str(path) if path is not None else f"${KEY_ENV}")
+
+
+def _key_of(text: str, where: str) -> bytes:
     try:
-        key = bytes.fromhex(text)
+        key = bytes.fromhex(text.strip())
     except ValueError as err:
         raise DsdError(f"{where}: not a hex key") from err
     if len(key) != 32:
         raise DsdError(f"{where}: a key is 32 bytes (64 hex digits), got {len(key)}")
     return key
+
+
+def read_agent_keys(robots: Sequence[int], folder: Path | None) -> dict[int, bytes]:
+    """Each robot's key for a host of many agents: ``robot_<i>.key`` in ``folder`` (as
+    ``dsd world`` writes them), else from $DSD_AGENT_KEYS (``i=hex,...``, as a launcher
+    hands them over). A robot without one is an error that names it."""
+    if folder is not None:
+        out = {}
+        for i in robots:
+            path = folder / f"robot_{i}.key"
+            try:
+                text = path.read_text()
+            except OSError as err:
+                raise DsdError(
+                    f"--keys {folder}: cannot read {path.name} ({err.strerror or err})"
+                ) from err
+            out[i] = _key_of(text, str(path))
+        return out
+    given: dict[int, bytes] = {}
+    for part in filter(None, os.environ.get(KEYS_ENV, "").split(",")):
+        robot, sep, text = part.partition("=")
+        if not sep or not robot.strip().isdigit():
+            raise DsdError(f"${KEYS_ENV}: expected ROBOT=HEX pairs separated by commas")
+        given[int(robot)] = _key_of(text, f"${KEYS_ENV} (robot {robot.strip()})")
+    missing = [i for i in robots if i not in given]
+    if missing:
+        raise DsdError(
+            f"--keys: required for robots {format_ids(missing)} (dsd world writes one per robot "
+            f"into OUT/keys/; give that folder, or set ${KEYS_ENV})"
+        )
+    return {i: given[i] for i in robots}
+
+
+def span(robots: Sequence[int]) -> str:
+    """Robot ids as ``--robots`` takes them: ``0-24,30``."""
+    ids = sorted(set(robots))
+    parts: list[str] = []
+    k = 0
+    while k < len(ids):
+        j = k
+        while j + 1 < len(ids) and ids[j + 1] == ids[j] + 1:
+            j += 1
+        parts.append(str(ids[k]) if j == k else f"{ids[k]}-{ids[j]}")
+        k = j + 1
+    return ",".join(parts)
+
+
+def split_hosts(robots: Sequence[int], hosts: int) -> list[list[int]]:
+    """``robots`` in ``hosts`` contiguous runs of nearly equal size (no empty one)."""
+    ids = list(robots)
+    n = max(1, min(int(hosts), len(ids)))
+    return [ids[len(ids) * h // n : len(ids) * (h + 1) // n] for h in range(n)]
 
 
 _OWNER = "owner.pid"
@@ -119,6 +186,7 @@ async def agent_main(
     zenoh_config: Path | None = None,
     bootstrap_timeout: float = 60.0,
     key: bytes | None = None,
+    boots: BootCache | None = None,
 ) -> dict:
     """One agent with its own client session; the session is always closed."""
     bus = await asyncio.to_thread(
@@ -126,10 +194,62 @@ async def agent_main(
     )
     try:
         return await RobotAgent(
-            bus, run=run, robot=robot, bootstrap_timeout=bootstrap_timeout, key=key
+            bus, run=run, robot=robot, bootstrap_timeout=bootstrap_timeout, key=key, boots=boots
         ).run()
     finally:
         await asyncio.to_thread(bus.close)
+
+
+async def host_main(
+    *,
+    connect: list[str],
+    run: str,
+    robot_keys: Mapping[int, bytes],
+    zenoh_config: Path | None = None,
+    bootstrap_timeout: float = 60.0,
+) -> dict[int, dict | BaseException]:
+    """Many agents in one process (``dsd agent --robots``): each robot its own coroutine,
+    state and key, all on one client session, which is always closed.
+
+    One session, not one each: every session is a link to the world with its own threads
+    and its own copy of each subscription's routing, so fifty of them in one process cost
+    fifty of each for nothing; a shared session carries every agent's own subscriptions,
+    tokens and publishers, and each agent declares and undeclares its own. The agents
+    share the decoded map (:class:`~agents.robot.BootCache`) and the process's decision
+    thread. One agent that fails does not stop the others: its entry is the error.
+    """
+    bus = await asyncio.to_thread(
+        open_bus, mode="client", connect=connect, config_file=zenoh_config
+    )
+    boots = BootCache()
+    out: dict[int, dict | BaseException] = {}
+
+    async def one(robot: int) -> None:
+        try:
+            out[robot] = await RobotAgent(
+                bus,
+                run=run,
+                robot=robot,
+                bootstrap_timeout=bootstrap_timeout,
+                key=robot_keys[robot],
+                boots=boots,
+            ).run()
+        except asyncio.CancelledError:
+            raise
+        except Exception as err:  # the world sees this robot leave; the others go on
+            out[robot] = err
+            if isinstance(err, DsdError):
+                log.error("agent %d failed: %s", robot, err)
+            else:
+                log.exception("agent %d failed", robot)
+
+    try:
+        async with asyncio.TaskGroup() as tg:
+            for robot in sorted(robot_keys):
+                tg.create_task(one(robot))
+    finally:
+        await asyncio.to_thread(bus.close)
+    return out
 
 
 _SHOWN_FAILURES = 3  # agent failures logged per run; the world's own error names the rest
@@ -142,9 +262,12 @@ async def _agent_task(
     cfg: Path | None,
     key: bytes | None,
     failures: list[int],
+    boots: BootCache,
 ) -> None:
     try:
-        await agent_main(connect=connect, run=run, robot=robot, zenoh_config=cfg, key=key)
+        await agent_main(
+            connect=connect, run=run, robot=robot, zenoh_config=cfg, key=key, boots=boots
+        )
     except asyncio.CancelledError:
         raise
     except Exception as err:  # one broken agent must not take the run down: the world sees
@@ -183,42 +306,70 @@ def agent_configs(world_config: Path | None, n: int) -> list[Path | None]:
 class _Agents:
     """Starts and kills the agents of one run (the world's :class:`~agents.world.Actuator`).
 
-    Tasks: one asyncio task per agent (kill = cancel, which closes its session). Processes:
-    one ``python -m agents.cli agent`` per agent, spawned, never forked (kill = SIGKILL of its
-    process group)."""
+    Tasks: one asyncio task per agent (kill = cancel, which closes its session); they share
+    one decoded map. Processes: one ``python -m agents.cli agent`` per agent, spawned, never
+    forked (kill = SIGKILL of its process group). Hosts: ``hosts`` such processes, each
+    running a contiguous share of the robots as tasks (``dsd agent --robots``); a robot of
+    a host cannot be killed or started alone, so the faults that need that are refused
+    before the run (:func:`run_distributed`)."""
 
     def __init__(
-        self, mode: str, run: str, endpoint: list[str], cfgs: list[Path | None], secret: bytes
+        self,
+        mode: str,
+        run: str,
+        endpoint: list[str],
+        cfgs: list[Path | None],
+        secret: bytes,
+        hosts: int = 1,
     ) -> None:
         self.secret = secret
         self.mode = mode
         self.run = run
         self.endpoint = endpoint
         self.cfgs = cfgs  # each agent's Zenoh configuration file (agent_configs)
+        self.hosts = hosts
         self.failures: list[int] = []  # robots whose agent task failed
         self.tg: asyncio.TaskGroup | None = None
         self.tasks: dict[int, asyncio.Task[None]] = {}
         self.procs: dict[int, asyncio.subprocess.Process] = {}
         self.all_procs: list[asyncio.subprocess.Process] = []
+        self.boots = BootCache()
 
-    def _args(self, robot: int) -> list[str]:
+    def _args(self, robots: Sequence[int]) -> list[str]:
         args = [sys.executable, "-m", "agents.cli", "agent", "--run", self.run]
-        args += ["--robot", str(robot)]
+        args += ["--robot", str(robots[0])] if len(robots) == 1 else ["--robots", span(robots)]
         for ep in self.endpoint:
             args += ["--connect", ep]
-        cfg = self.cfgs[robot]
+        cfg = self.cfgs[robots[0]]
         if cfg is not None:
             args += ["--zenoh-config", str(cfg)]
         return args
 
-    async def _spawn(self, robot: int) -> None:
-        # the key goes by the environment, not the command line (which anyone can list)
-        env = {**os.environ, KEY_ENV: robot_key(self.secret, robot).hex()}
+    async def _spawn(self, robots: Sequence[int]) -> None:
+        # keys go by the environment, not the command line (which anyone can list)
+        env = dict(os.environ)
+        if len(robots) == 1:
+            env[KEY_ENV] = robot_key(self.secret, robots[0]).hex()
+        else:
+            env[KEYS_ENV] = ",".join(f"{i}={robot_key(self.secret, i).hex()}" for i in robots)
         p = await asyncio.create_subprocess_exec(
-            *self._args(robot), stdin=asyncio.subprocess.DEVNULL, start_new_session=True, env=env
+            *self._args(robots), stdin=asyncio.subprocess.DEVNULL, start_new_session=True, env=env
         )
-        self.procs[robot] = p
+        for i in robots:
+            self.procs[i] = p
         self.all_procs.append(p)
+
+    async def start_all(self, robots: Sequence[int]) -> None:
+        """The first agents, in robot order."""
+        if self.mode == "hosts":
+            for share in split_hosts(robots, self.hosts):
+                await self._spawn(share)
+        elif self.mode == "processes":
+            for i in robots:
+                await self._spawn([i])
+        else:
+            for i in robots:
+                self.start(i)
 
     def start(self, robot: int) -> None:
         assert self.tg is not None
@@ -231,10 +382,13 @@ class _Agents:
                     self.cfgs[robot],
                     robot_key(self.secret, robot),
                     self.failures,
+                    self.boots,
                 )
             )
+        elif self.mode == "processes":
+            self.tg.create_task(self._spawn([robot]))  # the task group keeps the task
         else:
-            self.tg.create_task(self._spawn(robot))  # the task group keeps the task
+            raise DsdError(f"robot {robot}: a host's agent cannot be started alone")
 
     def kill(self, robot: int) -> None:
         if self.mode == "tasks":
@@ -242,6 +396,8 @@ class _Agents:
             if t is not None:
                 t.cancel()
             return
+        if self.mode == "hosts":
+            raise DsdError(f"robot {robot}: a host's agent cannot be killed alone")
         p = self.procs.pop(robot, None)
         if p is not None and p.returncode is None:
             with contextlib.suppress(ProcessLookupError):
@@ -263,6 +419,7 @@ async def run_distributed(
     secret: bytes | None = None,
     cpus: CpuSpec = "auto",
     cpu_slot: int | None = None,
+    hosts: int | None = None,
 ) -> tuple[Summary, World]:
     """Run ``scenario`` over Zenoh; returns the summary and the world (for its recorder).
 
@@ -276,12 +433,20 @@ async def run_distributed(
     on one CPU (the ``cpu_slot``-th if given), ``all`` leaves the threads where they are, a
     collection of CPU numbers confines the run to those.
 
+    ``agents``: ``tasks`` (in this process), ``processes`` (one each), ``hosts`` (``hosts``
+    processes, default one per CPU this process may use, each running its share of the
+    robots as tasks) or ``external`` (started by someone else, e.g. ``dsd agent``).
+
     Agents started here, on this machine, reach the world through a Unix socket in a private
     folder (mode 0700) when no Zenoh configuration file is given; ``listen`` stays open for
     observers and agents elsewhere.
     """
-    if agents not in ("tasks", "processes", "external"):
-        raise ValueError(f"`agents` must be 'tasks', 'processes' or 'external', got {agents!r}")
+    if agents not in ("tasks", "processes", "hosts", "external"):
+        raise ValueError(
+            f"`agents` must be 'tasks', 'processes', 'hosts' or 'external', got {agents!r}"
+        )
+    if agents == "hosts":
+        hosts = host_count(scenario, hosts, zenoh_config)
     chosen = choose_cpus(cpus, clock=clock, agents=agents, slot=cpu_slot)
     with confined(chosen):
         return await _run_distributed(
@@ -297,7 +462,32 @@ async def run_distributed(
             world_connect=world_connect,
             secret=secret,
             cpus=chosen,
+            hosts=hosts or 1,
         )
+
+
+def host_count(scenario: Scenario, hosts: int | None, zenoh_config: Path | None) -> int:
+    """How many agent hosts a run with ``agents="hosts"`` starts; the faults and Zenoh
+    files a host cannot serve are refused here, each in one line."""
+    needs = sorted({e.action for e in scenario.faults.events} & {"crash", "restart", "join"})
+    if needs:
+        raise DsdError(
+            f"faults.robots: {', '.join(needs)} kill or start one robot's agent, which a host "
+            "of many cannot do; run with --agents tasks or processes"
+        )
+    if zenoh_config is not None and sets_identity(zenoh_config):
+        raise DsdError(
+            f"--zenoh-config {zenoh_config}: it gives a user or access control, one per robot; "
+            "a host of many agents has one session: run with --agents processes"
+        )
+    if hosts is None:
+        try:
+            hosts = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            hosts = os.cpu_count() or 1
+    if hosts < 1:
+        raise DsdError(f"--hosts must be at least 1, got {hosts}")
+    return min(hosts, max(scenario.n_robots, 1))
 
 
 def _run_on_network(bus: ZenohBus, run: str, settle: float = 1.0) -> bool:
@@ -329,6 +519,7 @@ async def _run_distributed(
     world_connect: list[str] | None,
     secret: bytes | None,
     cpus: frozenset[int] | None,
+    hosts: int,
 ) -> tuple[Summary, World]:
     run = run_id or new_run_id()
     cfgs = agent_configs(zenoh_config, scenario.n_robots) if agents != "external" else []
@@ -359,7 +550,7 @@ async def _run_distributed(
             )
         endpoint: list[str] = [listens[0]] if local is not None else []
         if agents != "external":
-            hands = _Agents(agents, run, endpoint, cfgs, secret)
+            hands = _Agents(agents, run, endpoint, cfgs, secret, hosts)
         world = World(
             scenario,
             wbus,
@@ -383,11 +574,7 @@ async def _run_distributed(
             if hands is not None:
                 hands.tg = tg
                 world.processes = hands.all_procs
-                for i in world.initial_robots():  # in robot order, processes too
-                    if agents == "processes":
-                        await hands._spawn(i)
-                    else:
-                        hands.start(i)
+                await hands.start_all(world.initial_robots())
         summary = wt.result()
         for p in hands.all_procs if hands is not None else []:
             with contextlib.suppress(TimeoutError):

@@ -29,9 +29,23 @@ from typing import Literal
 
 from dsd.errors import DsdError
 
-__all__ = ["CpuSpec", "choose_cpus", "confined", "parse_cpus"]
+__all__ = ["CpuSpec", "choose_cpus", "confined", "parse_cpus", "parse_ranges"]
 
 CpuSpec = Literal["auto", "all"] | Collection[int]
+
+
+def parse_ranges(text: str) -> list[int]:
+    """Numbers such as ``0``, ``0,2`` or ``0-3,7`` (ranges inclusive), sorted and distinct;
+    ValueError for anything else."""
+    out: set[int] = set()
+    for part in text.strip().split(","):
+        lo, sep, hi = part.strip().partition("-")
+        a = int(lo)
+        b = int(hi) if sep else a
+        if a < 0 or b < a:
+            raise ValueError(part)
+        out.update(range(a, b + 1))
+    return sorted(out)
 
 
 def parse_cpus(text: str) -> CpuSpec:
@@ -39,20 +53,12 @@ def parse_cpus(text: str) -> CpuSpec:
     t = text.strip().lower()
     if t in ("auto", "all"):
         return t  # type: ignore[return-value]
-    out: set[int] = set()
     try:
-        for part in t.split(","):
-            lo, sep, hi = part.partition("-")
-            a = int(lo)
-            b = int(hi) if sep else a
-            if a < 0 or b < a:
-                raise ValueError
-            out.update(range(a, b + 1))
+        return parse_ranges(t)
     except ValueError:
         raise DsdError(
             f"--cpus must be 'auto', 'all' or CPU numbers such as '0', '0,2' or '0-3', got {text!r}"
         ) from None
-    return sorted(out)
 
 
 def _allowed() -> list[int] | None:

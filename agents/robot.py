@@ -13,6 +13,7 @@ neighbours' positions only from ``deliver`` messages; a neighbour not heard from
 from __future__ import annotations
 
 import asyncio
+import hashlib
 import logging
 import secrets
 import threading
@@ -47,7 +48,7 @@ from .messages import (
 )
 from .neighbours import Neighbours
 
-__all__ = ["AgentError", "RobotAgent"]
+__all__ = ["AgentError", "BootCache", "RobotAgent"]
 
 log = logging.getLogger("dsd.agent")
 
@@ -119,6 +120,28 @@ def _decider() -> ThreadPoolExecutor:
         return _DECIDER
 
 
+class BootCache:
+    """The bootstrap answers the agents of one host have decoded, by content: agents of
+    one run get the same environment (the answer differs only in each robot's link
+    counters, which come before it), and one decoded copy serves them all, read-only. It
+    saves each further agent the decoding and the memory of a map (and its decision
+    scratch, which is per map and thread)."""
+
+    def __init__(self) -> None:
+        self._seen: dict[bytes, tuple[Environment, RunConfig]] = {}
+        self._lock = threading.Lock()
+
+    def decode(self, body: bytes) -> tuple[Environment, RunConfig]:
+        digest = hashlib.blake2b(body, digest_size=16).digest()
+        with self._lock:
+            hit = self._seen.get(digest)
+        if hit is None:
+            hit = decode_bootstrap(body)  # MessageError: nothing kept
+            with self._lock:
+                hit = self._seen.setdefault(digest, hit)
+        return hit
+
+
 class RobotAgent:
     """Robot ``robot`` of run ``run`` on ``bus``. ``await run()`` returns its counters."""
 
@@ -130,8 +153,10 @@ class RobotAgent:
         robot: int,
         bootstrap_timeout: float = 60.0,
         key: bytes | None = None,
+        boots: BootCache | None = None,
     ) -> None:
         self.bus = bus
+        self.boots = boots  # shared by the agents of one host: one environment for all
         self.key = key  # this robot's key (agents.auth); None: no authentication
         self.run_id = keys.check_run_id(run)
         self.robot = int(robot)
@@ -224,7 +249,9 @@ class RobotAgent:
                     self._up_ctr = int.from_bytes(body[8:16], "big") - 1
                     body = body[16:]
                 try:
-                    self.env, self.cfg = decode_bootstrap(body)
+                    self.env, self.cfg = (
+                        decode_bootstrap(body) if self.boots is None else self.boots.decode(body)
+                    )
                     self.neighbours = Neighbours(self.robot, self.env, self.cfg, self.stats)
                     sigma = self.cfg.localization_sigma
                     if sigma > 0:

@@ -9,10 +9,12 @@ agents as tasks), same iterations; start-up and shutdown excluded (the world's c
 only), as run by default (one CPU, :mod:`agents.placement`) and with ``--cpus all``.
 Target: ratio <= 2.
 
-scale: N agents as tasks, realtime at 10 Hz (world at 20 Hz) on a 200 x 200-cell map, no
-faults, for a fixed time: world tick lag p50/p99 (target p99 < one tick), share of pose copies
-delivered (target >= 99 %), messages per second, queue high-water marks, CPU seconds and
-resident memory per agent. Then 20 agents as *processes* on the same map must converge.
+scale: N agents, realtime at 10 Hz (world at 20 Hz) on a 200 x 200-cell map, no faults, for
+a fixed time, twice: as tasks of the world's process, then as tasks of one host process per
+CPU (``--agents hosts``): world tick lag p50/p99 (target p99 < one tick), share of pose copies
+delivered (target >= 99 %), decisions per agent per second (target >= 9), messages per second,
+queue high-water marks, CPU seconds. Then 20 agents as *processes* on the same map must
+converge.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from scipy import ndimage as ndi
 
 from agents.launch import run_distributed
 from dsd import build_environment, load_scenario, parse_scenario, run_scenario_reference
+from dsd.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -134,66 +137,84 @@ def scale_scenario(tmp: Path, n: int, seconds: float, seed: int = 0) -> Path:
     return p
 
 
+def _scale_run(sc: Scenario, n: int, agents: str) -> dict:
+    """One realtime run of the scale scenario with its agents placed as ``agents``."""
+    ru0 = resource.getrusage(resource.RUSAGE_SELF)
+    ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    s, _w = asyncio.run(run_distributed(sc, out=None, clock="realtime", agents=agents))
+    wall = time.perf_counter() - t0
+    ru1 = resource.getrusage(resource.RUSAGE_SELF)
+    ch1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    msgs = s.extra["messages"]
+    lag = s.extra["tick_lag_s"]
+    cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+    cpu_children = (ch1.ru_utime - ch0.ru_utime) + (ch1.ru_stime - ch0.ru_stime)
+    loop_s = s.extra["loop_s"]
+    # share of the copies that should have arrived by the end: not lost (no faults are
+    # configured), not addressed to a robot that died, not still in flight at the stop
+    due = msgs["copies"] - msgs["dead_receiver"]
+    delivered = msgs["delivered"] / max(due, 1)
+    # up: what the world received; down: one tick and at most one deliver per robot per tick
+    n_msgs = msgs["world_received"] + 2 * lag["ticks"] * n
+    rate = msgs["agent_sent"] / n / loop_s
+    where = (
+        "as tasks of the world's process"
+        if agents == "tasks"
+        else f"as tasks of {len(_w.processes)} host processes"  # type: ignore[attr-defined]
+    )
+    print(f"\nrealtime, {n} agents {where}, 200 x 200 cells, {loop_s:.1f} s of world time")
+    print(
+        f"  world tick lag p50 {1000 * lag['p50']:.2f} ms, p99 {1000 * lag['p99']:.2f} ms, "
+        f"max {1000 * lag['max']:.1f} ms (one tick = {1000 * lag['period']:.0f} ms): "
+        f"{'ok' if lag['p99'] < lag['period'] else 'MISSED'}"
+    )
+    print(
+        f"  pose copies delivered {100 * delivered:.2f} % of {msgs['copies']} "
+        f"({'ok' if delivered >= 0.99 else 'MISSED'} >= 99 %)"
+    )
+    print(
+        f"  messages/s through the world, at most {n_msgs / loop_s:.0f} (poses from agents "
+        f"{msgs['agent_sent']}, pose copies routed {msgs['copies']}); "
+        f"world mailbox high-water {msgs['world_mailbox_high_water']}, dropped "
+        f"{msgs['world_mailbox_dropped']}"
+    )
+    print(
+        f"  decisions per agent per second {rate:.2f} (asked: {sc.runtime.agent_hz:g}, "
+        f"target >= 9: {'ok' if rate >= 9 else 'MISSED'}; one decision thread per process)"
+    )
+    print(
+        f"  CPU {cpu:.1f} s (world process) + {cpu_children:.1f} s (agent hosts) over "
+        f"{wall:.1f} s wall = {(cpu + cpu_children) / n:.3f} s per agent; peak RSS of the "
+        f"world's process {ru1.ru_maxrss / 1024:.0f} MiB"
+    )
+    print(
+        f"  collisions {s.collisions}, interferences {s.interferences}, converged "
+        f"{s.converged} ({s.stop_reason}), H* {s.H[0]:.4g} -> {s.H_final:.4g}"
+    )
+    return {
+        "agents": n,
+        "placement": agents,
+        "lag": lag,
+        "delivered": delivered,
+        "decisions_per_agent_s": rate,
+        "cpu_s": cpu,
+        "cpu_children_s": cpu_children,
+        "rss_mib": ru1.ru_maxrss / 1024,
+        "collisions": s.collisions,
+        "interferences": s.interferences,
+        "converged": s.converged,
+        "H_final": s.H_final,
+    }
+
+
 def scale(n: int, seconds: float, n_proc: int) -> dict:
     out: dict = {}
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
         sc = load_scenario(scale_scenario(tmp, n, seconds))
-        ru0 = resource.getrusage(resource.RUSAGE_SELF)
-        t0 = time.perf_counter()
-        s, _w = asyncio.run(run_distributed(sc, out=None, clock="realtime", agents="tasks"))
-        wall = time.perf_counter() - t0
-        ru1 = resource.getrusage(resource.RUSAGE_SELF)
-        msgs = s.extra["messages"]
-        lag = s.extra["tick_lag_s"]
-        cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
-        loop_s = s.extra["loop_s"]
-        # share of the copies that should have arrived by the end: not lost (no faults are
-        # configured), not addressed to a robot that died, not still in flight at the stop
-        due = msgs["copies"] - msgs["dead_receiver"]
-        delivered = msgs["delivered"] / max(due, 1)
-        # up: what the world received; down: one tick and at most one deliver per robot per tick
-        n_msgs = msgs["world_received"] + 2 * lag["ticks"] * n
-        print(f"\nrealtime, {n} agents as tasks, 200 x 200 cells, {loop_s:.1f} s of world time")
-        print(
-            f"  world tick lag p50 {1000 * lag['p50']:.2f} ms, p99 {1000 * lag['p99']:.2f} ms, "
-            f"max {1000 * lag['max']:.1f} ms (one tick = {1000 * lag['period']:.0f} ms): "
-            f"{'ok' if lag['p99'] < lag['period'] else 'MISSED'}"
-        )
-        print(
-            f"  pose copies delivered {100 * delivered:.2f} % of {msgs['copies']} "
-            f"({'ok' if delivered >= 0.99 else 'MISSED'} >= 99 %)"
-        )
-        print(
-            f"  messages/s through the world, at most {n_msgs / loop_s:.0f} (poses from agents "
-            f"{msgs['agent_sent']}, pose copies routed {msgs['copies']}); "
-            f"world mailbox high-water {msgs['world_mailbox_high_water']}, dropped "
-            f"{msgs['world_mailbox_dropped']}"
-        )
-        print(
-            f"  decisions per agent per second {msgs['agent_sent'] / n / loop_s:.2f} (asked: "
-            f"{sc.runtime.agent_hz:g}; one decision thread per process, so with every agent "
-            f"in one process the agents share it)"
-        )
-        print(
-            f"  CPU {cpu:.1f} s over {wall:.1f} s wall = {cpu / n:.3f} s per agent; peak RSS "
-            f"{ru1.ru_maxrss / 1024:.0f} MiB = {ru1.ru_maxrss / 1024 / n:.1f} MiB per agent "
-            f"(whole process)"
-        )
-        print(
-            f"  collisions {s.collisions}, interferences {s.interferences}, converged "
-            f"{s.converged} ({s.stop_reason})"
-        )
-        out["tasks"] = {
-            "agents": n,
-            "lag": lag,
-            "delivered": delivered,
-            "cpu_s": cpu,
-            "rss_mib": ru1.ru_maxrss / 1024,
-            "collisions": s.collisions,
-            "interferences": s.interferences,
-            "converged": s.converged,
-        }
+        out["tasks"] = _scale_run(sc, n, "tasks")
+        out["hosts"] = _scale_run(sc, n, "hosts")
         if n_proc:
             scp = load_scenario(scale_scenario(tmp, n_proc, 600.0))
             t0 = time.perf_counter()

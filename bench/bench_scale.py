@@ -47,26 +47,32 @@ RADIUS = 0.15  # m
 ROOMS = {20: 5, 100: 10, 400: 20, 1000: 32}
 
 
-def rooms_image(n: int) -> np.ndarray:
-    """Free mask of an ``n`` x ``n`` building of rooms (True = free)."""
-    side = n * ROOM_PX + WALL_PX
+def rooms_image(
+    n: int,
+    room: int = ROOM_PX,
+    wall: int = WALL_PX,
+    door: int = DOOR_PX,
+    pillar: int = PILLAR_PX,
+    shift: int = 7,
+) -> np.ndarray:
+    """Free mask of an ``n`` x ``n`` building of rooms (True = free); sizes in pixels,
+    ``shift`` the pillars' offset from the room centres."""
+    side = n * room + wall
     free = np.ones((side, side), bool)
     for k in range(n + 1):  # walls
-        a = k * ROOM_PX
-        free[a : a + WALL_PX, :] = False
-        free[:, a : a + WALL_PX] = False
-    mid = ROOM_PX // 2 + WALL_PX // 2
+        a = k * room
+        free[a : a + wall, :] = False
+        free[:, a : a + wall] = False
+    mid = room // 2 + wall // 2
     for i in range(n):
         for k in range(1, n):  # a door in every inner wall
-            a, b = k * ROOM_PX, i * ROOM_PX + mid
-            free[a : a + WALL_PX, b - DOOR_PX // 2 : b + DOOR_PX // 2] = True
-            free[b - DOOR_PX // 2 : b + DOOR_PX // 2, a : a + WALL_PX] = True
+            a, b = k * room, i * room + mid
+            free[a : a + wall, b - door // 2 : b + door // 2] = True
+            free[b - door // 2 : b + door // 2, a : a + wall] = True
         for j in range(n):  # a pillar in each room, off centre so the GVD differs per room
-            r = i * ROOM_PX + mid + (7 if (i + j) % 2 else -7)
-            c = j * ROOM_PX + mid + (-7 if (i * j) % 3 else 7)
-            free[
-                r - PILLAR_PX // 2 : r + PILLAR_PX // 2, c - PILLAR_PX // 2 : c + PILLAR_PX // 2
-            ] = False
+            r = i * room + mid + (shift if (i + j) % 2 else -shift)
+            c = j * room + mid + (-shift if (i * j) % 3 else shift)
+            free[r - pillar // 2 : r + pillar // 2, c - pillar // 2 : c + pillar // 2] = False
     return free
 
 

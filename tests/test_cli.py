@@ -36,6 +36,26 @@ def test_a_bad_cpu_list_is_one_clear_line_and_nothing_runs(
         assert not (out / "summary.json").exists()
 
 
+def test_a_bad_agent_host_is_one_clear_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("DSD_AGENT_KEYS", raising=False)
+    (tmp_path / "robot_0.key").write_text("00" * 32 + "\n")
+    base = ["agent", "--connect", "tcp/127.0.0.1:9", "--run", "r1"]
+    for extra, words in (
+        ([], "give --robot I (one agent) or --robots LIST"),
+        (["--robot", "0", "--robots", "0-3"], "give --robot I (one agent) or --robots LIST"),
+        (["--robots", "3-1"], "--robots must be robot numbers"),
+        (["--robots", "0-3"], "--keys: required for robots 0, 1, 2, 3"),
+        (["--robots", "0-1", "--keys", str(tmp_path)], f"--keys {tmp_path}: cannot read robot_1"),
+        (["--robots", "0-1", "--key-file", "k"], "with --robots give --keys FOLDER"),
+    ):
+        code = main(base + extra)
+        err = capsys.readouterr().err
+        assert code == 2 and words in err and "Traceback" not in err, (extra, err)
+        assert len(err.strip().splitlines()) == 1, err
+
+
 def test_unwritable_output_folder_is_one_clear_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -120,6 +120,28 @@ async def test_agents_as_processes(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 @pytest.mark.asyncio
+async def test_agents_as_tasks_of_two_host_processes(tmp_path: Path) -> None:
+    sc = load_scenario(SCENARIOS / "maze.yaml")
+    summary, world = await run_distributed(
+        sc, out=tmp_path, clock="lockstep", agents="hosts", hosts=2
+    )
+    ref, run = reference("maze")
+    assert summary.H == ref.H
+    assert cells_per_iteration(world) == run.cells
+    assert len(world.processes) == 2  # type: ignore[attr-defined]
+    assert all(p.returncode == 0 for p in world.processes)  # type: ignore[attr-defined]
+    assert summary.extra["byes"] == list(range(world.n))
+
+
+@pytest.mark.asyncio
+async def test_hosts_refuse_faults_that_kill_one_robot(tmp_path: Path) -> None:
+    sc = variant(tmp_path, "maze", faults={"robots": [{"robot": 1, "at": 3, "do": "crash"}]})
+    with pytest.raises(DsdError, match=r"faults\.robots: crash kill or start one robot's agent"):
+        await run_distributed(sc, out=None, clock="lockstep", agents="hosts")
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
 async def test_realtime_paper_simple_room_converges(tmp_path: Path) -> None:
     sc = load_scenario(SCENARIOS / "paper_simple_room.yaml")
     summary, _world = await run_distributed(sc, out=tmp_path, clock="realtime")

@@ -3,6 +3,7 @@ pair and connected only through the documented endpoint (``dsd world`` / ``dsd a
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -16,42 +17,55 @@ import pytest
 from dsd import load_scenario, run_scenario_reference
 from tests.conftest import ROOT, SCENARIOS
 
-WORLD_IP, AGENT_IP = "10.200.0.1", "10.200.0.2"
+WORLD_IP = "10.200.0.1"
 
 
 def _ip(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=30)
 
 
-@pytest.fixture
-def two_hosts() -> Iterator[tuple[str, str]]:
+@contextlib.contextmanager
+def _hosts(n: int) -> Iterator[list[tuple[str, str]]]:
+    """A world's namespace and ``n`` more, each joined to the world's by its own veth pair
+    (subnet 10.(200+k).0.0/24, the world .1, the other .2): ``[(namespace, world IP)]``,
+    the world's first (its IP the one its first neighbour reaches it on)."""
     if shutil.which("ip") is None or os.geteuid() != 0:
         pytest.skip("needs root and iproute2 to make network namespaces")
     tag = f"{os.getpid() % 100000}"
-    ns_w, ns_a = f"dsdw{tag}", f"dsda{tag}"
+    ns_w = f"dsdw{tag}"
     probe = _ip("netns", "add", ns_w)
     if probe.returncode != 0:
         pytest.skip(f"this machine cannot make network namespaces: {probe.stderr.strip()}")
+    others = [f"dsd{k}a{tag}" for k in range(n)]
     try:
-        steps = [
-            ("netns", "add", ns_a),
-            ("link", "add", f"vw{tag}", "type", "veth", "peer", "name", f"va{tag}"),
-            ("link", "set", f"vw{tag}", "netns", ns_w),
-            ("link", "set", f"va{tag}", "netns", ns_a),
-            ("-n", ns_w, "addr", "add", f"{WORLD_IP}/24", "dev", f"vw{tag}"),
-            ("-n", ns_a, "addr", "add", f"{AGENT_IP}/24", "dev", f"va{tag}"),
-            ("-n", ns_w, "link", "set", f"vw{tag}", "up"),
-            ("-n", ns_a, "link", "set", f"va{tag}", "up"),
-            ("-n", ns_w, "link", "set", "lo", "up"),
-            ("-n", ns_a, "link", "set", "lo", "up"),
-        ]
+        steps: list[tuple[str, ...]] = [("-n", ns_w, "link", "set", "lo", "up")]
+        for k, ns in enumerate(others):
+            vw, va, net = f"vw{k}x{tag}", f"va{k}x{tag}", f"10.{200 + k}.0"
+            steps += [
+                ("netns", "add", ns),
+                ("link", "add", vw, "type", "veth", "peer", "name", va),
+                ("link", "set", vw, "netns", ns_w),
+                ("link", "set", va, "netns", ns),
+                ("-n", ns_w, "addr", "add", f"{net}.1/24", "dev", vw),
+                ("-n", ns, "addr", "add", f"{net}.2/24", "dev", va),
+                ("-n", ns_w, "link", "set", vw, "up"),
+                ("-n", ns, "link", "set", va, "up"),
+                ("-n", ns, "link", "set", "lo", "up"),
+            ]
         for st in steps:
             r = _ip(*st)
             assert r.returncode == 0, f"ip {' '.join(st)}: {r.stderr}"
-        yield ns_w, ns_a
+        yield [(ns_w, WORLD_IP)] + [(ns, f"10.{200 + k}.0.1") for k, ns in enumerate(others)]
     finally:
-        _ip("netns", "del", ns_a)
+        for ns in others:
+            _ip("netns", "del", ns)
         _ip("netns", "del", ns_w)
+
+
+@pytest.fixture
+def two_hosts() -> Iterator[tuple[str, str]]:
+    with _hosts(1) as h:
+        yield h[0][0], h[1][0]
 
 
 def _in(ns: str, *cmd: str) -> list[str]:
@@ -145,6 +159,89 @@ def test_world_and_agents_on_two_hosts(two_hosts: tuple[str, str], tmp_path: Pat
     assert f"{len(data['H'])} states" in w_out and "the run ended" in w_out, w_out
     assert (tmp_path / "watch" / "watch.gif").stat().st_size > 0
     assert any((tmp_path / "watch").glob("frame_*.png"))
+
+
+def _crowded_warehouse(tmp: Path, n: int) -> Path:
+    """The AWS warehouse (a real SLAM map) with ``n`` robots spread over its open floor."""
+    import numpy as np
+    import yaml
+
+    from dsd.build import build_environment
+
+    src = SCENARIOS / "aws_small_warehouse.yaml"
+    doc = yaml.safe_load(src.read_text())
+    env = build_environment(load_scenario(src))
+    spots: list[tuple[int, int]] = []
+    for r, c in np.argwhere(env.free & (env.clearance >= 0.45))[::7]:
+        if all(max(abs(r - a), abs(c - b)) >= 4 for a, b in spots):
+            spots.append((int(r), int(c)))
+    pick = sorted(np.random.default_rng(0).choice(len(spots), n, replace=False))
+    doc["name"] = f"warehouse_{n}"
+    doc["map"]["ros"] = str((src.parent / doc["map"]["ros"]).resolve())
+    doc["robots"] = {"radius": 0.2, "cells": [list(spots[i]) for i in pick]}
+    out = tmp / f"warehouse_{n}.yaml"
+    out.write_text(yaml.safe_dump(doc))
+    return out
+
+
+@pytest.mark.slow
+def test_fifty_agents_on_two_hosts_equal_the_reference(tmp_path: Path) -> None:
+    """``dsd agent --robots``: 25 agents per host process, each host in its own network
+    namespace, one world in a third; lockstep gives the reference run byte for byte."""
+    n = 50
+    scen = _crowded_warehouse(tmp_path, n)
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    with _hosts(2) as hosts:
+        (ns_w, _), *agent_hosts = hosts
+        world_cmd = _in(ns_w, "world", str(scen), "--listen", "tcp/0.0.0.0:7447")
+        world = subprocess.Popen(
+            [*world_cmd, "--run-id", "hosts50", "--out", str(tmp_path / "world")],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env,
+        )
+        procs: list[subprocess.Popen[str]] = []
+        try:
+            assert world.stdout is not None
+            head: list[str] = []
+            while sum("--robots" in ln for ln in head) < 2 and len(head) < 60:
+                head.append(world.stdout.readline())
+            # the world says how to start hosts: a --robots line per share of the robots
+            shares = [ln.split("--robots ")[1].split()[0] for ln in head if "--robots" in ln]
+            assert shares == ["0-24", "25-49"], "".join(head)
+            keys = tmp_path / "world" / "keys"
+            for (ns, world_ip), share in zip(agent_hosts, shares, strict=True):
+                cmd = _in(ns, "agent", "--connect", f"tcp/{world_ip}:7447", "--run", "hosts50")
+                procs.append(
+                    subprocess.Popen(
+                        [*cmd, "--robots", share, "--keys", str(keys)],
+                        cwd=ROOT,
+                        stdout=subprocess.PIPE,
+                        stderr=subprocess.STDOUT,
+                        text=True,
+                        env=env,
+                    )
+                )
+            out, _ = world.communicate(timeout=300)
+            assert world.returncode == 0, "".join(head) + out
+            for p, share in zip(procs, shares, strict=True):
+                p_out, _ = p.communicate(timeout=60)
+                assert p.returncode == 0, p_out
+                assert f"agents {share} done" in p_out, p_out
+        finally:
+            for p in [world, *procs]:
+                if p.poll() is None:
+                    p.kill()
+                    p.wait(10)
+    run_scenario_reference(load_scenario(scen), tmp_path / "ref")
+    data = json.loads((tmp_path / "world" / "summary.json").read_text())
+    assert data["finished"] and data["converged"]
+    assert data["byes"] == list(range(n))
+    assert (tmp_path / "world" / "trajectories.csv").read_bytes() == (
+        tmp_path / "ref" / "trajectories.csv"
+    ).read_bytes()
 
 
 def test_loopback_is_the_default_listen_endpoint() -> None:
