@@ -392,7 +392,7 @@ def _add_run(p: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         metavar="N",
-        help="with --agents hosts: how many agent processes (default: one per CPU)",
+        help="with --agents hosts: how many agent processes (default: one per CPU but one)",
     )
     p.add_argument(
         "--seed", type=core_cli.seed_arg, default=None, help="default: the scenario's seed"

@@ -434,8 +434,8 @@ async def run_distributed(
     collection of CPU numbers confines the run to those.
 
     ``agents``: ``tasks`` (in this process), ``processes`` (one each), ``hosts`` (``hosts``
-    processes, default one per CPU this process may use, each running its share of the
-    robots as tasks) or ``external`` (started by someone else, e.g. ``dsd agent``).
+    processes, default one per CPU this process may use but one, each running its share of
+    the robots as tasks) or ``external`` (started by someone else, e.g. ``dsd agent``).
 
     Agents started here, on this machine, reach the world through a Unix socket in a private
     folder (mode 0700) when no Zenoh configuration file is given; ``listen`` stays open for
@@ -481,10 +481,14 @@ def host_count(scenario: Scenario, hosts: int | None, zenoh_config: Path | None)
             "a host of many agents has one session: run with --agents processes"
         )
     if hosts is None:
+        # one CPU stays the world's: with a host on every CPU the hosts' decisions starve the
+        # world's session, whose sends then wait for agents that cannot read (measured on 2
+        # CPUs, 100 agents: p99 tick lag 0.56-0.66 s with 2 hosts, 3.4 ms with 1)
         try:
-            hosts = len(os.sched_getaffinity(0))
+            cpus = len(os.sched_getaffinity(0))
         except (AttributeError, OSError):
-            hosts = os.cpu_count() or 1
+            cpus = os.cpu_count() or 1
+        hosts = max(1, cpus - 1)
     if hosts < 1:
         raise DsdError(f"--hosts must be at least 1, got {hosts}")
     return min(hosts, max(scenario.n_robots, 1))

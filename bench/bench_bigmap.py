@@ -9,7 +9,9 @@ stage of ``build_environment`` is timed on its own, with the peak of the memory 
 during it (``tracemalloc``, which numpy reports to) and the process's peak resident memory
 after it. Then the bootstrap answer the world serves to every agent (the environment and the
 run parameters, :func:`agents.config.encode_bootstrap`) is encoded, fetched over a real
-Zenoh query between two sessions on TCP loopback, and decoded, as an agent does.
+Zenoh query between two sessions on TCP loopback, and decoded, as an agent does. The
+density (two hot spots on a floor) is there so that the answer does not compress to nothing.
+A small map runs first to compile the kernels.
 
 The baseline is the same pipeline on a map of a quarter of the area (``--rooms 8`` for the
 default 16), run first in the same process: the ratios say how the stages grow with the
@@ -67,6 +69,7 @@ def _timed(stages: dict[str, dict[str, float]], name: str, fn: Callable[..., Any
 
 def pipeline(rooms: int, tmp: Path) -> dict[str, Any]:
     free = rooms_image(rooms, room=250, wall=10, door=50, pillar=25, shift=17)
+    side = free.shape[0] * RES  # metres
     img = tmp / f"rooms_{rooms}.png"
     Image.fromarray(np.where(free, 255, 0).astype(np.uint8)).save(img)
     doc = {
@@ -74,21 +77,35 @@ def pipeline(rooms: int, tmp: Path) -> dict[str, Any]:
         "units": "m",
         "map": {"image": str(img), "resolution": RES},
         "grid": {"cell_px": CELL_PX},
-        "density": {"kind": "uniform"},
+        # two hot spots and a floor: a density that does not compress to nothing
+        "density": {
+            "kind": "mixture",
+            "components": [
+                {"kind": "gaussian", "amplitude": 5, "center": [0.3 * side, 0.6 * side],
+                 "sigma": 0.2 * side},
+                {"kind": "gaussian", "amplitude": 3, "center": [0.8 * side, 0.2 * side],
+                 "sigma": 0.1 * side},
+                {"kind": "uniform", "value": 0.1},
+            ],
+        },
         "robots": {"radius": 0.15, "positions": [[2.6, 2.6]]},
-    }
+    }  # fmt: skip
     sc = parse_scenario(doc)
     stages: dict[str, dict[str, float]] = {}
-    names = ("load_occupancy", "compute_gvd", "discretise", "density_grid")
-    saved = {n: getattr(build, n) for n in names}
     tracemalloc.start()
     try:
-        for n in names:
-            setattr(build, n, _timed(stages, n, saved[n]))
+        # the whole first, then its stages (a stage's measurement resets the peak)
         env = _timed(stages, "build_environment", build.build_environment)(sc)
+        names = ("load_occupancy", "compute_gvd", "discretise", "density_grid")
+        saved = {n: getattr(build, n) for n in names}
+        try:
+            for n in names:
+                setattr(build, n, _timed(stages, n, saved[n]))
+            build.build_environment(sc)
+        finally:
+            for n, f in saved.items():
+                setattr(build, n, f)
     finally:
-        for n, f in saved.items():
-            setattr(build, n, f)
         tracemalloc.stop()
     cfg = run_config(sc, env, run="rbench", clock="lockstep", seed=0)
     t = time.perf_counter()
@@ -160,6 +177,7 @@ def main() -> int:
     args = ap.parse_args()
     print(f"load average at the start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     with tempfile.TemporaryDirectory() as td:
+        pipeline(2, Path(td))  # compiles the kernels: not part of any figure
         base = pipeline(max(args.rooms // 2, 1), Path(td))
         _show(f"baseline, {max(args.rooms // 2, 1)} x {max(args.rooms // 2, 1)} rooms", base, None)
         big = pipeline(args.rooms, Path(td))

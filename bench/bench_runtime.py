@@ -10,11 +10,11 @@ only), as run by default (one CPU, :mod:`agents.placement`) and with ``--cpus al
 Target: ratio <= 2.
 
 scale: N agents, realtime at 10 Hz (world at 20 Hz) on a 200 x 200-cell map, no faults, for
-a fixed time, twice: as tasks of the world's process, then as tasks of one host process per
-CPU (``--agents hosts``): world tick lag p50/p99 (target p99 < one tick), share of pose copies
-delivered (target >= 99 %), decisions per agent per second (target >= 9), messages per second,
-queue high-water marks, CPU seconds. Then 20 agents as *processes* on the same map must
-converge.
+a fixed time, twice: as tasks of the world's process, then as tasks of host processes
+(``--agents hosts``, one per CPU but one): world tick lag p50/p99 (target p99 < one tick),
+share of pose copies delivered (target >= 99 %), decisions per agent per second (target >= 9),
+messages per second, queue high-water marks, CPU seconds. Then 20 agents as *processes* on
+the same map must converge.
 """
 
 from __future__ import annotations
