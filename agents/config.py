@@ -45,6 +45,7 @@ class RunConfig:
     neighbour_timeout: float  # iterations (lockstep) or seconds (realtime)
     world_hz: float
     method: str = "gvd"
+    gradient: str = "line17"  # dsd.dijkstra.GRADIENTS
     # the spread of the world's localisation (metres): a robot knows how good its fix is
     localization_sigma: float = 0.0
     # every robot's start cell [row, col]: what a robot knows of the others before it hears
@@ -90,6 +91,7 @@ def run_config(
         neighbour_timeout=timeout,
         world_hz=rt.world_hz,
         method=scenario.method,
+        gradient=scenario.run.gradient,
         localization_sigma=scenario.faults.localization_sigma,
         starts=tuple((int(r), int(c)) for r, c in starts),
     )

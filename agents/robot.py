@@ -339,7 +339,11 @@ class RobotAgent:
         deadband: Literal["descent", "none"] = "none" if self.cfg.deadband == "none" else "descent"
         method = self.cfg.method
         return DecisionRule(
-            radius=self.cfg.radius, margin=self.cfg.margin, deadband=deadband, method=method
+            radius=self.cfg.radius,
+            margin=self.cfg.margin,
+            deadband=deadband,
+            method=method,
+            gradient="eq12" if self.cfg.gradient == "eq12" else "line17",
         )
 
     def _take(self, data: bytes) -> Any:

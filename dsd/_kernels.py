@@ -25,6 +25,8 @@ from numba import njit
 __all__ = [
     "DIR_DC",
     "DIR_DR",
+    "GRAD_EQ12",
+    "GRAD_LINE17",
     "MODE_FIRST_TARGET",
     "MODE_FULL",
     "MODE_OWN_CELL",
@@ -309,17 +311,27 @@ def reset(touched, n_touched, dist, owner, first, pred, settled):
         settled[v] = False
 
 
+GRAD_LINE17 = 0  # Algorithm 2, line 17: I += phi d (P(s) - P(p))
+GRAD_EQ12 = 1  # eq. 12: I += phi d W unit(P(s) - P(p)), W = W2 on a VGVD edge, else W1
+
+
 @njit(cache=True, nogil=True)
-def accumulate(cols, verts, owner, first, dist, phi, src, tick, cell_size, n_src):
-    """Per-source H* share and gradient I (Algorithm 2, line 17) over settled vertices.
+def accumulate(
+    cols, verts, owner, first, dist, phi, src, tick, cell_size, n_src, special, w1, w2, form
+):
+    """Per-source H* share and gradient I over settled vertices.
 
     ``verts`` are the settled vertices in increasing flat index, ``owner``, ``first`` and
     ``dist`` their labels (aligned with ``verts``). Sums run in flat-index order, so any two
-    searches with equal labels give bit-equal results. Returns ``(costs[n_src],
-    grads[n_src, 2])`` with ``costs`` not yet multiplied by the cell area.
+    searches with equal labels give bit-equal results. ``form`` is the gradient's:
+    ``GRAD_LINE17`` (Algorithm 2, line 17: the first edge's displacement) or ``GRAD_EQ12``
+    (eq. 12: its direction with magnitude W2 when both ends are on the VGVD, ``special``,
+    else W1). Returns ``(costs[n_src], grads[n_src, 2])`` with ``costs`` not yet multiplied
+    by the cell area; both forms point down the gradient of H*.
     """
     costs = np.zeros(n_src)
     grads = np.zeros((n_src, 2))
+    inv_diag = 1.0 / np.sqrt(2.0)
     for i in range(verts.shape[0]):
         v = verts[i]
         o = owner[i]
@@ -333,8 +345,17 @@ def accumulate(cols, verts, owner, first, dist, phi, src, tick, cell_size, n_src
             p = src[o]
             fr = f // cols
             pr = p // cols
-            grads[o, 0] += wv * ((f - fr * cols) - (p - pr * cols)) * cell_size
-            grads[o, 1] -= wv * (fr - pr) * cell_size
+            dx = (f - fr * cols) - (p - pr * cols)
+            dy = -(fr - pr)
+            if form == GRAD_LINE17:
+                grads[o, 0] += wv * dx * cell_size
+                grads[o, 1] += wv * dy * cell_size
+            else:
+                w = w2 if (special[p] and special[f]) else w1
+                if dx != 0 and dy != 0:
+                    w = w * inv_diag
+                grads[o, 0] += wv * w * dx
+                grads[o, 1] += wv * w * dy
     return costs, grads
 
 

@@ -328,12 +328,13 @@ def deadlock_patience(scenario: Scenario) -> int:
 
 
 def decision_rule(scenario: Scenario, env: Environment) -> DecisionRule:
-    """The scenario's decision rule: radius, margin, dead-band and method."""
+    """The scenario's decision rule: radius, margin, dead-band, method and gradient."""
     return DecisionRule(
         radius=scenario.robots.radius,
         margin=margin(scenario, env),
         deadband=scenario.run.deadband,
         method=scenario.method,
+        gradient=scenario.run.gradient,
     )
 
 

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _kernels as K
-from .dijkstra import local_search, search, source_ranks
+from .dijkstra import Gradient, cell_sums, local_search, search, source_ranks
 from .environment import Environment
 from .errors import GraphError
 
@@ -59,26 +59,19 @@ def _cells(env: Environment, cells: Sequence[tuple[int, int]]) -> list[tuple[int
 
 
 def tessellate(
-    env: Environment, cells: Sequence[tuple[int, int]], ids: Sequence[int] | None = None
+    env: Environment,
+    cells: Sequence[tuple[int, int]],
+    ids: Sequence[int] | None = None,
+    gradient: Gradient = "line17",
 ) -> Tessellation:
     """Owners, distances, first vertices, every robot's gradient and H* in one search."""
     cl = _cells(env, cells)
-    n = len(cl)
     res = search(env, cl, ranks=source_ranks(env, cl, ids))
     R, C = env.shape
     src = np.array([env.flat(c) for c in cl], dtype=np.int64)
     verts = np.flatnonzero(res.done)
-    costs, grads = K.accumulate(
-        C,
-        verts,
-        res.owner[verts],
-        res.first[verts],
-        res.dist[verts],
-        env.density.ravel(),
-        src,
-        env.tick,
-        env.cell_size,
-        n,
+    costs, grads = cell_sums(
+        env, verts, res.owner[verts], res.first[verts], res.dist[verts], src, gradient
     )
     costs = costs * env.cell_area
     reach = res.owner >= 0

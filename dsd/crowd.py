@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _kernels as K
-from .dijkstra import line_25, search, source_ranks
+from .dijkstra import Gradient, cell_sums, line_25, search, source_ranks
 from .environment import Environment
 from .errors import GraphError
 
@@ -126,11 +126,11 @@ class Crowd:
                 keep[j] = False
         return np.flatnonzero(keep)
 
-    def own_cells(self) -> OwnCells:
+    def own_cells(self, gradient: Gradient = "line17") -> OwnCells:
         """The GGVD* cells of the crowd's robots on the VGVD, from one search (shared crowds;
-        see the module docstring). Computed on first use."""
-        if self._cells is None:
-            self._cells = OwnCells(self.env, self)
+        see the module docstring), with gradients of the given form. Computed on first use."""
+        if self._cells is None or self._cells.gradient_form != gradient:
+            self._cells = OwnCells(self.env, self, gradient)
         return self._cells
 
     def seen(self, idx: NDArray[np.int64]) -> tuple[tuple[int, int, int], ...]:
@@ -142,12 +142,13 @@ class Crowd:
 
 class OwnCells:
     """The tessellation of a crowd's robots on the VGVD, per robot: its cell's vertices (flat,
-    increasing) and their d*, its gradient ``I`` (line 17), next cell (line 25) and cell cost,
-    as :class:`~dsd.dijkstra.DijkstraResult` gives them for one robot."""
+    increasing) and their d*, its gradient ``I`` (line 17 or eq. 12), next cell (line 25) and
+    cell cost, as :class:`~dsd.dijkstra.DijkstraResult` gives them for one robot."""
 
-    def __init__(self, env: Environment, crowd: Crowd) -> None:
+    def __init__(self, env: Environment, crowd: Crowd, gradient: Gradient = "line17") -> None:
         on = np.flatnonzero(crowd.on_vgvd)
         self._env = env
+        self.gradient_form = gradient
         self._row = {int(crowd.ids[k]): i for i, k in enumerate(on.tolist())}
         self._cells = [(int(crowd.rc[k, 0]), int(crowd.rc[k, 1])) for k in on.tolist()]
         if on.size == 0:
@@ -157,18 +158,7 @@ class OwnCells:
         owner = res.owner[verts]
         dist = res.dist[verts]
         src = crowd.flat[on]
-        costs, grads = K.accumulate(
-            env.shape[1],
-            verts,
-            owner,
-            res.first[verts],
-            dist,
-            env.density.ravel(),
-            src,
-            env.tick,
-            env.cell_size,
-            on.size,
-        )
+        costs, grads = cell_sums(env, verts, owner, res.first[verts], dist, src, gradient)
         self._owner = np.full(env.shape[0] * env.shape[1], -1, np.int64)
         self._owner[verts] = owner
         self._pts = crowd.centres[on]

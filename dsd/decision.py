@@ -72,7 +72,7 @@ from numpy.typing import NDArray
 from . import _kernels as K
 from .cost import region_cost
 from .crowd import Crowd, OwnCell
-from .dijkstra import DijkstraResult, local_search
+from .dijkstra import GRADIENTS, DijkstraResult, Gradient, local_search
 from .environment import Environment
 from .errors import GraphError
 from .methods import METHODS, euclidean_cells, free_centres
@@ -132,18 +132,24 @@ class DecisionRule:
         Extra distance beyond ``2 r`` at which the collision rule engages, metres.
     deadband : {"descent", "none"}
         See the module docstring.
+    gradient : {"line17", "eq12"}
+        The form of the gradient of H* the roadmap step follows
+        (:data:`dsd.dijkstra.GRADIENTS`).
     """
 
     radius: float
     margin: float
     deadband: Literal["descent", "none"] = "descent"
     method: str = "gvd"  # a name in dsd.methods.METHODS
+    gradient: Gradient = "line17"
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise GraphError(f"`method` must be one of {', '.join(METHODS)}, got {self.method!r}")
         if self.deadband not in ("descent", "none"):
             raise GraphError(f"`deadband` must be 'descent' or 'none', got {self.deadband!r}")
+        if self.gradient not in GRADIENTS:
+            raise GraphError(f"`gradient` must be 'line17' or 'eq12', got {self.gradient!r}")
         if not (math.isfinite(self.radius) and self.radius > 0):
             raise GraphError(f"`radius` must be a positive number of metres, got {self.radius!r}")
         if not (math.isfinite(self.margin) and self.margin >= 0):
@@ -503,12 +509,12 @@ def _plan_gradient(env: Environment, me: RobotView, crowd: Crowd, rule: Decision
     centre = env.centre(cell)
     res_md: DijkstraResult | OwnCell
     if _shares_cells(crowd, me):
-        res_md = crowd.own_cells().of(me.id)
+        res_md = crowd.own_cells(rule.gradient).of(me.id)
         shaped = res_md.sources_reach
     else:
         idx = crowd.others((me.id,), on_vgvd=True)
         cands = [(int(crowd.ids[j]), (int(crowd.rc[j, 0]), int(crowd.rc[j, 1]))) for j in idx]
-        res_md, used = relevant_sources(env, cell, me.id, cands)
+        res_md, used = relevant_sources(env, cell, me.id, cands, gradient=rule.gradient)
         pts = crowd.centres[[crowd.index[i] for i in used[1:]]]
         shaped = float(np.hypot(*(pts - centre).T).max()) if len(used) > 1 else 0.0
     reach = _tight(max(claim_reach(env, res_md, centre), shaped))
@@ -579,7 +585,7 @@ def _plan_key(
     else:
         # only the robots on the VGVD enter the modified Dijkstra
         idx = crowd.near(env.centre(me.cell), reach, exclude=(me.id,), on_vgvd=True)
-    return (me.id, me.cell, rule.deadband, rule.method, reach, crowd.seen(idx))
+    return (me.id, me.cell, rule, reach, crowd.seen(idx))
 
 
 def _cached_plan(

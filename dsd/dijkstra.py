@@ -43,9 +43,12 @@ from .environment import Environment
 from .errors import GraphError
 
 __all__ = [
+    "GRADIENTS",
     "DijkstraResult",
+    "Gradient",
     "LocalResult",
     "SearchResult",
+    "cell_sums",
     "local_search",
     "modified_dijkstra",
     "search",
@@ -53,6 +56,34 @@ __all__ = [
 ]
 
 _INF = np.iinfo(np.int64).max
+
+Gradient = Literal["line17", "eq12"]
+#: The two forms of the robot's gradient the paper gives. Line 17 of Algorithm 2 adds
+#: ``phi(q) d*(q) (P(s) - P(p))``: each cell pulls along its first edge by that edge's length.
+#: Eq. 12 differentiates H* (eq. 11): the pull is the first edge's direction times its weight,
+#: W2 when both ends are on the VGVD and W1 otherwise. They disagree wherever a first edge
+#: leaves the VGVD (a factor W1/W2) or is diagonal (a factor sqrt 2).
+GRADIENTS: dict[str, int] = {"line17": K.GRAD_LINE17, "eq12": K.GRAD_EQ12}
+
+
+def cell_sums(
+    env: Environment,
+    verts: NDArray[np.int64],
+    owner: NDArray[Any],
+    first: NDArray[np.int64],
+    dist: NDArray[np.int64],
+    src: NDArray[np.int64],
+    gradient: Gradient = "line17",
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Each source's share of H* (not yet times the cell area) and its gradient, from the
+    labels of settled vertices ``verts`` (increasing flat order): :func:`_kernels.accumulate`."""
+    form = GRADIENTS.get(gradient)
+    if form is None:
+        raise GraphError(f"`gradient` must be one of {', '.join(GRADIENTS)}, got {gradient!r}")
+    return K.accumulate(
+        env.shape[1], verts, owner, first, dist, env.density.ravel(), src, env.tick,
+        env.cell_size, len(src), env.vgvd.ravel(), float(env.w1), float(env.w2), form,
+    )  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
@@ -387,6 +418,7 @@ def modified_dijkstra(
     ids: Sequence[int] | None = None,
     method: Literal["fast", "plain"] = "fast",
     early_stop: bool = False,
+    gradient: Gradient = "line17",
 ) -> DijkstraResult:
     """Algorithm 2 for robot ``sources[me]``.
 
@@ -405,32 +437,31 @@ def modified_dijkstra(
         ``"fast"`` (compiled) or ``"plain"`` (the Python reference).
     early_stop
         Fast method only: stop once the robot's own cell is settled.
+    gradient
+        ``"line17"`` (Algorithm 2 as written) or ``"eq12"`` (the gradient of eq. 12); see
+        :data:`GRADIENTS`.
     """
     if method not in ("fast", "plain"):
         raise GraphError(f"`method` must be 'fast' or 'plain', got {method!r}")
     cells = _check_sources(env, sources, me)
     ranks = source_ranks(env, cells, ids)
     src = np.array([env.flat(c) for c in cells], dtype=np.int64)
-    if method == "fast":
-        mode = K.MODE_OWN_CELL if early_stop else K.MODE_FULL
-        labels = local_search(env, src, ranks=ranks, me=int(me), mode=mode)
-    else:
+    if gradient not in GRADIENTS:
+        raise GraphError(f"`gradient` must be one of {', '.join(GRADIENTS)}, got {gradient!r}")
+    if method == "plain":
         if early_stop:
             raise GraphError("`early_stop` is only available with method='fast'")
-        dist, owner, first, done = _plain(env, cells, ranks)
+        dist, owner, first, done, grad_i, cost = _plain(env, cells, ranks, int(me), gradient)
         verts = np.flatnonzero(done)
         labels = LocalResult(verts, dist[verts], owner[verts], first[verts], -1, -1, math.nan)
-    costs, grads = K.accumulate(
-        env.shape[1],
-        labels.verts,
-        labels.owner,
-        labels.first,
-        labels.dist,
-        env.density.ravel(),
-        src,
-        env.tick,
-        env.cell_size,
-        len(cells),
+        step = _plain_line_25(env, cells[me], grad_i)
+        return DijkstraResult(
+            env, labels, np.array(grad_i, dtype=np.float64), step, cost, True, int(me)
+        )
+    mode = K.MODE_OWN_CELL if early_stop else K.MODE_FULL
+    labels = local_search(env, src, ranks=ranks, me=int(me), mode=mode)
+    costs, grads = cell_sums(
+        env, labels.verts, labels.owner, labels.first, labels.dist, src, gradient
     )
     grad = np.array(grads[me])
     return DijkstraResult(
@@ -445,11 +476,30 @@ def modified_dijkstra(
 
 
 def _plain(
-    env: Environment, cells: list[tuple[int, int]], rank: NDArray[np.int64]
-) -> tuple[NDArray[np.int64], NDArray[np.int32], NDArray[np.int64], NDArray[np.bool_]]:
-    """Algorithm 2, lines 1-24, in plain Python (with the two documented deviations)."""
+    env: Environment,
+    cells: list[tuple[int, int]],
+    rank: NDArray[np.int64],
+    me: int,
+    gradient: Gradient,
+) -> tuple[
+    NDArray[np.int64],
+    NDArray[np.int32],
+    NDArray[np.int64],
+    NDArray[np.bool_],
+    tuple[float, float],
+    float,
+]:
+    """Algorithm 2, lines 1-24, in plain Python (with the two documented deviations), the
+    robot's gradient of lines 16-17 (or eq. 12) and its cell's share of H* summed as the
+    cells settle; nothing of the compiled kernels. Returns ``(d*, o, eta, settled, I,
+    cost)``."""
     R, C = env.shape
     V = R * C
+    Ix, Iy = 0.0, 0.0  # line 4
+    cost = 0.0
+    p_me = env.flat(cells[me])
+    px, py = env.centre(cells[me])
+    phi = env.density.ravel().tolist()
     d = [_INF] * V  # line 1
     o = [-1] * V  # line 2
     eta = [-1] * V  # line 3
@@ -478,6 +528,19 @@ def _plain(
         order.append(q)
         k = o[q]  # line 14
         s = eta[q]  # line 15
+        if k == me:
+            d_m = dq * env.tick
+            cost += phi[q] * d_m * d_m * env.cell_area
+        if s >= 0 and k == me:  # line 16
+            sx, sy = env.centre(env.unflat(s))
+            if gradient == "line17":  # line 17: I += phi(q) d*(q) (P(s) - P(p_i))
+                Ix += phi[q] * (dq * env.tick) * (sx - px)
+                Iy += phi[q] * (dq * env.tick) * (sy - py)
+            else:  # eq. 12: the first edge's direction, weighted W2 on the VGVD, else W1
+                w = env.w2 if (vg[p_me] and vg[s]) else env.w1
+                norm = math.hypot(sx - px, sy - py)
+                Ix += phi[q] * (dq * env.tick) * w * (sx - px) / norm
+                Iy += phi[q] * (dq * env.tick) * w * (sy - py) / norm
         for w in nbrs[q]:  # line 18
             if done[w]:
                 continue
@@ -499,4 +562,24 @@ def _plain(
         np.array(o, dtype=np.int32),
         np.array(eta, dtype=np.int64),
         done_mask,
+        (Ix, Iy),
+        cost,
     )
+
+
+def _plain_line_25(
+    env: Environment, p: tuple[int, int], grad_i: tuple[float, float]
+) -> tuple[int, int] | None:
+    """Line 25 in plain Python: the VGVD neighbour of ``p`` whose unit direction has the
+    largest dot product with ``grad_i`` (I_i; the first of equal ones, in neighbour order)."""
+    px, py = env.centre(p)
+    best, best_val = None, -math.inf
+    for u in env.neighbours(p):  # N_G(p_i) ...
+        if not env.vgvd[u]:  # ... intersected with the VGVD
+            continue
+        ux, uy = env.centre(u)
+        n = math.hypot(ux - px, uy - py)
+        val = ((ux - px) * grad_i[0] + (uy - py) * grad_i[1]) / n
+        if val > best_val:
+            best, best_val = u, val
+    return best

@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _kernels as K
-from .dijkstra import DijkstraResult, modified_dijkstra
+from .dijkstra import DijkstraResult, Gradient, modified_dijkstra
 from .environment import Environment
 
 __all__ = ["claim_possible", "claim_reach", "relevant_sources", "vgvd_distance"]
@@ -125,6 +125,7 @@ def relevant_sources(
     others: Sequence[tuple[int, tuple[int, int]]],
     *,
     first: int = 8,
+    gradient: Gradient = "line17",
 ) -> tuple[DijkstraResult, list[int]]:
     """The robot's early-stopped modified Dijkstra with only the neighbours that matter.
 
@@ -141,7 +142,8 @@ def relevant_sources(
         The result (source 0 is the robot) and the ids used as sources, in order.
     """
     if not others:
-        return modified_dijkstra(env, [me_cell], 0, ids=[me_id], early_stop=True), [me_id]
+        res = modified_dijkstra(env, [me_cell], 0, ids=[me_id], early_stop=True, gradient=gradient)
+        return res, [me_id]
     p = env.centre(me_cell)
     pts = env.centres([c for _, c in others])
     near = np.argsort(np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]), kind="stable")
@@ -150,7 +152,7 @@ def relevant_sources(
     while True:
         ids = [me_id] + [others[i][0] for i in chosen]
         cells = [me_cell] + [others[i][1] for i in chosen]
-        res = modified_dijkstra(env, cells, 0, ids=ids, early_stop=True)
+        res = modified_dijkstra(env, cells, 0, ids=ids, early_stop=True, gradient=gradient)
         if not rest:
             return res, ids
         need = claim_possible(env, res, [others[i][1] for i in rest])

@@ -130,6 +130,12 @@ class RunSpec:
     deadband: Literal["descent", "none"] = field(
         default="descent", metadata=one_of("descent", "none", help="none: the paper's rule")
     )
+    gradient: Literal["line17", "eq12"] = field(
+        default="line17",
+        metadata=one_of(
+            "line17", "eq12", help="line17: Algorithm 2 as written; eq12: the gradient of eq. 12"
+        ),
+    )
 
 
 @dataclass(frozen=True)

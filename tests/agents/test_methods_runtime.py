@@ -20,3 +20,17 @@ async def test_lockstep_baseline_reproduces_the_reference(method: str) -> None:
     s, world = await run_distributed(sc, out=None, clock="lockstep")
     assert s.H == ref.H
     assert [[env.cell_of(p) for p in pts] for pts in world.recorder.positions] == run.cells
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_lockstep_with_the_gradient_of_eq12_reproduces_the_reference() -> None:
+    # the simple room is one where the two gradients give different runs
+    scen = SCENARIOS / "paper_simple_room.yaml"
+    sc = load_scenario(scen, ["run.gradient=eq12"])
+    ref, run, env = run_scenario_reference(sc, None)
+    line17, _, _ = run_scenario_reference(load_scenario(scen), None)
+    assert ref.H != line17.H
+    s, world = await run_distributed(sc, out=None, clock="lockstep")
+    assert s.H == ref.H
+    assert [[env.cell_of(p) for p in pts] for pts in world.recorder.positions] == run.cells

@@ -25,6 +25,33 @@ def test_hand_checked_corridor() -> None:
     # I = sum phi d (P(s) - P(p)): cells 1 and 2 have s = cell 1, 0.5 m east of the robot
     assert np.allclose(res.gradient, [(0.5 + 1.0) * 0.5, 0.0])
     assert res.next_cell == (0, 1)
+    # eq. 12: the first edge's direction times its weight (W2 = 1 on this all-VGVD corridor)
+    eq12 = modified_dijkstra(env, [(0, 0), (0, 4)], 0, gradient="eq12")
+    assert np.allclose(eq12.gradient, [(0.5 + 1.0) * 1.0, 0.0])
+
+
+def test_the_two_gradients_weigh_first_edges_off_the_vgvd_and_diagonals_differently() -> None:
+    # A robot on the VGVD (top row, middle) with the row below off it. Cell (1, 1) is first
+    # reached southwards (d* = 10: W1); (1, 0) and (1, 2) through the VGVD neighbours (d* =
+    # 1 + 10), so their first edges are the VGVD ones (W2), and east and west cancel.
+    free = np.ones((2, 3), bool)
+    vgvd = np.array([[True, True, True], [False, False, False]])
+    env = Environment.from_arrays(free, vgvd, 1.0, w1=10, w2=1, cell_size=1.0)
+    cases = [(env, (0, 1), [0.0, -10.0 * 1.0], [0.0, -10.0 * 10.0])]
+    # A diagonal first edge, cell (1, 1) of a 2 x 2 room with the VGVD at the robot only:
+    # line 17 pulls by the edge's length (sqrt 2), eq. 12 by W1 in its direction; the two
+    # straight ones (d* = 10) by 1 and by W1.
+    free = np.ones((2, 2), bool)
+    vgvd = np.array([[True, False], [False, False]])
+    diag = Environment.from_arrays(free, vgvd, 1.0, w1=10, w2=1, cell_size=1.0)
+    d = 10.0 * np.sqrt(2)
+    e12 = 100 + d * 10 / np.sqrt(2)
+    cases.append((diag, (0, 0), [10 + d, -10 - d], [e12, -e12]))
+    for e, p, line17, eq12 in cases:
+        for g, want in (("line17", line17), ("eq12", eq12)):
+            for method in ("fast", "plain"):
+                res = modified_dijkstra(e, [p], 0, method=method, gradient=g)  # type: ignore[arg-type]
+                assert np.allclose(res.gradient, want), (p, g, method, res.gradient)
 
 
 def test_w1_off_the_vgvd() -> None:
@@ -44,19 +71,33 @@ def test_adjacent_sources_first_vertex() -> None:
     assert res.first_vertex[0, 2:, 1].tolist() == [2, 2, 2, 2]
 
 
-@settings(max_examples=40, deadline=None)
-@given(st.integers(0, 10**6), st.integers(1, 6))
-def test_fast_equals_plain_and_scipy(seed: int, n: int) -> None:
+def _alignment(env: Environment, p: tuple[int, int], u: tuple[int, int] | None, g: object) -> float:
+    if u is None:
+        return -np.inf
+    d = np.array([u[1] - p[1], p[0] - u[0]], dtype=float)
+    return float(d @ np.asarray(g) / np.hypot(*d))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10**6), st.integers(1, 6), st.sampled_from(["line17", "eq12"]))
+def test_fast_equals_plain_and_scipy(seed: int, n: int, gradient: str) -> None:
     env = random_env(seed)
     sources = random_sources(env, seed, n)
     me = seed % len(sources)
-    fast = modified_dijkstra(env, sources, me)
-    plain = modified_dijkstra(env, sources, me, method="plain")
+    fast = modified_dijkstra(env, sources, me, gradient=gradient)  # type: ignore[arg-type]
+    # the plain version shares no code with the kernels: lines 1-25 in Python, summing as
+    # cells settle (the fast one sums in flat order: equal up to rounding)
+    plain = modified_dijkstra(env, sources, me, method="plain", gradient=gradient)  # type: ignore[arg-type]
     assert np.array_equal(fast.owner, plain.owner)
     assert np.array_equal(fast.distance, plain.distance)
     assert np.array_equal(fast.first_vertex, plain.first_vertex)
-    assert np.allclose(fast.gradient, plain.gradient, rtol=1e-12, atol=1e-9)
-    assert fast.next_cell == plain.next_cell
+    assert np.allclose(fast.gradient, plain.gradient, rtol=1e-9, atol=1e-9)
+    assert fast.cell_cost == pytest.approx(plain.cell_cost, rel=1e-9, abs=1e-12)
+    if fast.next_cell != plain.next_cell:  # only where two steps align equally, to rounding
+        p = sources[me]
+        a = _alignment(env, p, fast.next_cell, fast.gradient)
+        b = _alignment(env, p, plain.next_cell, fast.gradient)
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-9), (fast.next_cell, plain.next_cell)
     # distances against an independent solver on an explicit graph with float costs
     g = graph_csr(env.edges, env.free, (env.w1, env.w2, env.cell_size), env.vgvd)
     flat = [r * env.shape[1] + c for r, c in sources]
