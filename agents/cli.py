@@ -143,7 +143,7 @@ def _distributed(
             rec.positions,
             sc.robots.radius,
             method=sc.method,
-            times=rec.times if clock == "realtime" else None,
+            times=rec.times if clock != "lockstep" else None,
             alive=rec.alive,
             H=summary.H,
             name=sc.name,
@@ -155,7 +155,7 @@ def _distributed(
         summary,
         sc.robots.radius,
         sc.method,
-        times=rec.times if clock == "realtime" else None,
+        times=rec.times if clock != "lockstep" else None,
         alive=rec.alive,
         modes=rec.modes,
     )
@@ -301,7 +301,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         write_figures(world.env, out, summary, pos, sc.robots.radius, sc.method)
         return summary, pos, world.env
 
-    return core_cli.compare_command(args, run, "s" if clock == "realtime" else "iterations")
+    return core_cli.compare_command(args, run, "s" if clock != "lockstep" else "iterations")
 
 
 def _cmd_watch(args: argparse.Namespace) -> int:

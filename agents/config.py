@@ -33,7 +33,7 @@ class RunConfig:
 
     run: str
     scenario: str
-    clock: str  # "lockstep" | "realtime"
+    clock: str  # "lockstep" | "realtime" | "virtual"
     n_robots: int
     radius: float
     margin: float

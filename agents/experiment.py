@@ -106,7 +106,7 @@ def _run_one(
 
 def _history(summary: dict[str, Any], clock: str) -> tuple[list[float], list[float]]:
     H = [float(h) for h in summary.get("H", [])]
-    t = summary.get("H_t") if clock == "realtime" else None
+    t = summary.get("H_t") if clock != "lockstep" else None
     if not t or len(t) != len(H):
         t = list(range(len(H)))
     return [float(x) for x in t], H

@@ -15,6 +15,7 @@ cmd        robot -> world robot, seq, k, target [r, c], mode, by (optional robot
 bye        robot -> world robot, stats {str: int}
 tick       world -> robot k, time, cell, xy (the robot's true pose: its localisation)
 deliver    world -> robot k, time, poses [[src, seq, k_sent, time_sent, r, c, x, y], ...]
+decide     world -> robot k, time, n (virtual clock: decide now, from what has arrived)
 stop       world -> robot reason
 state      world -> all   k, time, cells [[r, c], ...], xy [[x, y], ...], alive [bool], H
 =========  =============  ===========================================================
@@ -55,6 +56,7 @@ __all__ = [
     "Bye",
     "Command",
     "Count",
+    "Decide",
     "Deliver",
     "Field",
     "Hello",
@@ -307,6 +309,17 @@ class Deliver:
     poses: Annotated[tuple[PoseCopy, ...], Poses]
 
 
+@message("decide", "world -> robot")
+@dataclass(frozen=True)
+class Decide:
+    """Virtual clock: decide now (virtual time ``time``, after world tick ``k``) from what
+    has arrived; ``n`` counts the world's requests."""
+
+    k: Annotated[int, Count]
+    time: Annotated[float, Number]
+    n: Annotated[int, Count]
+
+
 @message("stop", "world -> robot")
 @dataclass(frozen=True)
 class Stop:
@@ -331,7 +344,7 @@ class State:
     H: Annotated[float, Number]
 
 
-Message = Hello | Beat | Pose | Command | Bye | Tick | Deliver | Stop | State
+Message = Hello | Beat | Pose | Command | Bye | Tick | Deliver | Decide | Stop | State
 
 
 def encode(msg: Any) -> bytes:

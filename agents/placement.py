@@ -92,7 +92,7 @@ def choose_cpus(
     if allowed is None or spec == "all":
         return None
     if spec == "auto":
-        if clock != "lockstep" or agents != "tasks":
+        if clock not in ("lockstep", "virtual") or agents != "tasks":
             return None
         if slot is not None:
             return frozenset({allowed[slot % len(allowed)]})

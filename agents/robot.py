@@ -37,6 +37,7 @@ from .messages import (
     Beat,
     Bye,
     Command,
+    Decide,
     Deliver,
     Hello,
     MessageError,
@@ -323,6 +324,8 @@ class RobotAgent:
             self.ready.set()
             if self.cfg.clock == "lockstep":
                 await self._lockstep(box)
+            elif self.cfg.clock == "virtual":
+                await self._virtual(box)
             else:
                 await self._realtime(box)
             self.stats["plan_reused"] = self.plans.hits
@@ -431,6 +434,27 @@ class RobotAgent:
                     if msg.k == self.k and self.cell is not None:
                         self._nb().expire(self.k, self.now)
                         self._command(self._decide())
+                elif isinstance(msg, Stop):
+                    self.stop_reason = msg.reason
+                    return
+
+    async def _virtual(self, box: Mailbox[bytes]) -> None:
+        """Decide when the world asks (``decide``), from what has arrived before the request:
+        the world's messages to a robot arrive in the order they were sent."""
+        while True:
+            for data in await box.get_all():
+                msg = self._take(data)
+                if isinstance(msg, Tick):
+                    self._on_tick(msg)
+                elif isinstance(msg, Deliver):
+                    self._nb().learn(msg)
+                elif isinstance(msg, Decide):
+                    if self.cell is None or self.xy is None:
+                        continue  # never told where it is: nothing to decide from
+                    self.seq += 1
+                    self._up(Pose(self.robot, self.seq, self.k, self.now, self.cell, self.xy))
+                    self._nb().expire(self.k, self.now)
+                    self._command(self._decide())
                 elif isinstance(msg, Stop):
                     self.stop_reason = msg.reason
                     return

@@ -84,7 +84,7 @@ class Result:
         _robots(ax, self.positions[-1], self.scenario.robots.radius)
         ax.set_title(f"{self.scenario.name}: trajectories")
         ah.plot(self.times, self.H)
-        ah.set_xlabel("iteration" if self.summary.extra.get("clock") != "realtime" else "s")
+        ah.set_xlabel("iteration" if self.summary.extra.get("clock") == "lockstep" else "s")
         ah.set_ylabel("deployment cost H* (lower is better)")
         ah.grid(alpha=0.3)
         fig.tight_layout()

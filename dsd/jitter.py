@@ -34,6 +34,9 @@ class Jitter:
     mean: Callable[[Params], float]
     # a check across the parameters: (key at fault, what is wrong), or None
     check: Callable[[Params], tuple[str, str] | None] = field(default=lambda p: None)
+    # the smallest value a draw can take (draws are never negative); the virtual clock
+    # lets robots decide together within it (agents.world.clocks)
+    low: Callable[[Params], float] = field(default=lambda p: 0.0)
 
 
 #: every jitter model, by name
@@ -62,6 +65,7 @@ register_jitter(
             if p["high"] < p["low"]
             else None
         ),
+        lambda p: p["low"],
     )
 )
 register_jitter(

@@ -142,11 +142,13 @@ class RunSpec:
 class RuntimeSpec:
     """``runtime:`` — the distributed runtime (``dsd run --engine zenoh``).
 
-    Times are iterations under the lockstep clock and seconds under the realtime clock.
+    Times are iterations under the lockstep clock and seconds under the realtime and
+    virtual clocks.
     """
 
-    clock: Literal["lockstep", "realtime"] = field(
-        default="lockstep", metadata=one_of("lockstep", "realtime", help="--clock overrides")
+    clock: Literal["lockstep", "realtime", "virtual"] = field(
+        default="lockstep",
+        metadata=one_of("lockstep", "realtime", "virtual", help="--clock overrides"),
     )
     world_hz: float = field(
         default=20.0, metadata=num(lo=1.0, hi=1000.0, help="realtime: kinematics rate")
@@ -217,6 +219,11 @@ class DelaySpec:
     def mean(self) -> float:
         """The mean delay, ``fixed`` plus the jitter's mean."""
         return self.fixed + JITTERS[self.jitter].mean(self.p)
+
+    @property
+    def low(self) -> float:
+        """The smallest delay a message can have, ``fixed`` plus the jitter's least draw."""
+        return self.fixed + JITTERS[self.jitter].low(self.p)
 
 
 @dataclass(frozen=True)

@@ -202,7 +202,7 @@ def parse_sweep(doc: Any, file: Path | None = None, overrides: Sequence[str] = (
     if not isinstance(base_doc, dict):
         raise _err(base, "", "a scenario must be a mapping")
     _absolute_paths(base_doc, base.parent)
-    clock = top.choice("clock", ("lockstep", "realtime"), "lockstep")
+    clock = top.choice("clock", ("lockstep", "realtime", "virtual"), "lockstep")
     engine = top.choice("engine", ("zenoh", "reference"), "zenoh")
     agents = top.choice("agents", ("tasks", "processes"), "tasks")
     if engine == "reference" and clock != "lockstep":

@@ -71,7 +71,7 @@ def result_row(
         row["status"] = "missing"
         return row
     m = summary.get("messages", {})
-    if run.clock == "realtime":
+    if run.clock != "lockstep":
         ttc = summary.get("converged_at_s")
     else:
         ttc = summary.get("iterations_to_converge")
@@ -129,7 +129,7 @@ def _stats(vals: list[float]) -> str:
 
 def write_summary_md(path: Path, sweep: Sweep, rows: Sequence[dict[str, Any]]) -> None:
     """Medians and spreads ([min, max]) per point."""
-    unit = "s" if sweep.clock == "realtime" else "iterations"
+    unit = "s" if sweep.clock != "lockstep" else "iterations"
     lines = [
         f"# Sweep `{sweep.name}`",
         "",
@@ -206,7 +206,7 @@ def plot_sweep(
     done = [r for r in rows if r.get("status") == "finished"]
     from matplotlib.lines import Line2D
 
-    unit = "s" if sweep.clock == "realtime" else "iterations"
+    unit = "s" if sweep.clock != "lockstep" else "iterations"
     for axis, values in sweep.axes.items():
         labels = [label(v) for v in values]
         fig, axs = plt.subplots(1, 2, figsize=(10, 4))

@@ -8,7 +8,8 @@ the SHA-256 of ``trajectories.csv`` and of ``summary.json`` with its timing fiel
 (wall and loop seconds, tick lags, mailbox high-water marks, CPUs). Two files written before
 and after a change are compared with ``--compare BEFORE.json AFTER.json``.
 
-The realtime clock is not reproducible (it follows the wall clock), so with ``--clocks
+The virtual clock replays from its seed like lockstep (``--clocks lockstep,virtual``). The
+realtime clock is not reproducible (it follows the wall clock), so with ``--clocks
 ...,realtime`` it records the outcome, collisions and interferences, and H_final to three
 significant digits instead of hashes.
 """
@@ -64,12 +65,13 @@ def fingerprint(names: list[str], clocks: list[str], processes: bool) -> dict[st
             out[f"{name}/reference"] = _digest(d)
             placements = ["tasks", "processes"] if processes else ["tasks"]
             for clock in clocks:
-                for agents in placements if clock == "lockstep" else ["tasks"]:
+                exact = clock in ("lockstep", "virtual")  # both replay from the seed
+                for agents in placements if exact else ["tasks"]:
                     d = Path(tmp) / name / f"{clock}-{agents}"
                     summary, _world = asyncio.run(
                         run_distributed(sc, out=d, clock=clock, agents=agents, run_id="fp")
                     )
-                    if clock == "lockstep":
+                    if exact:
                         out[f"{name}/{clock}-{agents}"] = _digest(d)
                     else:
                         out[f"{name}/{clock}-{agents}"] = {

@@ -12,6 +12,19 @@ reference simulator, so the run reproduces it exactly.
 commanded cell at ``speed``; poses are routed when they arrive and delivered when due; every
 tick each robot gets its localisation. Agents run free at their own jittered rate.
 
+**Virtual.** The realtime clock's world on a clock of its own: an event queue of world ticks
+(every ``1 / world_hz`` s) and robot decisions (each robot at its own ``agent_hz``, with
+``agent_jitter``, its phase and jitter drawn from the run's seed and its id as a realtime
+agent draws them), taken in time order, a tick before the decisions at the same time and
+decisions in robot order. At a robot's decision time the world sends it its localisation of
+the last tick and every pose copy due by then (delays from the channel, in virtual
+seconds), asks it to decide (``decide``), and waits for its command before anything else
+happens: the robot decides from exactly what has arrived, however long it takes. Its pose
+is routed at once, sent at that time; its command is carried out from the next tick, as
+under the realtime clock. Nothing depends on the wall clock, so a run replays bit for bit
+from its seed, and runs as fast as the messages and decisions go. What it does not model:
+the time a decision takes (zero here) and the Zenoh links' own latency (likewise).
+
 A clock is ``async def loop(world) -> (converged, iterations_to_converge, reason)``; to add
 one, write it against :class:`~agents.world.core.World`'s parts and register it here.
 """
@@ -25,14 +38,18 @@ import time
 from collections.abc import Awaitable, Callable
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from dsd.methods import method_cost
 from dsd.outcome import RestTest
+
+from ..messages import Decide
 
 if TYPE_CHECKING:
     from .arena import Cell
     from .core import World
 
-__all__ = ["CLOCKS", "Clock", "lockstep", "realtime"]
+__all__ = ["CLOCKS", "Clock", "lockstep", "realtime", "virtual"]
 
 log = logging.getLogger("dsd.world")
 
@@ -124,25 +141,27 @@ async def lockstep(w: World) -> Outcome:
     return False, None, "max_iterations"
 
 
-async def realtime(w: World) -> Outcome:
-    rt = w.sc.runtime
-    roster, arena = w.roster, w.arena
-    loop = asyncio.get_running_loop()
-    dt = 1.0 / rt.world_hz
-    arena.start_realtime()
-    t0 = loop.time()
-    last_activity = 0.0
-    tick = 0
-    sample_every = max(1, round(rt.world_hz / 10.0))
-    while True:
-        tick += 1
-        deadline = t0 + tick * dt
-        while (left := deadline - loop.time()) > 0:
-            await w.pump(left)
-        w.tick_lag.append(loop.time() - deadline)
-        w.k = tick
-        w.now = tick * dt
-        await w.pump(0)  # anything that arrived at the deadline
+class _Floor:
+    """What the realtime and virtual clocks share: one kinematics step of the world at its
+    ``world_hz`` (commands taken, discs moved, H* sampled, rest tested), in clock seconds."""
+
+    def __init__(self, w: World) -> None:
+        self.w = w
+        self.dt = 1.0 / w.sc.runtime.world_hz
+        self.sample_every = max(1, round(w.sc.runtime.world_hz / 10.0))
+        self.last_activity = 0.0
+        self.tick = 0
+        self._H_key: tuple[object, ...] | None = None
+        self._H = 0.0
+        w.arena.start_realtime()
+
+    def step(self, *, downs: bool) -> Outcome | None:
+        """World tick ``self.tick`` (already advanced, ``w.now`` set): the run's outcome if
+        it ends here, else None. ``downs``: also send every robot its localisation and the
+        pose copies due (the realtime clock; the virtual one sends them when a robot
+        decides)."""
+        w, rt, tick = self.w, self.w.sc.runtime, self.tick
+        roster, arena = w.roster, w.arena
         n_faults = len(roster.fault_log)
         w.apply_events()
         for i in roster.live():
@@ -156,34 +175,144 @@ async def realtime(w: World) -> Outcome:
                 continue
             arena.command(i, tgt)
         moved_any = len(roster.fault_log) != n_faults
-        moved_any = arena.integrate(roster.live(), roster.in_arena(), w.cfg.speed * dt) or moved_any
-        for j in roster.live():
-            w.deliver(j, tick, w.now, always=False)
-            w.links.send(j, w.localiser.tick(j, tick, w.now))
+        moved_any = (
+            arena.integrate(roster.live(), roster.in_arena(), w.cfg.speed * self.dt) or moved_any
+        )
+        if downs:
+            for j in roster.live():
+                w.deliver(j, tick, w.now, always=False)
+                w.links.send(j, w.localiser.tick(j, tick, w.now))
         if moved_any or arena.moving(roster.live()):
-            last_activity = w.now
+            self.last_activity = w.now
         if roster.pending_faults():
-            last_activity = w.now  # not at rest while faults are still to come
-        if tick % sample_every == 0:
+            self.last_activity = w.now  # not at rest while faults are still to come
+        if tick % self.sample_every == 0:
             cells_now = arena.cells_now(lockstep=False)
             ids = roster.in_arena()
-            H = method_cost(w.env_m, [cells_now[i] for i in ids], ids, w.method)
+            key = (tuple(ids), tuple(cells_now[i] for i in ids))
+            if key != self._H_key:  # H* depends on the cells only: unchanged, not recomputed
+                self._H_key = key
+                self._H = method_cost(w.env_m, list(key[1]), ids, w.method)
+            H = self._H
             w.recorder.sample(tick, arena.xy, H, t=w.now, alive=roster.alive, modes=w.modes())
             w.publish_state(H)
             w.checkpoint()
         if not roster.in_arena() and not roster.pending_faults():
             return False, None, "no robot left"
-        quiet = w.now - last_activity
+        quiet = w.now - self.last_activity
         held = w.held()
         if quiet >= rt.settle_time and (
             not held or quiet >= rt.settle_time + w.cfg.neighbour_timeout
         ):
             # at rest; with a robot held back, only once its neighbours' poses expired
-            w.converged_at = last_activity
+            w.converged_at = self.last_activity
             return True, None, "at rest"
         if w.now >= rt.max_time:
             return False, None, "max_time"
+        return None
+
+
+async def realtime(w: World) -> Outcome:
+    loop = asyncio.get_running_loop()
+    floor = _Floor(w)
+    t0 = loop.time()
+    while True:
+        floor.tick += 1
+        deadline = t0 + floor.tick * floor.dt
+        while (left := deadline - loop.time()) > 0:
+            await w.pump(left)
+        w.tick_lag.append(loop.time() - deadline)
+        w.k = floor.tick
+        w.now = floor.tick * floor.dt
+        await w.pump(0)  # anything that arrived at the deadline
+        out = floor.step(downs=True)
+        if out is not None:
+            return out
+
+
+async def virtual(w: World) -> Outcome:
+    """The world's kinematics at ``world_hz`` and every robot's decisions at its own
+    jittered ``agent_hz``, on one virtual clock that moves only when the world is done with
+    the present: see the module docstring."""
+    rt = w.sc.runtime
+    roster = w.roster
+    floor = _Floor(w)
+    period = 1.0 / rt.agent_hz
+    # No message arrives sooner than this after it is sent: robots deciding within it of
+    # each other cannot hear each other's poses, and may decide together.
+    window = w.faults.delay.low
+    rngs: dict[int, np.random.Generator] = {}
+    due: dict[int, float] = {}  # each live robot's next decision time
+    while True:
+        t_next = (floor.tick + 1) * floor.dt
+        live = roster.live()
+        for i in [i for i in due if i not in live]:
+            del due[i]
+        for i in live:
+            if i not in due:  # (re)joined: a phase of its own, as a realtime agent draws it
+                rng = rngs[i] = np.random.default_rng([w.seed, i, 0xA6E7])
+                due[i] = w.now + period * float(rng.uniform(0, 1))
+        # every decision before the next world tick, in time order (robot id on ties), in
+        # batches of robots that cannot hear each other meanwhile
+        while due:
+            order = sorted((t, i) for i, t in due.items() if t < t_next)
+            if not order:
+                break
+            t0 = order[0][0]
+            batch = [(t, i) for t, i in order if t == t0 or t < t0 + window]
+            await _decide(w, batch, floor.tick, floor.tick * floor.dt)
+            for t, i in batch:
+                jitter = rt.agent_jitter * float(rngs[i].uniform(-1, 1))
+                due[i] = t + period * (1.0 + jitter)
+                if i not in roster.live():  # it crashed meanwhile (its heartbeat, say)
+                    del due[i]
+        floor.tick += 1
+        w.k = floor.tick
+        w.now = floor.tick * floor.dt
+        await w.pump(0)
+        out = floor.step(downs=False)
+        if out is not None:
+            return out
+
+
+async def _decide(w: World, batch: list[tuple[float, int]], tick: int, t_tick: float) -> None:
+    """Virtual clock: each robot ``i`` of ``batch`` decides at its time ``t``. It is told where
+    it was at the last world tick (as a realtime agent last heard), gets every pose copy due
+    by ``t``, and is asked to decide; the world waits for every command of the batch (as
+    lockstep does), then routes the robots' poses in time order, each sent at its ``t``."""
+    before: dict[int, int] = {}
+    for t, i in batch:
+        w.now = t
+        w.links.send(i, w.localiser.tick(i, tick, t_tick))
+        w.deliver(i, tick, t, always=True)
+        before[i] = w._last_seq.get(i, -1)
+        w.decisions += 1
+        w.links.send(i, Decide(tick, t, w.decisions))
+    deadline = time.monotonic() + w.sc.runtime.step_timeout
+    while True:
+        live = w.roster.live()
+        waiting = [
+            i for _, i in batch if i in live and not (i in w.cmds and w.cmds[i].seq > before[i])
+        ]
+        if not waiting:
+            break
+        left = deadline - time.monotonic()
+        if left <= 0:
+            w.timeouts += len(waiting)
+            log.warning(
+                "time %.2f: no command from robots %s within %.1f s",
+                w.now,
+                waiting,
+                w.sc.runtime.step_timeout,
+            )
+            break
+        await w.pump(left)
+    live = w.roster.live()
+    for t, i in batch:
+        p = w.poses.pop(i, None)
+        if p is not None and i in live and p.seq > before[i]:
+            w.channel.send(i, p, t, live, w.arena.xy)
 
 
 #: every clock by name (``runtime.clock``)
-CLOCKS: dict[str, Clock] = {"lockstep": lockstep, "realtime": realtime}
+CLOCKS: dict[str, Clock] = {"lockstep": lockstep, "realtime": realtime, "virtual": virtual}

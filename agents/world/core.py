@@ -70,7 +70,8 @@ class World:
     run
         Run id; every key is namespaced by it.
     clock
-        A name in :data:`agents.world.clocks.CLOCKS` (``"lockstep"``, ``"realtime"``).
+        A name in :data:`agents.world.clocks.CLOCKS` (``"lockstep"``, ``"realtime"``,
+        ``"virtual"``).
     out
         Results folder, or None.
     seed
@@ -152,6 +153,7 @@ class World:
         self.drop = DropLog()
         self.invalid_commands = 0
         self.timeouts = 0
+        self.decisions = 0  # virtual clock: decisions asked for
         self.k = 0
         self.now = 0.0
         self.converged_at: float | None = None  # realtime: when the robots came to rest

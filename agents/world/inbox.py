@@ -88,7 +88,7 @@ def _up(w: World, key: str, payload: bytes, ctr: int) -> None:
         )
     elif isinstance(msg, Pose):
         w._last_seq[rid] = msg.seq
-        if w.clock == "realtime":
+        if w.clock == "realtime":  # routed at once, sent now
             w.channel.send(rid, msg, w.now, roster.live(), w.arena.xy)
         else:
             w.poses[rid] = msg

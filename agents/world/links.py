@@ -22,7 +22,7 @@ from .. import keys
 from ..auth import robot_key, seal, seal_counted, unseal_counted
 from ..bus import Bus
 from ..mailbox import Mailbox
-from ..messages import Deliver, Stop, Tick, encode
+from ..messages import Decide, Deliver, Stop, Tick, encode
 
 __all__ = ["DropLog", "Links"]
 
@@ -122,7 +122,7 @@ class Links:
         if self.keys is not None:
             self.up_last[rid] = ctr
 
-    def send(self, robot: int, msg: Tick | Deliver | Stop) -> None:
+    def send(self, robot: int, msg: Tick | Deliver | Decide | Stop) -> None:
         key = keys.down(self.run, robot)
         body = encode(msg)
         if self.keys is None:

@@ -82,7 +82,7 @@ class Localiser:
         if self.sigma <= 0:
             return p.cell == cell and p.xy == xy
         slack = 8.0 * self.sigma
-        if self.clock == "realtime":
+        if self.clock != "lockstep":
             slack += math.sqrt(2.0) * self.env.cell_size
         if math.hypot(p.xy[0] - truth[0], p.xy[1] - truth[1]) > slack:
             return False

@@ -13,6 +13,7 @@ from agents.messages import (
     MESSAGES,
     Bye,
     Command,
+    Decide,
     Deliver,
     Hello,
     MessageError,
@@ -43,6 +44,7 @@ messages = st.one_of(
     st.builds(
         Deliver, ks, fin, st.lists(st.tuples(ids, ks, ks, fin, cells, xys), max_size=20).map(tuple)
     ),
+    st.builds(Decide, ks, fin, ks),
     st.builds(Stop, st.text(max_size=50)),
     st.integers(0, 8).flatmap(
         lambda n: st.builds(
