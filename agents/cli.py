@@ -361,10 +361,11 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
     print(
         f"dsd: sweep {sweep.name}: {len(sweep.runs)} runs ({len(sweep.runs) // sweep.repetitions}"
         f" points x {sweep.repetitions} seeds) + {len(sweep.baselines)} fault-free baselines = "
-        f"{n}, {args.jobs} at a time, into {out}/",
+        f"{n}, {f'on the cluster {args.cluster}' if args.cluster else f'{args.jobs} at a time'}"
+        f", into {out}/",
         flush=True,
     )
-    res = run_sweep(sweep, out, jobs=args.jobs, force=args.force)
+    res = run_sweep(sweep, out, jobs=args.jobs, force=args.force, cluster=args.cluster)
     print(
         f"dsd: {res['finished']} of {res['runs']} runs finished, {len(res['failed'])} failed; "
         f"tables in {out}/ (runs.csv, summary.md, sweep_*.png)"
@@ -539,6 +540,13 @@ def _add_experiment(p: argparse.ArgumentParser) -> None:
     p.add_argument("sweep", help="sweep YAML file")
     p.add_argument("--out", required=True, help="results folder (resumed if it holds this sweep)")
     p.add_argument("--jobs", type=int, default=1, help="runs at a time (processes)")
+    p.add_argument(
+        "--cluster",
+        default=None,
+        metavar="ADDRESS",
+        help="run on a Dask distributed cluster: a scheduler's address (tcp://host:8786) or "
+        "local:N (N workers started here); needs pip install 'dsd[cluster]'",
+    )
     p.add_argument(
         "--force", action="store_true", help="start over a folder that holds a different sweep"
     )

@@ -8,10 +8,11 @@ Layout of ``--out DIR``::
     runs.csv  summary.md  sweep_*.png
 
 Every run is one task for a pool of ``--jobs`` worker processes (spawned, never forked: a
-forked Zenoh session hangs). A run whose ``summary.json`` says ``finished`` is never redone;
-one that was interrupted or failed is redone from scratch on the next invocation. Ctrl-C
-stops handing out runs, lets the workers write what they have, and writes the tables from
-every finished run.
+forked Zenoh session hangs), or for the workers of a Dask distributed cluster
+(``--cluster ADDRESS`` or ``local:N``, :class:`_Cluster`). A run whose ``summary.json`` says
+``finished`` is never redone; one that was interrupted or failed is redone from scratch on
+the next invocation. Ctrl-C stops handing out runs, lets the workers write what they have,
+and writes the tables from every finished run.
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ import logging
 import multiprocessing
 import shutil
 import sys
+import tempfile
 import time
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -104,6 +107,88 @@ def _run_one(
     return data
 
 
+def _run_packed(
+    doc: dict[str, Any],
+    engine: str,
+    clock: str,
+    agents: str,
+    seed: int,
+    survivor_reference: bool,
+) -> tuple[dict[str, Any], dict[str, bytes]]:
+    """Cluster worker: :func:`_run_one` into a folder of the worker's own, returned whole
+    (the summary and every file's bytes): a worker on another machine shares no disk."""
+    with tempfile.TemporaryDirectory(prefix="dsd-run-") as tmp:
+        folder = Path(tmp) / "run"
+        summary = _run_one(doc, str(folder), engine, clock, agents, seed, survivor_reference)
+        files = {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
+    return summary, files
+
+
+def _unpack(folder: Path, files: dict[str, bytes]) -> None:
+    """Write a cluster run's files into ``folder``, ``summary.json`` last: a folder cut off
+    halfway never looks finished."""
+    if folder.exists():
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    for name in sorted(files, key=lambda n: n == "summary.json"):
+        if "/" in name or name.startswith("."):
+            continue  # only plain file names come back
+        (folder / name).write_bytes(files[name])
+
+
+class _Cluster:
+    """A Dask distributed cluster as the sweep's pool: ``ADDRESS`` is a running scheduler
+    (``tcp://host:8786``; its workers need this package installed), ``local:N`` starts N
+    worker processes here (one thread each; loopback only). Each run is one task; Dask
+    retries a task whose worker died (up to its ``allowed-failures``, 3 by default), so a
+    worker lost mid-run loses only that run, which is done again elsewhere."""
+
+    def __init__(self, spec: str) -> None:
+        try:
+            import distributed
+        except ImportError:
+            raise DsdError("--cluster needs Dask distributed: pip install 'dsd[cluster]'") from None
+        self._dist = distributed
+        self.cluster: Any = None
+        if spec.startswith("local:"):
+            try:
+                n = int(spec.split(":", 1)[1])
+                if n < 1:
+                    raise ValueError
+            except ValueError:
+                raise DsdError(f"--cluster {spec}: local:N needs N >= 1 workers") from None
+            self.cluster = distributed.LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                scheduler_port=0,
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
+            address: Any = self.cluster
+        else:
+            address = spec
+        try:
+            self.client = distributed.Client(address, timeout=30)
+        except (OSError, TimeoutError) as err:
+            if self.cluster is not None:
+                self.cluster.close()
+            raise DsdError(f"--cluster {spec}: cannot reach the scheduler ({err})") from err
+        self.workers = len(self.client.scheduler_info().get("workers", {}))
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
+        return self.client.submit(fn, *args, pure=False)
+
+    def as_completed(self, futs: Iterable[Any]) -> Iterator[Any]:
+        return iter(self._dist.as_completed(list(futs)))
+
+    def shutdown(self) -> None:
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
 def _history(summary: dict[str, Any], clock: str) -> tuple[list[float], list[float]]:
     H = [float(h) for h in summary.get("H", [])]
     t = summary.get("H_t") if clock != "lockstep" else None
@@ -145,9 +230,18 @@ class _Progress:
         sys.stderr.flush()
 
 
-def run_sweep(sweep: Sweep, out: Path, *, jobs: int = 1, force: bool = False) -> dict[str, Any]:
+def run_sweep(
+    sweep: Sweep,
+    out: Path,
+    *,
+    jobs: int = 1,
+    force: bool = False,
+    cluster: str | None = None,
+) -> dict[str, Any]:
     """Run (or resume) ``sweep`` into ``out``; returns counts. Writes the tables at the end,
-    and on Ctrl-C from what has finished (then re-raises KeyboardInterrupt)."""
+    and on Ctrl-C from what has finished (then re-raises KeyboardInterrupt). ``cluster``: a
+    Dask scheduler's address or ``local:N`` (:class:`_Cluster`) instead of ``jobs``
+    processes."""
     if jobs < 1:
         raise DsdError(f"--jobs must be at least 1, got {jobs}")
     out.mkdir(parents=True, exist_ok=True)
@@ -194,19 +288,27 @@ def run_sweep(sweep: Sweep, out: Path, *, jobs: int = 1, force: bool = False) ->
     if results:
         prog.show(f"resumed: {len(results)} finished before")
     interrupted = False
-    ctx = multiprocessing.get_context("spawn")
-    pool = cf.ProcessPoolExecutor(
-        max_workers=jobs,
-        mp_context=ctx,
-        initializer=_init_worker,
-        initargs=(ctx.Value("i", 0), jobs),
-    )
+    pool: Any
+    if cluster is not None:
+        pool = _Cluster(cluster)
+        done_as: Callable[[Iterable[Any]], Iterator[Any]] = pool.as_completed
+        task: Callable[..., Any] = _run_packed
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        pool = cf.ProcessPoolExecutor(
+            max_workers=jobs,
+            mp_context=ctx,
+            initializer=_init_worker,
+            initargs=(ctx.Value("i", 0), jobs),
+        )
+        done_as, task = cf.as_completed, _run_one
+    folders = {spec.run_id: folder for spec, folder in pending}
     try:
         futs = {
             pool.submit(
-                _run_one,
+                task,
                 spec.doc,
-                str(folder),
+                *(() if cluster is not None else (str(folder),)),
                 spec.engine,
                 spec.clock,
                 spec.agents,
@@ -215,10 +317,14 @@ def run_sweep(sweep: Sweep, out: Path, *, jobs: int = 1, force: bool = False) ->
             ): spec
             for spec, folder in pending
         }
-        for fut in cf.as_completed(futs):
+        for fut in done_as(futs):
             spec = futs[fut]
             try:
-                results[spec.run_id] = fut.result()
+                got = fut.result()
+                if cluster is not None:
+                    got, files = got
+                    _unpack(folders[spec.run_id], files)
+                results[spec.run_id] = got
                 prog.done += 1
                 prog.show(spec.run_id)
             except Exception as err:  # one broken run must not sink the sweep
@@ -229,7 +335,10 @@ def run_sweep(sweep: Sweep, out: Path, *, jobs: int = 1, force: bool = False) ->
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        if cluster is not None:
+            pool.shutdown()
+        else:
+            pool.shutdown(wait=True, cancel_futures=True)
         # a run may have finished on disk without its result reaching us (interrupted in
         # between): what is on disk counts
         for spec, folder in pending:

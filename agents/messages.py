@@ -15,7 +15,8 @@ cmd        robot -> world robot, seq, k, target [r, c], mode, by (optional robot
 bye        robot -> world robot, stats {str: int}
 tick       world -> robot k, time, cell, xy (the robot's true pose: its localisation)
 deliver    world -> robot k, time, poses [[src, seq, k_sent, time_sent, r, c, x, y], ...]
-decide     world -> robot k, time, n (virtual clock: decide now, from what has arrived)
+decide     world -> robot k, time, n, tick (a tick), poses (as deliver's): virtual clock,
+                          decide now from these and what arrived before
 stop       world -> robot reason
 state      world -> all   k, time, cells [[r, c], ...], xy [[x, y], ...], alive [bool], H
 =========  =============  ===========================================================
@@ -309,15 +310,28 @@ class Deliver:
     poses: Annotated[tuple[PoseCopy, ...], Poses]
 
 
+def _tick(v: Any, k: str) -> Tick:
+    if not isinstance(v, list) or len(v) != 5:
+        raise MessageError(f"field '{k}' must be [k, time, row, col, [x, y]]")
+    return Tick(_int_of(v[0], "k"), _float(v[1], "time"), _cell(v[2:4], "cell"), _xy(v[4], "xy"))
+
+
+TickF = Field(_tick, lambda t: [t.k, t.time, t.cell[0], t.cell[1], list(t.xy)])
+
+
 @message("decide", "world -> robot")
 @dataclass(frozen=True)
 class Decide:
-    """Virtual clock: decide now (virtual time ``time``, after world tick ``k``) from what
-    has arrived; ``n`` counts the world's requests."""
+    """Virtual clock: decide now, at virtual time ``time`` after world tick ``k``, from the
+    robot's localisation of that tick (``tick``), the pose copies due by now (``poses``) and
+    what arrived before; ``n`` counts the world's requests. One message where the realtime
+    clock sends a tick and a deliver: it is the whole of what a robot hears at the moment."""
 
     k: Annotated[int, Count]
     time: Annotated[float, Number]
     n: Annotated[int, Count]
+    tick: Annotated[Tick, TickF]
+    poses: Annotated[tuple[PoseCopy, ...], Poses]
 
 
 @message("stop", "world -> robot")

@@ -449,8 +449,10 @@ class RobotAgent:
                 elif isinstance(msg, Deliver):
                     self._nb().learn(msg)
                 elif isinstance(msg, Decide):
+                    self._on_tick(msg.tick)
+                    self._nb().learn(Deliver(msg.k, msg.time, msg.poses))
                     if self.cell is None or self.xy is None:
-                        continue  # never told where it is: nothing to decide from
+                        continue  # an old tick: nothing to decide from
                     self.seq += 1
                     self._up(Pose(self.robot, self.seq, self.k, self.now, self.cell, self.xy))
                     self._nb().expire(self.k, self.now)

@@ -16,9 +16,9 @@ tick each robot gets its localisation. Agents run free at their own jittered rat
 (every ``1 / world_hz`` s) and robot decisions (each robot at its own ``agent_hz``, with
 ``agent_jitter``, its phase and jitter drawn from the run's seed and its id as a realtime
 agent draws them), taken in time order, a tick before the decisions at the same time and
-decisions in robot order. At a robot's decision time the world sends it its localisation of
-the last tick and every pose copy due by then (delays from the channel, in virtual
-seconds), asks it to decide (``decide``), and waits for its command before anything else
+decisions in robot order. At a robot's decision time the world sends it one ``decide``: its
+localisation of the last tick and every pose copy due by then (delays from the channel, in
+virtual seconds), and waits for its command before anything else
 happens: the robot decides from exactly what has arrived, however long it takes. Its pose
 is routed at once, sent at that time; its command is carried out from the next tick, as
 under the realtime clock. Nothing depends on the wall clock, so a run replays bit for bit
@@ -43,7 +43,7 @@ import numpy as np
 from dsd.methods import method_cost
 from dsd.outcome import RestTest
 
-from ..messages import Decide
+from ..messages import Decide, Pose
 
 if TYPE_CHECKING:
     from .arena import Cell
@@ -283,11 +283,11 @@ async def _decide(w: World, batch: list[tuple[float, int]], tick: int, t_tick: f
     before: dict[int, int] = {}
     for t, i in batch:
         w.now = t
-        w.links.send(i, w.localiser.tick(i, tick, t_tick))
-        w.deliver(i, tick, t, always=True)
+        copies: list[Pose] = w.channel.due(i, t)  # type: ignore[assignment]
+        due = tuple((p.robot, p.seq, p.k, p.time, p.cell, p.xy) for p in copies)
         before[i] = w._last_seq.get(i, -1)
         w.decisions += 1
-        w.links.send(i, Decide(tick, t, w.decisions))
+        w.links.send(i, Decide(tick, t, w.decisions, w.localiser.tick(i, tick, t_tick), due))
     deadline = time.monotonic() + w.sc.runtime.step_timeout
     while True:
         live = w.roster.live()

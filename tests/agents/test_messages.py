@@ -44,7 +44,14 @@ messages = st.one_of(
     st.builds(
         Deliver, ks, fin, st.lists(st.tuples(ids, ks, ks, fin, cells, xys), max_size=20).map(tuple)
     ),
-    st.builds(Decide, ks, fin, ks),
+    st.builds(
+        Decide,
+        ks,
+        fin,
+        ks,
+        st.builds(Tick, ks, fin, cells, xys),
+        st.lists(st.tuples(ids, ks, ks, fin, cells, xys), max_size=5).map(tuple),
+    ),
     st.builds(Stop, st.text(max_size=50)),
     st.integers(0, 8).flatmap(
         lambda n: st.builds(
