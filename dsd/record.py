@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .convergence import convergence
 from .environment import Environment
 from .outcome import Outcome
 
@@ -172,6 +173,10 @@ class RunRecorder:
         )
         self.positions: list[NDArray[np.float64]] = []
         self.times: list[float] = []
+        # the unit of ``times`` and how long a grid step takes in it (dsd.convergence): one
+        # iteration, unless a timed clock says otherwise
+        self.time_unit = "iterations"
+        self.step_time = 1.0
         self.alive: list[NDArray[np.bool_]] = []  # per sample: which robots were in the run
         self.modes: list[list[str | None] | None] = []  # per sample: decision modes, if known
         self._on_vgvd = 0
@@ -312,6 +317,20 @@ class RunRecorder:
             self._csv.flush()
             self._csv.close()
             self._csv = None
+        if self.positions:
+            timed = self.time_unit != "iterations"
+            s.extra["convergence"] = convergence(
+                self.env,
+                s.H,
+                self.times,
+                [self.env.cell_of(p) for p in self.positions[0]],
+                [self.env.cell_of(p) for p in self.positions[-1]],
+                to_rest=(s.extra.get("converged_at_s") if timed else iterations_to_converge)
+                if s.converged
+                else None,
+                step_time=self.step_time,
+                unit=self.time_unit,
+            )
         s.extra.setdefault("frame", "image" if self.env.frame_origin is None else "map")
         if self.env.frame_origin is not None:
             s.extra.setdefault("frame_origin", list(self.env.frame_origin))

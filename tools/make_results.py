@@ -4,8 +4,9 @@
 
 For both paper scenarios: H* against iteration (the paper's Figs. 3a and 4c), the
 tessellation at the first and last iteration (Figs. 3b, 3c, 4a) and the trajectories
-(Fig. 4b), from the reference engine. For every shipped scenario: the three methods side by
-side (``dsd compare``). Takes about a minute on two cores.
+(Fig. 4b), from the reference engine. For every shipped scenario: the convergence measures
+under both gradient forms and both dead-band rules, and the three methods side by side
+(``dsd compare``). Takes about two minutes on two cores.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from dsd import load_scenario  # noqa: E402
+from dsd import load_scenario, run_scenario_reference  # noqa: E402
 from dsd.cli import reference_runner  # noqa: E402
 from dsd.compare import compare_methods, write_compare  # noqa: E402
 
@@ -34,6 +35,44 @@ SCENARIOS = [
 ]
 PAPER = {"paper_simple_room": (65, "3"), "paper_office": (50, "4")}
 FIGS = ("cost.png", "tessellation_initial.png", "tessellation_final.png", "trajectories.png")
+TAIL = 50  # the paper's rule never rests: its H* is the mean of its last TAIL iterations
+
+
+def _num(v: object) -> str:
+    return "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))
+
+
+def convergence_table() -> list[str]:
+    """Per scenario, gradient and dead-band: where the run ends and how fast it gets there."""
+    head = (
+        "| scenario | gradient | dead-band | at rest after (iterations) | H* at the end "
+        "| vs the paper's rule | within 1 % from | within 0.1 % from | lower bound "
+        "| rest / bound |"
+    )
+    lines = [head, "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name in SCENARIOS:
+        ends: dict[tuple[str, str], float] = {}
+        rows = []
+        for grad in ("line17", "eq12"):
+            for db in ("descent", "none"):
+                sets = [f"run.gradient={grad}", f"run.deadband={db}"]
+                s, _run, _env = run_scenario_reference(
+                    load_scenario(ROOT / "scenarios" / f"{name}.yaml", sets), None
+                )
+                c = s.extra["convergence"]
+                end = float(s.H[-1]) if db == "descent" else sum(s.H[-TAIL:]) / len(s.H[-TAIL:])
+                ends[(grad, db)] = end
+                rows.append((grad, db, s, c, end))
+        for grad, db, s, c, end in rows:
+            vs = end / ends[(grad, "none")]
+            lines.append(
+                f"| {name} | {grad} | {db} | "
+                f"{_num(c['to_rest']) if s.converged else 'never (' + s.outcome + ')'} | "
+                f"{end:.4g}{'' if db == 'descent' else f' (mean of the last {TAIL})'} | "
+                f"{vs:.3f} | {_num(c['to_1pct'])} | {_num(c['to_0.1pct'])} | "
+                f"{c['lower_bound_steps']} | {_num(c['ratio'])} |"
+            )
+    return lines
 
 
 def main() -> int:
@@ -97,6 +136,21 @@ def main() -> int:
                 ]
             print(f"{name}: done ({time.perf_counter() - t0:.0f} s)", flush=True)
     parts += [
+        "## Convergence: the dead-band, the paper's rule and the two gradients",
+        "",
+        "Reference engine, every shipped scenario. `descent` is the default dead-band (a "
+        "robot moves only if the step lowers its own cell's cost); `none` is the paper's rule, "
+        f"which never rests (its H* here is the mean of its last {TAIL} iterations, and the "
+        "measures are for its whole run). `line17` and `eq12` are the two gradients the paper "
+        "gives (README, item 6). *vs the paper's rule*: H* at the end over the paper's rule's, "
+        "same gradient (below 1: better coverage). *within 1 % from*: the first iteration "
+        "from which H* stays within 1 % of its end value (what a plot of H* shows as "
+        "converged); *lower bound*: the longest start-to-end walk of a robot in grid steps "
+        "(no run can rest sooner); *rest / bound*: how far from that the run is. The paper "
+        "read 65 (simple room) and 50 (office) iterations off its plots of H*.",
+        "",
+        *convergence_table(),
+        "",
         "## What safety buys: the three methods",
         "",
         "`gvd` is the paper's method; `geodesic` is geodesic Voronoi coverage without the GVD "

@@ -150,6 +150,9 @@ class World:
             out=out,
             seed=self.seed,
         )
+        if clock != "lockstep":  # times in seconds; a grid step takes a cell at the speed
+            self.recorder.time_unit = "s"
+            self.recorder.step_time = self.env.cell_size / self.cfg.speed
         self.drop = DropLog()
         self.invalid_commands = 0
         self.timeouts = 0
