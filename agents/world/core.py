@@ -47,7 +47,7 @@ from .arena import Arena
 from .clocks import CLOCKS
 from .links import DropLog, Links
 from .localisation import Localiser
-from .roster import ARENA, BEAT_CHECK, Actuator, Roster
+from .roster import ARENA, BEAT_CHECK, BEAT_LEASE, WAITED_BEAT_LEASE, Actuator, Roster
 
 __all__ = ["World", "WorldError"]
 
@@ -131,6 +131,7 @@ class World:
             join_timeout=scenario.runtime.join_timeout,
             actuator=actuator,
             channel=self.channel,
+            beat_lease=BEAT_LEASE if clock == "realtime" else WAITED_BEAT_LEASE,
         )
         keep = 4 if clock == "lockstep" else max(64, int(5 * scenario.runtime.world_hz))
         self.localiser = Localiser(

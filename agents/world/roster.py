@@ -19,7 +19,7 @@ from dsd.scenario import LIFECYCLE, FaultsSpec
 
 from .arena import Arena
 
-__all__ = ["BEAT_LEASE", "Actuator", "Roster"]
+__all__ = ["BEAT_LEASE", "WAITED_BEAT_LEASE", "Actuator", "Roster"]
 
 # seconds without an authenticated message after which a robot is crashed; its agent sends a
 # heartbeat when it has sent nothing for BEAT_PERIOD (agents.robot), and its liveliness token
@@ -27,6 +27,12 @@ __all__ = ["BEAT_LEASE", "Actuator", "Roster"]
 # itself runs: after a pause of its own loop (which also holds up agents that are tasks in
 # it) every robot gets a fresh lease.
 BEAT_LEASE = 0.8
+# Under the lockstep and virtual clocks the world waits for every robot anyway, and a robot
+# lost for a slow process changes the run: an agent process starved of CPU on a loaded
+# machine (20 processes on 2 cores did it) must not be taken for dead after 0.8 s. A
+# masked crash (a stranger holding the token) is still found well before a 10 s step
+# timeout.
+WAITED_BEAT_LEASE = 3.0
 BEAT_CHECK = 0.1  # seconds between looks at the heartbeats
 ARENA = ("up", "frozen")  # robot states whose disc is in the arena
 
@@ -54,7 +60,9 @@ class Roster:
         join_timeout: float,
         actuator: Actuator | None,
         channel: Any,
+        beat_lease: float = BEAT_LEASE,
     ) -> None:
+        self.beat_lease = beat_lease
         self.n = n
         self.join_timeout = join_timeout
         self.actuator = actuator
@@ -103,7 +111,7 @@ class Roster:
             self.heard[rid] = time.monotonic()
 
     def lost_heartbeats(self) -> list[int]:
-        """Talking robots that have sent nothing authenticated for ``BEAT_LEASE``."""
+        """Talking robots that have sent nothing authenticated for ``beat_lease`` s."""
         now = time.monotonic()
         if now - self._beat_checked > 3 * BEAT_CHECK:
             # the world's own loop was held up: what did not arrive meanwhile says nothing
@@ -115,7 +123,7 @@ class Roster:
             for i in self.live()
             if i in self.hello
             and (last := self.heard.get(i)) is not None
-            and now - last > BEAT_LEASE
+            and now - last > self.beat_lease
         ]
 
     def crash(self, rid: int, *, cause: str, k: int, now: float, cells: list) -> None:

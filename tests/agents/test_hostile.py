@@ -226,3 +226,21 @@ async def test_a_held_token_does_not_hide_a_real_crash() -> None:
     assert summary.extra["timeouts"] == 0  # found dead before any 10 s step timeout
     assert summary.outcome == "converged" and summary.collisions == 0
     assert [r["robot"] for r in summary.extra["final"] if not r["alive"]] == [3]
+
+
+def test_the_lockstep_and_virtual_clocks_give_a_slow_agent_a_longer_lease() -> None:
+    from agents.channel import Channel
+    from agents.world.roster import BEAT_LEASE, WAITED_BEAT_LEASE, Roster
+
+    sc = load_scenario(SCENARIOS / "maze.yaml")
+    for lease in (BEAT_LEASE, WAITED_BEAT_LEASE):
+        ch = Channel(sc.faults, lockstep=True, seed=0, n=sc.n_robots)
+        r = Roster(
+            sc.n_robots, sc.faults, join_timeout=1, actuator=None, channel=ch, beat_lease=lease
+        )
+        r.hello.update(range(sc.n_robots))
+        quiet = time.monotonic() - 1.5  # robot 0 silent for 1.5 s, the others just heard
+        for i in range(sc.n_robots):
+            r.heard[i] = quiet if i == 0 else time.monotonic()
+        r._beat_checked = time.monotonic()  # the world's loop was not held up
+        assert r.lost_heartbeats() == ([0] if lease == BEAT_LEASE else [])
