@@ -37,7 +37,7 @@ from dsd.record import write_summary
 from dsd.sweep import Sweep, SweepRun
 from dsd.sweep_results import plot_sweep, result_row, write_runs_csv, write_summary_md
 
-__all__ = ["run_sweep"]
+__all__ = ["local_cluster", "run_sweep"]
 
 log = logging.getLogger("dsd.experiment")
 
@@ -136,6 +136,23 @@ def _unpack(folder: Path, files: dict[str, bytes]) -> None:
         (folder / name).write_bytes(files[name])
 
 
+def local_cluster(n: int) -> Any:
+    """A Dask cluster of ``n`` worker processes on this machine, one thread each (a run's
+    agents are tasks of one process: two runs in one would share its GIL), loopback only,
+    no dashboard."""
+    import distributed
+
+    return distributed.LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        scheduler_port=0,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
+
+
 class _Cluster:
     """A Dask distributed cluster as the sweep's pool: ``ADDRESS`` is a running scheduler
     (``tcp://host:8786``; its workers need this package installed), ``local:N`` starts N
@@ -157,15 +174,7 @@ class _Cluster:
                     raise ValueError
             except ValueError:
                 raise DsdError(f"--cluster {spec}: local:N needs N >= 1 workers") from None
-            self.cluster = distributed.LocalCluster(
-                n_workers=n,
-                threads_per_worker=1,
-                processes=True,
-                host="127.0.0.1",
-                scheduler_port=0,
-                dashboard_address=None,
-                silence_logs=logging.ERROR,
-            )
+            self.cluster = local_cluster(n)
             address: Any = self.cluster
         else:
             address = spec

@@ -69,25 +69,32 @@ async def _wait_joining(w: World) -> None:
         await w.pump(0.05)
 
 
-async def _collect(w: World, store: dict[int, Any], k: int) -> None:
-    """Lockstep: wait until every live robot's message of iteration ``k`` is in ``store``
-    (or the step timeout passed, which is counted)."""
+async def _wait_for(w: World, waiting: Callable[[], list[int]], when: str) -> None:
+    """Wait until ``waiting()`` names no robot, or the step timeout passed (each robot still
+    waited for is counted in ``timeouts``)."""
     deadline = time.monotonic() + w.sc.runtime.step_timeout
-    while True:
-        waiting = [i for i in w.roster.live() if not (i in store and store[i].k == k)]
-        if not waiting:
-            return
+    while late := waiting():
         left = deadline - time.monotonic()
         if left <= 0:
-            w.timeouts += len(waiting)
+            w.timeouts += len(late)
             log.warning(
-                "iteration %d: no message from robots %s within %.1f s",
-                k,
-                waiting,
+                "%s: no message from robots %s within %.1f s",
+                when,
+                late,
                 w.sc.runtime.step_timeout,
             )
             return
         await w.pump(left)
+
+
+async def _collect(w: World, store: dict[int, Any], k: int) -> None:
+    """Lockstep: wait until every live robot's message of iteration ``k`` is in ``store``
+    (or the step timeout passed, which is counted)."""
+    await _wait_for(
+        w,
+        lambda: [i for i in w.roster.live() if not (i in store and store[i].k == k)],
+        f"iteration {k}",
+    )
 
 
 async def lockstep(w: World) -> Outcome:
@@ -288,25 +295,15 @@ async def _decide(w: World, batch: list[tuple[float, int]], tick: int, t_tick: f
         before[i] = w._last_seq.get(i, -1)
         w.decisions += 1
         w.links.send(i, Decide(tick, t, w.decisions, w.localiser.tick(i, tick, t_tick), due))
-    deadline = time.monotonic() + w.sc.runtime.step_timeout
-    while True:
-        live = w.roster.live()
-        waiting = [
-            i for _, i in batch if i in live and not (i in w.cmds and w.cmds[i].seq > before[i])
-        ]
-        if not waiting:
-            break
-        left = deadline - time.monotonic()
-        if left <= 0:
-            w.timeouts += len(waiting)
-            log.warning(
-                "time %.2f: no command from robots %s within %.1f s",
-                w.now,
-                waiting,
-                w.sc.runtime.step_timeout,
-            )
-            break
-        await w.pump(left)
+    await _wait_for(
+        w,
+        lambda: [
+            i
+            for _, i in batch
+            if i in w.roster.live() and not (i in w.cmds and w.cmds[i].seq > before[i])
+        ],
+        f"time {w.now:.2f}",
+    )
     live = w.roster.live()
     for t, i in batch:
         p = w.poses.pop(i, None)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from agents.experiment import run_sweep
+from agents.experiment import local_cluster, run_sweep
 from dsd.sweep import load_sweep
 from tests.agents.test_experiment import TINY, write_sweep
 
@@ -25,17 +25,6 @@ MACHINE = {"wall_s"}
 def _table(out: Path) -> list[dict[str, str]]:
     rows = list(csv.DictReader((out / "runs.csv").read_text().splitlines()))
     return [{k: v for k, v in r.items() if k not in MACHINE} for r in rows]
-
-
-def _cluster(n: int) -> distributed.LocalCluster:
-    return distributed.LocalCluster(
-        n_workers=n,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        scheduler_port=0,
-        dashboard_address=None,
-    )
 
 
 @pytest.mark.slow
@@ -62,7 +51,7 @@ def test_a_worker_killed_mid_run_loses_only_that_run(tmp_path: Path) -> None:
     sweep = load_sweep(write_sweep(tmp_path, TINY))
     run_sweep(sweep, tmp_path / "jobs", jobs=2)
     killed: list[int] = []
-    with _cluster(2) as cluster, distributed.Client(cluster) as client:
+    with local_cluster(2) as cluster, distributed.Client(cluster) as client:
 
         def kill_one() -> None:
             deadline = time.monotonic() + 60

@@ -72,14 +72,33 @@ def _in(ns: str, *cmd: str) -> list[str]:
     return ["ip", "netns", "exec", ns, sys.executable, "-m", "agents.cli", *cmd]
 
 
+def _start(cmd: list[str]) -> subprocess.Popen[str]:
+    """A ``dsd`` process of a test, its output (both streams) read as text."""
+    return subprocess.Popen(
+        cmd,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+
+
+def _stop(procs: list[subprocess.Popen[str]]) -> None:
+    """Kill whatever a test left running."""
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+            p.wait(10)
+
+
 @pytest.mark.slow
 def test_world_and_agents_on_two_hosts(two_hosts: tuple[str, str], tmp_path: Path) -> None:
     ns_w, ns_a = two_hosts
     scen = SCENARIOS / "maze.yaml"
     n = load_scenario(scen).n_robots
     endpoint = f"tcp/{WORLD_IP}:7447"
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    world = subprocess.Popen(
+    world = _start(
         _in(
             ns_w,
             "world",
@@ -90,12 +109,7 @@ def test_world_and_agents_on_two_hosts(two_hosts: tuple[str, str], tmp_path: Pat
             "twohost",
             "--out",
             str(tmp_path / "world"),
-        ),
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env=env,
+        )
     )
     agents: list[subprocess.Popen[str]] = []
     watcher: subprocess.Popen[str] | None = None
@@ -104,36 +118,26 @@ def test_world_and_agents_on_two_hosts(two_hosts: tuple[str, str], tmp_path: Pat
         first = world.stdout.readline()
         assert "listening on" in first and WORLD_IP in first, first
         # A pure observer on the agents' host, attached before the run starts.
-        watcher = subprocess.Popen(
+        watcher = _start(
             [
                 *_in(ns_a, "watch", "--connect", endpoint, "--run", "twohost"),
                 "--out",
                 str(tmp_path / "watch"),
                 "--fps",
                 "20",
-            ],
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env=env,
+            ]
         )
         assert watcher.stdout is not None
         line = watcher.stdout.readline()
         assert "watching run twohost" in line, line + watcher.stdout.read()
         # The agents' host reaches the world only through the veth link.
         agents = [
-            subprocess.Popen(
+            _start(
                 [
                     *_in(ns_a, "agent", "--connect", endpoint, "--run", "twohost"),
                     *("--robot", str(i)),
                     *("--key-file", str(tmp_path / "world" / "keys" / f"robot_{i}.key")),
-                ],
-                cwd=ROOT,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                text=True,
-                env=env,
+                ]
             )
             for i in range(n)
         ]
@@ -145,10 +149,7 @@ def test_world_and_agents_on_two_hosts(two_hosts: tuple[str, str], tmp_path: Pat
         w_out, _ = watcher.communicate(timeout=60)
         assert watcher.returncode == 0, w_out
     finally:
-        for p in [world, *agents, *([watcher] if watcher else [])]:
-            if p.poll() is None:
-                p.kill()
-                p.wait(10)
+        _stop([world, *agents, *([watcher] if watcher else [])])
     data = json.loads((tmp_path / "world" / "summary.json").read_text())
     ref, _, _ = run_scenario_reference(load_scenario(scen), None)
     assert data["finished"] and data["converged"]
@@ -190,18 +191,10 @@ def test_fifty_agents_on_two_hosts_equal_the_reference(tmp_path: Path) -> None:
     namespace, one world in a third; lockstep gives the reference run byte for byte."""
     n = 50
     scen = _crowded_warehouse(tmp_path, n)
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     with _hosts(2) as hosts:
         (ns_w, _), *agent_hosts = hosts
         world_cmd = _in(ns_w, "world", str(scen), "--listen", "tcp/0.0.0.0:7447")
-        world = subprocess.Popen(
-            [*world_cmd, "--run-id", "hosts50", "--out", str(tmp_path / "world")],
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env=env,
-        )
+        world = _start([*world_cmd, "--run-id", "hosts50", "--out", str(tmp_path / "world")])
         procs: list[subprocess.Popen[str]] = []
         try:
             assert world.stdout is not None
@@ -214,16 +207,7 @@ def test_fifty_agents_on_two_hosts_equal_the_reference(tmp_path: Path) -> None:
             keys = tmp_path / "world" / "keys"
             for (ns, world_ip), share in zip(agent_hosts, shares, strict=True):
                 cmd = _in(ns, "agent", "--connect", f"tcp/{world_ip}:7447", "--run", "hosts50")
-                procs.append(
-                    subprocess.Popen(
-                        [*cmd, "--robots", share, "--keys", str(keys)],
-                        cwd=ROOT,
-                        stdout=subprocess.PIPE,
-                        stderr=subprocess.STDOUT,
-                        text=True,
-                        env=env,
-                    )
-                )
+                procs.append(_start([*cmd, "--robots", share, "--keys", str(keys)]))
             out, _ = world.communicate(timeout=300)
             assert world.returncode == 0, "".join(head) + out
             for p, share in zip(procs, shares, strict=True):
@@ -231,10 +215,7 @@ def test_fifty_agents_on_two_hosts_equal_the_reference(tmp_path: Path) -> None:
                 assert p.returncode == 0, p_out
                 assert f"agents {share} done" in p_out, p_out
         finally:
-            for p in [world, *procs]:
-                if p.poll() is None:
-                    p.kill()
-                    p.wait(10)
+            _stop([world, *procs])
     run_scenario_reference(load_scenario(scen), tmp_path / "ref")
     data = json.loads((tmp_path / "world" / "summary.json").read_text())
     assert data["finished"] and data["converged"]

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -14,8 +12,8 @@ import pytest
 
 from agents.launch import run_distributed
 from dsd import load_scenario
-from tests.agents.test_two_hosts import _hosts, _in
-from tests.conftest import ROOT, SCENARIOS
+from tests.agents.test_two_hosts import _hosts, _in, _start, _stop
+from tests.conftest import SCENARIOS
 
 # loss and a delay of 0.5 +- 0.2 s, as in the shipped fault sweep
 FAULTY = [
@@ -66,41 +64,24 @@ async def test_same_seed_same_run_as_tasks_and_as_processes(tmp_path: Path) -> N
 def test_same_run_with_the_agents_in_another_network_namespace(tmp_path: Path) -> None:
     scen = SCENARIOS / "maze.yaml"
     sets = [a for s in FAULTY for a in ("--set", s)]
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     n = load_scenario(scen).n_robots
     with _hosts(1) as ((ns_w, _), (ns_a, world_ip)):
         world_cmd = _in(ns_w, "world", str(scen), "--listen", f"tcp/{world_ip}:7447")
         world_cmd += [*sets, "--clock", "virtual", "--run-id", "virt"]
-        world = subprocess.Popen(
-            [*world_cmd, "--out", str(tmp_path / "world")],
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env=env,
-        )
+        world = _start([*world_cmd, "--out", str(tmp_path / "world")])
         host = None
         try:
             assert world.stdout is not None
             assert "listening on" in world.stdout.readline()
             cmd = _in(ns_a, "agent", "--connect", f"tcp/{world_ip}:7447", "--run", "virt")
-            host = subprocess.Popen(
-                [*cmd, "--robots", f"0-{n - 1}", "--keys", str(tmp_path / "world" / "keys")],
-                cwd=ROOT,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                text=True,
-                env=env,
-            )
+            keys = str(tmp_path / "world" / "keys")
+            host = _start([*cmd, "--robots", f"0-{n - 1}", "--keys", keys])
             out, _ = world.communicate(timeout=300)
             assert world.returncode == 0, out
             h_out, _ = host.communicate(timeout=60)
             assert host.returncode == 0, h_out
         finally:
-            for p in [world, *([host] if host else [])]:
-                if p.poll() is None:
-                    p.kill()
-                    p.wait(10)
+            _stop([world, *([host] if host else [])])
     sc = load_scenario(scen, FAULTY)
     asyncio.run(run_distributed(sc, out=tmp_path / "here", clock="virtual"))
     assert _behaviour(tmp_path / "world") == _behaviour(tmp_path / "here")
