@@ -144,3 +144,19 @@ def test_cached_plans_and_shared_cells_decide_as_a_plain_look_at_everything(name
             ]
             assert shared == alone, f"{name} seed {seed} iteration {it}"
             cells = [d.target for d in shared]
+
+
+def test_remembered_region_costs_are_the_costs(monkeypatch: pytest.MonkeyPatch) -> None:
+    import dsd.cost as cost
+
+    env = random_env(7, 30, 40)
+    free = np.flatnonzero(env.free.ravel())
+    rng = np.random.default_rng(7)
+    cells = [tuple(int(x) for x in np.unravel_index(v, env.shape)) for v in free[:5]]
+    regions = [np.sort(rng.choice(free, 40, replace=False)) for _ in range(6)]
+    monkeypatch.setattr(cost, "_REGION_KEEP", 8)  # small: entries get pushed out
+    for _ in range(3):
+        for c in cells:
+            for r in regions:
+                assert cost.region_cost(env, c, r) == cost._region_cost(env, c, r)
+    assert len(cost._REGION_MEMO[env]) <= 8
