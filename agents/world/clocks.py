@@ -32,6 +32,7 @@ one, write it against :class:`~agents.world.core.World`'s parts and register it 
 from __future__ import annotations
 
 import asyncio
+import heapq
 import logging
 import math
 import time
@@ -250,6 +251,7 @@ async def virtual(w: World) -> Outcome:
     window = w.faults.delay.low
     rngs: dict[int, np.random.Generator] = {}
     due: dict[int, float] = {}  # each live robot's next decision time
+    queue: list[tuple[float, int]] = []  # (time, robot), earliest first; stale entries skipped
     while True:
         t_next = (floor.tick + 1) * floor.dt
         live = roster.live()
@@ -259,19 +261,28 @@ async def virtual(w: World) -> Outcome:
             if i not in due:  # (re)joined: a phase of its own, as a realtime agent draws it
                 rng = rngs[i] = np.random.default_rng([w.seed, i, 0xA6E7])
                 due[i] = w.now + period * float(rng.uniform(0, 1))
+                heapq.heappush(queue, (due[i], i))
         # every decision before the next world tick, in time order (robot id on ties), in
         # batches of robots that cannot hear each other meanwhile
-        while due:
-            order = sorted((t, i) for i, t in due.items() if t < t_next)
-            if not order:
+        while True:
+            batch: list[tuple[float, int]] = []
+            while queue and queue[0][0] < t_next:
+                t, i = queue[0]
+                if due.get(i) != t:
+                    heapq.heappop(queue)  # it left, or its time moved: a stale entry
+                    continue
+                if batch and not (t == batch[0][0] or t < batch[0][0] + window):
+                    break
+                batch.append(heapq.heappop(queue))
+            if not batch:
                 break
-            t0 = order[0][0]
-            batch = [(t, i) for t, i in order if t == t0 or t < t0 + window]
             await _decide(w, batch, floor.tick, floor.tick * floor.dt)
             for t, i in batch:
                 jitter = rt.agent_jitter * float(rngs[i].uniform(-1, 1))
                 due[i] = t + period * (1.0 + jitter)
-                if i not in roster.live():  # it crashed meanwhile (its heartbeat, say)
+                if i in roster.live():
+                    heapq.heappush(queue, (due[i], i))
+                else:  # it crashed meanwhile (its heartbeat, say)
                     del due[i]
         floor.tick += 1
         w.k = floor.tick
