@@ -186,13 +186,17 @@ class _Cluster:
             raise DsdError(f"--cluster {spec}: cannot reach the scheduler ({err})") from err
         self.workers = len(self.client.scheduler_info().get("workers", {}))
 
-    def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
-        return self.client.submit(fn, *args, pure=False)
+    def submit(self, fn: Callable[..., Any], doc: Any, folder: str, *args: Any) -> Any:
+        """As the process pool is asked: ``fn`` is :func:`_run_one`, into ``folder``; on the
+        cluster it runs as :func:`_run_packed`, whose files the caller writes there."""
+        assert fn is _run_one
+        return self.client.submit(_run_packed, doc, *args, pure=False)
 
     def as_completed(self, futs: Iterable[Any]) -> Iterator[Any]:
         return iter(self._dist.as_completed(list(futs)))
 
-    def shutdown(self) -> None:
+    def shutdown(self, wait: bool = True, cancel_futures: bool = True) -> None:
+        """Close the client (its pending tasks go) and a cluster started here."""
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
@@ -301,7 +305,6 @@ def run_sweep(
     if cluster is not None:
         pool = _Cluster(cluster)
         done_as: Callable[[Iterable[Any]], Iterator[Any]] = pool.as_completed
-        task: Callable[..., Any] = _run_packed
     else:
         ctx = multiprocessing.get_context("spawn")
         pool = cf.ProcessPoolExecutor(
@@ -310,14 +313,14 @@ def run_sweep(
             initializer=_init_worker,
             initargs=(ctx.Value("i", 0), jobs),
         )
-        done_as, task = cf.as_completed, _run_one
+        done_as = cf.as_completed
     folders = {spec.run_id: folder for spec, folder in pending}
     try:
         futs = {
             pool.submit(
-                task,
+                _run_one,
                 spec.doc,
-                *(() if cluster is not None else (str(folder),)),
+                str(folder),
                 spec.engine,
                 spec.clock,
                 spec.agents,
@@ -344,10 +347,7 @@ def run_sweep(
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        if cluster is not None:
-            pool.shutdown()
-        else:
-            pool.shutdown(wait=True, cancel_futures=True)
+        pool.shutdown(wait=True, cancel_futures=True)
         # a run may have finished on disk without its result reaching us (interrupted in
         # between): what is on disk counts
         for spec, folder in pending:
