@@ -44,7 +44,7 @@ import numpy as np
 from dsd.methods import method_cost
 from dsd.outcome import RestTest
 
-from ..messages import Decide, Pose
+from ..messages import Decide
 
 if TYPE_CHECKING:
     from .arena import Cell
@@ -301,8 +301,7 @@ async def _decide(w: World, batch: list[tuple[float, int]], tick: int, t_tick: f
     before: dict[int, int] = {}
     for t, i in batch:
         w.now = t
-        copies: list[Pose] = w.channel.due(i, t)  # type: ignore[assignment]
-        due = tuple((p.robot, p.seq, p.k, p.time, p.cell, p.xy) for p in copies)
+        due = w.copies_due(i, t)
         before[i] = w._last_seq.get(i, -1)
         w.decisions += 1
         w.links.send(i, Decide(tick, t, w.decisions, w.localiser.tick(i, tick, t_tick), due))

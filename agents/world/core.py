@@ -41,7 +41,7 @@ from ..bus import Bus
 from ..channel import Channel
 from ..config import encode_bootstrap, run_config
 from ..mailbox import Mailbox
-from ..messages import Command, Deliver, Pose, Stop
+from ..messages import Command, Deliver, Pose, PoseCopy, Stop
 from . import inbox, results
 from .arena import Arena
 from .clocks import CLOCKS
@@ -249,13 +249,17 @@ class World:
         """Carry out the scheduled robot faults due now."""
         self.roster.apply_events(self.now, self.arena, self.k, self.crash)
 
+    def copies_due(self, j: int, now: float) -> tuple[PoseCopy, ...]:
+        """Every pose copy for robot ``j`` due by ``now``, taken from the channel, as a
+        ``deliver`` (or a ``decide``) carries them."""
+        due: list[Pose] = self.channel.due(j, now)  # type: ignore[assignment]
+        return tuple((p.robot, p.seq, p.k, p.time, p.cell, p.xy) for p in due)
+
     def deliver(self, j: int, k: int, now: float, *, always: bool) -> None:
         """Send robot ``j`` every pose copy due by ``now`` (an empty one too if ``always``)."""
-        due: list[Pose] = self.channel.due(j, now)  # type: ignore[assignment]
+        due = self.copies_due(j, now)
         if due or always:
-            self.links.send(
-                j, Deliver(k, now, tuple((p.robot, p.seq, p.k, p.time, p.cell, p.xy) for p in due))
-            )
+            self.links.send(j, Deliver(k, now, due))
 
     def H(self) -> float:
         return results.true_cost(self)
