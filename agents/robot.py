@@ -19,11 +19,11 @@ import secrets
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
-from dsd.decision import DecisionRule, PlanCache, RobotView, decide
+from dsd.decision import Deadband, DecisionRule, PlanCache, RobotView, decide
 from dsd.environment import Environment
 from dsd.errors import DsdError
 
@@ -339,7 +339,9 @@ class RobotAgent:
 
     def _rule(self) -> DecisionRule:
         assert self.cfg is not None
-        deadband: Literal["descent", "none"] = "none" if self.cfg.deadband == "none" else "descent"
+        deadband: Deadband = "repartition"
+        if self.cfg.deadband in ("descent", "none"):
+            deadband = "none" if self.cfg.deadband == "none" else "descent"
         method = self.cfg.method
         return DecisionRule(
             radius=self.cfg.radius,

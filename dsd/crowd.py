@@ -54,6 +54,8 @@ class Crowd:
         self.env = env
         self.shared = shared
         self._cells: OwnCells | None = None
+        #: answers that depend only on this snapshot, kept for the robots deciding from it
+        self.memo: dict[object, object] = {}
         self.views = list(views)
         self.ids = np.fromiter((v.id for v in views), np.int64, n)
         try:
@@ -79,6 +81,7 @@ class Crowd:
         off = self.xy - self.centres
         self._offset = float(np.sqrt((off * off).sum(axis=1)).max()) if n else 0.0
         self.on_vgvd = env.vgvd[self.rc[:, 0], self.rc[:, 1]] if n else np.zeros(0, bool)
+        self.all_on_vgvd = bool(self.on_vgvd.all())
         self.index = {int(i): k for k, i in enumerate(self.ids)}
         if len(self.index) != n:
             dup = sorted({int(i) for i in self.ids if (self.ids == i).sum() > 1})

@@ -12,14 +12,51 @@
    the proposal is line 25's next cell. Only the neighbours that could claim part of the
    robot's cell are passed (:mod:`dsd.neighbours`, an exact filter), so a decision costs the
    robot's neighbourhood, not the map, however many robots it knows.
-3. **Dead-band** (``deadband="descent"``, the default). The paper's argmax always moves, so
-   at the optimum robots would oscillate between two cells. A gradient step is taken only if
-   it lowers the cost of the robot's *current* cell:
-   ``sum_{q in GGVD*_i} phi(q) d*(q, p')^2 < sum_{q in GGVD*_i} phi(q) d*(q, p)^2``.
-   Holding the partition fixed, every such step lowers H*, and re-partitioning can only
-   lower it further (Lloyd's argument), so when every robot knows every VGVD neighbour, H*
-   never increases under gradient steps and the robots come to rest in finitely many
-   iterations. ``deadband="none"`` is the paper's rule as written.
+3. **Dead-band and rest.** The paper's argmax always moves, so at the optimum robots would
+   oscillate between two cells (``deadband="none"``, the paper's rule as written).
+
+   *Descent steps* (``deadband="descent"``, and the first half of the default): a gradient
+   step is taken only if it lowers the cost of the robot's *current* cell,
+   ``sum_{q in GGVD*_i} phi(q) d*(q, p')^2 < sum_{q in GGVD*_i} phi(q) d*(q, p)^2``, or
+   failing that another VGVD step that does. Holding the partition fixed every such step
+   lowers H*, and re-partitioning can only lower it further (Lloyd's argument). This alone
+   rests too early: on the office 20 % above the paper's rule, one step short of a cascade
+   that only a step priced *after* re-partitioning starts.
+
+   *Re-partition steps* (``deadband="repartition"``, the default): once every robot the
+   robot knows stands on the VGVD, a robot whose descent plan is to rest takes its line-25
+   step ``t_k`` if that lowers H* when it alone moves, the cells re-drawn
+   (:func:`dsd.repartition.move_gain`: exact, from the robot's own cell before and after
+   and the nearest other robot of each vertex of either), and if in round ``r``:
+
+   (i) every robot of ``N_k``, the robots whose cells that step changes, plans to rest
+       (no descent step), and
+   (ii) no robot ``m`` that ranks higher in round ``r`` (:func:`dsd.repartition.priority`)
+        wants such a step with ``({m} u N_m)`` meeting ``({k} u N_k)``.
+
+   Steps whose ``N_k`` reaches beyond :data:`REPARTITION_CELLS` cells are not taken, so
+   (ii) need only look at robots within twice that.
+
+   *Claim: H* never increases once every robot is on the VGVD, except in an iteration with
+   a yield step (item 7).* Let ``V`` be the partition before the round, ``F`` the robots
+   taking descent steps, ``Q`` those taking re-partition steps and ``V^k`` the partition
+   when only ``k`` of ``Q`` has moved. Only the vertices of ``D_k``, ``k``'s cell before or
+   after, change owner in ``V^k``, and each between ``k`` and a robot of ``N_k`` (distances
+   are from each robot alone; the tie-break order of two robots does not change when a
+   third moves). By (i) and (ii) no robot of ``N_k`` moves (a robot of ``N_k`` that wants a
+   re-partition step conflicts with ``k``, and only one of a conflicting pair moves), the
+   sets ``{k} u N_k`` of ``Q`` are pairwise disjoint, and none meets ``F``. Assign each
+   vertex of ``D_k`` its owner in ``V^k`` and every other vertex its owner in ``V``. Summed
+   over vertices with the robots at their new places, this assignment costs
+   ``H*(before) + sum_{i in F} (own cell's cost change, < 0) + sum_{k in Q} (H*(V^k) -
+   H*(before), < 0)``, each vertex being counted once; H* after the round, the cost of the
+   best assignment, is no larger. Every round without a yield step in which a robot moves
+   therefore lowers H*, and there are finitely many configurations: the robots come to
+   rest. They rest when no descent step and no re-partition step is left: when robots
+   want re-partition steps and nobody takes a descent step, the one ranking highest moves,
+   so a round in which nothing moves means none is wanted. The argument needs every robot
+   to know what its neighbours know (the reference engine, lockstep without faults); with
+   stale information it is a heuristic, as giving way is.
 4. **Collision rule** (Sect. 5.2, made deadlock-free), per pair of robots, with
    ``h = margin / 2`` the longest step either may take in one round (default margin
    ``2 sqrt(2) s``, so ``h`` is a diagonal step). A step ``p -> t`` of robot i against robot
@@ -77,9 +114,12 @@ from .environment import Environment
 from .errors import GraphError
 from .methods import METHODS, euclidean_cells, free_centres
 from .neighbours import claim_reach, relevant_sources
+from .repartition import Gain, move_gain, priority
 
 __all__ = [
+    "DEADBANDS",
     "STAY_MODES",
+    "Deadband",
     "Decision",
     "DecisionRule",
     "PlanCache",
@@ -89,6 +129,8 @@ __all__ = [
 ]
 
 Mode = Literal["to_vgvd", "gradient", "yield", "rest", "blocked", "stuck"]
+Deadband = Literal["repartition", "descent", "none"]
+DEADBANDS: tuple[str, ...] = ("repartition", "descent", "none")
 STAY_MODES: frozenset[str] = frozenset({"rest", "blocked", "stuck"})  # decisions not to move
 
 
@@ -130,7 +172,7 @@ class DecisionRule:
         Robot radius r in metres.
     margin : float
         Extra distance beyond ``2 r`` at which the collision rule engages, metres.
-    deadband : {"descent", "none"}
+    deadband : {"repartition", "descent", "none"}
         See the module docstring.
     gradient : {"line17", "eq12"}
         The form of the gradient of H* the roadmap step follows
@@ -139,15 +181,17 @@ class DecisionRule:
 
     radius: float
     margin: float
-    deadband: Literal["descent", "none"] = "descent"
+    deadband: Deadband = "repartition"
     method: str = "gvd"  # a name in dsd.methods.METHODS
     gradient: Gradient = "line17"
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise GraphError(f"`method` must be one of {', '.join(METHODS)}, got {self.method!r}")
-        if self.deadband not in ("descent", "none"):
-            raise GraphError(f"`deadband` must be 'descent' or 'none', got {self.deadband!r}")
+        if self.deadband not in DEADBANDS:
+            raise GraphError(
+                f"`deadband` must be one of {', '.join(DEADBANDS)}, got {self.deadband!r}"
+            )
         if self.gradient not in GRADIENTS:
             raise GraphError(f"`gradient` must be 'line17' or 'eq12', got {self.gradient!r}")
         if not (math.isfinite(self.radius) and self.radius > 0):
@@ -362,6 +406,7 @@ class PlanCache:
         self.key: tuple[object, ...] | None = None
         self.plan: _Plan | None = None
         self.peers: dict[int, tuple[tuple[object, ...], _Plan]] = {}
+        self.gains: dict[tuple[int, tuple[int, int]], tuple[tuple[object, ...], Gain]] = {}
         self.hits = 0
         self.misses = 0
 
@@ -394,7 +439,7 @@ def _plan_euclidean(
     best = ranked[0]
     centroid = S / M if M > 0 else q.mean(axis=0)
     grad = centroid - env.centre(me.cell)
-    if rule.deadband == "descent" and not cost(best) < here * (1.0 - 1e-12):
+    if rule.deadband != "none" and not cost(best) < here * (1.0 - 1e-12):
         return _Plan(None, "rest", best, grad, int(mine.size))
     plan = _Plan(best, "gradient", best, grad, int(mine.size))
     plan.alts = [c for c in ranked[1:] if cost(c) < here * (1.0 - 1e-12)]
@@ -524,7 +569,7 @@ def _plan_gradient(env: Environment, me: RobotView, crowd: Crowd, rule: Decision
     if res_md.next_cell is None:
         return _Plan(None, "stuck", None, grad, size, reach=reach)
     step = res_md.next_cell
-    if rule.deadband == "descent":
+    if rule.deadband != "none":
         here = res_md.cell_cost
         there = region_cost(env, step, own)
         if not there < here * (1.0 - 1e-12):
@@ -618,6 +663,101 @@ def _cached_plan(
     else:
         cache.key, cache.plan = key, plan
     return plan
+
+
+#: cells: a re-partition step that changes the cell of a robot farther away than this many
+#: cells is not taken, so that a robot need look only twice as far for the steps it could
+#: conflict with (the shipped scenarios' farthest is 52 cells, on the playpen)
+REPARTITION_CELLS = 64.0
+
+
+def _cached_gain(
+    env: Environment,
+    me: RobotView,
+    crowd: Crowd,
+    step: tuple[int, int],
+    cache: PlanCache | None,
+) -> Gain:
+    """:func:`dsd.repartition.move_gain` of ``me``'s ``step``: once per snapshot in a shared
+    crowd, else re-used from ``cache`` while the robots it depends on keep their cells."""
+    memo_key = ("gain", me.id, step)
+    if crowd.shared:
+        hit = crowd.memo.get(memo_key)
+        if isinstance(hit, Gain):
+            return hit
+    old = cache.gains.get((me.id, step)) if cache is not None else None
+    if old is not None and old[1].cell == me.cell:
+        if old[0] == _gain_key(env, me, crowd, old[1].depends):
+            return old[1]
+    before = None
+    if _shares_cells(crowd, me):
+        own = crowd.own_cells().of(me.id)
+        before = (own.cell_vertices(), own.cell_distances())
+    gain = move_gain(env, crowd, me.id, step, before)
+    if crowd.shared:
+        crowd.memo[memo_key] = gain
+    if cache is not None:
+        cache.gains[(me.id, step)] = (_gain_key(env, me, crowd, gain.depends), gain)
+    return gain
+
+
+def _gain_key(env: Environment, me: RobotView, crowd: Crowd, depends: float) -> tuple[object, ...]:
+    if math.isfinite(depends):
+        idx = crowd.near(env.centre(me.cell), _tight(depends), exclude=(me.id,), on_vgvd=True)
+    else:
+        idx = crowd.others((me.id,), on_vgvd=True)
+    return (me.id, me.cell, depends, crowd.seen(idx))
+
+
+def _wants(
+    env: Environment, me: RobotView, crowd: Crowd, plan: _Plan, cache: PlanCache | None
+) -> Gain | None:
+    """The re-partition step ``me`` would take (module docstring, item 3), before the
+    turn-taking: its line-25 step, when the dead-band keeps it and the step lowers H*."""
+    if plan.mode != "rest" or plan.proposed is None:
+        return None
+    gain = _cached_gain(env, me, crowd, plan.proposed, cache)
+    if not gain.lowers or gain.reach > REPARTITION_CELLS * env.cell_size:
+        return None
+    return gain
+
+
+def _repartition_step(
+    env: Environment,
+    me: RobotView,
+    crowd: Crowd,
+    rule: DecisionRule,
+    plan: _Plan,
+    k: int,
+    cache: PlanCache | None,
+) -> tuple[int, int] | None:
+    """The step that lowers H* only once the cells are re-drawn, if ``me`` may take it in
+    round ``k`` (module docstring, item 3): every robot whose cell it changes stays put
+    (its own plan is to rest), and no robot that ranks higher this round
+    (:func:`dsd.repartition.priority`) wants such a step touching any of the same robots."""
+    if rule.deadband != "repartition" or not crowd.all_on_vgvd:
+        return None
+    if METHODS[rule.method].step != "roadmap" or not env.vgvd[me.cell]:
+        return None
+    gain = _wants(env, me, crowd, plan, cache)
+    if gain is None:
+        return None
+    for j in sorted(gain.touched):
+        nb = crowd.views[crowd.index[j]]
+        if _cached_plan(env, nb, crowd, rule, cache, peer=True).step is not None:
+            return None  # a robot whose cell this step changes moves itself
+    claim = gain.touched | {me.id}
+    mine = (priority(me.id, k), me.id)
+    wide = _tight(2.0 * REPARTITION_CELLS * env.cell_size)
+    for j in crowd.near(env.centre(me.cell), wide, exclude=(me.id,), on_vgvd=True).tolist():
+        other = int(crowd.ids[j])
+        if (priority(other, k), other) < mine:
+            continue
+        nb = crowd.views[j]
+        theirs = _wants(env, nb, crowd, _cached_plan(env, nb, crowd, rule, cache, peer=True), cache)
+        if theirs is not None and (theirs.touched | {other}) & claim:
+            return None
+    return gain.step
 
 
 def _give_way(
@@ -729,6 +869,11 @@ def decide(
     plan = _cached_plan(env, me, crowd, rule, cache)
     grad, size = plan.gradient, plan.cell_size
     own: Decision
+    if plan.step is None and plan.mode == "rest":
+        step = _repartition_step(env, me, crowd, rule, plan, round, cache)
+        if step is not None:
+            plan = _Plan(step, "gradient", step, grad, size, reach=plan.reach)
+            plan.alts = []
     if plan.step is None:
         own = Decision(
             target=cell, mode=plan.mode, proposed=plan.proposed, gradient=grad, cell_size=size

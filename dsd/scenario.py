@@ -127,8 +127,15 @@ class RunSpec:
     convergence_window: int = field(
         default=3, metadata=whole(lo=1, hi=10_000, help="iterations without a move = at rest")
     )
-    deadband: Literal["descent", "none"] = field(
-        default="descent", metadata=one_of("descent", "none", help="none: the paper's rule")
+    deadband: Literal["repartition", "descent", "none"] = field(
+        default="repartition",
+        metadata=one_of(
+            "repartition",
+            "descent",
+            "none",
+            help="repartition: rest once no step lowers H*; descent: once none lowers the own"
+            " cell's cost; none: the paper's rule",
+        ),
     )
     gradient: Literal["line17", "eq12"] = field(
         default="line17",

@@ -49,7 +49,7 @@ robots:
 run:
   max_iterations: 500
   convergence_window: 3   # iterations without a move = at rest
-  deadband: descent       # descent (come to rest) | none (the paper's rule)
+  deadband: repartition   # repartition (rest) | descent (own cell only) | none (the paper)
   gradient: line17        # line17 (Algorithm 2 as written) | eq12 (the paper's eq. 12)
 runtime:                  # the distributed runtime (dsd run --engine zenoh)
   clock: lockstep         # lockstep (exact) | realtime

@@ -1,0 +1,188 @@
+"""What one robot's step does to H* once the cells are re-drawn, from the robot's own view.
+
+The dead-band of :mod:`dsd.decision` prices a step with the partition held fixed: the robot
+moves only if the step lowers the cost of its *current* cell. That is safe (H* cannot rise)
+but short-sighted: a step can lower H* only once the cells are re-drawn (the robot's cell
+grows towards emptier ground while a neighbour's shrinks), and robots that refuse such steps
+come to rest in a worse configuration (the office rests 20 % above the paper's rule).
+
+:func:`move_gain` computes, exactly and locally, the change of H* when one robot moves to a
+neighbouring cell and every other robot stays: only the vertices of its cell before or after
+the step change owner, so the change is
+
+    sum over V_k u V'_k of phi(v) (d_after(v)^2 - d_before(v)^2)
+
+with ``d`` the distance to the vertex's owner, the robot itself (at its cell or at the step)
+or the nearest other robot. It also names the robots whose cells change (the robots that
+give or take a vertex): :mod:`dsd.decision` lets two such steps happen in one round only if
+they touch disjoint sets of robots, which is what keeps H* from rising when several robots
+take them at once.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _kernels as K
+from .crowd import Crowd
+from .dijkstra import local_search, source_ranks
+from .environment import Environment
+from .neighbours import relevant_sources
+
+__all__ = ["Gain", "move_gain", "priority"]
+
+_MASK = (1 << 64) - 1
+
+
+def priority(robot: int, round: int) -> int:
+    """A robot's rank in round ``round`` among the robots whose re-partition steps conflict
+    (the larger moves): splitmix64 of the pair, so every robot comes first now and then,
+    whatever the ids, and every robot that knows the pair ranks it alike."""
+    x = (int(robot) * 0x9E3779B97F4A7C15 + int(round) * 0xD1B54A32D192ED03 + 1) & _MASK
+    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
+    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & _MASK
+    return x ^ (x >> 31)
+
+
+@dataclass(frozen=True)
+class Gain:
+    """The change of H* when robot ``robot`` steps from ``cell`` to ``step``, alone.
+
+    Attributes
+    ----------
+    delta : float
+        H* after the step minus H* before (H* units; negative: the step lowers H*).
+    before : float
+        The part of H* the step changes, before it (the scale of ``delta``).
+    touched : frozenset of int
+        Ids of the other robots whose cells change (they give or take a vertex).
+    reach : float
+        Metres from the robot's cell centre to the farthest robot of ``touched``.
+    depends : float
+        Metres: robots whose cell centre is farther from the robot's cannot change this
+        answer (an exact bound, from the search).
+    """
+
+    robot: int
+    cell: tuple[int, int]
+    step: tuple[int, int]
+    delta: float
+    before: float
+    touched: frozenset[int]
+    reach: float
+    depends: float
+
+    @property
+    def lowers(self) -> bool:
+        """Whether the step lowers H* (beyond rounding)."""
+        return self.delta < -1e-9 * self.before
+
+
+def _cell(
+    env: Environment, crowd: Crowd, robot: int, cell: tuple[int, int]
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """The vertices and d* of the cell of robot ``robot`` standing at ``cell``, among the
+    crowd's other robots on the VGVD (exact: :func:`dsd.neighbours.relevant_sources`)."""
+    idx = crowd.others((robot,), on_vgvd=True)
+    cands = [(int(crowd.ids[j]), (int(crowd.rc[j, 0]), int(crowd.rc[j, 1]))) for j in idx]
+    res, _ = relevant_sources(env, cell, robot, cands)
+    return res.cell_vertices(), res.cell_distances()
+
+
+def _per_metre(env: Environment) -> float:
+    """A lower bound on d* per metre of straight-line distance (the cheapest edge's cost per
+    metre, less the ticks' rounding)."""
+    s = env.cell_size
+    t = env.ticks
+    return min(float(t[2]) / s, float(t[3]) / (s * math.sqrt(2.0))) * (1.0 - 1e-9) * env.tick
+
+
+def _nearest_other(
+    env: Environment,
+    crowd: Crowd,
+    robot: int,
+    centre: NDArray[np.float64],
+    verts: NDArray[np.int64],
+) -> tuple[NDArray[np.float64], NDArray[np.int64], float]:
+    """For each vertex of ``verts`` (flat, increasing): d* to the nearest robot on the VGVD
+    but ``robot`` (``inf`` if none reaches it) and that robot's id (-1), with the crowd's
+    tie-break; and the radius (metres from ``centre``) beyond which no robot matters.
+
+    Starts with the robots near ``centre`` and widens until every robot left out is provably
+    farther from every vertex than the robot found (d* >= cheapest cost per metre x the
+    straight-line distance)."""
+    per_m = _per_metre(env)
+    C = env.shape[1]
+    vx = env.centres(np.column_stack([verts // C, verts % C]))
+    off = np.hypot(vx[:, 0] - centre[0], vx[:, 1] - centre[1])
+    total = len(crowd.others((robot,), on_vgvd=True))
+    rho = float(off.max()) * 2.0 + 4.0 * env.cell_size
+    while True:
+        idx = crowd.near(centre, rho, exclude=(robot,), on_vgvd=True)
+        if idx.size:
+            cells = [(int(crowd.rc[j, 0]), int(crowd.rc[j, 1])) for j in idx]
+            ids = [int(crowd.ids[j]) for j in idx]
+            src = crowd.flat[idx].astype(np.int64)
+            res = local_search(
+                env,
+                src,
+                ranks=source_ranks(env, cells, ids),
+                mode=K.MODE_SETTLE_TARGETS,
+                targets=verts,
+            )
+            pos = np.minimum(np.searchsorted(res.verts, verts), max(res.verts.size - 1, 0))
+            hit = (res.verts.size > 0) & (res.verts[pos] == verts) if res.verts.size else None
+            if hit is None:
+                dist = np.full(verts.size, np.inf)
+                owner = np.full(verts.size, -1, np.int64)
+            else:
+                dist = np.where(hit, res.dist[pos].astype(np.float64) * env.tick, np.inf)
+                owner = np.where(hit, np.asarray(ids, np.int64)[res.owner[pos]], -1)
+        else:
+            dist = np.full(verts.size, np.inf)
+            owner = np.full(verts.size, -1, np.int64)
+        if len(idx) >= total or bool(np.all(dist <= per_m * (rho - off))):
+            return dist, owner, (math.inf if len(idx) >= total else rho)
+        rho *= 2.0
+
+
+def move_gain(
+    env: Environment,
+    crowd: Crowd,
+    robot: int,
+    step: tuple[int, int],
+    before: tuple[NDArray[np.int64], NDArray[np.float64]] | None = None,
+) -> Gain:
+    """The change of H* when ``robot`` (on the VGVD, in ``crowd``) steps to ``step`` and every
+    other robot of the crowd on the VGVD stays (see the module docstring).
+
+    ``before``: the robot's current cell (vertices, d*), when the caller has it.
+    """
+    k = crowd.index[robot]
+    cell = (int(crowd.rc[k, 0]), int(crowd.rc[k, 1]))
+    old_v, old_d = before if before is not None else _cell(env, crowd, robot, cell)
+    new_v, new_d = _cell(env, crowd, robot, step)
+    verts = np.union1d(old_v, new_v)
+    centre = env.centre(cell)
+    other, owner, depends = _nearest_other(env, crowd, robot, centre, verts)
+    in_old = np.isin(verts, old_v, assume_unique=True)
+    in_new = np.isin(verts, new_v, assume_unique=True)
+    d_old = other.copy()
+    d_old[in_old] = old_d
+    d_new = other.copy()
+    d_new[in_new] = new_d
+    phi = env.density.ravel()[verts]
+    h_old = float(np.dot(phi, d_old * d_old)) * env.cell_area
+    h_new = float(np.dot(phi, d_new * d_new)) * env.cell_area
+    changed = in_old != in_new
+    touched = frozenset(int(i) for i in np.unique(owner[changed]) if i >= 0)
+    reach = 0.0
+    if touched:
+        pts = crowd.centres[[crowd.index[i] for i in touched]]
+        reach = float(np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]).max())
+    delta = h_new - h_old if math.isfinite(h_new) and math.isfinite(h_old) else math.inf
+    return Gain(robot, cell, step, delta, h_old, touched, reach, depends)
