@@ -138,3 +138,30 @@ def test_a_robot_rests_only_when_no_step_lowers_H_star() -> None:
         assert d.mode == "rest"
         if d.proposed is not None:
             assert not move_gain(env, crowd, i, d.proposed).lowers
+
+
+SHIPPED = [
+    "paper_simple_room",
+    "paper_office",
+    "depot",
+    "maze",
+    "narrow_corridor",
+    "aws_small_warehouse",
+    "playpen",
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SHIPPED)
+def test_the_default_rule_rests_within_one_percent_of_the_paper_rule(name: str) -> None:
+    # Issue 14: the final H* of the rule that rests is at most 1 % above the paper's
+    # restless rule's mean over its last 50 iterations, on every shipped scenario.
+    from pathlib import Path
+
+    from dsd import load_scenario, run_scenario_reference
+
+    path = Path(__file__).resolve().parents[2] / "scenarios" / f"{name}.yaml"
+    ours, _run, _env = run_scenario_reference(load_scenario(path), None)
+    paper, _run, _env = run_scenario_reference(load_scenario(path, ["run.deadband=none"]), None)
+    assert ours.converged
+    assert ours.H[-1] <= 1.01 * float(np.mean(paper.H[-50:]))
