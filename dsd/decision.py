@@ -356,6 +356,7 @@ class _Plan:
     # VGVD steps that also lower that cost are found when the step is blocked (then kept)
     origin: tuple[int, int] | None = None
     region: NDArray[np.int64] | None = None  # flat vertices of the own cell
+    region_d: NDArray[np.float64] | None = None  # and their d* (rest plans on the VGVD)
     here: float = 0.0
     alts: list[tuple[int, int]] | None = None
     # robots farther than ``reach`` metres (cell centres) cannot change the plan
@@ -575,7 +576,9 @@ def _plan_gradient(env: Environment, me: RobotView, crowd: Crowd, rule: Decision
         if not there < here * (1.0 - 1e-12):
             alts = _cheaper_steps(env, cell, own, here, skip=step)
             if not alts:
-                return _Plan(None, "rest", step, grad, size, reach=reach)
+                rest = _Plan(None, "rest", step, grad, size, region=own, reach=reach)
+                rest.region_d = res_md.cell_distances()
+                return rest
             return _Plan(
                 alts[0],
                 "gradient",
@@ -677,9 +680,11 @@ def _cached_gain(
     crowd: Crowd,
     step: tuple[int, int],
     cache: PlanCache | None,
+    before: tuple[NDArray[np.int64], NDArray[np.float64]] | None = None,
 ) -> Gain:
     """:func:`dsd.repartition.move_gain` of ``me``'s ``step``: once per snapshot in a shared
-    crowd, else re-used from ``cache`` while the robots it depends on keep their cells."""
+    crowd, else re-used from ``cache`` while the robots it depends on keep their cells.
+    ``before``: ``me``'s cell (vertices, d*), when the plan has it."""
     memo_key = ("gain", me.id, step)
     if crowd.shared:
         hit = crowd.memo.get(memo_key)
@@ -689,8 +694,7 @@ def _cached_gain(
     if old is not None and old[1].cell == me.cell:
         if old[0] == _gain_key(env, me, crowd, old[1].depends):
             return old[1]
-    before = None
-    if _shares_cells(crowd, me):
+    if before is None and _shares_cells(crowd, me):
         own = crowd.own_cells().of(me.id)
         before = (own.cell_vertices(), own.cell_distances())
     gain = move_gain(env, crowd, me.id, step, before)
@@ -716,7 +720,10 @@ def _wants(
     turn-taking: its line-25 step, when the dead-band keeps it and the step lowers H*."""
     if plan.mode != "rest" or plan.proposed is None:
         return None
-    gain = _cached_gain(env, me, crowd, plan.proposed, cache)
+    before = None
+    if plan.region is not None and plan.region_d is not None:
+        before = (plan.region, plan.region_d)
+    gain = _cached_gain(env, me, crowd, plan.proposed, cache, before)
     if not gain.lowers or gain.reach > REPARTITION_CELLS * env.cell_size:
         return None
     return gain
