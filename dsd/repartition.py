@@ -31,7 +31,7 @@ from . import _kernels as K
 from .crowd import Crowd
 from .dijkstra import local_search, source_ranks
 from .environment import Environment
-from .neighbours import relevant_sources
+from .neighbours import relevant_sources, vgvd_distance
 
 __all__ = ["Gain", "move_gain", "priority"]
 
@@ -93,14 +93,6 @@ def _cell(
     return res.cell_vertices(), res.cell_distances()
 
 
-def _per_metre(env: Environment) -> float:
-    """A lower bound on d* per metre of straight-line distance (the cheapest edge's cost per
-    metre, less the ticks' rounding)."""
-    s = env.cell_size
-    t = env.ticks
-    return min(float(t[2]) / s, float(t[3]) / (s * math.sqrt(2.0))) * (1.0 - 1e-9) * env.tick
-
-
 def _nearest_other(
     env: Environment,
     crowd: Crowd,
@@ -113,14 +105,15 @@ def _nearest_other(
     tie-break; and the radius (metres from ``centre``) beyond which no robot matters.
 
     Starts with the robots near ``centre`` and widens until every robot left out is provably
-    farther from every vertex than the robot found (d* >= cheapest cost per metre x the
-    straight-line distance)."""
-    per_m = _per_metre(env)
+    farther from every vertex than the robot found: a robot on the VGVD ``rho`` or more from
+    ``centre`` is at least ``W2 (rho - |v - centre|) + (W1 - W2) h(v)`` from vertex ``v``
+    (the bound of :mod:`dsd.neighbours`)."""
     C = env.shape[1]
     vx = env.centres(np.column_stack([verts // C, verts % C]))
     off = np.hypot(vx[:, 0] - centre[0], vx[:, 1] - centre[1])
+    floor = (env.w1 - env.w2) * vgvd_distance(env).ravel()[verts]
     total = len(crowd.others((robot,), on_vgvd=True))
-    rho = float(off.max()) * 2.0 + 4.0 * env.cell_size
+    rho = float(off.max()) + 4.0 * env.cell_size
     while True:
         idx = crowd.near(centre, rho, exclude=(robot,), on_vgvd=True)
         if idx.size:
@@ -145,7 +138,9 @@ def _nearest_other(
         else:
             dist = np.full(verts.size, np.inf)
             owner = np.full(verts.size, -1, np.int64)
-        if len(idx) >= total or bool(np.all(dist <= per_m * (rho - off))):
+        if len(idx) >= total or bool(
+            np.all(dist * (1 + 1e-9) + 1e-12 < env.w2 * (rho - off) + floor)
+        ):
             return dist, owner, (math.inf if len(idx) >= total else rho)
         rho *= 2.0
 
