@@ -128,7 +128,7 @@ __all__ = [
     "default_margin",
 ]
 
-Mode = Literal["to_vgvd", "gradient", "yield", "rest", "blocked", "stuck"]
+Mode = Literal["to_vgvd", "gradient", "repartition", "yield", "rest", "blocked", "stuck"]
 Deadband = Literal["repartition", "descent", "none"]
 DEADBANDS: tuple[str, ...] = ("repartition", "descent", "none")
 STAY_MODES: frozenset[str] = frozenset({"rest", "blocked", "stuck"})  # decisions not to move
@@ -209,8 +209,9 @@ class Decision:
     target : tuple of int
         The cell to move to (the robot's own cell when it stays).
     mode : str
-        ``to_vgvd``, ``gradient`` (moving), ``rest`` (dead-band), ``blocked`` (collision
-        rule), ``stuck`` (nowhere to go).
+        ``to_vgvd``, ``gradient`` (moving), ``repartition`` (moving: a step that lowers H*
+        only once the cells are re-drawn), ``yield`` (giving way), ``rest`` (dead-band),
+        ``blocked`` (collision rule), ``stuck`` (nowhere to go).
     proposed : tuple of int or None
         The move before the dead-band and collision rule.
     gradient : ndarray or None
@@ -879,7 +880,7 @@ def decide(
     if plan.step is None and plan.mode == "rest":
         step = _repartition_step(env, me, crowd, rule, plan, round, cache)
         if step is not None:
-            plan = _Plan(step, "gradient", step, grad, size, reach=plan.reach)
+            plan = _Plan(step, "repartition", step, grad, size, reach=plan.reach)
             plan.alts = []
     if plan.step is None:
         own = Decision(
