@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import itertools
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -140,15 +141,8 @@ def test_a_robot_rests_only_when_no_step_lowers_H_star() -> None:
             assert not move_gain(env, crowd, i, d.proposed).lowers
 
 
-SHIPPED = [
-    "paper_simple_room",
-    "paper_office",
-    "depot",
-    "maze",
-    "narrow_corridor",
-    "aws_small_warehouse",
-    "playpen",
-]
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+SHIPPED = sorted(p.stem for p in SCENARIOS.glob("*.yaml"))  # the experiments are in a folder
 
 
 @pytest.mark.slow
@@ -156,11 +150,9 @@ SHIPPED = [
 def test_the_default_rule_rests_within_one_percent_of_the_paper_rule(name: str) -> None:
     # Issue 14: the final H* of the rule that rests is at most 1 % above the paper's
     # restless rule's mean over its last 50 iterations, on every shipped scenario.
-    from pathlib import Path
-
     from dsd import load_scenario, run_scenario_reference
 
-    path = Path(__file__).resolve().parents[2] / "scenarios" / f"{name}.yaml"
+    path = SCENARIOS / f"{name}.yaml"
     ours, _run, _env = run_scenario_reference(load_scenario(path), None)
     paper, _run, _env = run_scenario_reference(load_scenario(path, ["run.deadband=none"]), None)
     assert ours.converged
