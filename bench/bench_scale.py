@@ -76,7 +76,7 @@ def rooms_image(
     return free
 
 
-def scenario_file(tmp: Path, robots: int, seed: int) -> Path:
+def scenario_file(tmp: Path, robots: int, seed: int, deadband: str = "repartition") -> Path:
     """Write the rooms map and a scenario with ``robots`` random starts; return its path."""
     n = ROOMS.get(robots) or max(2, round(math.sqrt(robots)))
     img = tmp / f"rooms_{n}.png"
@@ -89,7 +89,7 @@ def scenario_file(tmp: Path, robots: int, seed: int) -> Path:
         "grid": {"cell_px": CELL_PX},
         "density": {"kind": "uniform"},
         "robots": {"radius": RADIUS, "cells": [[1, 1]]},
-        "run": {"max_iterations": 3000},
+        "run": {"max_iterations": 3000, "deadband": deadband},
     }
     env = build_environment(parse_scenario(doc))
     rng = np.random.default_rng(seed)
@@ -144,19 +144,25 @@ def main() -> int:
     ap.add_argument("--iterations", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--full", type=int, metavar="N", help="also run N robots to rest, timed")
+    ap.add_argument(
+        "--deadband",
+        default="repartition",
+        choices=("repartition", "descent", "none"),
+        help="the rest rule (run.deadband); descent is the cheaper one it replaced",
+    )
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "scale.json"))
     args = ap.parse_args()
     robots = sorted(set(args.robots) | {20})
     load = os.getloadavg()[0]
-    print(f"load average at start {load:.2f} on {os.cpu_count()} CPUs")
-    out: dict = {"load_start": load, "rows": []}
+    print(f"load average at start {load:.2f} on {os.cpu_count()} CPUs; deadband {args.deadband}")
+    out: dict = {"load_start": load, "deadband": args.deadband, "rows": []}
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
-        measure(scenario_file(tmp, 20, args.seed), 3)  # warm-up: compilation
+        measure(scenario_file(tmp, 20, args.seed, args.deadband), 3)  # warm-up: compilation
         base = None
         print(f"{'robots':>7} {'cells':>11} {'s/iteration':>12} {'ms/robot':>9} {'ratio':>6}")
         for n in robots:
-            row = measure(scenario_file(tmp, n, args.seed), args.iterations)
+            row = measure(scenario_file(tmp, n, args.seed, args.deadband), args.iterations)
             base = row["robot_ms"] if base is None else base
             row["ratio"] = row["robot_ms"] / base
             out["rows"].append(row)
@@ -173,7 +179,7 @@ def main() -> int:
             f"{'met' if ok else 'MISSED'}"
         )
         if args.full:
-            sc = load_scenario(scenario_file(tmp, args.full, args.seed))
+            sc = load_scenario(scenario_file(tmp, args.full, args.seed, args.deadband))
             summary, _run, _env = run_scenario_reference(sc, None)
             out["full"] = {
                 "robots": args.full,

@@ -358,6 +358,8 @@ class _Plan:
     origin: tuple[int, int] | None = None
     region: NDArray[np.int64] | None = None  # flat vertices of the own cell
     region_d: NDArray[np.float64] | None = None  # and their d* (rest plans on the VGVD)
+    # a rest plan's re-partition price, and what it depends on beyond the plan's own cell
+    gain: tuple[tuple[object, ...], Gain] | None = None
     here: float = 0.0
     alts: list[tuple[int, int]] | None = None
     # robots farther than ``reach`` metres (cell centres) cannot change the plan
@@ -408,7 +410,6 @@ class PlanCache:
         self.key: tuple[object, ...] | None = None
         self.plan: _Plan | None = None
         self.peers: dict[int, tuple[tuple[object, ...], _Plan]] = {}
-        self.gains: dict[tuple[int, tuple[int, int]], tuple[tuple[object, ...], Gain]] = {}
         self.hits = 0
         self.misses = 0
 
@@ -675,34 +676,22 @@ def _cached_plan(
 REPARTITION_CELLS = 64.0
 
 
-def _cached_gain(
-    env: Environment,
-    me: RobotView,
-    crowd: Crowd,
-    step: tuple[int, int],
-    cache: PlanCache | None,
-    before: tuple[NDArray[np.int64], NDArray[np.float64]] | None = None,
-) -> Gain:
-    """:func:`dsd.repartition.move_gain` of ``me``'s ``step``: once per snapshot in a shared
-    crowd, else re-used from ``cache`` while the robots it depends on keep their cells.
-    ``before``: ``me``'s cell (vertices, d*), when the plan has it."""
-    memo_key = ("gain", me.id, step)
+def _cached_gain(env: Environment, me: RobotView, crowd: Crowd, plan: _Plan) -> Gain:
+    """:func:`dsd.repartition.move_gain` of the step of ``me``'s resting ``plan``: once per
+    snapshot in a shared crowd, else kept on the plan (whose own cell it prices) while the
+    robots it depends on keep their cells."""
+    assert plan.proposed is not None and plan.region is not None and plan.region_d is not None
+    memo_key = ("gain", me.id, plan.proposed)
     if crowd.shared:
         hit = crowd.memo.get(memo_key)
         if isinstance(hit, Gain):
             return hit
-    old = cache.gains.get((me.id, step)) if cache is not None else None
-    if old is not None and old[1].cell == me.cell:
-        if old[0] == _gain_key(env, me, crowd, old[1].depends):
-            return old[1]
-    if before is None and _shares_cells(crowd, me):
-        own = crowd.own_cells().of(me.id)
-        before = (own.cell_vertices(), own.cell_distances())
-    gain = move_gain(env, crowd, me.id, step, before)
+    if plan.gain is not None and plan.gain[0] == _gain_key(env, me, crowd, plan.gain[1].depends):
+        return plan.gain[1]
+    gain = move_gain(env, crowd, me.id, plan.proposed, (plan.region, plan.region_d))
     if crowd.shared:
         crowd.memo[memo_key] = gain
-    if cache is not None:
-        cache.gains[(me.id, step)] = (_gain_key(env, me, crowd, gain.depends), gain)
+    plan.gain = (_gain_key(env, me, crowd, gain.depends), gain)
     return gain
 
 
@@ -719,12 +708,9 @@ def _wants(
 ) -> Gain | None:
     """The re-partition step ``me`` would take (module docstring, item 3), before the
     turn-taking: its line-25 step, when the dead-band keeps it and the step lowers H*."""
-    if plan.mode != "rest" or plan.proposed is None:
+    if plan.mode != "rest" or plan.proposed is None or plan.region_d is None:
         return None
-    before = None
-    if plan.region is not None and plan.region_d is not None:
-        before = (plan.region, plan.region_d)
-    gain = _cached_gain(env, me, crowd, plan.proposed, cache, before)
+    gain = _cached_gain(env, me, crowd, plan)
     if not gain.lowers or gain.reach > REPARTITION_CELLS * env.cell_size:
         return None
     return gain

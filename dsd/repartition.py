@@ -31,7 +31,7 @@ from . import _kernels as K
 from .crowd import Crowd
 from .dijkstra import local_search, source_ranks
 from .environment import Environment
-from .neighbours import relevant_sources, vgvd_distance
+from .neighbours import claim_reach, relevant_sources, vgvd_distance
 
 __all__ = ["Gain", "move_gain", "priority"]
 
@@ -84,13 +84,19 @@ class Gain:
 
 def _cell(
     env: Environment, crowd: Crowd, robot: int, cell: tuple[int, int]
-) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:
     """The vertices and d* of the cell of robot ``robot`` standing at ``cell``, among the
-    crowd's other robots on the VGVD (exact: :func:`dsd.neighbours.relevant_sources`)."""
+    crowd's other robots on the VGVD (exact: :func:`dsd.neighbours.relevant_sources`), and
+    the metres from ``cell`` beyond which no robot changes it (as a plan's reach)."""
     idx = crowd.others((robot,), on_vgvd=True)
     cands = [(int(crowd.ids[j]), (int(crowd.rc[j, 0]), int(crowd.rc[j, 1]))) for j in idx]
-    res, _ = relevant_sources(env, cell, robot, cands)
-    return res.cell_vertices(), res.cell_distances()
+    res, used = relevant_sources(env, cell, robot, cands)
+    centre = env.centre(cell)
+    reach = claim_reach(env, res, centre)
+    if len(used) > 1:
+        pts = crowd.centres[[crowd.index[i] for i in used[1:]]]
+        reach = max(reach, float(np.hypot(*(pts - centre).T).max()))
+    return res.cell_vertices(), res.cell_distances(), reach
 
 
 def _nearest_other(
@@ -108,6 +114,8 @@ def _nearest_other(
     farther from every vertex than the robot found: a robot on the VGVD ``rho`` or more from
     ``centre`` is at least ``W2 (rho - |v - centre|) + (W1 - W2) h(v)`` from vertex ``v``
     (the bound of :mod:`dsd.neighbours`)."""
+    if verts.size == 0:
+        return np.zeros(0), np.zeros(0, np.int64), 0.0
     C = env.shape[1]
     vx = env.centres(np.column_stack([verts // C, verts % C]))
     off = np.hypot(vx[:, 0] - centre[0], vx[:, 1] - centre[1])
@@ -159,25 +167,32 @@ def move_gain(
     """
     k = crowd.index[robot]
     cell = (int(crowd.rc[k, 0]), int(crowd.rc[k, 1]))
-    old_v, old_d = before if before is not None else _cell(env, crowd, robot, cell)
-    new_v, new_d = _cell(env, crowd, robot, step)
+    old_v, old_d = before if before is not None else _cell(env, crowd, robot, cell)[:2]
+    new_v, new_d, new_reach = _cell(env, crowd, robot, step)
     verts = np.union1d(old_v, new_v)
     centre = env.centre(cell)
-    other, owner, depends = _nearest_other(env, crowd, robot, centre, verts)
     in_old = np.isin(verts, old_v, assume_unique=True)
     in_new = np.isin(verts, new_v, assume_unique=True)
-    d_old = other.copy()
+    changed = in_old != in_new
+    # only the vertices that change owner need the nearest other robot: the robot keeps the
+    # others before and after, at its old and its new distance
+    other, owner, rho = _nearest_other(env, crowd, robot, centre, verts[changed])
+    d_old = np.zeros(verts.size)
     d_old[in_old] = old_d
-    d_new = other.copy()
+    d_old[changed & ~in_old] = other[~in_old[changed]]
+    d_new = np.zeros(verts.size)
     d_new[in_new] = new_d
+    d_new[changed & ~in_new] = other[~in_new[changed]]
     phi = env.density.ravel()[verts]
     h_old = float(np.dot(phi, d_old * d_old)) * env.cell_area
     h_new = float(np.dot(phi, d_new * d_new)) * env.cell_area
-    changed = in_old != in_new
-    touched = frozenset(int(i) for i in np.unique(owner[changed]) if i >= 0)
+    touched = frozenset(int(i) for i in np.unique(owner) if i >= 0)
     reach = 0.0
     if touched:
         pts = crowd.centres[[crowd.index[i] for i in touched]]
         reach = float(np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]).max())
     delta = h_new - h_old if math.isfinite(h_new) and math.isfinite(h_old) else math.inf
+    # robots farther than this from the robot's cell change neither the new cell nor the
+    # nearest others of the changed vertices (the old cell is the caller's plan's)
+    depends = max(rho, new_reach + float(np.hypot(*(env.centre(step) - centre))))
     return Gain(robot, cell, step, delta, h_old, touched, reach, depends)
