@@ -703,9 +703,7 @@ def _gain_key(env: Environment, me: RobotView, crowd: Crowd, depends: float) -> 
     return (me.id, me.cell, depends, crowd.seen(idx))
 
 
-def _wants(
-    env: Environment, me: RobotView, crowd: Crowd, plan: _Plan, cache: PlanCache | None
-) -> Gain | None:
+def _wants(env: Environment, me: RobotView, crowd: Crowd, plan: _Plan) -> Gain | None:
     """The re-partition step ``me`` would take (module docstring, item 3), before the
     turn-taking: its line-25 step, when the dead-band keeps it and the step lowers H*."""
     if plan.mode != "rest" or plan.proposed is None or plan.region_d is None:
@@ -733,7 +731,7 @@ def _repartition_step(
         return None
     if METHODS[rule.method].step != "roadmap" or not env.vgvd[me.cell]:
         return None
-    gain = _wants(env, me, crowd, plan, cache)
+    gain = _wants(env, me, crowd, plan)
     if gain is None:
         return None
     for j in sorted(gain.touched):
@@ -748,7 +746,7 @@ def _repartition_step(
         if (priority(other, k), other) < mine:
             continue
         nb = crowd.views[j]
-        theirs = _wants(env, nb, crowd, _cached_plan(env, nb, crowd, rule, cache, peer=True), cache)
+        theirs = _wants(env, nb, crowd, _cached_plan(env, nb, crowd, rule, cache, peer=True))
         if theirs is not None and (theirs.touched | {other}) & claim:
             return None
     return gain.step
