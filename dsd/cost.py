@@ -144,8 +144,8 @@ _REGION_MEMO: weakref.WeakKeyDictionary[Environment, OrderedDict[tuple[object, .
 def _region_cost(env: Environment, source: tuple[int, int], verts: NDArray[np.int64]) -> float:
     src = np.array([env.flat(source)], dtype=np.int64)
     res = local_search(env, src, mode=K.MODE_SETTLE_TARGETS, targets=verts)
-    pos = np.minimum(np.searchsorted(res.verts, verts), max(res.verts.size - 1, 0))
-    if res.verts.size == 0 or np.any(res.verts[pos] != verts):
+    pos, hit = res.find(verts)
+    if not hit.all():
         return float("inf")  # a region cell the search did not settle: unreachable
     dv = res.dist[pos].astype(np.float64) * env.tick
     return float(np.dot(dv * dv, env.density.ravel()[verts]) * env.cell_area)

@@ -113,7 +113,7 @@ from .dijkstra import GRADIENTS, DijkstraResult, Gradient, local_search
 from .environment import Environment
 from .errors import GraphError
 from .methods import METHODS, euclidean_cells, free_centres
-from .neighbours import claim_reach, relevant_sources
+from .neighbours import claim_reach, own_search
 from .repartition import Gain, move_gain, priority
 
 __all__ = [
@@ -560,11 +560,7 @@ def _plan_gradient(env: Environment, me: RobotView, crowd: Crowd, rule: Decision
         res_md = crowd.own_cells(rule.gradient).of(me.id)
         shaped = res_md.sources_reach
     else:
-        idx = crowd.others((me.id,), on_vgvd=True)
-        cands = [(int(crowd.ids[j]), (int(crowd.rc[j, 0]), int(crowd.rc[j, 1]))) for j in idx]
-        res_md, used = relevant_sources(env, cell, me.id, cands, gradient=rule.gradient)
-        pts = crowd.centres[[crowd.index[i] for i in used[1:]]]
-        shaped = float(np.hypot(*(pts - centre).T).max()) if len(used) > 1 else 0.0
+        res_md, shaped = own_search(env, crowd, me.id, cell, rule.gradient)
     reach = _tight(max(claim_reach(env, res_md, centre), shaped))
     grad = res_md.gradient
     own = res_md.cell_vertices()

@@ -22,7 +22,7 @@ the test until none does.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,7 +31,10 @@ from . import _kernels as K
 from .dijkstra import DijkstraResult, Gradient, modified_dijkstra
 from .environment import Environment
 
-__all__ = ["claim_possible", "claim_reach", "relevant_sources", "vgvd_distance"]
+if TYPE_CHECKING:
+    from .crowd import Crowd
+
+__all__ = ["claim_possible", "claim_reach", "own_search", "relevant_sources", "vgvd_distance"]
 
 
 def vgvd_distance(env: Environment) -> NDArray[np.float64]:
@@ -160,3 +163,22 @@ def relevant_sources(
             return res, ids
         chosen += [i for i, n in zip(rest, need, strict=True) if n]
         rest = [i for i, n in zip(rest, need, strict=True) if not n]
+
+
+def own_search(
+    env: Environment,
+    crowd: Crowd,
+    robot: int,
+    cell: tuple[int, int],
+    gradient: Gradient = "line17",
+) -> tuple[DijkstraResult, float]:
+    """:func:`relevant_sources` for robot ``robot`` standing at ``cell``, among the crowd's
+    other robots on the VGVD; and the metres from ``cell``'s centre to the farthest source it
+    used (0 with none): those sources shaped the cell."""
+    idx = crowd.others((robot,), on_vgvd=True)
+    cands = [(int(crowd.ids[j]), (int(crowd.rc[j, 0]), int(crowd.rc[j, 1]))) for j in idx]
+    res, used = relevant_sources(env, cell, robot, cands, gradient=gradient)
+    if len(used) == 1:
+        return res, 0.0
+    pts = crowd.centres[[crowd.index[i] for i in used[1:]]]
+    return res, float(np.hypot(*(pts - env.centre(cell)).T).max())

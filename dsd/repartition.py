@@ -31,7 +31,7 @@ from . import _kernels as K
 from .crowd import Crowd
 from .dijkstra import local_search, source_ranks
 from .environment import Environment
-from .neighbours import claim_reach, relevant_sources, vgvd_distance
+from .neighbours import claim_reach, own_search, vgvd_distance
 
 __all__ = ["Gain", "move_gain", "priority"]
 
@@ -86,16 +86,10 @@ def _cell(
     env: Environment, crowd: Crowd, robot: int, cell: tuple[int, int]
 ) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:
     """The vertices and d* of the cell of robot ``robot`` standing at ``cell``, among the
-    crowd's other robots on the VGVD (exact: :func:`dsd.neighbours.relevant_sources`), and
+    crowd's other robots on the VGVD (exact: :func:`dsd.neighbours.own_search`), and
     the metres from ``cell`` beyond which no robot changes it (as a plan's reach)."""
-    idx = crowd.others((robot,), on_vgvd=True)
-    cands = [(int(crowd.ids[j]), (int(crowd.rc[j, 0]), int(crowd.rc[j, 1]))) for j in idx]
-    res, used = relevant_sources(env, cell, robot, cands)
-    centre = env.centre(cell)
-    reach = claim_reach(env, res, centre)
-    if len(used) > 1:
-        pts = crowd.centres[[crowd.index[i] for i in used[1:]]]
-        reach = max(reach, float(np.hypot(*(pts - centre).T).max()))
+    res, shaped = own_search(env, crowd, robot, cell)
+    reach = max(claim_reach(env, res, env.centre(cell)), shaped)
     return res.cell_vertices(), res.cell_distances(), reach
 
 
@@ -124,28 +118,21 @@ def _nearest_other(
     rho = float(off.max()) + 4.0 * env.cell_size
     while True:
         idx = crowd.near(centre, rho, exclude=(robot,), on_vgvd=True)
+        dist = np.full(verts.size, np.inf)
+        owner = np.full(verts.size, -1, np.int64)
         if idx.size:
             cells = [(int(crowd.rc[j, 0]), int(crowd.rc[j, 1])) for j in idx]
-            ids = [int(crowd.ids[j]) for j in idx]
-            src = crowd.flat[idx].astype(np.int64)
+            ids = crowd.ids[idx]
             res = local_search(
                 env,
-                src,
-                ranks=source_ranks(env, cells, ids),
+                crowd.flat[idx].astype(np.int64),
+                ranks=source_ranks(env, cells, ids.tolist()),
                 mode=K.MODE_SETTLE_TARGETS,
                 targets=verts,
             )
-            pos = np.minimum(np.searchsorted(res.verts, verts), max(res.verts.size - 1, 0))
-            hit = (res.verts.size > 0) & (res.verts[pos] == verts) if res.verts.size else None
-            if hit is None:
-                dist = np.full(verts.size, np.inf)
-                owner = np.full(verts.size, -1, np.int64)
-            else:
-                dist = np.where(hit, res.dist[pos].astype(np.float64) * env.tick, np.inf)
-                owner = np.where(hit, np.asarray(ids, np.int64)[res.owner[pos]], -1)
-        else:
-            dist = np.full(verts.size, np.inf)
-            owner = np.full(verts.size, -1, np.int64)
+            pos, hit = res.find(verts)
+            dist[hit] = res.dist[pos[hit]].astype(np.float64) * env.tick
+            owner[hit] = ids[res.owner[pos[hit]]]
         if len(idx) >= total or bool(
             np.all(dist * (1 + 1e-9) + 1e-12 < env.w2 * (rho - off) + floor)
         ):
