@@ -154,6 +154,7 @@ class OwnCells:
         self.gradient_form = gradient
         self._row = {int(crowd.ids[k]): i for i, k in enumerate(on.tolist())}
         self._cells = [(int(crowd.rc[k, 0]), int(crowd.rc[k, 1])) for k in on.tolist()]
+        self._far: NDArray[np.float64] | None = None
         if on.size == 0:
             return
         res = search(env, self._cells, ranks=source_ranks(env, self._cells, crowd.ids[on].tolist()))
@@ -184,23 +185,26 @@ class OwnCells:
             grad,
             line_25(self._env, self._cells[i], grad),
             float(self._costs[i]),
-            self._touching(i, self._verts[a:b]),
+            self._touching(i),
         )
 
-    def _touching(self, i: int, verts: NDArray[np.int64]) -> float:
+    def _touching(self, i: int) -> float:
         """Metres to the farthest robot whose cell touches robot ``i``'s (along an edge):
         with the robots that could claim part of it, all its cell depends on."""
-        env = self._env
-        C = env.shape[1]
-        ed = env.edges.ravel()[verts]
-        far = 0.0
-        for k in range(8):
-            u = verts[(ed >> k) & 1 == 1]
-            o = self._owner[u + int(K.DIR_DR[k]) * C + int(K.DIR_DC[k])]
-            o = o[(o >= 0) & (o != i)]
-            if o.size:
-                far = max(far, float(np.hypot(*(self._pts[o] - self._pts[i]).T).max()))
-        return far
+        if self._far is None:  # for every robot at once, from every edge between two cells
+            env = self._env
+            C = env.shape[1]
+            far = np.zeros(len(self._pts))
+            ed = env.edges.ravel()[self._verts]
+            for k in range(8):
+                has = (ed >> k) & 1 == 1
+                a = self._owner[self._verts[has]]
+                b = self._owner[self._verts[has] + int(K.DIR_DR[k]) * C + int(K.DIR_DC[k])]
+                two = (b >= 0) & (b != a)
+                a, b = a[two], b[two]
+                np.maximum.at(far, a, np.hypot(*(self._pts[b] - self._pts[a]).T))
+            self._far = far
+        return float(self._far[i])
 
 
 class OwnCell:

@@ -96,9 +96,13 @@ def claim_possible(
     """For each candidate cell, whether a robot there might claim part of ``res``'s cell."""
     if not candidates:
         return np.zeros(0, dtype=bool)
+    return _may_claim(env, res, env.centres(candidates))
+
+
+def _may_claim(env: Environment, res: _CellLike, pts: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """:func:`claim_possible` for cell centres ``pts`` (metres, shape ``(n, 2)``)."""
     x, y, bound = _claim_bound(env, res)
-    pts = env.centres(candidates)
-    out = np.zeros(len(candidates), dtype=bool)
+    out = np.zeros(len(pts), dtype=bool)
     if x.size == 0:
         return out
     # Prefilter, exact: the distance to the cell's bounding box is a lower bound of the
@@ -144,25 +148,40 @@ def relevant_sources(
     (result, ids)
         The result (source 0 is the robot) and the ids used as sources, in order.
     """
-    if not others:
+    ids = np.fromiter((i for i, _ in others), np.int64, len(others))
+    cells = np.array([c for _, c in others], dtype=np.int64).reshape(len(others), 2)
+    return _relevant(env, me_cell, me_id, ids, cells, env.centres(cells), first, gradient)
+
+
+def _relevant(
+    env: Environment,
+    me_cell: tuple[int, int],
+    me_id: int,
+    ids: NDArray[np.int64],
+    cells: NDArray[np.int64],
+    pts: NDArray[np.float64],
+    first: int,
+    gradient: Gradient,
+) -> tuple[DijkstraResult, list[int]]:
+    """:func:`relevant_sources` on arrays: the candidates' ids, cells ``(n, 2)`` and cell
+    centres ``(n, 2)``."""
+    if ids.size == 0:
         res = modified_dijkstra(env, [me_cell], 0, ids=[me_id], early_stop=True, gradient=gradient)
         return res, [me_id]
     p = env.centre(me_cell)
-    pts = env.centres([c for _, c in others])
     near = np.argsort(np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]), kind="stable")
-    chosen = [int(i) for i in near[:first]]
-    rest = [int(i) for i in near[first:]]
+    chosen, rest = near[:first], near[first:]
     while True:
-        ids = [me_id] + [others[i][0] for i in chosen]
-        cells = [me_cell] + [others[i][1] for i in chosen]
-        res = modified_dijkstra(env, cells, 0, ids=ids, early_stop=True, gradient=gradient)
-        if not rest:
-            return res, ids
-        need = claim_possible(env, res, [others[i][1] for i in rest])
+        used = [me_id, *ids[chosen].tolist()]
+        srcs = [me_cell, *((int(r), int(c)) for r, c in cells[chosen].tolist())]
+        res = modified_dijkstra(env, srcs, 0, ids=used, early_stop=True, gradient=gradient)
+        if rest.size == 0:
+            return res, used
+        need = _may_claim(env, res, pts[rest])
         if not need.any():
-            return res, ids
-        chosen += [i for i, n in zip(rest, need, strict=True) if n]
-        rest = [i for i, n in zip(rest, need, strict=True) if not n]
+            return res, used
+        chosen = np.concatenate([chosen, rest[need]])
+        rest = rest[~need]
 
 
 def own_search(
@@ -176,8 +195,9 @@ def own_search(
     other robots on the VGVD; and the metres from ``cell``'s centre to the farthest source it
     used (0 with none): those sources shaped the cell."""
     idx = crowd.others((robot,), on_vgvd=True)
-    cands = [(int(crowd.ids[j]), (int(crowd.rc[j, 0]), int(crowd.rc[j, 1]))) for j in idx]
-    res, used = relevant_sources(env, cell, robot, cands, gradient=gradient)
+    res, used = _relevant(
+        env, cell, robot, crowd.ids[idx], crowd.rc[idx], crowd.centres[idx], 8, gradient
+    )
     if len(used) == 1:
         return res, 0.0
     pts = crowd.centres[[crowd.index[i] for i in used[1:]]]
