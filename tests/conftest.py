@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -25,3 +27,13 @@ def png(tmp_path: Path):  # type: ignore[no-untyped-def]
         return write_png(tmp_path / name, free)
 
     return make
+
+
+@functools.cache
+def shipped_reference(name: str, *overrides: str) -> tuple[Any, Any, Any]:
+    """``(summary, run, env)`` of the reference engine on ``scenarios/<name>.yaml`` with
+    ``--set`` ``overrides``, computed once per test session: it is deterministic, and many
+    tests compare against the same run. Read it, do not change it."""
+    from dsd import load_scenario, run_scenario_reference
+
+    return run_scenario_reference(load_scenario(SCENARIOS / f"{name}.yaml", list(overrides)), None)

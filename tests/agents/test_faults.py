@@ -16,10 +16,10 @@ from agents.bus import MemoryNetwork
 from agents.channel import Channel, ChannelStats
 from agents.launch import run_distributed
 from agents.world import World
-from dsd import Environment, ScenarioError, build_environment, load_scenario, run_scenario_reference
+from dsd import Environment, ScenarioError, build_environment, load_scenario
 from dsd.scenario import FaultsSpec, LossSpec, PartitionSpec
 from tests.agents.helpers import variant
-from tests.conftest import SCENARIOS
+from tests.conftest import SCENARIOS, shipped_reference
 
 
 def binomial_ok(k: int, n: int, p: float, z: float = 4.5) -> bool:
@@ -171,9 +171,7 @@ async def test_noise_of_half_a_cell_still_comes_to_rest_safely(tmp_path: Path, s
         run={"max_iterations": 1000},
     )
     s, _w = await run_distributed(sc, out=None, clock="lockstep", seed=seed)
-    ref, _run, _env = run_scenario_reference(
-        load_scenario(SCENARIOS / "paper_simple_room.yaml"), None
-    )
+    ref, _run, _env = shipped_reference("paper_simple_room")
     assert s.converged
     assert s.collisions == 0 and s.interferences == 0
     assert s.H_final <= 1.05 * ref.H_final
@@ -181,19 +179,21 @@ async def test_noise_of_half_a_cell_still_comes_to_rest_safely(tmp_path: Path, s
 
 @pytest.mark.slow
 @pytest.mark.asyncio
-async def test_under_the_realtime_clock_too(tmp_path: Path) -> None:
-    # Without the motion-model filter no such run came to rest (after 30 s each robot still
-    # wandered over 28-36 cells); with it, seeds 0-2 came to rest after 54-69 s.
+@pytest.mark.parametrize("seed", [0, 1, 2])
+async def test_under_the_realtime_worlds_kinematics_too(tmp_path: Path, seed: int) -> None:
+    # The realtime world (disc motion, fixes every tick, agents on their own jittered rate),
+    # on the virtual clock so that the run is the same every time and takes seconds, not the
+    # minutes of wall time that a noisy run needs to come to rest. Without the motion-model
+    # filter no such run came to rest (after 30 s each robot still wandered over 28-36
+    # cells); with it, seeds 0-2 come to rest after 103, 92 and 58 s (simulated).
     sc = variant(
         tmp_path,
         "paper_simple_room",
         faults={"localization": {"sigma": 0.026}},
-        runtime={"max_time": 150},
+        runtime={"max_time": 200},
     )
-    s, _w = await run_distributed(sc, out=None, clock="realtime", seed=0)
-    ref, _run, _env = run_scenario_reference(
-        load_scenario(SCENARIOS / "paper_simple_room.yaml"), None
-    )
+    s, _w = await run_distributed(sc, out=None, clock="virtual", seed=seed)
+    ref, _run, _env = shipped_reference("paper_simple_room")
     assert s.converged, s.stop_reason
     assert s.collisions == 0 and s.interferences == 0
     assert s.H_final <= 1.05 * ref.H_final

@@ -46,7 +46,8 @@ async def _client(port: int) -> tuple[dict[str, Any], dict[str, Any]]:
 @pytest.mark.slow
 @pytest.mark.asyncio
 async def test_the_live_view_serves_the_run_to_a_foxglove_client() -> None:
-    sc = load_scenario(SCENARIOS / "paper_simple_room.yaml")
+    # 30 s of the run are plenty for a client to subscribe (it needs no run to rest)
+    sc = load_scenario(SCENARIOS / "paper_simple_room.yaml", ["runtime.max_time=30"])
     ports: list[int] = []
     served = threading.Event()
     result: dict[str, Any] = {}

@@ -8,7 +8,7 @@ import pytest
 
 from agents.launch import run_distributed
 from dsd import load_scenario, run_scenario_reference
-from tests.conftest import SCENARIOS
+from tests.conftest import SCENARIOS, shipped_reference
 
 
 @pytest.mark.slow
@@ -29,7 +29,7 @@ async def test_lockstep_with_the_gradient_of_eq12_reproduces_the_reference() -> 
     scen = SCENARIOS / "paper_simple_room.yaml"
     sc = load_scenario(scen, ["run.gradient=eq12"])
     ref, run, env = run_scenario_reference(sc, None)
-    line17, _, _ = run_scenario_reference(load_scenario(scen), None)
+    line17, _, _ = shipped_reference("paper_simple_room")
     assert ref.H != line17.H
     s, world = await run_distributed(sc, out=None, clock="lockstep")
     assert s.H == ref.H

@@ -20,16 +20,16 @@ from agents.messages import State, decode
 from agents.robot import RobotAgent
 from agents.transport import open_bus
 from agents.world import World
-from dsd import DecisionRule, load_scenario, run_reference, run_scenario_reference
+from dsd import DecisionRule, load_scenario, run_reference
 from dsd.build import build_environment, margin
 from dsd.errors import DsdError
 from dsd.record import Summary
 from tests.agents.helpers import variant
-from tests.conftest import SCENARIOS
+from tests.conftest import SCENARIOS, shipped_reference
 
 
 def reference(name: str):  # type: ignore[no-untyped-def]
-    summary, run, _ = run_scenario_reference(load_scenario(SCENARIOS / f"{name}.yaml"), None)
+    summary, run, _ = shipped_reference(name)
     return summary, run
 
 

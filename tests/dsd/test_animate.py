@@ -23,11 +23,13 @@ def test_run_animate_writes_a_gif(tmp_path: Path) -> None:
             "--out",
             str(out),
             "--animate",
+            "--set",
+            "run.max_iterations=60",  # a frame costs a full redraw: 60 are plenty to check
         ]
     )
     assert code == 0
     with Image.open(out / "deployment.gif") as im:
-        assert im.n_frames >= 50  # 97 iterations (at most 160 frames) + a held last frame
+        assert im.n_frames >= 60  # one per iteration (at most 160) + a held last frame
         first = im.convert("RGB").copy()
         im.seek(im.n_frames - 1)
         assert first.tobytes() != im.convert("RGB").tobytes()  # the robots moved

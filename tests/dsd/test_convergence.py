@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dsd import Environment, load_scenario, run_scenario_reference
+from dsd import Environment
 from dsd.convergence import _settled_from, convergence, steps_between
-from tests.conftest import SCENARIOS
+from tests.conftest import shipped_reference
 
 
 def test_steps_count_grid_moves_diagonals_as_one() -> None:
@@ -34,7 +34,7 @@ def test_settled_means_stays_within_the_tolerance_for_good() -> None:
 
 @pytest.mark.parametrize("name", ["maze", "paper_simple_room"])
 def test_no_run_rests_sooner_than_its_lower_bound(name: str) -> None:
-    s, run, env = run_scenario_reference(load_scenario(SCENARIOS / f"{name}.yaml"), None)
+    s, run, env = shipped_reference(name)
     c = s.extra["convergence"]
     assert c["unit"] == "iterations" and c["to_rest"] == s.iterations_to_converge
     assert 0 < c["lower_bound_steps"] <= c["to_rest"]  # a cell per iteration at most

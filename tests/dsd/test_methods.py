@@ -14,7 +14,7 @@ from dsd.build import build_environment, start_cells
 from dsd.cli import reference_runner
 from dsd.compare import compare_methods
 from dsd.methods import decision_environment, euclidean_cells, method_cost, plain_geodesic_cost
-from tests.conftest import SCENARIOS
+from tests.conftest import SCENARIOS, shipped_reference
 from tests.dsd.helpers import random_env, random_sources
 
 
@@ -133,7 +133,7 @@ def test_a_new_method_is_one_registration(tmp_path: Path) -> None:
         (tmp_path / "maze_toy.yaml").write_text(doc.replace("maps/", str(SCENARIOS / "maps") + "/"))
         sc = load_scenario(tmp_path / "maze_toy.yaml")
         summary, _, _ = run_scenario_reference(sc, None)
-        gvd, _, _ = run_scenario_reference(load_scenario(SCENARIOS / "maze.yaml"), None)
+        gvd, _, _ = shipped_reference("maze")
         assert summary.outcome == "converged" and summary.collisions == 0
         assert summary.H[0] != gvd.H[0]  # its own metric: W1 = 50 W2 off the VGVD
         from dsd.cli import main

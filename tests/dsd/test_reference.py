@@ -14,7 +14,7 @@ import pytest
 
 from dsd import load_scenario, run_scenario_reference
 from dsd.results import RUN_FIGURES
-from tests.conftest import ROOT, SCENARIOS
+from tests.conftest import ROOT, SCENARIOS, shipped_reference
 
 SUMMARY_KEYS = {
     "scenario",
@@ -36,7 +36,7 @@ SUMMARY_KEYS = {
 @pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.yaml")), ids=lambda p: p.stem)
 def test_every_shipped_scenario_converges_safely(path: Path) -> None:
     sc = load_scenario(path)
-    summary, run, env = run_scenario_reference(sc, None)
+    summary, run, env = shipped_reference(path.stem)
     assert summary.converged, f"{path.stem} not at rest after {summary.iterations}"
     assert summary.outcome == summary.stop_reason == "converged"
     final = summary.extra["final"]

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import itertools
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +15,7 @@ from dsd.cost import region_cost
 from dsd.crowd import Crowd
 from dsd.reference import decide_all, run_reference
 from dsd.repartition import move_gain, priority
+from tests.conftest import SCENARIOS, shipped_reference
 from tests.dsd.helpers import random_env, random_sources
 
 FREE_MOVES = DecisionRule(radius=0.1, margin=0.0)  # no collision rule: every step is taken
@@ -141,7 +141,6 @@ def test_a_robot_rests_only_when_no_step_lowers_H_star() -> None:
             assert not move_gain(env, crowd, i, d.proposed).lowers
 
 
-SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 SHIPPED = sorted(p.stem for p in SCENARIOS.glob("*.yaml"))  # the experiments are in a folder
 
 
@@ -150,10 +149,7 @@ SHIPPED = sorted(p.stem for p in SCENARIOS.glob("*.yaml"))  # the experiments ar
 def test_the_default_rule_rests_within_one_percent_of_the_paper_rule(name: str) -> None:
     # Issue 14: the final H* of the rule that rests is at most 1 % above the paper's
     # restless rule's mean over its last 50 iterations, on every shipped scenario.
-    from dsd import load_scenario, run_scenario_reference
-
-    path = SCENARIOS / f"{name}.yaml"
-    ours, _run, _env = run_scenario_reference(load_scenario(path), None)
-    paper, _run, _env = run_scenario_reference(load_scenario(path, ["run.deadband=none"]), None)
+    ours, _run, _env = shipped_reference(name)
+    paper, _run, _env = shipped_reference(name, "run.deadband=none")
     assert ours.converged
     assert ours.H[-1] <= 1.01 * float(np.mean(paper.H[-50:]))
