@@ -16,8 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from . import _kernels as K
-from .dijkstra import Gradient, cell_sums, local_search, search, source_ranks
+from .dijkstra import Gradient, cell_sums, search, source_ranks, target_labels
 from .environment import Environment
 from .errors import GraphError
 
@@ -143,9 +142,8 @@ _REGION_MEMO: weakref.WeakKeyDictionary[Environment, OrderedDict[tuple[object, .
 
 def _region_cost(env: Environment, source: tuple[int, int], verts: NDArray[np.int64]) -> float:
     src = np.array([env.flat(source)], dtype=np.int64)
-    res = local_search(env, src, mode=K.MODE_SETTLE_TARGETS, targets=verts)
-    pos, hit = res.find(verts)
-    if not hit.all():
+    dist, owner = target_labels(env, src, verts)
+    if not (owner >= 0).all():
         return float("inf")  # a region cell the search did not settle: unreachable
-    dv = res.dist[pos].astype(np.float64) * env.tick
+    dv = dist.astype(np.float64) * env.tick
     return float(np.dot(dv * dv, env.density.ravel()[verts]) * env.cell_area)

@@ -136,11 +136,13 @@ class Crowd:
             self._cells = OwnCells(self.env, self, gradient)
         return self._cells
 
-    def seen(self, idx: NDArray[np.int64]) -> tuple[tuple[int, int, int], ...]:
-        """``(id, row, col)`` of the robots ``idx``, sorted: what a plan depended on."""
+    def seen(self, idx: NDArray[np.int64]) -> bytes:
+        """``(id, row, col)`` of the robots ``idx``, sorted by id, as bytes: what a plan
+        depended on (equal exactly when the robots and their cells are)."""
         rows = np.column_stack([self.ids[idx], self.rc[idx]])
-        rows = rows[np.lexsort((rows[:, 2], rows[:, 1], rows[:, 0]))] if len(idx) else rows
-        return tuple((int(a), int(b), int(c)) for a, b, c in rows)
+        if len(idx) > 1:
+            rows = rows[np.argsort(rows[:, 0], kind="stable")]  # ids are distinct
+        return np.ascontiguousarray(rows, dtype=np.int64).tobytes()
 
 
 class OwnCells:

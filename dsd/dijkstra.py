@@ -53,6 +53,7 @@ __all__ = [
     "modified_dijkstra",
     "search",
     "source_ranks",
+    "target_labels",
 ]
 
 _INF = np.iinfo(np.int64).max
@@ -225,27 +226,20 @@ def _scratch(env: Environment) -> _Scratch:
     return sc
 
 
-def local_search(
+def _run(
     env: Environment,
+    sc: _Scratch,
     src: NDArray[np.int64],
-    *,
-    ranks: NDArray[np.int64] | None = None,
-    me: int = -1,
-    mode: int = K.MODE_OWN_CELL,
-    targets: NDArray[np.int64] = _NONE,
-    excluded: NDArray[np.int64] = _NONE,
-    vgvd_targets: bool = False,
-    blocked: NDArray[np.int64] = _NONE,
-) -> LocalResult:
-    """The search core on flat source vertices ``src``, at a cost proportional to what it
-    reaches: the per-vertex arrays are this thread's scratch for ``env``, reset after use.
-
-    ``targets`` (flat vertices) and, with ``vgvd_targets``, every VGVD vertex not in
-    ``excluded`` are the targets of the target modes; ``blocked`` vertices are never entered
-    (sources are entered even when blocked).
-    """
+    ranks: NDArray[np.int64] | None,
+    me: int,
+    mode: int,
+    targets: NDArray[np.int64],
+    excluded: NDArray[np.int64],
+    vgvd_targets: bool,
+    blocked: NDArray[np.int64],
+) -> tuple[int, int, int]:
+    """One search on ``sc`` (the caller resets it): ``(n_settled, hit, n_touched)``."""
     R, C = env.shape
-    sc = _scratch(env)
     rk = np.arange(len(src), dtype=np.int64) if ranks is None else ranks
     if blocked.size:
         blocked = blocked[~np.isin(blocked, src)]
@@ -272,6 +266,55 @@ def local_search(
         sc.done,
         sc.touched,
     )
+    return int(n_settled), int(hit), int(n_touched)
+
+
+def target_labels(
+    env: Environment,
+    src: NDArray[np.int64],
+    targets: NDArray[np.int64],
+    *,
+    ranks: NDArray[np.int64] | None = None,
+) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+    """The labels of ``targets`` (flat vertices) from the sources ``src``: each one's
+    distance in ticks (``INT64_MAX`` where no source reaches it) and owner (an index into
+    ``src``; -1 there). The search is :func:`local_search`'s ``MODE_SETTLE_TARGETS`` and so
+    are the labels; only the targets' are read, not every vertex settled on the way."""
+    sc = _scratch(env)
+    _, _, n_touched = _run(
+        env, sc, src, ranks, -1, K.MODE_SETTLE_TARGETS, targets, _NONE, False, _NONE
+    )
+    try:
+        done = sc.done[targets]
+        return np.where(done, sc.dist[targets], _INF), np.where(done, sc.owner[targets], -1)
+    finally:
+        K.reset(sc.touched, n_touched, sc.dist, sc.owner, sc.first, sc.pred, sc.done)
+
+
+def local_search(
+    env: Environment,
+    src: NDArray[np.int64],
+    *,
+    ranks: NDArray[np.int64] | None = None,
+    me: int = -1,
+    mode: int = K.MODE_OWN_CELL,
+    targets: NDArray[np.int64] = _NONE,
+    excluded: NDArray[np.int64] = _NONE,
+    vgvd_targets: bool = False,
+    blocked: NDArray[np.int64] = _NONE,
+) -> LocalResult:
+    """The search core on flat source vertices ``src``, at a cost proportional to what it
+    reaches: the per-vertex arrays are this thread's scratch for ``env``, reset after use.
+
+    ``targets`` (flat vertices) and, with ``vgvd_targets``, every VGVD vertex not in
+    ``excluded`` are the targets of the target modes; ``blocked`` vertices are never entered
+    (sources are entered even when blocked).
+    """
+    sc = _scratch(env)
+    n_settled, hit, n_touched = _run(
+        env, sc, src, ranks, me, mode, targets, excluded, vgvd_targets, blocked
+    )
+    C = env.shape[1]
     try:
         verts = np.sort(sc.order[:n_settled])
         reach = math.nan

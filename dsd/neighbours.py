@@ -110,9 +110,10 @@ def _may_claim(env: Environment, res: _CellLike, pts: NDArray[np.float64]) -> ND
     gx = np.maximum(np.maximum(x.min() - pts[:, 0], pts[:, 0] - x.max()), 0.0)
     gy = np.maximum(np.maximum(y.min() - pts[:, 1], pts[:, 1] - y.max()), 0.0)
     maybe = np.flatnonzero(env.w2 * np.hypot(gx, gy) <= bound.max())
-    for k in maybe:
-        lb = env.w2 * np.hypot(x - pts[k, 0], y - pts[k, 1])
-        out[k] = bool(np.any(lb <= bound))
+    for a in range(0, maybe.size, 64):  # 64 candidates x the cell at a time
+        k = maybe[a : a + 64]
+        lb = env.w2 * np.hypot(x[None, :] - pts[k, 0][:, None], y[None, :] - pts[k, 1][:, None])
+        out[k] = (lb <= bound[None, :]).any(axis=1)
     return out
 
 

@@ -27,9 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from . import _kernels as K
 from .crowd import Crowd
-from .dijkstra import local_search, source_ranks
+from .dijkstra import source_ranks, target_labels
 from .environment import Environment
 from .neighbours import claim_reach, own_search, vgvd_distance
 
@@ -123,16 +122,15 @@ def _nearest_other(
         if idx.size:
             cells = [(int(crowd.rc[j, 0]), int(crowd.rc[j, 1])) for j in idx]
             ids = crowd.ids[idx]
-            res = local_search(
+            d, o = target_labels(
                 env,
                 crowd.flat[idx].astype(np.int64),
+                verts,
                 ranks=source_ranks(env, cells, ids.tolist()),
-                mode=K.MODE_SETTLE_TARGETS,
-                targets=verts,
             )
-            pos, hit = res.find(verts)
-            dist[hit] = res.dist[pos[hit]].astype(np.float64) * env.tick
-            owner[hit] = ids[res.owner[pos[hit]]]
+            hit = o >= 0
+            dist[hit] = d[hit].astype(np.float64) * env.tick
+            owner[hit] = ids[o[hit]]
         if len(idx) >= total or bool(
             np.all(dist * (1 + 1e-9) + 1e-12 < env.w2 * (rho - off) + floor)
         ):
