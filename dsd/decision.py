@@ -736,10 +736,18 @@ def _repartition_step(
             return None  # a robot whose cell this step changes moves itself
     claim = gain.touched | {me.id}
     mine = (priority(me.id, k), me.id)
-    wide = _tight(2.0 * REPARTITION_CELLS * env.cell_size)
+    # A robot m that wants a step reaches at most `most` from its cell to every robot of
+    # N_m, so it conflicts only if it is that close to a robot of the claim: farther ones
+    # cannot, and their plans need not be predicted.
+    most = _tight(REPARTITION_CELLS * env.cell_size)
+    at = crowd.centres[[crowd.index[i] for i in sorted(claim)]]
+    wide = _tight(gain.reach + most)
     for j in crowd.near(env.centre(me.cell), wide, exclude=(me.id,), on_vgvd=True).tolist():
         other = int(crowd.ids[j])
         if (priority(other, k), other) < mine:
+            continue
+        q = crowd.centres[j]
+        if float(np.hypot(at[:, 0] - q[0], at[:, 1] - q[1]).min()) >= most:
             continue
         nb = crowd.views[j]
         theirs = _wants(env, nb, crowd, _cached_plan(env, nb, crowd, rule, cache, peer=True))
