@@ -3,6 +3,7 @@
     python bench/bench_deadlock.py                 # 12 seeds x {uniform, packed} per scenario
     python bench/bench_deadlock.py --seeds 40      # more
     python bench/bench_deadlock.py --only playpen --kinds packed
+    python bench/bench_deadlock.py --jobs 2        # the same runs, on two CPUs
 
 For each scenario under ``scenarios/`` (its map, density, robot count and rule) it runs the
 reference engine from ``--seeds`` uniform and ``--seeds`` packed start placements (see
@@ -33,6 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--kinds", nargs="+", default=["uniform", "packed"])
     ap.add_argument("--only", nargs="+", default=None, help="scenario names")
+    ap.add_argument("--jobs", type=int, default=1, help="processes sharing the runs")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "deadlock.json")
     args = ap.parse_args(argv)
     files = sorted((ROOT / "scenarios").glob("*.yaml"))
@@ -47,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
         t = time.perf_counter()
         env = build_environment(sc)
         seeds = range(args.first_seed, args.first_seed + args.seeds)
-        runs = run_battery(sc, seeds, args.kinds, env=env)
+        runs = run_battery(sc, seeds, args.kinds, env=env, jobs=args.jobs)
         per: collections.Counter[str] = collections.Counter(r.outcome.name for r in runs)
         col = sum(r.collisions for r in runs)
         collisions += col

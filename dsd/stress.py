@@ -134,35 +134,70 @@ def run_battery(
     *,
     n_robots: int | None = None,
     env: Environment | None = None,
+    jobs: int = 1,
 ) -> list[BatteryRun]:
-    """Run the reference engine from random starts, one run per (kind, seed)."""
-    env = build_environment(scenario) if env is None else env
-    rule = decision_rule(scenario, env)
-    denv = decision_environment(env, scenario.method)
-    n = len(scenario.robots.starts) if n_robots is None else n_robots
-    out = []
-    for kind in kinds:
-        for seed in seeds:
-            rng = np.random.default_rng([seed, 0 if kind == "uniform" else 1])
-            starts = random_starts(env, n, radius=scenario.robots.radius, kind=kind, rng=rng)
-            run = run_reference(
-                denv,
-                starts,
-                rule,
-                max_iterations=scenario.run.max_iterations,
-                convergence_window=scenario.run.convergence_window,
-                patience=deadlock_patience(scenario),
-            )
-            assert run.outcome is not None
-            out.append(
-                BatteryRun(
-                    scenario=scenario.name,
-                    kind=kind,
-                    seed=int(seed),
-                    starts=tuple(starts),
-                    outcome=run.outcome,
-                    iterations=run.iterations,
-                    collisions=_collisions(env, run.cells, scenario.robots.radius),
-                )
-            )
-    return out
+    """Run the reference engine from random starts, one run per (kind, seed), in that
+    order. ``jobs``: processes to share the runs (each builds the environment once, and
+    ``env``, if given, serves only ``jobs=1``); every run is a pure function of its kind and
+    seed, so the list is the same for any ``jobs``."""
+    cases = [(kind, int(seed)) for kind in kinds for seed in seeds]
+    if jobs > 1 and len(cases) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(
+            max_workers=min(jobs, len(cases)),
+            mp_context=multiprocessing.get_context("spawn"),  # no fork of a threaded process
+            initializer=_battery_worker,
+            initargs=(scenario, n_robots),
+        ) as pool:
+            return list(pool.map(_battery_case, cases))
+    battery = _Battery(scenario, n_robots, env)
+    return [battery.run(kind, seed) for kind, seed in cases]
+
+
+class _Battery:
+    """One scenario's environment and rule, built once for many battery runs."""
+
+    def __init__(self, scenario: Scenario, n_robots: int | None, env: Environment | None):
+        self.scenario = scenario
+        self.env = build_environment(scenario) if env is None else env
+        self.rule = decision_rule(scenario, self.env)
+        self.denv = decision_environment(self.env, scenario.method)
+        self.n = len(scenario.robots.starts) if n_robots is None else n_robots
+
+    def run(self, kind: Placement, seed: int) -> BatteryRun:
+        sc, env = self.scenario, self.env
+        rng = np.random.default_rng([seed, 0 if kind == "uniform" else 1])
+        starts = random_starts(env, self.n, radius=sc.robots.radius, kind=kind, rng=rng)
+        run = run_reference(
+            self.denv,
+            starts,
+            self.rule,
+            max_iterations=sc.run.max_iterations,
+            convergence_window=sc.run.convergence_window,
+            patience=deadlock_patience(sc),
+        )
+        assert run.outcome is not None
+        return BatteryRun(
+            scenario=sc.name,
+            kind=kind,
+            seed=int(seed),
+            starts=tuple(starts),
+            outcome=run.outcome,
+            iterations=run.iterations,
+            collisions=_collisions(env, run.cells, sc.robots.radius),
+        )
+
+
+_WORKER: _Battery | None = None  # a battery worker process's scenario, built once
+
+
+def _battery_worker(scenario: Scenario, n_robots: int | None) -> None:
+    global _WORKER
+    _WORKER = _Battery(scenario, n_robots, None)
+
+
+def _battery_case(case: tuple[Placement, int]) -> BatteryRun:
+    assert _WORKER is not None
+    return _WORKER.run(*case)

@@ -115,12 +115,17 @@ def test_small_battery_every_robot_deploys(name: str) -> None:
     _check(run_battery(sc, range(3)))
 
 
+def test_a_battery_in_two_processes_is_the_same_battery() -> None:
+    sc = load_scenario(SCENARIOS / "narrow_corridor.yaml")
+    assert run_battery(sc, range(1), jobs=2) == run_battery(sc, range(1))  # one run each
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.yaml")), ids=lambda p: p.stem)
 def test_battery_every_robot_deploys_on_every_shipped_map(path: Path) -> None:
-    # 10 uniform and 10 packed start placements per map; the README gives the counts of the
-    # larger battery in bench/bench_deadlock.py.
-    _check(run_battery(load_scenario(path), range(100, 110)))
+    # 10 uniform and 10 packed start placements per map, on both CPUs; the README gives the
+    # counts of the larger battery in bench/bench_deadlock.py.
+    _check(run_battery(load_scenario(path), range(100, 110), jobs=2))
 
 
 def test_H_never_rises_on_the_vgvd_except_when_a_robot_gives_way() -> None:
