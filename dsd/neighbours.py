@@ -126,13 +126,17 @@ def claim_reach(env: Environment, res: _CellLike, centre: NDArray[np.float64]) -
     return float(np.max(np.hypot(x - centre[0], y - centre[1]) + bound / env.w2))
 
 
+#: how many of the nearest known robots a robot's own search starts with
+FIRST_SOURCES = 8
+
+
 def relevant_sources(
     env: Environment,
     me_cell: tuple[int, int],
     me_id: int,
     others: Sequence[tuple[int, tuple[int, int]]],
     *,
-    first: int = 8,
+    first: int = FIRST_SOURCES,
     gradient: Gradient = "line17",
 ) -> tuple[DijkstraResult, list[int]]:
     """The robot's early-stopped modified Dijkstra with only the neighbours that matter.
@@ -197,7 +201,7 @@ def own_search(
     used (0 with none): those sources shaped the cell."""
     idx = crowd.others((robot,), on_vgvd=True)
     res, used = _relevant(
-        env, cell, robot, crowd.ids[idx], crowd.rc[idx], crowd.centres[idx], 8, gradient
+        env, cell, robot, crowd.ids[idx], crowd.rc[idx], crowd.centres[idx], FIRST_SOURCES, gradient
     )
     if len(used) == 1:
         return res, 0.0
