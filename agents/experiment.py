@@ -51,12 +51,15 @@ def _finished(folder: Path) -> dict[str, Any] | None:
 
 
 _SLOT: int | None = None  # this worker's place among the pool's workers (None: one worker)
+_STOP: Any = None  # set by the sweep on Ctrl-C: a run handed to this worker must not start
 
 
-def _init_worker(counter: Any, jobs: int) -> None:
+def _init_worker(counter: Any, jobs: int, stop: Any = None) -> None:
     """Pool initializer: number the workers, so that with several of them each lockstep run
-    keeps to a CPU of its own (:mod:`agents.placement`) instead of all picking the same one."""
-    global _SLOT
+    keeps to a CPU of its own (:mod:`agents.placement`) instead of all picking the same one;
+    and keep the sweep's stop flag."""
+    global _SLOT, _STOP
+    _STOP = stop
     if jobs > 1:
         with counter.get_lock():
             _SLOT = int(counter.value)
@@ -73,6 +76,9 @@ def _run_one(
     survivor_reference: bool,
 ) -> dict[str, Any]:
     """Worker: run one scenario into ``folder``; returns its summary (as in summary.json)."""
+    if _STOP is not None and _STOP.is_set():
+        # Ctrl-C came after the pool had already handed this run over: do not start it
+        raise KeyboardInterrupt
     logging.basicConfig(level=logging.ERROR)
     from dsd.scenario import load_scenario
 
@@ -307,11 +313,12 @@ def run_sweep(
         done_as: Callable[[Iterable[Any]], Iterator[Any]] = pool.as_completed
     else:
         ctx = multiprocessing.get_context("spawn")
+        stop = ctx.Event()
         pool = cf.ProcessPoolExecutor(
             max_workers=jobs,
             mp_context=ctx,
             initializer=_init_worker,
-            initargs=(ctx.Value("i", 0), jobs),
+            initargs=(ctx.Value("i", 0), jobs, stop),
         )
         done_as = cf.as_completed
     folders = {spec.run_id: folder for spec, folder in pending}
@@ -347,6 +354,11 @@ def run_sweep(
     except KeyboardInterrupt:
         interrupted = True
     finally:
+        if interrupted and cluster is None:
+            # The pool has already handed the next run to a worker (it queues one beyond
+            # those running), and cancel_futures does not reach it: without the flag a
+            # Ctrl-C waited for that whole run too.
+            stop.set()
         pool.shutdown(wait=True, cancel_futures=True)
         # a run may have finished on disk without its result reaching us (interrupted in
         # between): what is on disk counts
