@@ -188,14 +188,6 @@ class LocalResult:
     hit_first: int
     reach: float
 
-    def find(self, verts: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
-        """For each of ``verts`` (flat, increasing): its index in ``self.verts`` (clipped)
-        and whether the search settled it."""
-        if self.verts.size == 0:
-            return np.zeros(verts.size, np.int64), np.zeros(verts.size, np.bool_)
-        pos = np.minimum(np.searchsorted(self.verts, verts), self.verts.size - 1)
-        return pos, self.verts[pos] == verts
-
 
 class _Scratch:
     """One thread's reusable per-vertex arrays for one environment, kept in their reset
