@@ -4,6 +4,8 @@
     python bench/bench_deadlock.py --seeds 40      # more
     python bench/bench_deadlock.py --only playpen --kinds packed
     python bench/bench_deadlock.py --jobs 2        # the same runs, on two CPUs
+    python bench/bench_deadlock.py --only aws_small_warehouse --robots 30 \
+        --set grid.cell_px=6 --seeds 20 --jobs 2  # denser: 30 robots on 0.3 m cells
 
 For each scenario under ``scenarios/`` (its map, density, robot count and rule) it runs the
 reference engine from ``--seeds`` uniform and ``--seeds`` packed start placements (see
@@ -35,6 +37,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--kinds", nargs="+", default=["uniform", "packed"])
     ap.add_argument("--only", nargs="+", default=None, help="scenario names")
     ap.add_argument("--jobs", type=int, default=1, help="processes sharing the runs")
+    ap.add_argument(
+        "--robots", type=int, default=None, help="robots per run (default: the scenario's)"
+    )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="scenario override, as for `dsd run --set` (repeatable)",
+    )
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "deadlock.json")
     args = ap.parse_args(argv)
     files = sorted((ROOT / "scenarios").glob("*.yaml"))
@@ -43,13 +55,13 @@ def main(argv: list[str] | None = None) -> int:
     collisions = 0
     t_all = time.perf_counter()
     for f in files:
-        sc = load_scenario(f)
-        if args.only and sc.name not in args.only:
+        if args.only and f.stem not in args.only:
             continue
+        sc = load_scenario(f, args.set)
         t = time.perf_counter()
         env = build_environment(sc)
         seeds = range(args.first_seed, args.first_seed + args.seeds)
-        runs = run_battery(sc, seeds, args.kinds, env=env, jobs=args.jobs)
+        runs = run_battery(sc, seeds, args.kinds, n_robots=args.robots, env=env, jobs=args.jobs)
         per: collections.Counter[str] = collections.Counter(r.outcome.name for r in runs)
         col = sum(r.collisions for r in runs)
         collisions += col

@@ -35,7 +35,9 @@
         wants such a step with ``({m} u N_m)`` meeting ``({k} u N_k)``.
 
    Steps whose ``N_k`` reaches beyond :data:`REPARTITION_CELLS` cells are not taken, so
-   (ii) need only look at robots within twice that.
+   (ii) need only look at robots within twice that; nor are steps that the collision rule
+   forbids in every round (with the right of way over every robot) while the others stay
+   where they are, since (i) asks them to stay: such a step waits for the others to move.
 
    *Claim: H* never increases once every robot is on the VGVD, except in an iteration with
    a yield step (item 7).* Let ``V`` be the partition before the round, ``F`` the robots
@@ -53,8 +55,9 @@
    best assignment, is no larger. Every round without a yield step in which a robot moves
    therefore lowers H*, and there are finitely many configurations: the robots come to
    rest. They rest when no descent step and no re-partition step is left: when robots
-   want re-partition steps and nobody takes a descent step, the one ranking highest moves,
-   so a round in which nothing moves means none is wanted. The argument needs every robot
+   want re-partition steps and nobody takes a descent step, the one ranking highest moves
+   or waits for its turn of the right of way (mode ``blocked``, held), so a round in which
+   nothing moves and nobody is held means none is wanted. The argument needs every robot
    to know what its neighbours know (the reference engine, lockstep without faults); with
    stale information it is a heuristic, as giving way is.
 4. **Collision rule** (Sect. 5.2, made deadlock-free), per pair of robots, with
@@ -80,10 +83,13 @@
    every distance and turns (c) off. Far from every robot (``2 r + h`` plus the step)
    nothing is checked. ``tests/dsd/test_stress.py`` enumerates every pair of grid steps over
    random geometries and checks the discs never overlap along the way.
-5. **Right of way** (:func:`has_way`): the smaller id for two rounds, then the larger for
-   two. Each robot of a pair has it half the time, so none waits for ever behind a
-   neighbour that stays put; two rounds, so that a robot that steps aside in the first round
-   lets the other pass in the second.
+5. **Right of way** (:func:`has_way`): in every four rounds each robot of a pair has it
+   for a turn of two, which goes first drawn from a hash of the pair. Each robot of a pair
+   has it half the time, never more than four rounds in a row without, so none waits for
+   ever behind a neighbour that stays put; two rounds, so that a robot that steps aside in
+   the first round lets the other pass in the second; a hash per pair, so that a robot
+   has the way over one neighbour in rounds in which it lacks it over another (with one
+   order for all pairs, a robot could never make room for one by stepping toward another).
 6. **Giving way**: a robot that would stay put predicts the plan of each close neighbour
    with the right of way over it, from its own knowledge; if that plan's step is not allowed
    against this robot (or is held up by a third robot while this one takes away the
@@ -252,13 +258,24 @@ def _seg_dist(a: NDArray[np.float64], b: NDArray[np.float64], q: NDArray[np.floa
 def has_way(a: int, b: int, k: int) -> bool:
     """Whether robot ``a`` has the right of way over robot ``b`` in round ``k``.
 
-    The smaller id for two rounds, then the larger for two, and so on: both robots of a pair
-    work it out alike, in every round one robot of the pair has it, and each has it half the
-    time, so no robot waits for ever on a neighbour that stays put. Two rounds, not one: a
-    robot that steps aside in the first round of a turn lets the other pass in the second,
-    before the turn goes back (see the module docstring).
+    In every four rounds, each robot of a pair has it for a turn of two: which goes first
+    is drawn from a hash of the pair and of those four rounds
+    (:func:`dsd.repartition.priority`). Both robots of a pair work it out alike, in every
+    round one robot of the pair has it, and neither goes more than four rounds in a row
+    without it, so no robot waits for ever on a neighbour that stays put. Two rounds, not
+    one: a robot that steps aside in the first round of a turn lets the other pass in the
+    second, before the turn goes back (see the module docstring).
+
+    Why the hash: with the same order for every pair (the smaller id first, then the larger)
+    a robot has the way over all its neighbours in the same rounds, and over none in the
+    others. A robot at rest that must make room for a larger id, by a step toward a third,
+    still larger robot, then never may: it has the way over the third only in the rounds in
+    which it need not make room (30 robots packed in the warehouse at 0.3 m cells: 8 of 20
+    runs had not come to rest after 600 iterations).
     """
-    return (a < b) != ((k // 2) % 2 == 1)
+    lo, hi = (a, b) if a < b else (b, a)
+    turn = (k // 2 + priority(priority(lo, hi), k // 4)) % 2
+    return (a < b) != (turn == 1)
 
 
 def planning_clearance(rule: DecisionRule) -> float:
@@ -324,9 +341,11 @@ def _blocker(
     rule: DecisionRule,
     k: int,
     skip: tuple[int, ...] = (),
+    *,
+    way: bool = False,
 ) -> int | None:
     """The robot of ``crowd`` (but ``me`` and ``skip``; smallest id) against which the step
-    is not allowed in round ``k``."""
+    is not allowed in round ``k`` (``way``: as if ``me`` had the right of way over all)."""
     p = _pos(env, me)
     t = env.centre(step)
     far = 2.0 * rule.radius + rule.margin * 0.5 + float(math.hypot(*(t - p)))
@@ -338,7 +357,7 @@ def _blocker(
         slack = nb.uncertainty + me.uncertainty
         if math.hypot(float(q[0] - p[0]), float(q[1] - p[1])) >= far + slack:
             continue  # too far for any step to matter
-        if not step_allowed(rule, p, t, q, way=has_way(me.id, nb.id, k), slack=slack):
+        if not step_allowed(rule, p, t, q, way=way or has_way(me.id, nb.id, k), slack=slack):
             if hit is None or nb.id < hit:
                 hit = nb.id
     return hit
@@ -699,13 +718,20 @@ def _gain_key(env: Environment, me: RobotView, crowd: Crowd, depends: float) -> 
     return (me.id, me.cell, depends, crowd.seen(idx))
 
 
-def _wants(env: Environment, me: RobotView, crowd: Crowd, plan: _Plan) -> Gain | None:
+def _wants(
+    env: Environment, me: RobotView, crowd: Crowd, rule: DecisionRule, plan: _Plan
+) -> Gain | None:
     """The re-partition step ``me`` would take (module docstring, item 3), before the
-    turn-taking: its line-25 step, when the dead-band keeps it and the step lowers H*."""
+    turn-taking: its line-25 step, when the dead-band keeps it, the step lowers H* and the
+    collision rule allows it in some round (with the right of way over every robot)."""
     if plan.mode != "rest" or plan.proposed is None or plan.region_d is None:
         return None
     gain = _cached_gain(env, me, crowd, plan)
     if not gain.lowers or gain.reach > REPARTITION_CELLS * env.cell_size:
+        return None
+    if _blocker(env, me, crowd, gain.step, rule, 0, way=True) is not None:
+        # a step the collision rule forbids in every round while the robots stay where
+        # they are: and (i) asks them to stay
         return None
     return gain
 
@@ -727,7 +753,7 @@ def _repartition_step(
         return None
     if METHODS[rule.method].step != "roadmap" or not env.vgvd[me.cell]:
         return None
-    gain = _wants(env, me, crowd, plan)
+    gain = _wants(env, me, crowd, rule, plan)
     if gain is None:
         return None
     for j in sorted(gain.touched):
@@ -750,7 +776,7 @@ def _repartition_step(
         if float(np.hypot(at[:, 0] - q[0], at[:, 1] - q[1]).min()) >= most:
             continue
         nb = crowd.views[j]
-        theirs = _wants(env, nb, crowd, _cached_plan(env, nb, crowd, rule, cache, peer=True))
+        theirs = _wants(env, nb, crowd, rule, _cached_plan(env, nb, crowd, rule, cache, peer=True))
         if theirs is not None and (theirs.touched | {other}) & claim:
             return None
     return gain.step

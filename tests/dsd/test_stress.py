@@ -59,10 +59,24 @@ def test_no_two_allowed_steps_bring_discs_closer_than_2r(
         assert dmin >= 2 * r - 1e-9, (a, b, dmin, 2 * r)
 
 
-def test_the_right_of_way_alternates_and_is_agreed() -> None:
-    for k in range(8):
-        assert has_way(3, 7, k) != has_way(7, 3, k)
-    assert [has_way(3, 7, k) for k in range(8)] == [True, True, False, False] * 2
+@pytest.mark.parametrize(("a", "b"), [(3, 7), (0, 1), (12, 18), (5, 100_000)])
+def test_the_right_of_way_comes_in_turns_and_is_agreed(a: int, b: int) -> None:
+    ways = [has_way(a, b, k) for k in range(4000)]
+    assert all(has_way(b, a, k) != w for k, w in enumerate(ways))  # one of the two, always
+    assert all(ways[k] == ways[k + 1] for k in range(0, 4000, 2))  # turns of two rounds
+    assert all(sum(ways[k : k + 4]) == 2 for k in range(0, 4000, 4))  # a turn each in four
+    assert max(len(list(g)) for w, g in itertools.groupby(ways) if not w) <= 4
+
+
+def test_a_robot_may_have_the_way_over_one_neighbour_and_not_another() -> None:
+    # Robot 18 between 12 and 26 (the packed warehouse below): with one order for all pairs
+    # (the smaller id, then the larger) it had the way over 12 exactly when it lacked it over
+    # 26, for ever. Now the turns of different pairs are independent.
+    turns = range(0, 4000, 2)
+    over_both = sum(has_way(18, 12, k) and has_way(18, 26, k) for k in turns) / len(turns)
+    over_neither = sum(not has_way(18, 12, k) and not has_way(18, 26, k) for k in turns)
+    assert 0.2 < over_both < 0.3
+    assert 0.2 < over_neither / len(turns) < 0.3
 
 
 def test_two_robots_heading_for_each_other_do_not_block_for_ever() -> None:
@@ -113,6 +127,14 @@ def _check(runs) -> None:  # type: ignore[no-untyped-def]
 def test_small_battery_every_robot_deploys(name: str) -> None:
     sc = load_scenario(SCENARIOS / f"{name}.yaml")
     _check(run_battery(sc, range(3)))
+
+
+def test_thirty_robots_packed_in_the_warehouse_deploy() -> None:
+    # 0.3 m cells, 30 robots of 0.2 m packed. Seed 2 used to step back and forth for ever
+    # (one order of the right of way for all pairs); with that mended, seed 3 waited for
+    # ever for a neighbour to make room for a re-partition step that asks it to stay put.
+    sc = load_scenario(SCENARIOS / "aws_small_warehouse.yaml", ["grid.cell_px=6"])
+    _check(run_battery(sc, [2, 3], ["packed"], n_robots=30, jobs=2))
 
 
 def test_a_battery_in_two_processes_is_the_same_battery() -> None:
