@@ -43,7 +43,7 @@ density:                  # where coverage matters: uniform | gaussian | mixture
   sigma: {sigma:.2f}               # metres; or variance, or [sx, sy]
 robots:
   radius: {radius}             # metres
-  margin: null            # extra clearance of the collision rule (default: 0.15 m)
+  margin: null            # m beyond 2 r in the collision rule (default: 2 sqrt(2) cells)
   positions:              # one [x, y] per robot (units)
 {positions}
 run:
@@ -52,7 +52,7 @@ run:
   deadband: repartition   # repartition (rest) | descent (own cell only) | none (the paper)
   gradient: line17        # line17 (Algorithm 2 as written) | eq12 (the paper's eq. 12)
 runtime:                  # the distributed runtime (dsd run --engine zenoh)
-  clock: lockstep         # lockstep (exact) | realtime
+  clock: lockstep         # lockstep (exact) | virtual (asynchronous, replays) | realtime
 faults: {{}}                # loss, delay, duplicate, range, partitions, robots, localization
 """
 
