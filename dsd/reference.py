@@ -93,17 +93,29 @@ def decide_all(
     """
     views = [RobotView(int(i), tuple(c)) for i, c in zip(ids, cells, strict=True)]  # type: ignore[arg-type]
     crowd = Crowd(env, views, shared=True)  # every robot knows every robot: one tessellation
-    return [
-        decide(
-            env,
-            v,
-            crowd,
-            rule,
-            None if caches is None else caches[k],
-            round=round,
-        )
-        for k, v in enumerate(views)
-    ]
+    out = {
+        k: decide(env, views[k], crowd, rule, None if caches is None else caches[k], round=round)
+        for k in _near_first(views)
+    }
+    return [out[k] for k in range(len(views))]
+
+
+_TILE = 32  # cells: robots decide tile by tile
+
+
+def _near_first(views: Sequence[RobotView]) -> list[int]:
+    """The robots' indices, tile by tile of the grid (row-major within a tile): neighbours
+    decide one after the other, so each search finds the per-vertex arrays around it still
+    in the CPU's cache. Decisions from one snapshot do not depend on their order."""
+    return sorted(
+        range(len(views)),
+        key=lambda k: (
+            views[k].cell[0] // _TILE,
+            views[k].cell[1] // _TILE,
+            views[k].cell[0],
+            views[k].cell[1],
+        ),
+    )
 
 
 def run_reference(
