@@ -730,8 +730,8 @@ def _wants(
     if not gain.lowers or gain.reach > REPARTITION_CELLS * env.cell_size:
         return None
     if _blocker(env, me, crowd, gain.step, rule, 0, way=True) is not None:
-        # a step the collision rule forbids in every round while the robots stay where
-        # they are: and (i) asks them to stay
+        # forbidden in every round while the others stand still, which (i) asks of them:
+        # the step would wait for ever
         return None
     return gain
 
