@@ -24,7 +24,6 @@ import time
 from pathlib import Path
 
 from dsd import load_scenario
-from dsd.build import build_environment
 from dsd.stress import run_battery
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -59,9 +58,8 @@ def main(argv: list[str] | None = None) -> int:
             continue
         sc = load_scenario(f, args.set)
         t = time.perf_counter()
-        env = build_environment(sc)
         seeds = range(args.first_seed, args.first_seed + args.seeds)
-        runs = run_battery(sc, seeds, args.kinds, n_robots=args.robots, env=env, jobs=args.jobs)
+        runs = run_battery(sc, seeds, args.kinds, n_robots=args.robots, jobs=args.jobs)
         per: collections.Counter[str] = collections.Counter(r.outcome.name for r in runs)
         col = sum(r.collisions for r in runs)
         collisions += col
