@@ -82,6 +82,7 @@ class Crowd:
         self._offset = float(np.sqrt((off * off).sum(axis=1)).max()) if n else 0.0
         self.on_vgvd = env.vgvd[self.rc[:, 0], self.rc[:, 1]] if n else np.zeros(0, bool)
         self.all_on_vgvd = bool(self.on_vgvd.all())
+        self.count_on_vgvd = int(self.on_vgvd.sum())
         self.index = {int(i): k for k, i in enumerate(self.ids)}
         if len(self.index) != n:
             dup = sorted({int(i) for i in self.ids if (self.ids == i).sum() > 1})

@@ -175,11 +175,30 @@ def _relevant(
         return res, [me_id]
     p = env.centre(me_cell)
     near = np.argsort(np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]), kind="stable")
-    chosen, rest = near[:first], near[first:]
+    return _add_claimants(
+        env, me_cell, me_id, ids, cells, pts, near[:first], near[first:], gradient
+    )
+
+
+def _add_claimants(
+    env: Environment,
+    me_cell: tuple[int, int],
+    me_id: int,
+    ids: NDArray[np.int64],
+    cells: NDArray[np.int64],
+    pts: NDArray[np.float64],
+    chosen: NDArray[np.int64],
+    rest: NDArray[np.int64],
+    gradient: Gradient,
+    res: DijkstraResult | None = None,
+) -> tuple[DijkstraResult, list[int]]:
+    """The search from ``me`` and the candidates ``chosen`` (indices into ``ids``), adding
+    those of ``rest`` (in that order) that might claim part of the cell until none does;
+    ``res``: the search from ``me`` and ``chosen`` alone, if already done."""
     while True:
         used = [me_id, *ids[chosen].tolist()]
-        srcs = [me_cell, *((int(r), int(c)) for r, c in cells[chosen].tolist())]
-        res = modified_dijkstra(env, srcs, 0, ids=used, early_stop=True, gradient=gradient)
+        if res is None:
+            res = _search(env, me_cell, used, cells[chosen], gradient)
         if rest.size == 0:
             return res, used
         need = _may_claim(env, res, pts[rest])
@@ -187,6 +206,20 @@ def _relevant(
             return res, used
         chosen = np.concatenate([chosen, rest[need]])
         rest = rest[~need]
+        res = None
+
+
+def _search(
+    env: Environment,
+    me_cell: tuple[int, int],
+    used: list[int],
+    cells: NDArray[np.int64],
+    gradient: Gradient,
+) -> DijkstraResult:
+    """The early-stopped search from ``me_cell`` (id ``used[0]``) and ``cells`` (ids
+    ``used[1:]``)."""
+    srcs = [me_cell, *((int(r), int(c)) for r, c in cells.tolist())]
+    return modified_dijkstra(env, srcs, 0, ids=used, early_stop=True, gradient=gradient)
 
 
 def own_search(
@@ -199,11 +232,65 @@ def own_search(
     """:func:`relevant_sources` for robot ``robot`` standing at ``cell``, among the crowd's
     other robots on the VGVD; and the metres from ``cell``'s centre to the farthest source it
     used (0 with none): those sources shaped the cell."""
-    idx = crowd.others((robot,), on_vgvd=True)
-    res, used = _relevant(
-        env, cell, robot, crowd.ids[idx], crowd.rc[idx], crowd.centres[idx], FIRST_SOURCES, gradient
-    )
+    res, used = _local_relevant(env, crowd, robot, cell, gradient)
     if len(used) == 1:
         return res, 0.0
     pts = crowd.centres[[crowd.index[i] for i in used[1:]]]
     return res, float(np.hypot(*(pts - env.centre(cell)).T).max())
+
+
+def _local_relevant(
+    env: Environment, crowd: Crowd, robot: int, cell: tuple[int, int], gradient: Gradient
+) -> tuple[DijkstraResult, list[int]]:
+    """:func:`_relevant` over the crowd's robots on the VGVD but ``robot``, looking only at
+    those near the cell: the same sources in the same order, so the same result.
+
+    The :data:`FIRST_SOURCES` nearest are found by widening a place query until it holds
+    that many (its robots, in crowd order, sorted stably by distance, begin as the sorted
+    list of all of them does). Every robot that the filter could add afterwards is within
+    :func:`claim_reach` of the first search's cell: adding sources only shrinks the robot's
+    cell and leaves its d* as it was, so that reach only shrinks too."""
+    centre = env.centre(cell)
+    total = crowd.count_on_vgvd - (1 if _on_vgvd_in(crowd, robot) else 0)
+    if total == 0:
+        res = modified_dijkstra(env, [cell], 0, ids=[robot], early_stop=True, gradient=gradient)
+        return res, [robot]
+    radius = 8.0 * env.cell_size
+    while True:
+        idx = crowd.near(centre, radius, exclude=(robot,), on_vgvd=True)
+        if idx.size >= min(FIRST_SOURCES, total):
+            break
+        radius *= 2.0
+    pts = crowd.centres[idx]
+    order = np.argsort(np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]), kind="stable")
+    chosen = idx[order[:FIRST_SOURCES]]
+    used = [robot, *crowd.ids[chosen].tolist()]
+    res = _search(env, cell, used, crowd.rc[chosen], gradient)
+    if total == chosen.size:
+        return res, used
+    wide = claim_reach(env, res, centre)
+    idx = crowd.near(centre, wide * (1 + 1e-6) + 1e-6, exclude=(robot,), on_vgvd=True)
+    pts = crowd.centres[idx]
+    order = np.argsort(np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]), kind="stable")
+    cand = idx[order]
+    cand = cand[~np.isin(cand, chosen)]
+    if cand.size == 0:
+        return res, used
+    local = np.concatenate([chosen, cand])
+    return _add_claimants(
+        env,
+        cell,
+        robot,
+        crowd.ids[local],
+        crowd.rc[local],
+        crowd.centres[local],
+        np.arange(chosen.size),
+        np.arange(chosen.size, local.size),
+        gradient,
+        res,
+    )
+
+
+def _on_vgvd_in(crowd: Crowd, robot: int) -> bool:
+    k = crowd.index.get(int(robot))
+    return k is not None and bool(crowd.on_vgvd[k])

@@ -16,7 +16,7 @@ from dsd.decision import PlanCache, RobotView, decide
 from dsd.dijkstra import _scratch, local_search, modified_dijkstra, search
 from dsd.errors import GraphError
 from dsd.methods import decision_environment
-from dsd.neighbours import relevant_sources
+from dsd.neighbours import _local_relevant, own_search, relevant_sources
 from dsd.reference import decide_all
 from dsd.stress import random_starts
 
@@ -117,6 +117,30 @@ def test_the_shared_tessellation_is_each_robots_own_search(seed: int) -> None:
             assert mine.gradient.tobytes() == other.gradient.tobytes()
             assert mine.cell_cost == other.cell_cost
             assert mine.next_cell == other.next_cell
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_own_search_looks_near_yet_picks_the_sources_a_look_at_all_picks(seed: int) -> None:
+    """The crowd's own search finds the nearest candidates and the claimants by place
+    queries; the list-based filter sorts every candidate. Same sources in the same order,
+    so the same cell, from the robot's cell and from steps it might take (not its crowd
+    cell: the re-partition price searches from there)."""
+    env = random_env(seed, 40, 48, p_vgvd=0.35)
+    cells = random_sources(env, seed, 40)
+    crowd = Crowd(env, [RobotView(i, c) for i, c in enumerate(cells)])
+    on = [j for j, c in enumerate(cells) if env.vgvd[c]]
+    for i in range(len(cells)):
+        for at in (cells[i], *env.neighbours(cells[i])[:2]):
+            res, used = _local_relevant(env, crowd, i, at, "line17")
+            want, ids = relevant_sources(env, at, i, [(j, cells[j]) for j in on if j != i])
+            assert used == ids
+            assert np.array_equal(res.cell_vertices(), want.cell_vertices())
+            assert np.array_equal(res.cell_distances(), want.cell_distances())
+            assert res.gradient.tobytes() == want.gradient.tobytes()
+            assert res.next_cell == want.next_cell
+            _, shaped = own_search(env, crowd, i, at)
+            far = [float(np.hypot(*(env.centre(cells[j]) - env.centre(at)))) for j in ids[1:]]
+            assert shaped == max(far, default=0.0)
 
 
 @pytest.mark.parametrize("name", ["maze", "narrow_corridor", "paper_simple_room"])
