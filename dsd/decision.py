@@ -39,27 +39,35 @@
    forbids in every round (with the right of way over every robot) while the others stay
    where they are, since (i) asks them to stay: such a step waits for the others to move.
 
-   *Claim: H* never increases once every robot is on the VGVD, except in an iteration with
-   a yield step (item 7).* Let ``V`` be the partition before the round, ``F`` the robots
-   taking descent steps, ``Q`` those taking re-partition steps and ``V^k`` the partition
-   when only ``k`` of ``Q`` has moved. Only the vertices of ``D_k``, ``k``'s cell before or
-   after, change owner in ``V^k``, and each between ``k`` and a robot of ``N_k`` (distances
-   are from each robot alone; the tie-break order of two robots does not change when a
-   third moves). By (i) and (ii) no robot of ``N_k`` moves (a robot of ``N_k`` that wants a
-   re-partition step conflicts with ``k``, and only one of a conflicting pair moves), the
-   sets ``{k} u N_k`` of ``Q`` are pairwise disjoint, and none meets ``F``. Assign each
-   vertex of ``D_k`` its owner in ``V^k`` and every other vertex its owner in ``V``. Summed
-   over vertices with the robots at their new places, this assignment costs
-   ``H*(before) + sum_{i in F} (own cell's cost change, < 0) + sum_{k in Q} (H*(V^k) -
-   H*(before), < 0)``, each vertex being counted once; H* after the round, the cost of the
-   best assignment, is no larger. Every round without a yield step in which a robot moves
-   therefore lowers H*, and there are finitely many configurations: the robots come to
-   rest. They rest when no descent step and no re-partition step is left: when robots
-   want re-partition steps and nobody takes a descent step, the one ranking highest moves
-   or waits for its turn of the right of way (mode ``blocked``, held), so a round in which
-   nothing moves and nobody is held means none is wanted. The argument needs every robot
-   to know what its neighbours know (the reference engine, lockstep without faults); with
-   stale information it is a heuristic, as giving way is.
+   *Pressed robots rest.* Once every robot it knows stands on the VGVD, a descent step that
+   the collision rule forbids in every round while the others stand where they are (with the
+   right of way over every robot), when every other step that lowers the cell's cost is
+   forbidden so too, is not wanted either: the robot is pressed against its neighbours
+   (robots too large for their room, whose optimum would have them closer than the rule
+   allows) and rests, mode ``rest`` with ``blocked_by`` naming the robot in the way. A step
+   forbidden only in this round still waits for its turn (``blocked``).
+
+   *Claim: H* never increases once every robot is on the VGVD.* Let ``V`` be the partition
+   before the round, ``F`` the robots taking descent steps, ``Q`` those taking re-partition
+   steps and ``V^k`` the partition when only ``k`` of ``Q`` has moved. Only the vertices of
+   ``D_k``, ``k``'s cell before or after, change owner in ``V^k``, and each between ``k``
+   and a robot of ``N_k`` (distances are from each robot alone; the tie-break order of two
+   robots does not change when a third moves). By (i) and (ii) no robot of ``N_k`` moves (a
+   robot of ``N_k`` that wants a re-partition step conflicts with ``k``, and only one of a
+   conflicting pair moves), the sets ``{k} u N_k`` of ``Q`` are pairwise disjoint, and none
+   meets ``F``. Assign each vertex of ``D_k`` its owner in ``V^k`` and every other vertex
+   its owner in ``V``. Summed over vertices with the robots at their new places, this
+   assignment costs ``H*(before) + sum_{i in F} (own cell's cost change, < 0) + sum_{k in Q}
+   (H*(V^k) - H*(before), < 0)``, each vertex being counted once; H* after the round, the
+   cost of the best assignment, is no larger. Once every robot is on the VGVD nobody gives
+   way (item 6), so every round in which a robot moves lowers H*, and there are finitely
+   many configurations: the robots come to rest. They rest when no re-partition step and no
+   descent step but pressed ones is left: when robots want re-partition steps and nobody
+   takes a descent step, the one ranking highest moves or waits for its turn of the right of
+   way (mode ``blocked``, held), so a round in which nothing moves and nobody is held means
+   none is wanted. The argument needs every robot to know what its neighbours know (the
+   reference engine, lockstep without faults); with stale information it is a heuristic, as
+   giving way is.
 4. **Collision rule** (Sect. 5.2, made deadlock-free), per pair of robots, with
    ``h = margin / 2`` the longest step either may take in one round (default margin
    ``2 sqrt(2) s``, so ``h`` is a diagonal step). A step ``p -> t`` of robot i against robot
@@ -96,10 +104,17 @@
    neighbour's other way out), the robot takes an allowed step that frees it or makes room
    (mode ``yield``). The prediction only picks among allowed steps, so safety never rests
    on it; liveness does, and it is exact when both robots know the same robots (the
-   reference engine, lockstep without faults).
-7. **H* and giving way**: a yield step may raise the yielding robot's own cell cost, so H*
-   is non-increasing once every robot is on the VGVD *except* in iterations with a yield
-   step; every other step lowers (or keeps) its robot's cell cost with the partition fixed.
+   reference engine, lockstep without faults). Under a dead-band, once every robot the
+   robot knows stands on the VGVD it gives no way to a descent step: the neighbour would
+   take the room it leaves only for its own descent to want it back (robots of 0.3 m in
+   the simple room so cycled until the iteration limit), and a yield is the one step that may
+   raise H* (item 7). Before then, yields clear the way for robots still going to the
+   VGVD; a dense warehouse needs them.
+7. **H* and giving way**: a yield step may raise the yielding robot's own cell cost; every
+   other step lowers (or keeps) its robot's cell cost with the partition fixed. Under a
+   dead-band robots give way only while some robot is off the VGVD (item 6), so H* is
+   non-increasing once every robot is on it; under the paper's rule robots give way to any
+   step, and H* may rise in an iteration with a yield step.
 """
 
 from __future__ import annotations
@@ -223,7 +238,8 @@ class Decision:
     gradient : ndarray or None
         ``I_i`` when the modified Dijkstra ran.
     blocked_by : int or None
-        Id of the robot that blocked the move.
+        Id of the robot that blocked the move (for ``rest``: the robot that a pressed
+        robot's descent step would come too close to, module docstring item 3).
     cell_size : int
         Number of cells in the robot's own GGVD* cell (0 off the VGVD).
     """
@@ -782,6 +798,29 @@ def _repartition_step(
     return gain.step
 
 
+def _settles(rule: DecisionRule) -> bool:
+    """Whether the rule rests (a dead-band on the roadmap's steps): then, once every robot
+    it knows is on the VGVD, a robot rests when pressed against its neighbours and gives no
+    way to descent steps (module docstring, items 3 and 6)."""
+    return rule.deadband != "none" and METHODS[rule.method].step == "roadmap"
+
+
+def _pressed(
+    env: Environment, me: RobotView, crowd: Crowd, rule: DecisionRule, plan: _Plan
+) -> bool:
+    """Whether ``me``, with every robot it knows on the VGVD, finds its descent step and
+    every other step that lowers its cell's cost forbidden in every round while the others
+    stand where they are (given the right of way over every robot): it is pressed against
+    its neighbours, and rests (module docstring, item 3). Only for the roadmap's steps
+    under a dead-band."""
+    if not (_settles(rule) and crowd.all_on_vgvd) or plan.mode != "gradient" or plan.step is None:
+        return False
+    return all(
+        _blocker(env, me, crowd, c, rule, 0, way=True) is not None
+        for c in (plan.step, *plan.alternatives(env))
+    )
+
+
 def _give_way(
     env: Environment,
     me: RobotView,
@@ -806,6 +845,7 @@ def _give_way(
     near = 2.0 * rule.radius + rule.margin
     wide = _tight(near + me.uncertainty + crowd.max_uncertainty)
     close = crowd.near(p, wide, exclude=(me.id,), by="position")
+    settled = _settles(rule) and crowd.all_on_vgvd
     for j in sorted(close.tolist(), key=lambda j: int(crowd.ids[j])):
         nb = crowd.views[j]
         if not has_way(nb.id, me.id, k):
@@ -816,8 +856,8 @@ def _give_way(
             continue
         # the neighbour's view: this robot and the others, all but itself
         theirs = _cached_plan(env, nb, crowd, rule, cache, peer=True)
-        if theirs.step is None:
-            continue
+        if theirs.step is None or (theirs.mode == "gradient" and settled):
+            continue  # no step, or a descent step among robots all on the VGVD
         t = env.centre(theirs.step)
         if step_allowed(rule, q, t, p, way=True, slack=slack):
             # Not held up by this robot. Held up by another, though, with this robot taking
@@ -914,7 +954,7 @@ def decide(
                 )
         own = Decision(
             target=cell,
-            mode="blocked",
+            mode="rest" if _pressed(env, me, crowd, rule, plan) else "blocked",
             proposed=step,
             gradient=grad,
             blocked_by=blocker,

@@ -56,12 +56,12 @@ def test_every_shipped_scenario_converges_safely(path: Path) -> None:
     # every robot ends on the VGVD
     assert all(env.vgvd[c] for c in run.cells[-1])
     assert summary.H_final < summary.H[0]
-    # once every robot is on the VGVD, H* never increases (descent dead-band) but in an
-    # iteration where a robot steps aside for another (dsd.decision, "give way")
+    # once every robot is on the VGVD nobody gives way and H* never increases (the
+    # dead-band; dsd.decision, items 3, 6 and 7)
     first_all_on = next(k for k, cells in enumerate(run.cells) if all(env.vgvd[c] for c in cells))
     for k in range(first_all_on + 1, len(run.H)):
-        if not any(d.mode == "yield" for d in run.decisions[k - 1]):
-            assert run.H[k] <= run.H[k - 1] * (1 + 1e-9), k
+        assert not any(d.mode == "yield" for d in run.decisions[k - 1]), k
+        assert run.H[k] <= run.H[k - 1] * (1 + 1e-9), k
 
 
 def test_results_folder(tmp_path: Path) -> None:

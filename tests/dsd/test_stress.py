@@ -137,6 +137,18 @@ def test_thirty_robots_packed_in_the_warehouse_deploy() -> None:
     _check(run_battery(sc, [2, 3], ["packed"], n_robots=30, jobs=2))
 
 
+def test_robots_too_large_for_their_room_rest_pressed_against_each_other() -> None:
+    # 8 robots of 0.3 m in the 3.8 m simple room: the optimum would have some closer than
+    # the collision rule allows. Each one's descent step was held for ever by a neighbour
+    # (``blocked``) and the neighbour gave way, only to want its room back: a 4-iteration
+    # cycle to the iteration limit. Now a robot so pressed rests, and once every robot is
+    # on the VGVD nobody gives way.
+    sc = load_scenario(SCENARIOS / "paper_simple_room.yaml", ["robots.radius=0.3"])
+    runs = run_battery(sc, [738], n_robots=8)
+    _check(runs)
+    assert max(r.iterations for r in runs) < 100
+
+
 def test_a_battery_in_two_processes_is_the_same_battery() -> None:
     sc = load_scenario(SCENARIOS / "narrow_corridor.yaml")
     assert run_battery(sc, range(1), jobs=2) == run_battery(sc, range(1))  # one run each
@@ -150,7 +162,7 @@ def test_battery_every_robot_deploys_on_every_shipped_map(path: Path) -> None:
     _check(run_battery(load_scenario(path), range(100, 110), jobs=2))
 
 
-def test_H_never_rises_on_the_vgvd_except_when_a_robot_gives_way() -> None:
+def test_on_the_vgvd_nobody_gives_way_and_H_never_rises() -> None:
     from dsd.build import decision_rule
     from dsd.reference import run_reference
 
@@ -166,7 +178,7 @@ def test_H_never_rises_on_the_vgvd_except_when_a_robot_gives_way() -> None:
         for k in range(1, len(run.H)):
             if not all(env.vgvd[c] for c in run.cells[k - 1]):
                 continue
-            ds = run.decisions[k - 1]
-            if any(d.mode == "yield" for d in ds):
-                continue  # a robot stepping aside may raise its own cell's cost
+            # a yield is the one step that may raise its robot's cell cost, and nobody
+            # gives way once every robot is on the VGVD
+            assert not any(d.mode == "yield" for d in run.decisions[k - 1]), (seed, k)
             assert run.H[k] <= run.H[k - 1] * (1 + 1e-12), (seed, k)
