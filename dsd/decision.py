@@ -39,13 +39,14 @@
    forbids in every round (with the right of way over every robot) while the others stay
    where they are, since (i) asks them to stay: such a step waits for the others to move.
 
-   *Pressed robots rest.* Once every robot it knows stands on the VGVD, a descent step that
-   the collision rule forbids in every round while the others stand where they are (with the
-   right of way over every robot), when every other step that lowers the cell's cost is
-   forbidden so too, is not wanted either: the robot is pressed against its neighbours
-   (robots too large for their room, whose optimum would have them closer than the rule
-   allows) and rests, mode ``rest`` with ``blocked_by`` naming the robot in the way. A step
-   forbidden only in this round still waits for its turn (``blocked``).
+   *Pressed robots rest.* Once every robot it knows stands on the VGVD, known exactly (no
+   stale or noisy position), a descent step that the collision rule forbids in every round
+   while the others stand where they are (with the right of way over every robot), when
+   every other step that lowers the cell's cost is forbidden so too, is not wanted either:
+   the robot is pressed against its neighbours (robots too large for their room, whose
+   optimum would have them closer than the rule allows) and rests, mode ``rest`` with
+   ``blocked_by`` naming the robot in the way. A step forbidden only in this round still
+   waits for its turn (``blocked``).
 
    *Claim: H* never increases once every robot is on the VGVD.* Let ``V`` be the partition
    before the round, ``F`` the robots taking descent steps, ``Q`` those taking re-partition
@@ -102,19 +103,19 @@
    with the right of way over it, from its own knowledge; if that plan's step is not allowed
    against this robot (or is held up by a third robot while this one takes away the
    neighbour's other way out), the robot takes an allowed step that frees it or makes room
-   (mode ``yield``). The prediction only picks among allowed steps, so safety never rests
-   on it; liveness does, and it is exact when both robots know the same robots (the
-   reference engine, lockstep without faults). Under a dead-band, once every robot the
-   robot knows stands on the VGVD it gives no way to a descent step: the neighbour would
-   take the room it leaves only for its own descent to want it back (robots of 0.3 m in
-   the simple room so cycled until the iteration limit), and a yield is the one step that may
-   raise H* (item 7). Before then, yields clear the way for robots still going to the
-   VGVD; a dense warehouse needs them.
+   (mode ``yield``). The prediction only picks among allowed steps, so safety never rests on
+   it; liveness does, and it is exact when both robots know the same robots (the reference
+   engine, lockstep without faults). Under a dead-band, once every robot the robot knows
+   stands on the VGVD, known exactly, it gives no way to a descent step: the neighbour would
+   take the room it leaves only for its own descent to want it back (robots of 0.3 m in the
+   simple room so cycled until the iteration limit), and a yield is the one step that may
+   raise H* (item 7). Before then, yields clear the way for robots still going to the VGVD;
+   a dense warehouse needs them.
 7. **H* and giving way**: a yield step may raise the yielding robot's own cell cost; every
    other step lowers (or keeps) its robot's cell cost with the partition fixed. Under a
-   dead-band robots give way only while some robot is off the VGVD (item 6), so H* is
-   non-increasing once every robot is on it; under the paper's rule robots give way to any
-   step, and H* may rise in an iteration with a yield step.
+   dead-band robots known exactly give way only while some robot is off the VGVD (item 6),
+   so H* is non-increasing once every robot is on it; under the paper's rule robots give way
+   to any step, and H* may rise in an iteration with a yield step.
 """
 
 from __future__ import annotations
@@ -798,22 +799,27 @@ def _repartition_step(
     return gain.step
 
 
-def _settles(rule: DecisionRule) -> bool:
-    """Whether the rule rests (a dead-band on the roadmap's steps): then, once every robot
-    it knows is on the VGVD, a robot rests when pressed against its neighbours and gives no
-    way to descent steps (module docstring, items 3 and 6)."""
-    return rule.deadband != "none" and METHODS[rule.method].step == "roadmap"
+def _settled(rule: DecisionRule, crowd: Crowd) -> bool:
+    """Whether a robot deciding from ``crowd`` rests when pressed against its neighbours and
+    gives no way to descent steps (module docstring, items 3 and 6): under a dead-band on
+    the roadmap's steps, once every robot it knows stands on the VGVD and is known exactly
+    (no stale or noisy position: a crashed robot's ghost is not pressed against)."""
+    return (
+        rule.deadband != "none"
+        and METHODS[rule.method].step == "roadmap"
+        and crowd.all_on_vgvd
+        and crowd.max_uncertainty == 0.0
+    )
 
 
 def _pressed(
     env: Environment, me: RobotView, crowd: Crowd, rule: DecisionRule, plan: _Plan
 ) -> bool:
-    """Whether ``me``, with every robot it knows on the VGVD, finds its descent step and
-    every other step that lowers its cell's cost forbidden in every round while the others
-    stand where they are (given the right of way over every robot): it is pressed against
-    its neighbours, and rests (module docstring, item 3). Only for the roadmap's steps
-    under a dead-band."""
-    if not (_settles(rule) and crowd.all_on_vgvd) or plan.mode != "gradient" or plan.step is None:
+    """Whether ``me`` finds its descent step and every other step that lowers its cell's cost
+    forbidden in every round while the others stand where they are (given the right of way
+    over every robot), when :func:`_settled`: it is pressed against its neighbours, and
+    rests (module docstring, item 3)."""
+    if not _settled(rule, crowd) or plan.mode != "gradient" or plan.step is None:
         return False
     return all(
         _blocker(env, me, crowd, c, rule, 0, way=True) is not None
@@ -845,7 +851,7 @@ def _give_way(
     near = 2.0 * rule.radius + rule.margin
     wide = _tight(near + me.uncertainty + crowd.max_uncertainty)
     close = crowd.near(p, wide, exclude=(me.id,), by="position")
-    settled = _settles(rule) and crowd.all_on_vgvd
+    settled = _settled(rule, crowd)
     for j in sorted(close.tolist(), key=lambda j: int(crowd.ids[j])):
         nb = crowd.views[j]
         if not has_way(nb.id, me.id, k):

@@ -155,24 +155,9 @@ def relevant_sources(
     """
     ids = np.fromiter((i for i, _ in others), np.int64, len(others))
     cells = np.array([c for _, c in others], dtype=np.int64).reshape(len(others), 2)
-    return _relevant(env, me_cell, me_id, ids, cells, env.centres(cells), first, gradient)
-
-
-def _relevant(
-    env: Environment,
-    me_cell: tuple[int, int],
-    me_id: int,
-    ids: NDArray[np.int64],
-    cells: NDArray[np.int64],
-    pts: NDArray[np.float64],
-    first: int,
-    gradient: Gradient,
-) -> tuple[DijkstraResult, list[int]]:
-    """:func:`relevant_sources` on arrays: the candidates' ids, cells ``(n, 2)`` and cell
-    centres ``(n, 2)``."""
     if ids.size == 0:
-        res = modified_dijkstra(env, [me_cell], 0, ids=[me_id], early_stop=True, gradient=gradient)
-        return res, [me_id]
+        return _search(env, me_cell, [me_id], cells, gradient), [me_id]
+    pts = env.centres(cells)
     p = env.centre(me_cell)
     near = np.argsort(np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]), kind="stable")
     return _add_claimants(
@@ -242,7 +227,7 @@ def own_search(
 def _local_relevant(
     env: Environment, crowd: Crowd, robot: int, cell: tuple[int, int], gradient: Gradient
 ) -> tuple[DijkstraResult, list[int]]:
-    """:func:`_relevant` over the crowd's robots on the VGVD but ``robot``, looking only at
+    """:func:`relevant_sources` over the crowd's robots on the VGVD but ``robot``, looking only at
     those near the cell: the same sources in the same order, so the same result.
 
     The :data:`FIRST_SOURCES` nearest are found by widening a place query until it holds
@@ -253,8 +238,7 @@ def _local_relevant(
     centre = env.centre(cell)
     total = crowd.count_on_vgvd - (1 if _on_vgvd_in(crowd, robot) else 0)
     if total == 0:
-        res = modified_dijkstra(env, [cell], 0, ids=[robot], early_stop=True, gradient=gradient)
-        return res, [robot]
+        return _search(env, cell, [robot], crowd.rc[:0], gradient), [robot]
     radius = 8.0 * env.cell_size
     while True:
         idx = crowd.near(centre, radius, exclude=(robot,), on_vgvd=True)
