@@ -863,7 +863,7 @@ def _give_way(
         # the neighbour's view: this robot and the others, all but itself
         theirs = _cached_plan(env, nb, crowd, rule, cache, peer=True)
         if theirs.step is None or (theirs.mode == "gradient" and settled):
-            continue  # no step, or a descent step among robots all on the VGVD
+            continue  # no step, or a descent step among robots all on the VGVD, known exactly
         t = env.centre(theirs.step)
         if step_allowed(rule, q, t, p, way=True, slack=slack):
             # Not held up by this robot. Held up by another, though, with this robot taking
