@@ -158,11 +158,16 @@ def relevant_sources(
     if ids.size == 0:
         return _search(env, me_cell, [me_id], cells, gradient), [me_id]
     pts = env.centres(cells)
-    p = env.centre(me_cell)
-    near = np.argsort(np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]), kind="stable")
+    near = _nearest_first(pts, env.centre(me_cell))
     return _add_claimants(
         env, me_cell, me_id, ids, cells, pts, near[:first], near[first:], gradient
     )
+
+
+def _nearest_first(pts: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Indices of the points ``pts`` by distance from ``p``, ties in their given order (the
+    one order both filters pick their first candidates in)."""
+    return np.argsort(np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]), kind="stable")
 
 
 def _add_claimants(
@@ -245,18 +250,14 @@ def _local_relevant(
         if idx.size >= min(FIRST_SOURCES, total):
             break
         radius *= 2.0
-    pts = crowd.centres[idx]
-    order = np.argsort(np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]), kind="stable")
-    chosen = idx[order[:FIRST_SOURCES]]
+    chosen = idx[_nearest_first(crowd.centres[idx], centre)[:FIRST_SOURCES]]
     used = [robot, *crowd.ids[chosen].tolist()]
     res = _search(env, cell, used, crowd.rc[chosen], gradient)
     if total == chosen.size:
         return res, used
     wide = claim_reach(env, res, centre)
     idx = crowd.near(centre, wide * (1 + 1e-6) + 1e-6, exclude=(robot,), on_vgvd=True)
-    pts = crowd.centres[idx]
-    order = np.argsort(np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]), kind="stable")
-    cand = idx[order]
+    cand = idx[_nearest_first(crowd.centres[idx], centre)]
     cand = cand[~np.isin(cand, chosen)]
     if cand.size == 0:
         return res, used
