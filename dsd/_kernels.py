@@ -34,6 +34,7 @@ __all__ = [
     "accumulate",
     "dijkstra_grid",
     "reset",
+    "settled_labels",
     "whole_grid_search",
 ]
 
@@ -297,6 +298,37 @@ def _search(
         if mode == MODE_OWN_CELL and cnt_me == 0:
             break
     return n_settled, hit, n_touched
+
+
+@njit(cache=True, nogil=True)
+def settled_labels(order, n, cols, settled, dist, owner, first):
+    """The ``n`` vertices a search settled (``order[:n]``), in increasing order, with their
+    ``dist``, ``owner`` and ``first`` labels. A settled region is compact, so reading the
+    ``settled`` flags over its bounding box row by row is cheaper than a sort; a sprawling
+    one (a box more than four times its size) is sorted."""
+    verts = np.empty(n, np.int64)
+    if n > 0:
+        r0 = r1 = order[0] // cols
+        c0 = c1 = order[0] % cols
+        for i in range(1, n):
+            r, c = order[i] // cols, order[i] % cols
+            r0, r1, c0, c1 = min(r0, r), max(r1, r), min(c0, c), max(c1, c)
+        if (r1 - r0 + 1) * (c1 - c0 + 1) <= 4 * n + 64:
+            m = 0
+            for r in range(r0, r1 + 1):
+                for v in range(r * cols + c0, r * cols + c1 + 1):
+                    if settled[v]:
+                        verts[m] = v
+                        m += 1
+        else:
+            verts[:] = np.sort(order[:n])
+    d = np.empty(n, dist.dtype)
+    o = np.empty(n, owner.dtype)
+    f = np.empty(n, first.dtype)
+    for i in range(n):
+        v = verts[i]
+        d[i], o[i], f[i] = dist[v], owner[v], first[v]
+    return verts, d, o, f
 
 
 @njit(cache=True, nogil=True)

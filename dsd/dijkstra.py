@@ -308,7 +308,9 @@ def local_search(
     )
     C = env.shape[1]
     try:
-        verts = np.sort(sc.order[:n_settled])
+        verts, dist, owner, first = K.settled_labels(
+            sc.order, n_settled, C, sc.done, sc.dist, sc.owner, sc.first
+        )
         reach = math.nan
         if mode == K.MODE_FIRST_TARGET and n_touched:
             touched = sc.touched[:n_touched]
@@ -319,9 +321,9 @@ def local_search(
             reach = 0.0
         return LocalResult(
             verts,
-            sc.dist[verts],
-            sc.owner[verts],
-            sc.first[verts],
+            dist,
+            owner,
+            first,
             int(hit),
             int(sc.first[hit]) if hit >= 0 else -1,
             reach,
