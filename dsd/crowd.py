@@ -37,6 +37,10 @@ if TYPE_CHECKING:
 __all__ = ["Crowd", "OwnCell", "OwnCells"]
 
 
+#: crowds of at most this many robots answer place queries by testing every robot
+_SMALL = 32
+
+
 class Crowd:
     """Robot views on ``env`` with place queries (see the module docstring).
 
@@ -57,7 +61,8 @@ class Crowd:
         #: answers that depend only on this snapshot, kept for the robots deciding from it
         self.memo: dict[object, object] = {}
         self.views = list(views)
-        self.ids = np.fromiter((v.id for v in views), np.int64, n)
+        ids = [v.id for v in views]
+        self.ids = np.array(ids, np.int64).reshape(n)
         try:
             cells = np.array([v.cell for v in views], dtype=np.float64).reshape(n, 2)
         except (TypeError, ValueError):
@@ -65,30 +70,39 @@ class Crowd:
                 env.check_cell(v.cell, f"robot {v.id} cell")  # raises, naming the robot
             raise
         R, C = env.shape
-        bad = (cells != np.floor(cells)) | (cells < 0) | (cells >= (R, C))
-        for k in np.flatnonzero(bad.any(axis=1)).tolist():
-            env.check_cell(views[k].cell, f"robot {views[k].id} cell")  # raises, naming it
         self.rc = cells.astype(np.int64)
-        self.flat = self.rc[:, 0] * C + self.rc[:, 1]
+        rows, cols = self.rc[:, 0], self.rc[:, 1]
+        if n and not (
+            (self.rc == cells).all() and rows.min() >= 0 and cols.min() >= 0
+            and rows.max() < R and cols.max() < C
+        ):  # fmt: skip
+            for v in views:
+                env.check_cell(v.cell, f"robot {v.id} cell")  # raises, naming the first
+        self.flat = rows * C + cols
         self.centres = env.centres(self.rc)
-        self.xy = self.centres.copy()
-        for k, v in enumerate(views):
-            if v.position is not None:
-                self.xy[k] = v.position
-        self.uncertainty = np.fromiter((v.uncertainty for v in views), np.float64, n)
+        pos = [v.position for v in views]
+        if None in pos:
+            self.xy = self.centres.copy()
+            for k, p in enumerate(pos):
+                if p is not None:
+                    self.xy[k] = p
+        else:
+            self.xy = np.array(pos, dtype=np.float64).reshape(n, 2)
+        self.uncertainty = np.array([v.uncertainty for v in views], np.float64).reshape(n)
         self.max_uncertainty = float(self.uncertainty.max()) if n else 0.0
         # how far a position may be from its cell centre (localisation noise, motion)
         off = self.xy - self.centres
         self._offset = float(np.sqrt((off * off).sum(axis=1)).max()) if n else 0.0
-        self.on_vgvd = env.vgvd[self.rc[:, 0], self.rc[:, 1]] if n else np.zeros(0, bool)
-        self.all_on_vgvd = bool(self.on_vgvd.all())
-        self.count_on_vgvd = int(self.on_vgvd.sum())
-        self.index = {int(i): k for k, i in enumerate(self.ids)}
+        self.on_vgvd = env.vgvd[rows, cols]
+        self.count_on_vgvd = int(np.count_nonzero(self.on_vgvd))
+        self.all_on_vgvd = self.count_on_vgvd == n
+        self.index = {int(i): k for k, i in enumerate(ids)}
         if len(self.index) != n:
             dup = sorted({int(i) for i in self.ids if (self.ids == i).sum() > 1})
             raise GraphError(f"robot ids must be distinct, got {dup} more than once")
+        self._all = np.arange(n)
         self._by_x = np.argsort(self.centres[:, 0], kind="stable")
-        self._xs = self.centres[self._by_x, 0] if n else np.zeros(0)
+        self._xs = self.centres[self._by_x, 0]
 
     def __len__(self) -> int:
         return len(self.views)
@@ -106,11 +120,15 @@ class Crowd:
         position (``by="position"``) is closer than ``radius`` to ``point``, but the ids in
         ``exclude``; only those on the VGVD with ``on_vgvd``."""
         x0, y0 = float(point[0]), float(point[1])
-        wide = radius + (self._offset if by == "position" else 0.0)
-        lo = int(np.searchsorted(self._xs, x0 - wide, side="left"))
-        hi = int(np.searchsorted(self._xs, x0 + wide, side="right"))
-        k = np.sort(self._by_x[lo:hi])
-        pts = self.xy[k] if by == "position" else self.centres[k]
+        if len(self.views) <= _SMALL:  # the strip would save less than it costs
+            k = self._all
+            pts = self.xy if by == "position" else self.centres
+        else:
+            wide = radius + (self._offset if by == "position" else 0.0)
+            lo = int(np.searchsorted(self._xs, x0 - wide, side="left"))
+            hi = int(np.searchsorted(self._xs, x0 + wide, side="right"))
+            k = np.sort(self._by_x[lo:hi])
+            pts = self.xy[k] if by == "position" else self.centres[k]
         keep = np.hypot(pts[:, 0] - x0, pts[:, 1] - y0) < radius
         if on_vgvd:
             keep &= self.on_vgvd[k]

@@ -85,6 +85,7 @@ class Environment:
     frame_origin: tuple[float, float] | None = None
     ticks: NDArray[np.int64] = field(init=False, repr=False)
     tick: float = field(init=False, repr=False)
+    _shape: tuple[int, int] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         R, C = self.free.shape
@@ -103,6 +104,7 @@ class Environment:
         if not np.all(np.isfinite(self.density)) or np.any(self.density < 0):
             raise GraphError("`density` must be finite and non-negative")
         ticks, tick = _edge_ticks(self.w1, self.w2, self.cell_size, R * C)
+        object.__setattr__(self, "_shape", (int(R), int(C)))
         object.__setattr__(self, "ticks", ticks)
         object.__setattr__(self, "tick", tick)
         for name in ("free", "vgvd", "density", "edges", "clearance"):
@@ -144,7 +146,7 @@ class Environment:
     @property
     def shape(self) -> tuple[int, int]:
         """``(rows, cols)``."""
-        return (int(self.free.shape[0]), int(self.free.shape[1]))
+        return self._shape
 
     @property
     def cell_area(self) -> float:
@@ -154,15 +156,15 @@ class Environment:
     def centre(self, cell: tuple[int, int]) -> NDArray[np.float64]:
         """World point ``(x, y)`` of the centre of ``cell``."""
         r, c = cell
-        return np.array([(c + 0.5) * self.cell_size, (self.shape[0] - r - 0.5) * self.cell_size])
+        return np.array([(c + 0.5) * self.cell_size, (self._shape[0] - r - 0.5) * self.cell_size])
 
     def centres(self, cells: ArrayLike) -> NDArray[np.float64]:
         """Centres of an ``(n, 2)`` array of cells, as ``(n, 2)`` world points."""
         a = np.asarray(cells, dtype=np.float64).reshape(-1, 2)
-        return np.stack(
-            [(a[:, 1] + 0.5) * self.cell_size, (self.shape[0] - a[:, 0] - 0.5) * self.cell_size],
-            axis=1,
-        )
+        out = np.empty_like(a)
+        np.multiply(a[:, 1] + 0.5, self.cell_size, out=out[:, 0])
+        np.multiply(self._shape[0] - a[:, 0] - 0.5, self.cell_size, out=out[:, 1])
+        return out
 
     def to_frame(self, points: ArrayLike) -> NDArray[np.float64]:
         """Image-frame points ``(..., 2)`` in the scenario's frame (:attr:`frame_origin`)."""
