@@ -100,7 +100,6 @@ class Crowd:
         if len(self.index) != n:
             dup = sorted({int(i) for i in self.ids if (self.ids == i).sum() > 1})
             raise GraphError(f"robot ids must be distinct, got {dup} more than once")
-        self._all = np.arange(n)
         self._by_x = np.argsort(self.centres[:, 0], kind="stable")
         self._xs = self.centres[self._by_x, 0]
 
@@ -121,7 +120,7 @@ class Crowd:
         ``exclude``; only those on the VGVD with ``on_vgvd``."""
         x0, y0 = float(point[0]), float(point[1])
         if len(self.views) <= _SMALL:  # the strip would save less than it costs
-            k = self._all
+            k = None
             pts = self.xy if by == "position" else self.centres
         else:
             wide = radius + (self._offset if by == "position" else 0.0)
@@ -131,12 +130,16 @@ class Crowd:
             pts = self.xy[k] if by == "position" else self.centres[k]
         keep = np.hypot(pts[:, 0] - x0, pts[:, 1] - y0) < radius
         if on_vgvd:
-            keep &= self.on_vgvd[k]
+            keep &= self.on_vgvd if k is None else self.on_vgvd[k]
         for i in exclude:
             j = self.index.get(int(i))
-            if j is not None:
+            if j is None:
+                continue
+            if k is None:
+                keep[j] = False
+            else:
                 keep &= k != j
-        return k[keep]
+        return np.flatnonzero(keep) if k is None else k[keep]
 
     def others(self, exclude: Iterable[int], *, on_vgvd: bool = False) -> NDArray[np.int64]:
         """Indices, in crowd order, of every robot but the ids in ``exclude``; only those on

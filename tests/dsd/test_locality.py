@@ -25,11 +25,12 @@ from .helpers import random_env, random_sources
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.parametrize("n", [6, 60])  # a small crowd tests every robot, a large one a strip
 @pytest.mark.parametrize("seed", range(6))
-def test_near_is_a_brute_force_range_query(seed: int) -> None:
+def test_near_is_a_brute_force_range_query(seed: int, n: int) -> None:
     env = random_env(seed, 30, 40)
     rng = np.random.default_rng(seed)
-    cells = random_sources(env, seed, 60)
+    cells = random_sources(env, seed, n)
     views = [
         RobotView(
             i,
@@ -45,12 +46,15 @@ def test_near_is_a_brute_force_range_query(seed: int) -> None:
         r = float(rng.random() * 8)
         skip = {int(i) for i in rng.choice(len(views), 3)}
         for by, pts in (("cell", crowd.centres), ("position", crowd.xy)):
-            want = [
-                k
-                for k in range(len(views))
-                if np.hypot(*(pts[k] - p)) < r and views[k].id not in skip
-            ]
-            assert crowd.near(p, r, exclude=skip, by=by).tolist() == want
+            for on in (False, True):
+                want = [
+                    k
+                    for k in range(len(views))
+                    if np.hypot(*(pts[k] - p)) < r
+                    and views[k].id not in skip
+                    and (env.vgvd[views[k].cell] or not on)
+                ]
+                assert crowd.near(p, r, exclude=skip, by=by, on_vgvd=on).tolist() == want
 
 
 def test_a_crowd_names_the_robot_at_fault() -> None:
