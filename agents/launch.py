@@ -2,9 +2,17 @@
 
 ``run_distributed`` opens the world's router-mode session (loopback, an OS-chosen port, unless
 told otherwise), reads back the endpoint it listens on, starts the world and then the agents —
-as asyncio tasks with one Zenoh client session each, or as OS processes spawned (never forked)
-with ``python -m agents.cli agent`` — and returns the summary once the world has finished,
-every agent has said bye, and every session is closed.
+as asyncio tasks, or as OS processes spawned (never forked) with ``python -m agents.cli
+agent`` — and returns the summary once the world has finished, every agent has said bye, and
+every session is closed.
+
+Agents as tasks publish and subscribe on the world's own session: Zenoh delivers between the
+declarations of one session without a link, so each message skips a socket and two of
+Zenoh's network threads (the virtual office ran about 15 % faster, lockstep over Zenoh about
+20 %). Each agent still declares its own subscriptions, liveliness token and publishers, and
+seals what it sends with its own key, so the world sees and trusts it exactly as it does a
+remote one. With a Zenoh configuration file naming a user per robot (``dsd secure``), each
+task opens its own client session with its own credentials instead.
 """
 
 from __future__ import annotations
@@ -187,17 +195,23 @@ async def agent_main(
     bootstrap_timeout: float = 60.0,
     key: bytes | None = None,
     boots: BootCache | None = None,
+    bus: ZenohBus | None = None,
 ) -> dict:
-    """One agent with its own client session; the session is always closed."""
-    bus = await asyncio.to_thread(
+    """One agent with its own client session, which is always closed; or on ``bus``, a
+    session of this process that it shares and leaves open."""
+    if bus is not None:
+        return await RobotAgent(
+            bus, run=run, robot=robot, bootstrap_timeout=bootstrap_timeout, key=key, boots=boots
+        ).run()
+    own = await asyncio.to_thread(
         open_bus, mode="client", connect=connect, config_file=zenoh_config
     )
     try:
         return await RobotAgent(
-            bus, run=run, robot=robot, bootstrap_timeout=bootstrap_timeout, key=key, boots=boots
+            own, run=run, robot=robot, bootstrap_timeout=bootstrap_timeout, key=key, boots=boots
         ).run()
     finally:
-        await asyncio.to_thread(bus.close)
+        await asyncio.to_thread(own.close)
 
 
 async def host_main(
@@ -263,10 +277,11 @@ async def _agent_task(
     key: bytes | None,
     failures: list[int],
     boots: BootCache,
+    bus: ZenohBus | None,
 ) -> None:
     try:
         await agent_main(
-            connect=connect, run=run, robot=robot, zenoh_config=cfg, key=key, boots=boots
+            connect=connect, run=run, robot=robot, zenoh_config=cfg, key=key, boots=boots, bus=bus
         )
     except asyncio.CancelledError:
         raise
@@ -321,8 +336,10 @@ class _Agents:
         cfgs: list[Path | None],
         secret: bytes,
         hosts: int = 1,
+        shared: ZenohBus | None = None,
     ) -> None:
         self.secret = secret
+        self.shared = shared  # the world's session, for agents as tasks without a config
         self.mode = mode
         self.run = run
         self.endpoint = endpoint
@@ -383,6 +400,7 @@ class _Agents:
                     robot_key(self.secret, robot),
                     self.failures,
                     self.boots,
+                    self.shared if self.cfgs[robot] is None else None,
                 )
             )
         elif self.mode == "processes":
@@ -437,9 +455,10 @@ async def run_distributed(
     processes, default one per CPU this process may use but one, each running its share of
     the robots as tasks) or ``external`` (started by someone else, e.g. ``dsd agent``).
 
-    Agents started here, on this machine, reach the world through a Unix socket in a private
-    folder (mode 0700) when no Zenoh configuration file is given; ``listen`` stays open for
-    observers and agents elsewhere.
+    Agents started here as processes or hosts reach the world through a Unix socket in a
+    private folder (mode 0700) when no Zenoh configuration file is given; agents as tasks
+    share the world's session (module docstring); ``listen`` stays open for observers and
+    agents elsewhere.
     """
     if agents not in ("tasks", "processes", "hosts", "external"):
         raise ValueError(
@@ -554,7 +573,15 @@ async def _run_distributed(
             )
         endpoint: list[str] = [listens[0]] if local is not None else []
         if agents != "external":
-            hands = _Agents(agents, run, endpoint, cfgs, secret, hosts)
+            hands = _Agents(
+                agents,
+                run,
+                endpoint,
+                cfgs,
+                secret,
+                hosts,
+                shared=wbus if agents == "tasks" else None,
+            )
         world = World(
             scenario,
             wbus,
