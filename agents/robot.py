@@ -18,6 +18,7 @@ import logging
 import secrets
 import threading
 import time
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -119,6 +120,38 @@ def _decider() -> ThreadPoolExecutor:
         if _DECIDER is None:
             _DECIDER = ThreadPoolExecutor(1, thread_name_prefix="dsd-decide")
         return _DECIDER
+
+
+_WARM: weakref.WeakSet[Environment] = weakref.WeakSet()  # maps this process decided on
+_WARM_LOCK = threading.Lock()
+
+
+def warm_up(env: Environment, rule: DecisionRule, ids: tuple[int, int]) -> None:
+    """Take the decision path once on ``env`` (once per process), from a cell off the VGVD
+    and from one on it with a neighbour, and throw the decisions away.
+
+    A process's first decision loads every compiled kernel from numba's cache and builds
+    the map's own caches: about a second of CPU, mostly holding the GIL. Taken before the
+    agent says hello, that second falls before the world's clock starts. Taken in the
+    first realtime period, it starved the heartbeat threads: 20 agent processes on 2 CPUs
+    were all taken for dead within 5 s. The caches it fills are exact (what is computed
+    is the same with or without them), so a run does not change; ``ids`` are two ids no
+    robot of the run has."""
+    with _WARM_LOCK:
+        if env in _WARM:
+            return
+        _WARM.add(env)
+    on = np.argwhere(env.vgvd)
+    off = np.argwhere(env.free & ~env.vgvd)
+    if len(on) < 2:
+        return
+    nb = RobotView(ids[1], (int(on[len(on) // 2][0]), int(on[len(on) // 2][1])))
+    starts = [(int(on[0][0]), int(on[0][1]))]
+    if len(off):
+        starts.append((int(off[0][0]), int(off[0][1])))
+    for cell in starts:
+        if cell != nb.cell:
+            decide(env, RobotView(ids[0], cell), [nb], rule)
 
 
 class BootCache:
@@ -317,6 +350,10 @@ class RobotAgent:
         world_tok = self.bus.watch_tokens(
             keys.world_alive(self.run_id), lambda k: None, lambda k: box.put(_WORLD_GONE)
         )
+        assert self.env is not None
+        self.rule = self._rule()  # once: the run's parameters do not change
+        n = self.cfg.n_robots
+        await asyncio.to_thread(warm_up, self.env, self.rule, (n, n + 1))
         tok = self.bus.token(keys.alive(self.run_id, self.robot))
         try:
             self._up(Hello(self.robot))
@@ -386,8 +423,7 @@ class RobotAgent:
     def _decide(self) -> Command:
         assert self.env is not None
         me, nbs = self._views()
-        if self.rule is None:
-            self.rule = self._rule()  # once: the run's parameters do not change
+        assert self.rule is not None
         d = decide(self.env, me, nbs, self.rule, self.plans, round=self._round())
         self.stats["decisions"] += 1
         self.stats["moves"] += int(d.moves)
