@@ -321,8 +321,9 @@ def agent_configs(world_config: Path | None, n: int) -> list[Path | None]:
 class _Agents:
     """Starts and kills the agents of one run (the world's :class:`~agents.world.Actuator`).
 
-    Tasks: one asyncio task per agent (kill = cancel, which closes its session); they share
-    one decoded map. Processes: one ``python -m agents.cli agent`` per agent, spawned, never
+    Tasks: one asyncio task per agent (kill = cancel, which undeclares its subscriptions
+    and liveliness token, or closes its own session when it has one); they share one
+    decoded map. Processes: one ``python -m agents.cli agent`` per agent, spawned, never
     forked (kill = SIGKILL of its process group). Hosts: ``hosts`` such processes, each
     running a contiguous share of the robots as tasks (``dsd agent --robots``); a robot of
     a host cannot be killed or started alone, so the faults that need that are refused
