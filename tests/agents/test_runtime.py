@@ -279,3 +279,38 @@ async def test_a_run_id_already_on_the_network_is_refused(tmp_path: Path) -> Non
         assert not (tmp_path / "b").exists()
     finally:
         net.close()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_warming_up_changes_no_decision(seed: int) -> None:
+    """An agent takes the decision path once before it says hello (agents.robot.warm_up);
+    what that fills in (the map's caches, the region-cost memo) must change nothing that
+    a robot then decides. Two copies of one map: one warmed, one not."""
+    from agents.robot import warm_up
+    from dsd.decision import PlanCache, RobotView, decide
+    from tests.dsd.helpers import random_env, random_sources
+
+    warm, cold = random_env(seed, 30, 40), random_env(seed, 30, 40)
+    rule = DecisionRule(radius=0.2, margin=0.05)
+    warm_up(warm, rule, (90, 91))
+    cells = random_sources(warm, seed, 6)
+    caches = {e: [PlanCache() for _ in cells] for e in ("warm", "cold")}
+    for rnd in range(3):
+        views = [RobotView(i, c) for i, c in enumerate(cells)]
+        got = [
+            [decide(env, v, views, rule, caches[name][v.id], round=rnd) for v in views]
+            for name, env in (("warm", warm), ("cold", cold))
+        ]
+        assert [(d.target, d.mode) for d in got[0]] == [(d.target, d.mode) for d in got[1]]
+        cells = [d.target for d in got[0]]
+
+
+def test_warming_up_a_map_without_a_roadmap_or_without_cells_off_it() -> None:
+    from agents.robot import warm_up
+    from dsd import Environment
+
+    rule = DecisionRule(radius=0.2, margin=0.05)
+    free = np.ones((6, 8), bool)
+    for vgvd in (np.zeros_like(free), free.copy()):
+        env = Environment.from_arrays(free, vgvd, 1.0, w1=10.0, w2=1.0, cell_size=0.5)
+        warm_up(env, rule, (10, 11))  # nothing to take the path from, or no way off: no error
