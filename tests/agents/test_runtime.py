@@ -17,15 +17,17 @@ from agents.bus import MemoryNetwork
 from agents.config import encode_bootstrap
 from agents.launch import run_distributed
 from agents.messages import State, decode
-from agents.robot import RobotAgent
+from agents.robot import RobotAgent, warm_up
 from agents.transport import open_bus
 from agents.world import World
-from dsd import DecisionRule, load_scenario, run_reference
+from dsd import DecisionRule, Environment, load_scenario, run_reference
 from dsd.build import build_environment, margin
+from dsd.decision import PlanCache, RobotView, decide
 from dsd.errors import DsdError
 from dsd.record import Summary
 from tests.agents.helpers import variant
 from tests.conftest import SCENARIOS, shipped_reference
+from tests.dsd.helpers import random_env, random_sources
 
 
 def reference(name: str):  # type: ignore[no-untyped-def]
@@ -286,10 +288,6 @@ def test_warming_up_changes_no_decision(seed: int) -> None:
     """An agent takes the decision path once before it says hello (agents.robot.warm_up);
     what that fills in (the map's caches, the region-cost memo) must change nothing that
     a robot then decides. Two copies of one map: one warmed, one not."""
-    from agents.robot import warm_up
-    from dsd.decision import PlanCache, RobotView, decide
-    from tests.dsd.helpers import random_env, random_sources
-
     warm, cold = random_env(seed, 30, 40), random_env(seed, 30, 40)
     rule = DecisionRule(radius=0.2, margin=0.05)
     warm_up(warm, rule, (90, 91))
@@ -306,9 +304,6 @@ def test_warming_up_changes_no_decision(seed: int) -> None:
 
 
 def test_warming_up_a_map_without_a_roadmap_or_without_cells_off_it() -> None:
-    from agents.robot import warm_up
-    from dsd import Environment
-
     rule = DecisionRule(radius=0.2, margin=0.05)
     free = np.ones((6, 8), bool)
     for vgvd in (np.zeros_like(free), free.copy()):
