@@ -105,7 +105,7 @@ async def test_a_lockstep_run_is_kept_to_one_cpu_and_gives_it_back(tmp_path: Pat
     assert spread.extra["cpus"] is None
     ref, _run, _env = run_scenario_reference(sc, None)
     assert summary.H == spread.H == ref.H
-    # agents started here reached the world through a private Unix socket, removed after
+    # the run opened a private Unix socket for agents started here, removed after
     local = [ep for ep in world.endpoint if ep.startswith("unixsock-stream/")]
     assert local and any(ep.startswith("tcp/127.0.0.1:") for ep in world.endpoint)
     folder = Path(local[0].split("/", 1)[1]).parent
