@@ -199,19 +199,18 @@ async def agent_main(
 ) -> dict:
     """One agent with its own client session, which is always closed; or on ``bus``, a
     session of this process that it shares and leaves open."""
-    if bus is not None:
+    own = None
+    if bus is None:
+        bus = own = await asyncio.to_thread(
+            open_bus, mode="client", connect=connect, config_file=zenoh_config
+        )
+    try:
         return await RobotAgent(
             bus, run=run, robot=robot, bootstrap_timeout=bootstrap_timeout, key=key, boots=boots
         ).run()
-    own = await asyncio.to_thread(
-        open_bus, mode="client", connect=connect, config_file=zenoh_config
-    )
-    try:
-        return await RobotAgent(
-            own, run=run, robot=robot, bootstrap_timeout=bootstrap_timeout, key=key, boots=boots
-        ).run()
     finally:
-        await asyncio.to_thread(own.close)
+        if own is not None:
+            await asyncio.to_thread(own.close)
 
 
 async def host_main(

@@ -299,7 +299,8 @@ def test_warming_up_changes_no_decision(seed: int) -> None:
             [decide(env, v, views, rule, caches[name][v.id], round=rnd) for v in views]
             for name, env in (("warm", warm), ("cold", cold))
         ]
-        assert [(d.target, d.mode) for d in got[0]] == [(d.target, d.mode) for d in got[1]]
+        said = [[(d.target, d.mode, d.blocked_by) for d in ds] for ds in got]
+        assert said[0] == said[1]
         cells = [d.target for d in got[0]]
 
 
