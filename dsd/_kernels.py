@@ -32,6 +32,7 @@ __all__ = [
     "MODE_OWN_CELL",
     "MODE_SETTLE_TARGETS",
     "accumulate",
+    "bordering_owners",
     "dijkstra_grid",
     "reset",
     "settled_labels",
@@ -329,6 +330,29 @@ def settled_labels(order, n, cols, settled, dist, owner, first):
         v = verts[i]
         d[i], o[i], f[i] = dist[v], owner[v], first[v]
     return verts, d, o, f
+
+
+@njit(cache=True, nogil=True)
+def bordering_owners(order, n, cols, edges, owner, me, n_src):
+    """Which sources label a vertex next to source ``me``'s settled vertices, after a search
+    that settled ``order[:n]``: ``out[s]`` is True when some edge joins a vertex settled for
+    ``me`` to one labelled ``s`` (settled or not). After ``MODE_OWN_CELL`` these are the
+    sources that bound ``me``'s cell; the others could be left out and the cell would stay."""
+    out = np.zeros(n_src, np.bool_)
+    offs = np.empty(8, np.int64)
+    for k in range(8):
+        offs[k] = DIR_DR[k] * cols + DIR_DC[k]
+    for i in range(n):
+        q = order[i]
+        if owner[q] != me:
+            continue
+        ed = edges[q]
+        for k in range(8):
+            if (ed >> k) & 1:
+                o = owner[q + offs[k]]
+                if o >= 0 and o != me:
+                    out[o] = True
+    return out
 
 
 @njit(cache=True, nogil=True)

@@ -123,6 +123,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Literal
 
 import numpy as np
@@ -135,8 +136,8 @@ from .dijkstra import GRADIENTS, DijkstraResult, Gradient, local_search
 from .environment import Environment
 from .errors import GraphError
 from .methods import METHODS, euclidean_cells, free_centres
-from .neighbours import claim_reach, own_search
-from .repartition import Gain, move_gain, priority
+from .neighbours import ClaimBound, claim_reach, own_search
+from .repartition import Gain, Reliance, priced_gain, priority
 
 __all__ = [
     "DEADBANDS",
@@ -394,12 +395,15 @@ class _Plan:
     origin: tuple[int, int] | None = None
     region: NDArray[np.int64] | None = None  # flat vertices of the own cell
     region_d: NDArray[np.float64] | None = None  # and their d* (rest plans on the VGVD)
-    # a rest plan's re-partition price, and what it depends on beyond the plan's own cell
-    gain: tuple[tuple[object, ...], Gain] | None = None
+    # a rest plan's re-partition price: the robots it depended on, the price, and what the
+    # price relies on beyond the plan's own cell
+    gain: tuple[tuple[object, ...], Gain, Reliance | None] | None = None
     here: float = 0.0
     alts: list[tuple[int, int]] | None = None
     # robots farther than ``reach`` metres (cell centres) cannot change the plan
     reach: float = math.inf
+    # from the robot's own search: what the plan relies on (see `_still_holds`)
+    border: tuple[frozenset[int], ClaimBound] | None = None
 
     def alternatives(self, env: Environment) -> list[tuple[int, int]]:
         """Other steps that lower the own cell's cost (partition fixed), best first."""
@@ -592,12 +596,31 @@ def _plan_gradient(env: Environment, me: RobotView, crowd: Crowd, rule: Decision
     cell = me.cell
     centre = env.centre(cell)
     res_md: DijkstraResult | OwnCell
+    border = None
     if _shares_cells(crowd, me):
         res_md = crowd.own_cells(rule.gradient).of(me.id)
-        shaped = res_md.sources_reach
+        reach = _tight(max(claim_reach(env, res_md, centre), res_md.sources_reach))
     else:
-        res_md, shaped = own_search(env, crowd, me.id, cell, rule.gradient)
-    reach = _tight(max(claim_reach(env, res_md, centre), shaped))
+        found = own_search(env, crowd, me.id, cell, rule.gradient)
+        res_md = found.result
+        claims = ClaimBound(env, res_md)
+        reach = _tight(max(claims.reach(centre), found.shaped))
+        if res_md.cell_vertices().size:
+            border = (found.bordering, claims)
+    plan = _plan_cell(env, me, rule, res_md, reach)
+    plan.border = border
+    return plan
+
+
+def _plan_cell(
+    env: Environment,
+    me: RobotView,
+    rule: DecisionRule,
+    res_md: DijkstraResult | OwnCell,
+    reach: float,
+) -> _Plan:
+    """:func:`_plan_gradient`'s plan from the robot's cell ``res_md``."""
+    cell = me.cell
     grad = res_md.gradient
     own = res_md.cell_vertices()
     size = int(own.size)
@@ -688,10 +711,19 @@ def _cached_plan(
     old = cache.peers.get(me.id) if peer else (cache.key, cache.plan)
     reach = None
     if old is not None and old[0] is not None and old[1] is not None:
-        reach = old[1].reach
-        if old[0] == _plan_key(env, me, crowd, rule, reach):
+        plan = old[1]
+        reach = plan.reach
+        key = _plan_key(env, me, crowd, rule, reach)
+        if old[0] == key or (
+            plan.border is not None
+            and _still_holds(env, old[0], key, plan.border[0], plan.border[1].may_claim)
+        ):
+            if peer:
+                cache.peers[me.id] = (key, plan)
+            else:
+                cache.key = key
             cache.hits += 0 if peer else 1
-            return old[1]
+            return plan
     cache.misses += 0 if peer else 1
     plan = _plan(env, me, crowd, rule, reach)
     key = _plan_key(env, me, crowd, rule, plan.reach)
@@ -700,6 +732,40 @@ def _cached_plan(
     else:
         cache.key, cache.plan = key, plan
     return plan
+
+
+def _rows(seen: object) -> set[tuple[int, int, int]]:
+    """The ``(id, row, col)`` rows of a :meth:`Crowd.seen` answer."""
+    assert isinstance(seen, bytes)
+    return {(i, r, c) for i, r, c in np.frombuffer(seen, np.int64).reshape(-1, 3).tolist()}
+
+
+def _still_holds(
+    env: Environment,
+    old: tuple[object, ...],
+    new: tuple[object, ...],
+    robots: frozenset[int],
+    spoilt_by: Callable[[NDArray[np.float64]], NDArray[np.bool_] | bool],
+) -> bool:
+    """Whether what was computed when the robots looked at were as in the key ``old`` (a
+    plan, a gain) is still right with them as in ``new``: the same robot, cell and radius,
+    none of ``robots`` (those it relies on) changed cell, came or went, and ``spoilt_by``
+    finds none of the robots that came or changed cell where it could change the answer.
+
+    A plan from the robot's own search relies on the robots whose cells border its own,
+    and on no robot standing where it might claim part of it (:class:`~dsd.neighbours.
+    OwnSearch`): the cell, and so the plan, is then the same as with the robots as they
+    were. A robot that moves without touching either may make every decision around it
+    re-plan otherwise (a third of them on the office under the virtual clock)."""
+    if old[:-1] != new[:-1]:
+        return False
+    was, now = _rows(old[-1]), _rows(new[-1])
+    if any(r[0] in robots for r in was ^ now):
+        return False
+    came = sorted(now - was)
+    if not came:
+        return True
+    return not np.any(spoilt_by(env.centres([(r, c) for _, r, c in came])))
 
 
 #: cells: a re-partition step that changes the cell of a robot farther away than this many
@@ -718,12 +784,19 @@ def _cached_gain(env: Environment, me: RobotView, crowd: Crowd, plan: _Plan) -> 
         hit = crowd.memo.get(memo_key)
         if isinstance(hit, Gain):
             return hit
-    if plan.gain is not None and plan.gain[0] == _gain_key(env, me, crowd, plan.gain[1].depends):
-        return plan.gain[1]
-    gain = move_gain(env, crowd, me.id, plan.proposed, (plan.region, plan.region_d))
+    if plan.gain is not None:
+        was, gain, relies = plan.gain
+        key = _gain_key(env, me, crowd, gain.depends)
+        if was == key or (
+            relies is not None
+            and _still_holds(env, was, key, relies.robots, partial(relies.spoilt_by, env))
+        ):
+            plan.gain = (key, gain, relies)
+            return gain
+    gain, relies = priced_gain(env, crowd, me.id, plan.proposed, (plan.region, plan.region_d))
     if crowd.shared:
         crowd.memo[memo_key] = gain
-    plan.gain = (_gain_key(env, me, crowd, gain.depends), gain)
+    plan.gain = (_gain_key(env, me, crowd, gain.depends), gain, relies)
     return gain
 
 

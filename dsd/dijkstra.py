@@ -177,7 +177,8 @@ class LocalResult:
     ``MODE_FIRST_TARGET`` and its first vertex (-1 if none); ``reach``, in that mode only (NaN
     otherwise), the largest distance in metres from the first source's cell centre to a
     vertex the search wrote (which bounds every vertex whose target or blocked status could
-    have changed the result).
+    have changed the result); ``bordering``, in ``MODE_OWN_CELL`` only, which sources label
+    a vertex next to the robot's cell (:func:`dsd._kernels.bordering_owners`).
     """
 
     verts: NDArray[np.int64]
@@ -187,6 +188,7 @@ class LocalResult:
     hit: int
     hit_first: int
     reach: float
+    bordering: NDArray[np.bool_] | None = None
 
 
 class _Scratch:
@@ -319,6 +321,11 @@ def local_search(
             reach = math.sqrt(int((dr * dr + dc * dc).max())) * env.cell_size
         elif mode == K.MODE_FIRST_TARGET:
             reach = 0.0
+        bordering = None
+        if mode == K.MODE_OWN_CELL and me >= 0:
+            bordering = K.bordering_owners(
+                sc.order, n_settled, C, env.edges.ravel(), sc.owner, int(me), len(src)
+            )
         return LocalResult(
             verts,
             dist,
@@ -327,6 +334,7 @@ def local_search(
             int(hit),
             int(sc.first[hit]) if hit >= 0 else -1,
             reach,
+            bordering,
         )
     finally:
         K.reset(sc.touched, n_touched, sc.dist, sc.owner, sc.first, sc.pred, sc.done)
@@ -418,6 +426,13 @@ class DijkstraResult:
     def cell_vertices(self) -> NDArray[np.int64]:
         """Flat indices of the robot's own cell, in increasing order."""
         return self._labels.verts[self._own]
+
+    def bordering(self) -> list[int] | None:
+        """The sources (indices) that label a vertex next to the robot's cell, if the search
+        stopped early (else None): with only them and the robot as sources the cell would be
+        the same (:func:`dsd.neighbours.own_search`)."""
+        b = self._labels.bordering
+        return None if b is None else np.flatnonzero(b).tolist()
 
     def cell_distances(self) -> NDArray[np.float64]:
         """d* of the robot's own cell's vertices (aligned with :meth:`cell_vertices`)."""

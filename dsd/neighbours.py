@@ -22,7 +22,7 @@ the test until none does.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,7 +34,15 @@ from .environment import Environment
 if TYPE_CHECKING:
     from .crowd import Crowd
 
-__all__ = ["claim_possible", "claim_reach", "own_search", "relevant_sources", "vgvd_distance"]
+__all__ = [
+    "ClaimBound",
+    "OwnSearch",
+    "claim_possible",
+    "claim_reach",
+    "own_search",
+    "relevant_sources",
+    "vgvd_distance",
+]
 
 
 def vgvd_distance(env: Environment) -> NDArray[np.float64]:
@@ -90,40 +98,57 @@ def _claim_bound(
     return x, y, slack * (1 + 1e-9) + 1e-12
 
 
+class ClaimBound:
+    """The bound of the module docstring over one robot's cell, kept: which robots standing
+    on the VGVD might claim part of it, and how far from the robot they can be."""
+
+    def __init__(self, env: Environment, res: _CellLike) -> None:
+        self.w2 = float(env.w2)
+        self.x, self.y, self.bound = _claim_bound(env, res)
+
+    def may_claim(self, pts: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """For each point of ``pts`` (metres, shape ``(n, 2)``), whether a robot standing
+        on the VGVD there might claim part of the cell."""
+        x, y, bound = self.x, self.y, self.bound
+        out = np.zeros(len(pts), dtype=bool)
+        if x.size == 0:
+            return out
+        # Prefilter, exact: the distance to the cell's bounding box is a lower bound of the
+        # distance to any of its centres, so a candidate too far from the box cannot claim.
+        gx = np.maximum(np.maximum(x.min() - pts[:, 0], pts[:, 0] - x.max()), 0.0)
+        gy = np.maximum(np.maximum(y.min() - pts[:, 1], pts[:, 1] - y.max()), 0.0)
+        maybe = np.flatnonzero(self.w2 * np.hypot(gx, gy) <= bound.max())
+        for a in range(0, maybe.size, 64):  # 64 candidates x the cell at a time
+            k = maybe[a : a + 64]
+            lb = self.w2 * np.hypot(
+                x[None, :] - pts[k, 0][:, None], y[None, :] - pts[k, 1][:, None]
+            )
+            out[k] = (lb <= bound[None, :]).any(axis=1)
+        return out
+
+    def reach(self, centre: NDArray[np.float64]) -> float:
+        """Metres from ``centre`` (the robot's cell centre) beyond which no robot can claim
+        any of the cell, from the cell's farthest side."""
+        if self.x.size == 0:
+            return 0.0
+        return float(
+            np.max(np.hypot(self.x - centre[0], self.y - centre[1]) + self.bound / self.w2)
+        )
+
+
 def claim_possible(
     env: Environment, res: DijkstraResult, candidates: Sequence[tuple[int, int]]
 ) -> NDArray[np.bool_]:
     """For each candidate cell, whether a robot there might claim part of ``res``'s cell."""
     if not candidates:
         return np.zeros(0, dtype=bool)
-    return _may_claim(env, res, env.centres(candidates))
-
-
-def _may_claim(env: Environment, res: _CellLike, pts: NDArray[np.float64]) -> NDArray[np.bool_]:
-    """:func:`claim_possible` for cell centres ``pts`` (metres, shape ``(n, 2)``)."""
-    x, y, bound = _claim_bound(env, res)
-    out = np.zeros(len(pts), dtype=bool)
-    if x.size == 0:
-        return out
-    # Prefilter, exact: the distance to the cell's bounding box is a lower bound of the
-    # distance to any of its centres, so a candidate too far from the box cannot claim.
-    gx = np.maximum(np.maximum(x.min() - pts[:, 0], pts[:, 0] - x.max()), 0.0)
-    gy = np.maximum(np.maximum(y.min() - pts[:, 1], pts[:, 1] - y.max()), 0.0)
-    maybe = np.flatnonzero(env.w2 * np.hypot(gx, gy) <= bound.max())
-    for a in range(0, maybe.size, 64):  # 64 candidates x the cell at a time
-        k = maybe[a : a + 64]
-        lb = env.w2 * np.hypot(x[None, :] - pts[k, 0][:, None], y[None, :] - pts[k, 1][:, None])
-        out[k] = (lb <= bound[None, :]).any(axis=1)
-    return out
+    return ClaimBound(env, res).may_claim(env.centres(candidates))
 
 
 def claim_reach(env: Environment, res: _CellLike, centre: NDArray[np.float64]) -> float:
     """Metres from ``centre`` (the robot's cell centre) beyond which no robot can claim any
     of the robot's cell: :func:`claim_possible`'s bound, from the cell's farthest side."""
-    x, y, bound = _claim_bound(env, res)
-    if x.size == 0:
-        return 0.0
-    return float(np.max(np.hypot(x - centre[0], y - centre[1]) + bound / env.w2))
+    return ClaimBound(env, res).reach(centre)
 
 
 #: how many of the nearest known robots a robot's own search starts with
@@ -191,7 +216,7 @@ def _add_claimants(
             res = _search(env, me_cell, used, cells[chosen], gradient)
         if rest.size == 0:
             return res, used
-        need = _may_claim(env, res, pts[rest])
+        need = ClaimBound(env, res).may_claim(pts[rest])
         if not need.any():
             return res, used
         chosen = np.concatenate([chosen, rest[need]])
@@ -212,21 +237,41 @@ def _search(
     return modified_dijkstra(env, srcs, 0, ids=used, early_stop=True, gradient=gradient)
 
 
+class OwnSearch(NamedTuple):
+    """What :func:`own_search` found: the search, the metres from the robot's cell centre
+    to the farthest source it used (0 with none: those sources shaped the cell), and the
+    ids of the robots whose cells border the robot's.
+
+    ``bordering`` is what the cell depends on, beside robots that might claim part of it:
+    a source that labels no vertex next to the cell could be left out and the cell would
+    stay the same (vertex by vertex, with its d* and first vertices). Were it left out,
+    the robot's wavefront would gain ground only through a vertex next to the cell, and
+    each of those keeps the label of a bordering robot, whose own shortest paths there run
+    through vertices it owns, which keep its labels. So while the robot and every
+    bordering robot keep their cells, and no other robot on the VGVD stands where it
+    might claim part of the cell (:class:`ClaimBound`), the cell is the same.
+    """
+
+    result: DijkstraResult
+    shaped: float
+    bordering: frozenset[int]
+
+
 def own_search(
     env: Environment,
     crowd: Crowd,
     robot: int,
     cell: tuple[int, int],
     gradient: Gradient = "line17",
-) -> tuple[DijkstraResult, float]:
+) -> OwnSearch:
     """:func:`relevant_sources` for robot ``robot`` standing at ``cell``, among the crowd's
-    other robots on the VGVD; and the metres from ``cell``'s centre to the farthest source it
-    used (0 with none): those sources shaped the cell."""
+    other robots on the VGVD (see :class:`OwnSearch`)."""
     res, used = _local_relevant(env, crowd, robot, cell, gradient)
+    bordering = frozenset(used[s] for s in res.bordering() or () if s > 0)
     if len(used) == 1:
-        return res, 0.0
+        return OwnSearch(res, 0.0, bordering)
     pts = crowd.centres[[crowd.index[i] for i in used[1:]]]
-    return res, float(np.hypot(*(pts - env.centre(cell)).T).max())
+    return OwnSearch(res, float(np.hypot(*(pts - env.centre(cell)).T).max()), bordering)
 
 
 def _local_relevant(

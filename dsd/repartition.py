@@ -30,9 +30,9 @@ from numpy.typing import NDArray
 from .crowd import Crowd
 from .dijkstra import source_ranks, target_labels
 from .environment import Environment
-from .neighbours import claim_reach, own_search, vgvd_distance
+from .neighbours import ClaimBound, OwnSearch, own_search, vgvd_distance
 
-__all__ = ["Gain", "move_gain", "priority"]
+__all__ = ["Gain", "Reliance", "move_gain", "priced_gain", "priority"]
 
 _MASK = (1 << 64) - 1
 
@@ -83,13 +83,44 @@ class Gain:
 
 def _cell(
     env: Environment, crowd: Crowd, robot: int, cell: tuple[int, int]
-) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:
+) -> tuple[NDArray[np.int64], NDArray[np.float64], float, OwnSearch, ClaimBound]:
     """The vertices and d* of the cell of robot ``robot`` standing at ``cell``, among the
-    crowd's other robots on the VGVD (exact: :func:`dsd.neighbours.own_search`), and
-    the metres from ``cell`` beyond which no robot changes it (as a plan's reach)."""
-    res, shaped = own_search(env, crowd, robot, cell)
-    reach = max(claim_reach(env, res, env.centre(cell)), shaped)
-    return res.cell_vertices(), res.cell_distances(), reach
+    crowd's other robots on the VGVD (exact: :func:`dsd.neighbours.own_search`), the
+    metres from ``cell`` beyond which no robot changes it (as a plan's reach), the search
+    and the claim bound over the cell."""
+    found = own_search(env, crowd, robot, cell)
+    res = found.result
+    claims = ClaimBound(env, res)
+    reach = max(claims.reach(env.centre(cell)), found.shaped)
+    return res.cell_vertices(), res.cell_distances(), reach, found, claims
+
+
+@dataclass(frozen=True, eq=False)
+class Reliance:
+    """What a :class:`Gain` relies on beside the robot's cell before the step, so that it
+    can be kept when robots it looked at move (:mod:`dsd.decision`): it holds while the
+    robot keeps its cell, none of the ``robots`` changes cell or leaves the VGVD, and no
+    robot that changed cell or came onto the VGVD stands where it might claim part of the
+    cell after the step (``claims``) or be nearer to a vertex that changes owner than its
+    owner is (``near``)."""
+
+    robots: frozenset[int]  # the robots bordering the cell after the step, and `touched`
+    claims: ClaimBound
+    # the vertices that change owner: centres (metres), d* to their nearest other robot,
+    # and (W1 - W2) h
+    near: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+
+    def spoilt_by(self, env: Environment, pts: NDArray[np.float64]) -> bool:
+        """Whether a robot on the VGVD at one of ``pts`` (metres, ``(n, 2)``), not there
+        when the gain was priced, might change it."""
+        if self.claims.may_claim(pts).any():
+            return True
+        at, dist, floor = self.near
+        guard = dist * (1 + 1e-9) + 1e-12
+        for p in pts:
+            if not np.all(guard < env.w2 * np.hypot(at[:, 0] - p[0], at[:, 1] - p[1]) + floor):
+                return True
+        return False
 
 
 def _nearest_other(
@@ -98,17 +129,18 @@ def _nearest_other(
     robot: int,
     centre: NDArray[np.float64],
     verts: NDArray[np.int64],
-) -> tuple[NDArray[np.float64], NDArray[np.int64], float]:
+) -> tuple[NDArray[np.float64], NDArray[np.int64], float, NDArray[np.float64], NDArray[np.float64]]:
     """For each vertex of ``verts`` (flat, increasing): d* to the nearest robot on the VGVD
     but ``robot`` (``inf`` if none reaches it) and that robot's id (-1), with the crowd's
-    tie-break; and the radius (metres from ``centre``) beyond which no robot matters.
+    tie-break; the radius (metres from ``centre``) beyond which no robot matters; and the
+    vertices' centres and ``(W1 - W2) h`` (the bound's terms).
 
     Starts with the robots near ``centre`` and widens until every robot left out is provably
     farther from every vertex than the robot found: a robot on the VGVD ``rho`` or more from
     ``centre`` is at least ``W2 (rho - |v - centre|) + (W1 - W2) h(v)`` from vertex ``v``
     (the bound of :mod:`dsd.neighbours`)."""
     if verts.size == 0:
-        return np.zeros(0), np.zeros(0, np.int64), 0.0
+        return np.zeros(0), np.zeros(0, np.int64), 0.0, np.zeros((0, 2)), np.zeros(0)
     C = env.shape[1]
     vx = env.centres(np.column_stack([verts // C, verts % C]))
     off = np.hypot(vx[:, 0] - centre[0], vx[:, 1] - centre[1])
@@ -134,7 +166,7 @@ def _nearest_other(
         if len(idx) >= total or bool(
             np.all(dist * (1 + 1e-9) + 1e-12 < env.w2 * (rho - off) + floor)
         ):
-            return dist, owner, (math.inf if len(idx) >= total else rho)
+            return dist, owner, (math.inf if len(idx) >= total else rho), vx, floor
         rho *= 2.0
 
 
@@ -150,10 +182,22 @@ def move_gain(
 
     ``before``: the robot's current cell (vertices, d*), when the caller has it.
     """
+    return priced_gain(env, crowd, robot, step, before)[0]
+
+
+def priced_gain(
+    env: Environment,
+    crowd: Crowd,
+    robot: int,
+    step: tuple[int, int],
+    before: tuple[NDArray[np.int64], NDArray[np.float64]] | None = None,
+) -> tuple[Gain, Reliance | None]:
+    """:func:`move_gain`, and what it relies on (None: on every robot within its
+    ``depends``, as when the robot's cell after the step is empty)."""
     k = crowd.index[robot]
     cell = (int(crowd.rc[k, 0]), int(crowd.rc[k, 1]))
     old_v, old_d = before if before is not None else _cell(env, crowd, robot, cell)[:2]
-    new_v, new_d, new_reach = _cell(env, crowd, robot, step)
+    new_v, new_d, new_reach, found, claims = _cell(env, crowd, robot, step)
     verts = np.union1d(old_v, new_v)
     centre = env.centre(cell)
     in_old = np.isin(verts, old_v, assume_unique=True)
@@ -161,7 +205,7 @@ def move_gain(
     changed = in_old != in_new
     # only the vertices that change owner need the nearest other robot: the robot keeps the
     # others before and after, at its old and its new distance
-    other, owner, rho = _nearest_other(env, crowd, robot, centre, verts[changed])
+    other, owner, rho, at, floor = _nearest_other(env, crowd, robot, centre, verts[changed])
     d_old = np.zeros(verts.size)
     d_old[in_old] = old_d
     d_old[changed & ~in_old] = other[~in_old[changed]]
@@ -180,4 +224,7 @@ def move_gain(
     # robots farther than this from the robot's cell change neither the new cell nor the
     # nearest others of the changed vertices (the old cell is the caller's plan's)
     depends = max(rho, new_reach + float(np.hypot(*(env.centre(step) - centre))))
-    return Gain(robot, cell, step, delta, h_old, touched, reach, depends)
+    gain = Gain(robot, cell, step, delta, h_old, touched, reach, depends)
+    if new_v.size == 0:
+        return gain, None
+    return gain, Reliance(found.bordering | touched, claims, (at, other, floor))

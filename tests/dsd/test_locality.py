@@ -142,7 +142,7 @@ def test_own_search_looks_near_yet_picks_the_sources_a_look_at_all_picks(seed: i
             assert np.array_equal(res.cell_distances(), want.cell_distances())
             assert res.gradient.tobytes() == want.gradient.tobytes()
             assert res.next_cell == want.next_cell
-            _, shaped = own_search(env, crowd, i, at)
+            shaped = own_search(env, crowd, i, at).shaped
             far = [float(np.hypot(*(env.centre(cells[j]) - env.centre(at)))) for j in ids[1:]]
             assert shaped == max(far, default=0.0)
 
@@ -150,9 +150,10 @@ def test_own_search_looks_near_yet_picks_the_sources_a_look_at_all_picks(seed: i
 @pytest.mark.parametrize("name", ["maze", "narrow_corridor", "paper_simple_room"])
 def test_cached_plans_and_shared_cells_decide_as_a_plain_look_at_everything(name: str) -> None:
     """Packed starts, 60 iterations: the reference engine (shared crowd, plan caches whose
-    reach leaves far robots out) and every robot deciding alone from a list of views, with
-    no cache, take the same decisions. A cache reach that forgot the robots shaping a cell
-    failed this on the maze."""
+    reach leaves far robots out), every robot deciding alone from a list of views with a
+    cache of its own (as an agent does: plans and prices kept while the robots they rely
+    on stay), and with no cache, take the same decisions. A cache reach that forgot the
+    robots shaping a cell failed this on the maze."""
     sc = load_scenario(ROOT / "scenarios" / f"{name}.yaml")
     env = build_environment(sc)
     rule = decision_rule(sc, env)
@@ -163,6 +164,7 @@ def test_cached_plans_and_shared_cells_decide_as_a_plain_look_at_everything(name
         cells = random_starts(env, n, radius=sc.robots.radius, kind="packed", rng=rng)
         ids = list(range(len(cells)))
         caches = [PlanCache() for _ in ids]
+        own = [PlanCache() for _ in ids]
         for it in range(1, 61):
             shared = decide_all(denv, cells, ids, rule, caches, round=it)
             views = [RobotView(i, c) for i, c in zip(ids, cells, strict=True)]
@@ -170,7 +172,11 @@ def test_cached_plans_and_shared_cells_decide_as_a_plain_look_at_everything(name
                 decide(denv, v, views[:k] + views[k + 1 :], rule, round=it)
                 for k, v in enumerate(views)
             ]
-            assert shared == alone, f"{name} seed {seed} iteration {it}"
+            cached = [
+                decide(denv, v, views[:k] + views[k + 1 :], rule, own[k], round=it)
+                for k, v in enumerate(views)
+            ]
+            assert shared == alone == cached, f"{name} seed {seed} iteration {it}"
             cells = [d.target for d in shared]
 
 
@@ -188,3 +194,94 @@ def test_remembered_region_costs_are_the_costs(monkeypatch: pytest.MonkeyPatch) 
             for r in regions:
                 assert cost.region_cost(env, c, r) == cost._region_cost(env, c, r)
     assert len(cost._REGION_MEMO[env]) <= 8
+
+
+def _same_cell(a: object, b: object) -> bool:
+    return (
+        np.array_equal(a.cell_vertices(), b.cell_vertices())  # type: ignore[attr-defined]
+        and np.array_equal(a.cell_distances(), b.cell_distances())  # type: ignore[attr-defined]
+        and a.gradient.tobytes() == b.gradient.tobytes()  # type: ignore[attr-defined]
+        and a.next_cell == b.next_cell  # type: ignore[attr-defined]
+        and a.cell_cost == b.cell_cost  # type: ignore[attr-defined]
+    )
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_cell_stays_while_its_bordering_robots_stay_and_no_robot_may_claim_it(
+    seed: int,
+) -> None:
+    """What a kept plan rests on (:class:`dsd.neighbours.OwnSearch`), tried against a fresh
+    search: one robot at a time moves anywhere (onto the VGVD or off it, or away). Whenever
+    it borders neither the cell before nor, where it lands, might claim part of it, the
+    fresh cell is the same, bit for bit. Both kinds of move occur, and moves of bordering
+    robots do change cells (the rule is not idle)."""
+    from dsd.neighbours import ClaimBound
+
+    env = random_env(seed, 34, 40, p_vgvd=0.35)
+    cells = random_sources(env, seed, 16)
+    free = [tuple(int(x) for x in np.unravel_index(v, env.shape)) for v in np.flatnonzero(env.free)]
+    rng = np.random.default_rng([seed, 5])
+    kept = changed_by_bordering = 0
+    for trial in range(200):
+        crowd = Crowd(env, [RobotView(i, c) for i, c in enumerate(cells)])
+        me = int(rng.integers(len(cells)))
+        if not env.vgvd[cells[me]]:
+            continue
+        before = own_search(env, crowd, me, cells[me])
+        claims = ClaimBound(env, before.result)
+        j = int(rng.choice([k for k in range(len(cells)) if k != me]))
+        moved = list(cells)
+        moved[j] = free[int(rng.integers(len(free)))]
+        gone = trial % 7 == 0  # or it leaves the crowd altogether
+        views = [RobotView(i, c) for i, c in enumerate(moved) if not (gone and i == j)]
+        after = own_search(env, Crowd(env, views), me, cells[me])
+        claims_there = (
+            not gone and env.vgvd[moved[j]] and bool(claims.may_claim(env.centres([moved[j]]))[0])
+        )
+        if j not in before.bordering and not claims_there and before.result.cell_vertices().size:
+            assert _same_cell(before.result, after.result), f"trial {trial}"
+            kept += 1
+        elif j in before.bordering and not _same_cell(before.result, after.result):
+            changed_by_bordering += 1
+        cells = moved if rng.uniform() < 0.5 else cells  # wander on now and then
+    assert kept >= 15 and changed_by_bordering >= 5, (kept, changed_by_bordering)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_kept_repartition_price_is_the_price(seed: int) -> None:
+    """:class:`dsd.repartition.Reliance`: one robot moves anywhere; whenever the price of a
+    robot's step relies on nothing it changed, pricing it afresh gives the same change of
+    H* and the same robots touched."""
+    from dsd.repartition import priced_gain
+
+    env = random_env(seed, 34, 40, p_vgvd=0.35)
+    cells = random_sources(env, seed, 14)
+    free = [tuple(int(x) for x in np.unravel_index(v, env.shape)) for v in np.flatnonzero(env.free)]
+    rng = np.random.default_rng([seed, 6])
+    kept = 0
+    for trial in range(80):
+        crowd = Crowd(env, [RobotView(i, c) for i, c in enumerate(cells)])
+        me = int(rng.integers(len(cells)))
+        steps = [c for c in env.neighbours(cells[me]) if env.vgvd[c]]
+        if not env.vgvd[cells[me]] or not steps:
+            continue
+        step = steps[int(rng.integers(len(steps)))]
+        gain, relies = priced_gain(env, crowd, me, step)
+        if relies is None:
+            continue
+        j = int(rng.choice([k for k in range(len(cells)) if k != me]))
+        moved = list(cells)
+        moved[j] = free[int(rng.integers(len(free)))]
+        again, _ = priced_gain(
+            env, Crowd(env, [RobotView(i, c) for i, c in enumerate(moved)]), me, step
+        )
+        spoilt = env.vgvd[moved[j]] and relies.spoilt_by(env, env.centres([moved[j]]))
+        if j not in relies.robots and not spoilt:
+            assert (again.delta, again.before, again.touched) == (
+                gain.delta,
+                gain.before,
+                gain.touched,
+            ), f"trial {trial}"
+            kept += 1
+        cells = moved if rng.uniform() < 0.5 else cells
+    assert kept >= 10, kept
