@@ -34,6 +34,8 @@ __all__ = [
     "accumulate",
     "bordering_owners",
     "dijkstra_grid",
+    "field_labels",
+    "flood_cell",
     "reset",
     "settled_labels",
     "whole_grid_search",
@@ -353,6 +355,100 @@ def bordering_owners(order, n, cols, edges, owner, me, n_src):
                 if o >= 0 and o != me:
                     out[o] = True
     return out
+
+
+@njit(cache=True, nogil=True)
+def field_labels(index, dist, slots, rank, targets):
+    """The multi-source labels of ``targets`` from single-source distance fields
+    (:mod:`dsd.fields`): each one's smallest ``(dist, rank)`` over the sources, as the
+    distance (``INT64_MAX`` where none reaches it) and the source (-1 there)."""
+    n = targets.shape[0]
+    out_d = np.full(n, INF, np.int64)
+    out_o = np.full(n, -1, np.int32)
+    for t in range(n):
+        i = index[targets[t]]
+        if i < 0:
+            continue  # not a free cell: no search reaches it
+        for k in range(slots.shape[0]):
+            d = dist[slots[k], i]
+            if d < out_d[t] or (d == out_d[t] and d < INF and rank[k] < rank[out_o[t]]):
+                out_d[t] = d
+                out_o[t] = k
+    return out_d, out_o
+
+
+@njit(cache=True, nogil=True)
+def _wins(index, dist, slots, rank, me, v):
+    """Whether source ``me`` has the smallest ``(distance, rank)`` at ``v``, and if not, the
+    source that has."""
+    i = index[v]
+    dm = dist[slots[me], i]
+    r_me = rank[me]
+    best = -1
+    best_d = dm
+    best_r = r_me
+    for k in range(slots.shape[0]):
+        if k == me:
+            continue
+        d = dist[slots[k], i]
+        if d < best_d or (d == best_d and rank[k] < best_r):
+            best, best_d, best_r = k, d, rank[k]
+    return best < 0 and dm < INF, best
+
+
+@njit(cache=True, nogil=True)
+def flood_cell(cols, edges, index, dist, slots, rank, me, me_v, mark):
+    """Source ``me``'s cell from single-source distance fields (:mod:`dsd.fields`): the
+    vertices ``v`` at which ``(dist[slots[me], index[v]], rank[me])`` is smaller than every
+    other source's, found by a flood from ``me_v`` over them (the cell is connected through
+    its shortest paths). ``mark`` (uint8 over the grid) must arrive all zero and is left so.
+    Returns the cell's vertices, increasing, and which sources own a vertex next to it."""
+    border = np.zeros(slots.shape[0], np.bool_)
+    offs = np.empty(8, np.int64)
+    for k in range(8):
+        offs[k] = DIR_DR[k] * cols + DIR_DC[k]
+    cell = np.empty(256, np.int64)  # the cell's vertices, found so far; a queue
+    rim = np.empty(256, np.int64)  # the vertices next to it that it does not win
+    n_cell = 0
+    n_rim = 0
+    win, by = _wins(index, dist, slots, rank, me, me_v)
+    if not win:
+        if by >= 0:
+            border[by] = True
+        return cell[:0], border
+    mark[me_v] = 1
+    cell[0] = me_v
+    n_cell = 1
+    head = 0
+    while head < n_cell:
+        u = cell[head]
+        head += 1
+        ed = edges[u]
+        for k in range(8):
+            if not (ed >> k) & 1:
+                continue
+            w = u + offs[k]
+            if mark[w]:
+                continue
+            mark[w] = 1
+            win, by = _wins(index, dist, slots, rank, me, w)
+            if win:
+                if n_cell == cell.shape[0]:
+                    cell = _grow(cell, n_cell)
+                cell[n_cell] = w
+                n_cell += 1
+            else:
+                if by >= 0:
+                    border[by] = True
+                if n_rim == rim.shape[0]:
+                    rim = _grow(rim, n_rim)
+                rim[n_rim] = w
+                n_rim += 1
+    for j in range(n_cell):
+        mark[cell[j]] = 0
+    for j in range(n_rim):
+        mark[rim[j]] = 0
+    return np.sort(cell[:n_cell]), border
 
 
 @njit(cache=True, nogil=True)

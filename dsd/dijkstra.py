@@ -273,7 +273,16 @@ def target_labels(
     """The labels of ``targets`` (flat vertices) from the sources ``src``: each one's
     distance in ticks (``INT64_MAX`` where no source reaches it) and owner (an index into
     ``src``; -1 there). The search is :func:`local_search`'s ``MODE_SETTLE_TARGETS`` and so
-    are the labels; only the targets' are read, not every vertex settled on the way."""
+    are the labels; only the targets' are read, not every vertex settled on the way. Where
+    the map allows, they come from kept single-source fields instead (:mod:`dsd.fields`):
+    the same labels."""
+    from .fields import field_pool  # it searches with this module
+
+    pool = field_pool(env)
+    slots = None if pool is None else pool.slots(src)
+    if pool is not None and slots is not None:  # the same labels, from kept fields
+        rk = np.arange(len(src), dtype=np.int64) if ranks is None else ranks
+        return K.field_labels(pool.index, pool.dist, slots, rk, targets)
     sc = _scratch(env)
     _, _, n_touched = _run(
         env, sc, src, ranks, -1, K.MODE_SETTLE_TARGETS, targets, _NONE, False, _NONE

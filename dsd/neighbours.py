@@ -21,6 +21,7 @@ the test until none does.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
@@ -28,8 +29,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _kernels as K
-from .dijkstra import DijkstraResult, Gradient, modified_dijkstra
+from .dijkstra import (
+    DijkstraResult,
+    Gradient,
+    LocalResult,
+    cell_sums,
+    line_25,
+    modified_dijkstra,
+    source_ranks,
+)
 from .environment import Environment
+from .fields import cell_from_fields, field_pool
 
 if TYPE_CHECKING:
     from .crowd import Crowd
@@ -232,8 +242,30 @@ def _search(
     gradient: Gradient,
 ) -> DijkstraResult:
     """The early-stopped search from ``me_cell`` (id ``used[0]``) and ``cells`` (ids
-    ``used[1:]``)."""
+    ``used[1:]``); from kept single-source fields where the map allows (:mod:`dsd.fields`:
+    the same cell, labels, gradient and next cell, bit for bit; its labels are those of
+    the robot's cell only)."""
     srcs = [me_cell, *((int(r), int(c)) for r, c in cells.tolist())]
+    pool = field_pool(env)
+    if pool is not None:
+        src = np.array([env.flat(c) for c in srcs], dtype=np.int64)
+        ranks = source_ranks(env, srcs, used)
+        got = cell_from_fields(pool, src, ranks, 0)
+        if got is not None:
+            verts, dist, first, border = got
+            owner = np.zeros(verts.size, np.int32)
+            costs, grads = cell_sums(env, verts, owner, first, dist, src[:1], gradient)
+            grad = np.array(grads[0])
+            labels = LocalResult(verts, dist, owner, first, -1, -1, math.nan, border)
+            return DijkstraResult(
+                env,
+                labels,
+                grad,
+                line_25(env, me_cell, grad),
+                float(costs[0]) * env.cell_area,
+                False,
+                0,
+            )
     return modified_dijkstra(env, srcs, 0, ids=used, early_stop=True, gradient=gradient)
 
 

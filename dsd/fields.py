@@ -1,0 +1,156 @@
+"""Single-source distance fields, kept: the robot's cell without a multi-source search.
+
+Under the canonical tie rule of :mod:`dsd._kernels` a multi-source search gives vertex ``v``
+to the source ``s`` of smallest ``(d_s(v), rank_s)``, ``d_s`` the distance from ``s`` alone.
+So robot ``i``'s cell is a pointwise function of single-source distances,
+
+    v in cell_i  iff  (d_i(v), rank_i) < (d_j(v), rank_j) for every other source j,
+
+and so are its labels: d* is ``d_i``, and the first vertex is the one of ``i``'s own search,
+because every shortest path from ``i`` to a vertex of its cell stays in the cell (were a
+vertex ``w`` of one such path in another's cell, that robot would reach the end of the path
+no later than ``i`` and rank first there too). The cell is also connected through those
+paths, so a flood from ``i`` over the vertices ``i`` wins finds all of it.
+
+A single-source field depends on nothing but the map and the source's cell, and robots
+stand on, and step to, the same few VGVD cells again and again: the office under the
+virtual clock asks for about 8 000 own cells and re-partition prices, at some 700 distinct
+cells. :class:`FieldPool` keeps the fields of one map (distances and first vertices over
+its free cells, least recently used out first), and :func:`cell_from_fields` floods a
+cell from them. The answers are those of the search, bit for bit; they cost the flood
+(the cell and its rim) instead of the search (every vertex nearer than the cell's farthest,
+around every source: on the office five times the cell).
+
+Maps of more than :data:`MAX_FREE` free cells keep the search: there a field would cost
+megabytes and the pool would hold too few of them.
+"""
+
+from __future__ import annotations
+
+import threading
+import weakref
+from collections import OrderedDict
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _kernels as K
+from .environment import Environment
+
+__all__ = ["MAX_FREE", "POOL_BYTES", "FieldPool", "cell_from_fields", "field_pool"]
+
+#: free cells beyond which a map keeps the multi-source search (a field is 16 bytes a cell)
+MAX_FREE = 60_000
+#: bytes the fields of one map may take, per thread (the office's run of 8 189 decisions
+#: under the virtual clock asks for 361 fields, 45 MiB)
+POOL_BYTES = 64 * 2**20
+
+_INF = np.iinfo(np.int64).max
+
+
+class FieldPool:
+    """The single-source fields of one map, by source vertex: ``dist[slot]`` (ticks,
+    ``INT64_MAX`` where unreachable) and ``first[slot]`` (flat first vertex, -1 at the
+    source and where unreachable) over the free cells, in the order of ``index``.
+
+    Not thread-safe: :func:`field_pool` gives each thread its own."""
+
+    def __init__(self, env: Environment, budget: int | None = None) -> None:
+        self.env = env
+        free = np.flatnonzero(env.free.ravel())
+        self.index = np.full(env.free.size, -1, np.int64)
+        self.index[free] = np.arange(free.size)
+        self.n = int(free.size)
+        budget = POOL_BYTES if budget is None else budget
+        self.capacity = max(16, budget // max(1, 16 * self.n))
+        self.dist = np.empty((0, self.n), np.int64)
+        self.first = np.empty((0, self.n), np.int64)
+        self._slot: OrderedDict[int, int] = OrderedDict()  # source vertex -> slot, LRU first
+        self.computed = 0
+
+    def slots(self, src: NDArray[np.int64]) -> NDArray[np.int64] | None:
+        """The slots holding the fields of the source vertices ``src`` (free cells),
+        computing the missing ones; None if they are more than the pool holds."""
+        want = {int(v) for v in src.tolist()}
+        if len(want) > self.capacity:
+            return None
+        out = np.empty(src.size, np.int64)
+        for i, v in enumerate(src.tolist()):
+            s = self._slot.get(v)
+            if s is None:
+                s = self._new_slot(want)
+                self._fill(s, v)
+                self._slot[v] = s
+            else:
+                self._slot.move_to_end(v)
+            out[i] = s
+        return out
+
+    def _new_slot(self, keep: set[int]) -> int:
+        used = len(self._slot)
+        if used < self.dist.shape[0]:
+            return used
+        if used < self.capacity:
+            rows = min(self.capacity, max(16, 2 * used))
+            for name in ("dist", "first"):
+                old = getattr(self, name)
+                grown = np.empty((rows, self.n), np.int64)
+                grown[:used] = old[:used]
+                setattr(self, name, grown)
+            return used
+        for v in self._slot:  # least recently used first; never one this call needs
+            if v not in keep:
+                return self._slot.pop(v)
+        raise AssertionError("a pool that holds fewer fields than one call needs")
+
+    def _fill(self, slot: int, v: int) -> None:
+        from .dijkstra import local_search  # dijkstra imports this module's users
+
+        res = local_search(self.env, np.array([v], np.int64), mode=K.MODE_FULL)
+        self.dist[slot].fill(_INF)
+        self.first[slot].fill(-1)
+        at = self.index[res.verts]
+        self.dist[slot, at] = res.dist
+        self.first[slot, at] = res.first
+        self.computed += 1
+
+
+_LOCAL = threading.local()
+
+
+def field_pool(env: Environment) -> FieldPool | None:
+    """This thread's :class:`FieldPool` for ``env``, or None if the map is too large."""
+    if int(np.count_nonzero(env.free)) > MAX_FREE:
+        return None
+    per_env = getattr(_LOCAL, "per_env", None)
+    if per_env is None:
+        per_env = _LOCAL.per_env = weakref.WeakKeyDictionary()
+    pool = per_env.get(env)
+    if pool is None:
+        pool = per_env[env] = FieldPool(env)
+    return pool
+
+
+def cell_from_fields(
+    pool: FieldPool,
+    src: NDArray[np.int64],
+    ranks: NDArray[np.int64],
+    me: int,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]] | None:
+    """Source ``me``'s cell among the sources ``src`` (flat vertices, tie ranks ``ranks``):
+    its vertices (increasing), their d* (ticks) and first vertices, as an early-stopped
+    multi-source search labels them, and which sources own a vertex next to it. None if the
+    pool cannot hold every source's field."""
+    slots = pool.slots(src)
+    if slots is None:
+        return None
+    env = pool.env
+    from .dijkstra import _scratch
+
+    mark = _scratch(env).mark  # all zero between searches; the flood leaves it so
+    verts, border = K.flood_cell(
+        env.shape[1], env.edges.ravel(), pool.index, pool.dist, slots, ranks, int(me),
+        int(src[me]), mark,
+    )  # fmt: skip
+    at = pool.index[verts]
+    return verts, pool.dist[slots[me], at], pool.first[slots[me], at], border

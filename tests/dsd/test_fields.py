@@ -1,0 +1,100 @@
+"""Kept single-source fields (:mod:`dsd.fields`) give what the multi-source search gives."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dsd import _kernels as K
+from dsd import fields
+from dsd.dijkstra import local_search, modified_dijkstra, source_ranks, target_labels
+from dsd.neighbours import relevant_sources
+
+from .helpers import random_env, random_sources
+
+
+@pytest.mark.parametrize("w1", [10.0, 2.0, 1.0])  # small W1: many equal path lengths, ties
+@pytest.mark.parametrize("seed", range(8))
+def test_a_flooded_cell_is_the_searched_cell(seed: int, w1: float) -> None:
+    """Every source's cell, d* and first vertices, and the sources bordering it, against the
+    early-stopped search; some sources share a cell (the smaller rank takes it)."""
+    env = random_env(seed, 28, 34, p_vgvd=0.35, w1=w1)
+    cells = random_sources(env, seed, 9)
+    cells += cells[:2]  # two cells hold two robots each
+    ids = list(range(len(cells)))
+    src = np.array([env.flat(c) for c in cells], np.int64)
+    ranks = source_ranks(env, cells, ids)
+    pool = fields.FieldPool(env)
+    for me in range(len(cells)):
+        got = fields.cell_from_fields(pool, src, ranks, me)
+        assert got is not None
+        verts, dist, first, border = got
+        want = local_search(env, src, ranks=ranks, me=me, mode=K.MODE_OWN_CELL)
+        own = want.owner == me
+        assert np.array_equal(verts, want.verts[own])
+        assert np.array_equal(dist, want.dist[own])
+        assert np.array_equal(first, want.first[own])
+        if verts.size:
+            # the search's bordering sources are the owners of the rim when it stopped, some
+            # perhaps not yet final; the flood's are the final owners: both hold the cell
+            full = modified_dijkstra(env, cells, me, ids=ids).owner.ravel()
+            C = env.shape[1]
+            rim = {
+                int(full[v + int(K.DIR_DR[k]) * C + int(K.DIR_DC[k])])
+                for v in verts.tolist()
+                for k in range(8)
+                if (int(env.edges.ravel()[v]) >> k) & 1
+            } - {me}
+            assert set(np.flatnonzero(border).tolist()) == rim
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_target_labels_from_fields_are_the_searched_labels(
+    seed: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    env = random_env(seed, 30, 30, p_vgvd=0.4, w1=3.0)
+    cells = random_sources(env, seed, 7)
+    src = np.array([env.flat(c) for c in cells], np.int64)
+    ranks = source_ranks(env, cells, [5 * i % 7 for i in range(len(cells))])
+    rng = np.random.default_rng(seed)
+    targets = rng.choice(env.free.size, 60, replace=False).astype(np.int64)  # some walls
+    got = target_labels(env, src, targets, ranks=ranks)
+    monkeypatch.setattr(fields, "field_pool", lambda env: None)
+    want = target_labels(env, src, targets, ranks=ranks)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
+def test_a_small_pool_evicts_and_a_call_beyond_it_searches(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A pool of 16 fields serves 24 robots in turn (evicting the least recently used, never
+    one the call needs) and the cells stay right; a call with more sources than it holds
+    gets None, and the robot's own search then searches."""
+    env = random_env(3, 30, 36, p_vgvd=0.35)
+    cells = random_sources(env, 3, 24)
+    pool = fields.FieldPool(env, budget=1)
+    assert pool.capacity == 16
+    for i in range(len(cells)):
+        near = [i, *((i + d) % len(cells) for d in range(1, 6))]
+        sub = [cells[j] for j in near]
+        src = np.array([env.flat(c) for c in sub], np.int64)
+        ranks = source_ranks(env, sub, near)
+        got = fields.cell_from_fields(pool, src, ranks, 0)
+        assert got is not None
+        want = local_search(env, src, ranks=ranks, me=0, mode=K.MODE_OWN_CELL)
+        assert np.array_equal(got[0], want.verts[want.owner == 0])
+    assert pool.computed > pool.capacity  # it did evict
+    src = np.array([env.flat(c) for c in cells[:17]], np.int64)
+    assert fields.cell_from_fields(pool, src, np.arange(17), 0) is None
+    monkeypatch.setattr(fields, "field_pool", lambda env: pool)
+    res, _ = relevant_sources(env, cells[0], 0, list(enumerate(cells))[1:], first=len(cells))
+    full = modified_dijkstra(env, cells, 0, ids=list(range(len(cells))))
+    assert np.array_equal(res.cell_vertices(), full.cell_vertices())
+    assert np.array_equal(res.cell_distances(), full.cell_distances())
+
+
+def test_a_map_beyond_the_limit_keeps_the_search(monkeypatch: pytest.MonkeyPatch) -> None:
+    env = random_env(1, 20, 20)
+    assert fields.field_pool(env) is fields.field_pool(env)  # one per map and thread
+    monkeypatch.setattr(fields, "MAX_FREE", int(np.count_nonzero(env.free)) - 1)
+    assert fields.field_pool(env) is None
