@@ -377,7 +377,7 @@ def field_labels(index, dist, slots, rank, targets):
     return out_d, out_o
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _wins(index, dist, slots, rank, me, v):
     """Whether source ``me`` has the smallest ``(distance, rank)`` at ``v``, and if not, the
     source that has."""
@@ -420,9 +420,13 @@ def flood_cell(cols, edges, index, dist, slots, rank, me, me_v, mark):
     cell[0] = me_v
     n_cell = 1
     head = 0
+    r0 = r1 = me_v // cols
+    c0 = c1 = me_v % cols
     while head < n_cell:
         u = cell[head]
         head += 1
+        r, c = u // cols, u % cols
+        r0, r1, c0, c1 = min(r0, r), max(r1, r), min(c0, c), max(c1, c)
         ed = edges[u]
         for k in range(8):
             if not (ed >> k) & 1:
@@ -430,8 +434,8 @@ def flood_cell(cols, edges, index, dist, slots, rank, me, me_v, mark):
             w = u + offs[k]
             if mark[w]:
                 continue
-            mark[w] = 1
             win, by = _wins(index, dist, slots, rank, me, w)
+            mark[w] = 1 if win else 2
             if win:
                 if n_cell == cell.shape[0]:
                     cell = _grow(cell, n_cell)
@@ -444,11 +448,22 @@ def flood_cell(cols, edges, index, dist, slots, rank, me, me_v, mark):
                     rim = _grow(rim, n_rim)
                 rim[n_rim] = w
                 n_rim += 1
+    # the cell in increasing order: read off its bounding box (a compact region), or sorted
+    if (r1 - r0 + 1) * (c1 - c0 + 1) <= 4 * n_cell + 64:
+        m = 0
+        for r in range(r0, r1 + 1):
+            for v in range(r * cols + c0, r * cols + c1 + 1):
+                if mark[v] == 1:
+                    cell[m] = v
+                    m += 1
+        out = cell[:n_cell].copy()
+    else:
+        out = np.sort(cell[:n_cell])
     for j in range(n_cell):
-        mark[cell[j]] = 0
+        mark[out[j]] = 0
     for j in range(n_rim):
         mark[rim[j]] = 0
-    return np.sort(cell[:n_cell]), border
+    return out, border
 
 
 @njit(cache=True, nogil=True)

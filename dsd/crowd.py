@@ -58,26 +58,36 @@ class Crowd:
         self.env = env
         self.shared = shared
         self._cells: OwnCells | None = None
+        self._rows: list[tuple[int, int, int]] | None = None
         #: answers that depend only on this snapshot, kept for the robots deciding from it
         self.memo: dict[object, object] = {}
         self.views = list(views)
         ids = [v.id for v in views]
         self.ids = np.array(ids, np.int64).reshape(n)
-        try:
-            cells = np.array([v.cell for v in views], dtype=np.float64).reshape(n, 2)
-        except (TypeError, ValueError):
-            for v in views:
-                env.check_cell(v.cell, f"robot {v.id} cell")  # raises, naming the robot
-            raise
         R, C = env.shape
-        self.rc = cells.astype(np.int64)
-        rows, cols = self.rc[:, 0], self.rc[:, 1]
-        if n and not (
-            (self.rc == cells).all() and rows.min() >= 0 and cols.min() >= 0
-            and rows.max() < R and cols.max() < C
+        cells = [v.cell for v in views]
+        if all(
+            type(c) is tuple and len(c) == 2 and type(c[0]) is int and type(c[1]) is int
+            and 0 <= c[0] < R and 0 <= c[1] < C
+            for c in cells
         ):  # fmt: skip
-            for v in views:
-                env.check_cell(v.cell, f"robot {v.id} cell")  # raises, naming the first
+            self.rc = np.array(cells, np.int64).reshape(n, 2)
+        else:  # anything but a pair of ints in the grid: as exact integers in the grid?
+            try:
+                exact = np.array(cells, dtype=np.float64).reshape(n, 2)
+            except (TypeError, ValueError):
+                for v in views:
+                    env.check_cell(v.cell, f"robot {v.id} cell")  # raises, naming the robot
+                raise
+            self.rc = exact.astype(np.int64)
+            r, c = self.rc[:, 0], self.rc[:, 1]
+            if n and not (
+                (self.rc == exact).all() and r.min() >= 0 and c.min() >= 0
+                and r.max() < R and c.max() < C
+            ):  # fmt: skip
+                for v in views:
+                    env.check_cell(v.cell, f"robot {v.id} cell")  # raises, naming the first
+        rows, cols = self.rc[:, 0], self.rc[:, 1]
         self.flat = rows * C + cols
         self.centres = env.centres(self.rc)
         pos = [v.position for v in views]
@@ -88,11 +98,9 @@ class Crowd:
                     self.xy[k] = p
         else:
             self.xy = np.array(pos, dtype=np.float64).reshape(n, 2)
-        self.uncertainty = np.array([v.uncertainty for v in views], np.float64).reshape(n)
-        self.max_uncertainty = float(self.uncertainty.max()) if n else 0.0
-        # how far a position may be from its cell centre (localisation noise, motion)
-        off = self.xy - self.centres
-        self._offset = float(np.sqrt((off * off).sum(axis=1)).max()) if n else 0.0
+        unc = [float(v.uncertainty) for v in views]
+        self.uncertainty = np.array(unc, np.float64).reshape(n)
+        self.max_uncertainty = max(unc) if n else 0.0
         self.on_vgvd = env.vgvd[rows, cols]
         self.count_on_vgvd = int(np.count_nonzero(self.on_vgvd))
         self.all_on_vgvd = self.count_on_vgvd == n
@@ -100,8 +108,17 @@ class Crowd:
         if len(self.index) != n:
             dup = sorted({int(i) for i in self.ids if (self.ids == i).sum() > 1})
             raise GraphError(f"robot ids must be distinct, got {dup} more than once")
-        self._by_x = np.argsort(self.centres[:, 0], kind="stable")
-        self._xs = self.centres[self._by_x, 0]
+        self._strip: tuple[NDArray[np.int64], NDArray[np.float64], float] | None = None
+
+    def _by_x(self) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:
+        """The robots in order of x, their x, and how far a position may be from its cell
+        centre (localisation noise, motion): the strip of a large crowd's place queries."""
+        if self._strip is None:
+            by_x = np.argsort(self.centres[:, 0], kind="stable")
+            off = self.xy - self.centres
+            offset = float(np.sqrt((off * off).sum(axis=1)).max()) if len(self.views) else 0.0
+            self._strip = (by_x, self.centres[by_x, 0], offset)
+        return self._strip
 
     def __len__(self) -> int:
         return len(self.views)
@@ -123,10 +140,11 @@ class Crowd:
             k = None
             pts = self.xy if by == "position" else self.centres
         else:
-            wide = radius + (self._offset if by == "position" else 0.0)
-            lo = int(np.searchsorted(self._xs, x0 - wide, side="left"))
-            hi = int(np.searchsorted(self._xs, x0 + wide, side="right"))
-            k = np.sort(self._by_x[lo:hi])
+            by_x, xs, offset = self._by_x()
+            wide = radius + (offset if by == "position" else 0.0)
+            lo = int(np.searchsorted(xs, x0 - wide, side="left"))
+            hi = int(np.searchsorted(xs, x0 + wide, side="right"))
+            k = np.sort(by_x[lo:hi])
             pts = self.xy[k] if by == "position" else self.centres[k]
         keep = np.hypot(pts[:, 0] - x0, pts[:, 1] - y0) < radius
         if on_vgvd:
@@ -158,13 +176,15 @@ class Crowd:
             self._cells = OwnCells(self.env, self, gradient)
         return self._cells
 
-    def seen(self, idx: NDArray[np.int64]) -> bytes:
-        """``(id, row, col)`` of the robots ``idx``, sorted by id, as bytes: what a plan
-        depended on (equal exactly when the robots and their cells are)."""
-        rows = np.column_stack([self.ids[idx], self.rc[idx]])
-        if len(idx) > 1:
-            rows = rows[np.argsort(rows[:, 0], kind="stable")]  # ids are distinct
-        return np.ascontiguousarray(rows, dtype=np.int64).tobytes()
+    def seen(self, idx: NDArray[np.int64]) -> tuple[tuple[int, int, int], ...]:
+        """``(id, row, col)`` of the robots ``idx``, sorted by id: what a plan depended on
+        (equal exactly when the robots and their cells are)."""
+        rows = self._rows
+        if rows is None:
+            rows = self._rows = [
+                (i, r, c) for i, (r, c) in zip(self.ids.tolist(), self.rc.tolist(), strict=True)
+            ]
+        return tuple(sorted([rows[j] for j in idx.tolist()]))
 
 
 class OwnCells:

@@ -736,8 +736,8 @@ def _cached_plan(
 
 def _rows(seen: object) -> set[tuple[int, int, int]]:
     """The ``(id, row, col)`` rows of a :meth:`Crowd.seen` answer."""
-    assert isinstance(seen, bytes)
-    return {(i, r, c) for i, r, c in np.frombuffer(seen, np.int64).reshape(-1, 3).tolist()}
+    assert isinstance(seen, tuple)
+    return set(seen)
 
 
 def _still_holds(
