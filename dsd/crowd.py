@@ -109,6 +109,7 @@ class Crowd:
             dup = sorted({int(i) for i in self.ids if (self.ids == i).sum() > 1})
             raise GraphError(f"robot ids must be distinct, got {dup} more than once")
         self._strip: tuple[NDArray[np.int64], NDArray[np.float64], float] | None = None
+        self._dist: dict[tuple[float, float, bool], NDArray[np.float64]] = {}
 
     def _by_x(self) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:
         """The robots in order of x, their x, and how far a position may be from its cell
@@ -137,27 +138,35 @@ class Crowd:
         ``exclude``; only those on the VGVD with ``on_vgvd``."""
         x0, y0 = float(point[0]), float(point[1])
         if len(self.views) <= _SMALL:  # the strip would save less than it costs
-            k = None
-            pts = self.xy if by == "position" else self.centres
-        else:
-            by_x, xs, offset = self._by_x()
-            wide = radius + (offset if by == "position" else 0.0)
-            lo = int(np.searchsorted(xs, x0 - wide, side="left"))
-            hi = int(np.searchsorted(xs, x0 + wide, side="right"))
-            k = np.sort(by_x[lo:hi])
-            pts = self.xy[k] if by == "position" else self.centres[k]
+            # every robot's distance from the point, kept: a decision asks about a few points
+            # (its cell centre, its position) at several radii
+            at = (x0, y0, by == "position")
+            dist = self._dist.get(at)
+            if dist is None:
+                pts = self.xy if by == "position" else self.centres
+                dist = self._dist[at] = np.hypot(pts[:, 0] - x0, pts[:, 1] - y0)
+            keep = dist < radius
+            if on_vgvd:
+                keep &= self.on_vgvd
+            for i in exclude:
+                j = self.index.get(int(i))
+                if j is not None:
+                    keep[j] = False
+            return np.flatnonzero(keep)
+        by_x, xs, offset = self._by_x()
+        wide = radius + (offset if by == "position" else 0.0)
+        lo = int(np.searchsorted(xs, x0 - wide, side="left"))
+        hi = int(np.searchsorted(xs, x0 + wide, side="right"))
+        k = np.sort(by_x[lo:hi])
+        pts = self.xy[k] if by == "position" else self.centres[k]
         keep = np.hypot(pts[:, 0] - x0, pts[:, 1] - y0) < radius
         if on_vgvd:
-            keep &= self.on_vgvd if k is None else self.on_vgvd[k]
+            keep &= self.on_vgvd[k]
         for i in exclude:
             j = self.index.get(int(i))
-            if j is None:
-                continue
-            if k is None:
-                keep[j] = False
-            else:
+            if j is not None:
                 keep &= k != j
-        return np.flatnonzero(keep) if k is None else k[keep]
+        return k[keep]
 
     def others(self, exclude: Iterable[int], *, on_vgvd: bool = False) -> NDArray[np.int64]:
         """Indices, in crowd order, of every robot but the ids in ``exclude``; only those on
