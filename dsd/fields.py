@@ -22,7 +22,9 @@ cell from them. The answers are those of the search, bit for bit; they cost the 
 around every source: on the office five times the cell).
 
 Maps of more than :data:`MAX_FREE` free cells keep the search: there a field would cost
-megabytes and the pool would hold too few of them.
+megabytes and the pool would hold too few of them. So does a call whose fields are missing
+from a full pool while most lookups miss (many robots on a large map, moving): a field costs
+about one search, and pays only if it is used again.
 """
 
 from __future__ import annotations
@@ -44,6 +46,11 @@ MAX_FREE = 60_000
 #: bytes the fields of one map may take, per thread (the office's run of 8 189 decisions
 #: under the virtual clock asks for 361 fields, 45 MiB)
 POOL_BYTES = 64 * 2**20
+
+#: the share of field lookups that miss beyond which a full pool stops computing fields:
+#: a field costs about one search, so it must serve about two to pay
+MAX_MISS = 0.5
+_WINDOW = 4096
 
 _INF = np.iinfo(np.int64).max
 
@@ -67,12 +74,28 @@ class FieldPool:
         self.first = np.empty((0, self.n), np.int64)
         self._slot: OrderedDict[int, int] = OrderedDict()  # source vertex -> slot, LRU first
         self.computed = 0
+        self.lookups = 0
+        self.misses = 0
 
     def slots(self, src: NDArray[np.int64]) -> NDArray[np.int64] | None:
         """The slots holding the fields of the source vertices ``src`` (free cells),
-        computing the missing ones; None if they are more than the pool holds."""
+        computing the missing ones; None if they are more than the pool holds, or if the
+        pool is full and its fields are not being used again (:data:`MAX_MISS`): then
+        each field would cost a search and save less than one."""
         want = {int(v) for v in src.tolist()}
+        missing = sum(1 for v in want if v not in self._slot)
+        self.lookups += len(want)
+        self.misses += missing
+        if self.lookups > _WINDOW:  # a moving window: the recent lookups count
+            self.lookups //= 2
+            self.misses //= 2
         if len(want) > self.capacity:
+            return None
+        if (
+            missing
+            and len(self._slot) + missing > self.capacity
+            and self.misses > MAX_MISS * self.lookups
+        ):
             return None
         out = np.empty(src.size, np.int64)
         for i, v in enumerate(src.tolist()):

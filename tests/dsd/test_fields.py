@@ -98,3 +98,18 @@ def test_a_map_beyond_the_limit_keeps_the_search(monkeypatch: pytest.MonkeyPatch
     assert fields.field_pool(env) is fields.field_pool(env)  # one per map and thread
     monkeypatch.setattr(fields, "MAX_FREE", int(np.count_nonzero(env.free)) - 1)
     assert fields.field_pool(env) is None
+
+
+def test_a_full_pool_whose_fields_are_not_used_again_stops_computing_them() -> None:
+    """Robots that never come back to a cell: once the pool is full and most lookups miss,
+    a call that needs a new field gets None (the search), and one whose fields are all
+    held still gets them."""
+    env = random_env(4, 30, 36, p_vgvd=0.35)
+    free = np.flatnonzero(env.free.ravel()).astype(np.int64)
+    pool = fields.FieldPool(env, budget=1)  # 16 fields
+    got = [pool.slots(free[i : i + 2]) for i in range(0, 40, 2)]
+    assert all(g is not None for g in got[:8])  # filling the pool: computed
+    assert got[-1] is None and pool.computed <= 18
+    assert pool.slots(free[36:38]) is None  # still missing
+    held = next(iter(pool._slot))
+    assert pool.slots(np.array([held], np.int64)) is not None
