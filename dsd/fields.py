@@ -29,6 +29,7 @@ about one search, and pays only if it is used again.
 
 from __future__ import annotations
 
+import os
 import threading
 import weakref
 from collections import OrderedDict
@@ -44,8 +45,8 @@ __all__ = ["MAX_FREE", "POOL_BYTES", "FieldPool", "cell_from_fields", "field_poo
 #: free cells beyond which a map keeps the multi-source search (a field is 16 bytes a cell)
 MAX_FREE = 60_000
 #: bytes the fields of one map may take, per thread (the office's run of 8 189 decisions
-#: under the virtual clock asks for 361 fields, 45 MiB)
-POOL_BYTES = 64 * 2**20
+#: under the virtual clock asks for 361 fields, 45 MiB); ``DSD_FIELDS_MIB`` sets it
+POOL_BYTES = int(os.environ.get("DSD_FIELDS_MIB", "64")) * 2**20
 
 #: the share of field lookups that miss beyond which a full pool stops computing fields:
 #: a field costs about one search, so it must serve about two to pay
