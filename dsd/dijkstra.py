@@ -284,9 +284,11 @@ def target_labels(
         rk = np.arange(len(src), dtype=np.int64) if ranks is None else ranks
         return K.field_labels(pool.index, pool.dist, slots, rk, targets)
     sc = _scratch(env)
-    _, _, n_touched = _run(
+    n_settled, _, n_touched = _run(
         env, sc, src, ranks, -1, K.MODE_SETTLE_TARGETS, targets, _NONE, False, _NONE
     )
+    if pool is not None:
+        pool.searched(n_settled)
     try:
         done = sc.done[targets]
         return np.where(done, sc.dist[targets], _INF), np.where(done, sc.owner[targets], -1)
@@ -435,6 +437,11 @@ class DijkstraResult:
     def cell_vertices(self) -> NDArray[np.int64]:
         """Flat indices of the robot's own cell, in increasing order."""
         return self._labels.verts[self._own]
+
+    @property
+    def settled_count(self) -> int:
+        """How many vertices the search settled."""
+        return int(self._labels.verts.size)
 
     def bordering(self) -> list[int] | None:
         """The sources (indices) that label a vertex next to the robot's cell, if the search

@@ -29,6 +29,7 @@ about one search, and pays only if it is used again.
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import weakref
@@ -52,6 +53,9 @@ POOL_BYTES = int(os.environ.get("DSD_FIELDS_MIB", "64")) * 2**20
 #: a field costs about one search, so it must serve about two to pay
 MAX_MISS = 0.5
 _WINDOW = 4096
+#: how many searches' worth of requests a field must have had before it is computed: a
+#: field asked for that often is likely to be asked for again (robots keep their cells)
+REUSE = 3.0
 
 _INF = np.iinfo(np.int64).max
 
@@ -74,19 +78,27 @@ class FieldPool:
         self.dist = np.empty((0, self.n), np.int64)
         self.first = np.empty((0, self.n), np.int64)
         self._slot: OrderedDict[int, int] = OrderedDict()  # source vertex -> slot, LRU first
+        self._asked: OrderedDict[int, int] = OrderedDict()  # not kept: asked for how often
+        #: vertices a search settles, on average (the searches fields would replace): no
+        #: field is worth computing before some searches have shown what they cost
+        self.search_cost = 0.0
         self.computed = 0
         self.lookups = 0
         self.misses = 0
 
     def slots(self, src: NDArray[np.int64]) -> NDArray[np.int64] | None:
-        """The slots holding the fields of the source vertices ``src`` (free cells),
-        computing the missing ones; None if they are more than the pool holds, or if the
-        pool is full and its fields are not being used again (:data:`MAX_MISS`): then
-        each field would cost a search and save less than one."""
+        """The slots holding the fields of the source vertices ``src`` (free cells), or
+        None: the caller searches instead.
+
+        A field covers the map, a search what it reaches (:meth:`searched` keeps the
+        average), so a field is computed only for a source asked for as often, recently, as
+        it takes to save that many searches, and at least twice (the first time, the call
+        gets None). Nor when they are more than the pool holds, or when the pool is full
+        and its fields are not being used again (:data:`MAX_MISS`)."""
         want = {int(v) for v in src.tolist()}
-        missing = sum(1 for v in want if v not in self._slot)
+        missing = [v for v in want if v not in self._slot]
         self.lookups += len(want)
-        self.misses += missing
+        self.misses += len(missing)
         if self.lookups > _WINDOW:  # a moving window: the recent lookups count
             self.lookups //= 2
             self.misses //= 2
@@ -94,21 +106,36 @@ class FieldPool:
             return None
         if (
             missing
-            and len(self._slot) + missing > self.capacity
+            and len(self._slot) + len(missing) > self.capacity
             and self.misses > MAX_MISS * self.lookups
         ):
             return None
-        out = np.empty(src.size, np.int64)
-        for i, v in enumerate(src.tolist()):
-            s = self._slot.get(v)
-            if s is None:
+        # a field covers the map, a search what it reaches: a field is worth the searches
+        # it saves once asked for this often
+        worth = max(2, math.ceil(REUSE * self.n / max(1.0, self.search_cost)))
+        short = False
+        for v in missing:
+            asked = self._asked.pop(v, 0) + 1
+            if asked >= worth:
                 s = self._new_slot(want)
                 self._fill(s, v)
                 self._slot[v] = s
             else:
-                self._slot.move_to_end(v)
-            out[i] = s
+                self._asked[v] = asked
+                short = True
+        while len(self._asked) > 4 * self.capacity:
+            self._asked.popitem(last=False)
+        if short:
+            return None
+        out = np.empty(src.size, np.int64)
+        for i, v in enumerate(src.tolist()):
+            out[i] = self._slot[v]
+            self._slot.move_to_end(v)
         return out
+
+    def searched(self, n_settled: float) -> None:
+        """Count a search that a field could have replaced: ``n_settled`` vertices."""
+        self.search_cost += 0.05 * (n_settled - self.search_cost)
 
     def _new_slot(self, keep: set[int]) -> int:
         used = len(self._slot)

@@ -266,7 +266,10 @@ def _search(
                 False,
                 0,
             )
-    return modified_dijkstra(env, srcs, 0, ids=used, early_stop=True, gradient=gradient)
+    res = modified_dijkstra(env, srcs, 0, ids=used, early_stop=True, gradient=gradient)
+    if pool is not None:
+        pool.searched(res.settled_count)
+    return res
 
 
 class OwnSearch(NamedTuple):

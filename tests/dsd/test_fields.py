@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+from typing import TypeVar
+
 import numpy as np
 import pytest
 
@@ -11,6 +15,19 @@ from dsd.dijkstra import local_search, modified_dijkstra, source_ranks, target_l
 from dsd.neighbours import relevant_sources
 
 from .helpers import random_env, random_sources
+
+T = TypeVar("T")
+
+
+def _eager(pool: fields.FieldPool) -> None:
+    """As if searches covered most of the map: a field pays from its second request."""
+    pool.search_cost = fields.REUSE * pool.n / 2
+
+
+def _asked_twice(f: Callable[..., T | None], *args: object) -> T | None:
+    """A field is computed the second time it is asked for: ask again if need be."""
+    got = f(*args)
+    return f(*args) if got is None else got
 
 
 @pytest.mark.parametrize("w1", [10.0, 2.0, 1.0])  # small W1: many equal path lengths, ties
@@ -25,8 +42,11 @@ def test_a_flooded_cell_is_the_searched_cell(seed: int, w1: float) -> None:
     src = np.array([env.flat(c) for c in cells], np.int64)
     ranks = source_ranks(env, cells, ids)
     pool = fields.FieldPool(env)
+    _eager(pool)  # a field is computed the second time it is asked for
+    assert fields.cell_from_fields(pool, src, ranks, 0) is None  # asked once: search
+    assert pool.computed == 0
     for me in range(len(cells)):
-        got = fields.cell_from_fields(pool, src, ranks, me)
+        got = fields.cell_from_fields(pool, src, ranks, me)  # asked again: kept
         assert got is not None
         verts, dist, first, border = got
         want = local_search(env, src, ranks=ranks, me=me, mode=K.MODE_OWN_CELL)
@@ -58,7 +78,15 @@ def test_target_labels_from_fields_are_the_searched_labels(
     ranks = source_ranks(env, cells, [5 * i % 7 for i in range(len(cells))])
     rng = np.random.default_rng(seed)
     targets = rng.choice(env.free.size, 60, replace=False).astype(np.int64)  # some walls
+    pool = fields.field_pool(env)
+    assert pool is not None
+    _eager(pool)
+    for _ in range(10):  # searched until the fields are kept
+        got = target_labels(env, src, targets, ranks=ranks)
+        if all(int(v) in pool._slot for v in src):
+            break
     got = target_labels(env, src, targets, ranks=ranks)
+    assert all(int(v) in pool._slot for v in src)
     monkeypatch.setattr(fields, "field_pool", lambda env: None)
     want = target_labels(env, src, targets, ranks=ranks)
     assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
@@ -73,13 +101,14 @@ def test_a_small_pool_evicts_and_a_call_beyond_it_searches(
     env = random_env(3, 30, 36, p_vgvd=0.35)
     cells = random_sources(env, 3, 24)
     pool = fields.FieldPool(env, budget=1)
+    _eager(pool)
     assert pool.capacity == 16
     for i in range(len(cells)):
         near = [i, *((i + d) % len(cells) for d in range(1, 6))]
         sub = [cells[j] for j in near]
         src = np.array([env.flat(c) for c in sub], np.int64)
         ranks = source_ranks(env, sub, near)
-        got = fields.cell_from_fields(pool, src, ranks, 0)
+        got = _asked_twice(fields.cell_from_fields, pool, src, ranks, 0)
         assert got is not None
         want = local_search(env, src, ranks=ranks, me=0, mode=K.MODE_OWN_CELL)
         assert np.array_equal(got[0], want.verts[want.owner == 0])
@@ -107,9 +136,25 @@ def test_a_full_pool_whose_fields_are_not_used_again_stops_computing_them() -> N
     env = random_env(4, 30, 36, p_vgvd=0.35)
     free = np.flatnonzero(env.free.ravel()).astype(np.int64)
     pool = fields.FieldPool(env, budget=1)  # 16 fields
-    got = [pool.slots(free[i : i + 2]) for i in range(0, 40, 2)]
+    _eager(pool)
+    got = [_asked_twice(pool.slots, free[i : i + 2]) for i in range(0, 40, 2)]
     assert all(g is not None for g in got[:8])  # filling the pool: computed
     assert got[-1] is None and pool.computed <= 18
     assert pool.slots(free[36:38]) is None  # still missing
     held = next(iter(pool._slot))
     assert pool.slots(np.array([held], np.int64)) is not None
+
+
+def test_a_field_is_kept_once_asked_for_as_often_as_it_saves_searches() -> None:
+    """Searches that settle a tenth of the map: a source's field is computed on the
+    ``REUSE * 10``-th request, not before (until then its callers search)."""
+    env = random_env(5, 30, 36)
+    pool = fields.FieldPool(env)
+    for _ in range(400):
+        pool.searched(pool.n / 10)
+    worth = math.ceil(fields.REUSE * pool.n / pool.search_cost)
+    assert 25 <= worth <= 35
+    src = np.flatnonzero(env.free.ravel())[:1].astype(np.int64)
+    answers = [pool.slots(src) for _ in range(worth + 2)]
+    assert [a is not None for a in answers].index(True) == worth - 1
+    assert pool.computed == 1
