@@ -441,9 +441,12 @@ class PlanCache:
 
     The plan (modified Dijkstra, dead-band) depends only on cells, so while neither the
     robot nor any neighbour it considered has changed cell, the previous plan is the plan:
-    re-using it is exact. Only the collision rule, which uses positions, runs every time.
-    One cache per robot; it also keeps the plans the robot predicted for the neighbours it
-    gives way to.
+    re-using it is exact. A plan from the robot's own search is also kept while only robots
+    it does not rely on moved (:func:`_still_holds`: not the robots whose cells border its
+    own, and none now standing where it might claim part of it), and so is a rest plan's
+    re-partition price (:class:`~dsd.repartition.Reliance`). Only the collision rule, which
+    uses positions, runs every time. One cache per robot; it also keeps the plans the robot
+    predicted for the neighbours it gives way to.
     """
 
     def __init__(self) -> None:
