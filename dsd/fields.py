@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 
 from . import _kernels as K
 from .environment import Environment
+from .errors import DsdError
 
 __all__ = ["MAX_FREE", "POOL_BYTES", "FieldPool", "cell_from_fields", "field_pool"]
 
@@ -47,7 +48,18 @@ __all__ = ["MAX_FREE", "POOL_BYTES", "FieldPool", "cell_from_fields", "field_poo
 MAX_FREE = 60_000
 #: bytes the fields of one map may take, per thread (the office's run of 8 189 decisions
 #: under the virtual clock asks for 361 fields, 45 MiB); ``DSD_FIELDS_MIB`` sets it
-POOL_BYTES = int(os.environ.get("DSD_FIELDS_MIB", "64")) * 2**20
+POOL_BYTES = 64 * 2**20
+
+
+def _budget() -> int:
+    """:data:`POOL_BYTES`, or ``DSD_FIELDS_MIB`` MiB when that is set."""
+    text = os.environ.get("DSD_FIELDS_MIB")
+    if text is None:
+        return POOL_BYTES
+    if not text.strip().isdigit():
+        raise DsdError(f"environment variable DSD_FIELDS_MIB: a whole number of MiB, got {text!r}")
+    return int(text) * 2**20
+
 
 #: the share of field lookups that miss beyond which a full pool stops computing fields:
 #: a field costs about one search, so it must serve about two to pay
@@ -73,7 +85,7 @@ class FieldPool:
         self.index = np.full(env.free.size, -1, np.int64)
         self.index[free] = np.arange(free.size)
         self.n = int(free.size)
-        budget = POOL_BYTES if budget is None else budget
+        budget = _budget() if budget is None else budget
         self.capacity = max(16, budget // max(1, 16 * self.n))
         self.dist = np.empty((0, self.n), np.int64)
         self.first = np.empty((0, self.n), np.int64)

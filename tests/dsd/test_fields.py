@@ -158,3 +158,15 @@ def test_a_field_is_kept_once_asked_for_as_often_as_it_saves_searches() -> None:
     answers = [pool.slots(src) for _ in range(worth + 2)]
     assert [a is not None for a in answers].index(True) == worth - 1
     assert pool.computed == 1
+
+
+def test_the_pool_size_comes_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    from dsd.errors import DsdError
+
+    env = random_env(2, 20, 20)
+    n = int(np.count_nonzero(env.free))
+    monkeypatch.setenv("DSD_FIELDS_MIB", "1")
+    assert fields.FieldPool(env).capacity == max(16, 2**20 // (16 * n))
+    monkeypatch.setenv("DSD_FIELDS_MIB", "lots")
+    with pytest.raises(DsdError, match="DSD_FIELDS_MIB: a whole number of MiB, got 'lots'"):
+        fields.FieldPool(env)
