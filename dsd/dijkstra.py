@@ -51,6 +51,7 @@ __all__ = [
     "cell_sums",
     "local_search",
     "modified_dijkstra",
+    "result_from_labels",
     "search",
     "source_ranks",
     "target_labels",
@@ -536,6 +537,20 @@ def modified_dijkstra(
         )
     mode = K.MODE_OWN_CELL if early_stop else K.MODE_FULL
     labels = local_search(env, src, ranks=ranks, me=int(me), mode=mode)
+    return result_from_labels(env, labels, src, int(me), cells[me], gradient, not early_stop)
+
+
+def result_from_labels(
+    env: Environment,
+    labels: LocalResult,
+    src: NDArray[np.int64],
+    me: int,
+    me_cell: tuple[int, int],
+    gradient: Gradient,
+    complete: bool,
+) -> DijkstraResult:
+    """Robot ``me``'s :class:`DijkstraResult` from the labels of a search from ``src``: its
+    gradient, line 25's next cell and its cell's cost, summed over the labels."""
     costs, grads = cell_sums(
         env, labels.verts, labels.owner, labels.first, labels.dist, src, gradient
     )
@@ -544,10 +559,10 @@ def modified_dijkstra(
         env,
         labels,
         grad,
-        line_25(env, cells[me], grad),
+        line_25(env, me_cell, grad),
         float(costs[me]) * env.cell_area,
-        not early_stop,
-        int(me),
+        complete,
+        me,
     )
 
 

@@ -33,9 +33,8 @@ from .dijkstra import (
     DijkstraResult,
     Gradient,
     LocalResult,
-    cell_sums,
-    line_25,
     modified_dijkstra,
+    result_from_labels,
     source_ranks,
 )
 from .environment import Environment
@@ -254,18 +253,8 @@ def _search(
         if got is not None:
             verts, dist, first, border = got
             owner = np.zeros(verts.size, np.int32)
-            costs, grads = cell_sums(env, verts, owner, first, dist, src[:1], gradient)
-            grad = np.array(grads[0])
             labels = LocalResult(verts, dist, owner, first, -1, -1, math.nan, border)
-            return DijkstraResult(
-                env,
-                labels,
-                grad,
-                line_25(env, me_cell, grad),
-                float(costs[0]) * env.cell_area,
-                False,
-                0,
-            )
+            return result_from_labels(env, labels, src[:1], 0, me_cell, gradient, False)
     res = modified_dijkstra(env, srcs, 0, ids=used, early_stop=True, gradient=gradient)
     if pool is not None:
         pool.searched(res.settled_count)
