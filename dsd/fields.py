@@ -14,17 +14,17 @@ paths, so a flood from ``i`` over the vertices ``i`` wins finds all of it.
 
 A single-source field depends on nothing but the map and the source's cell, and robots
 stand on, and step to, the same few VGVD cells again and again: the office under the
-virtual clock asks for about 8 000 own cells and re-partition prices, at some 700 distinct
-cells. :class:`FieldPool` keeps the fields of one map (distances and first vertices over
+virtual clock asks for about 8 000 own cells and re-partition prices, from some 360
+distinct cells. :class:`FieldPool` keeps the fields of one map (distances and first vertices over
 its free cells, least recently used out first), and :func:`cell_from_fields` floods a
 cell from them. The answers are those of the search, bit for bit; they cost the flood
 (the cell and its rim) instead of the search (every vertex nearer than the cell's farthest,
 around every source: on the office five times the cell).
 
 Maps of more than :data:`MAX_FREE` free cells keep the search: there a field would cost
-megabytes and the pool would hold too few of them. So does a call whose fields are missing
-from a full pool while most lookups miss (many robots on a large map, moving): a field costs
-about one search, and pays only if it is used again.
+megabytes and the pool would hold too few of them. So does a call that needs a field not
+yet asked for often enough to pay (a field covers the map, a search only what it reaches),
+or missing from a full pool while most lookups miss (many robots on a large map, moving).
 """
 
 from __future__ import annotations
@@ -182,15 +182,15 @@ _LOCAL = threading.local()
 
 
 def field_pool(env: Environment) -> FieldPool | None:
-    """This thread's :class:`FieldPool` for ``env``, or None if the map is too large."""
-    if int(np.count_nonzero(env.free)) > MAX_FREE:
-        return None
+    """This thread's :class:`FieldPool` for ``env``, or None if the map is too large (the
+    answer is kept, so the map's free cells are counted once)."""
     per_env = getattr(_LOCAL, "per_env", None)
     if per_env is None:
         per_env = _LOCAL.per_env = weakref.WeakKeyDictionary()
-    pool = per_env.get(env)
-    if pool is None:
-        pool = per_env[env] = FieldPool(env)
+    if env in per_env:
+        return per_env[env]
+    pool = None if int(np.count_nonzero(env.free)) > MAX_FREE else FieldPool(env)
+    per_env[env] = pool
     return pool
 
 
@@ -203,7 +203,7 @@ def cell_from_fields(
     """Source ``me``'s cell among the sources ``src`` (flat vertices, tie ranks ``ranks``):
     its vertices (increasing), their d* (ticks) and first vertices, as an early-stopped
     multi-source search labels them, and which sources own a vertex next to it. None if the
-    pool cannot hold every source's field."""
+    pool does not give every source's field (:meth:`FieldPool.slots`): then search."""
     slots = pool.slots(src)
     if slots is None:
         return None
