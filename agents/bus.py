@@ -33,7 +33,13 @@ class Bus(Protocol):
         skipped)."""
         ...
 
-    def subscribe(self, key: str, on_sample: Callable[[str, bytes], None]) -> Handle: ...
+    def subscribe(
+        self, key: str, on_sample: Callable[[str, bytes], None], *, inline: bool = False
+    ) -> Handle:
+        """Call ``on_sample(key, payload)`` for every publication matching ``key``, on a
+        thread of the bus's; ``inline``: on the publishing thread when the publisher is in
+        this process (then the caller's own thread may run it: it must not block)."""
+        ...
 
     def serve(self, key: str, on_query: QueryHandler) -> Handle: ...
 
@@ -113,7 +119,9 @@ class MemoryBus:
         with self.net.lock:
             return any(_matches(pat, key) for pat, _cb in self.net.subs)
 
-    def subscribe(self, key: str, on_sample: Callable[[str, bytes], None]) -> Handle:
+    def subscribe(
+        self, key: str, on_sample: Callable[[str, bytes], None], *, inline: bool = False
+    ) -> Handle:
         entry = (key, on_sample)
         with self.net.lock:
             self.net.subs.append(entry)

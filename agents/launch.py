@@ -206,7 +206,13 @@ async def agent_main(
         )
     try:
         return await RobotAgent(
-            bus, run=run, robot=robot, bootstrap_timeout=bootstrap_timeout, key=key, boots=boots
+            bus,
+            run=run,
+            robot=robot,
+            bootstrap_timeout=bootstrap_timeout,
+            key=key,
+            boots=boots,
+            inline=own is None,  # on the world's session: only the world talks to it
         ).run()
     finally:
         if own is not None:
@@ -592,6 +598,8 @@ async def _run_distributed(
             agents_mode=agents,
             actuator=hands,
             secret=secret,
+            # every agent a task on this session: all the world hears is published here
+            inline=agents == "tasks" and all(c is None for c in cfgs),
         )
         world.declare()
         world.endpoint = await asyncio.to_thread(wbus.locators)

@@ -26,6 +26,7 @@ class Mailbox(Generic[T]):
         self._items: deque[T] = deque()
         self._maxlen = int(maxlen)
         self._lock = threading.Lock()
+        self._thread = threading.get_ident()  # the loop's (a box is made on it)
         self._waiter: asyncio.Future[None] | None = None
         self.dropped = 0
         self.received = 0
@@ -42,6 +43,9 @@ class Mailbox(Generic[T]):
             self.high_water = max(self.high_water, len(self._items))
             wake = len(self._items) == 1
         if wake:
+            if threading.get_ident() == self._thread:
+                self._wake()  # put on the loop's own thread (an inline subscription)
+                return
             try:
                 self._loop.call_soon_threadsafe(self._wake)
             except RuntimeError:

@@ -188,8 +188,12 @@ class RobotAgent:
         bootstrap_timeout: float = 60.0,
         key: bytes | None = None,
         boots: BootCache | None = None,
+        inline: bool = False,
     ) -> None:
         self.bus = bus
+        #: whether what this agent hears is published in this process on its session (the
+        #: world's, shared by agents as tasks): then it is taken on the publisher's thread
+        self.inline = inline
         self.boots = boots  # shared by the agents of one host: one environment for all
         self.key = key  # this robot's key (agents.auth); None: no authentication
         self.run_id = keys.check_run_id(run)
@@ -344,7 +348,7 @@ class RobotAgent:
                 return
             box.put(body)
 
-        sub = self.bus.subscribe(down, on_down)
+        sub = self.bus.subscribe(down, on_down, inline=self.inline)
         # An agent must not outlive its world (SIGKILLed, say): when the world's liveliness
         # token goes, the agent ends.
         world_tok = self.bus.watch_tokens(

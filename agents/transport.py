@@ -164,11 +164,20 @@ class ZenohBus:
         # Zenoh's matching status: subscribers anywhere the routers know of, not only local
         return bool(self._publisher(key).matching_status.matching)
 
-    def subscribe(self, key: str, on_sample: Callable[[str, bytes], None]) -> Handle:
+    def subscribe(
+        self, key: str, on_sample: Callable[[str, bytes], None], *, inline: bool = False
+    ) -> Handle:
         def cb(sample: zenoh.Sample) -> None:
             on_sample(str(sample.key_expr), sample.payload.to_bytes())
 
-        return self._keep(self.session.declare_subscriber(key, cb))
+        if not inline:
+            return self._keep(self.session.declare_subscriber(key, cb))
+        handler: Any
+        try:
+            handler = zenoh.handlers.Callback(cb, indirect=False)
+        except TypeError:  # a Zenoh without the (unstable) option: its own thread, as before
+            handler = cb
+        return self._keep(self.session.declare_subscriber(key, handler))
 
     def serve(self, key: str, on_query: QueryHandler) -> Handle:
         def cb(query: zenoh.Query) -> None:

@@ -96,6 +96,7 @@ class World:
         agents_mode: str = "tasks",
         actuator: Actuator | None = None,
         secret: bytes | None = None,
+        inline: bool = False,
     ) -> None:
         if clock not in CLOCKS:
             raise WorldError(f"clock must be one of {', '.join(CLOCKS)}, got {clock!r}")
@@ -106,6 +107,9 @@ class World:
         self.out = out
         self.seed = int(seed)
         self.agents_mode = agents_mode
+        #: whether every agent publishes in this process on the world's session (agents as
+        #: tasks): then what they send is taken on the sender's thread, not Zenoh's
+        self.inline = inline
         self.env = build_environment(scenario)
         starts = start_cells(scenario, self.env)
         self.warnings = start_warnings(self.env, starts)
@@ -212,7 +216,7 @@ class World:
         self.links.box = box
         self._decls = [
             self.bus.serve(keys.env(self.run_id), self.links.on_query),
-            self.bus.subscribe(keys.up_all(self.run_id), self.links.on_up),
+            self.bus.subscribe(keys.up_all(self.run_id), self.links.on_up, inline=self.inline),
             self.bus.watch_tokens(
                 keys.alive_all(self.run_id),
                 lambda k: box.put(("join", k)),
