@@ -68,6 +68,8 @@ _WINDOW = 4096
 #: how many searches' worth of requests a field must have had before it is computed: a
 #: field asked for that often is likely to be asked for again (robots keep their cells)
 REUSE = 3.0
+#: fields computed before the pool judges whether its fields pay (:meth:`FieldPool.slots`)
+_JUDGE = 16
 
 _INF = np.iinfo(np.int64).max
 
@@ -95,6 +97,7 @@ class FieldPool:
         #: field is worth computing before some searches have shown what they cost
         self.search_cost = 0.0
         self.computed = 0
+        self.served = 0  # calls answered from kept fields
         self.lookups = 0
         self.misses = 0
 
@@ -105,8 +108,11 @@ class FieldPool:
         A field covers the map, a search what it reaches (:meth:`searched` keeps the
         average), so a field is computed only for a source asked for as often, recently, as
         it takes to save that many searches, and at least twice (the first time, the call
-        gets None). Nor when they are more than the pool holds, or when the pool is full
-        and its fields are not being used again (:data:`MAX_MISS`)."""
+        gets None). Once the fields computed have saved :data:`REUSE` times what they cost
+        (``served`` calls' searches against ``computed`` fields), a missing field is
+        computed the first time it is asked for: on this map, fields are used again. Nor
+        when they are more than the pool holds, or when the pool is full and its fields are
+        not being used again (:data:`MAX_MISS`)."""
         want = {int(v) for v in src.tolist()}
         missing = [v for v in want if v not in self._slot]
         self.lookups += len(want)
@@ -123,8 +129,14 @@ class FieldPool:
         ):
             return None
         # a field covers the map, a search what it reaches: a field is worth the searches
-        # it saves once asked for this often
-        worth = max(2, math.ceil(REUSE * self.n / max(1.0, self.search_cost)))
+        # it saves once asked for this often, or at once where fields have paid so far
+        if (
+            self.computed >= _JUDGE
+            and self.served * self.search_cost >= REUSE * self.n * self.computed
+        ):
+            worth = 1
+        else:
+            worth = max(2, math.ceil(REUSE * self.n / max(1.0, self.search_cost)))
         short = False
         for v in missing:
             asked = self._asked.pop(v, 0) + 1
@@ -139,6 +151,7 @@ class FieldPool:
             self._asked.popitem(last=False)
         if short:
             return None
+        self.served += 1
         out = np.empty(src.size, np.int64)
         for i, v in enumerate(src.tolist()):
             out[i] = self._slot[v]

@@ -162,6 +162,31 @@ def test_a_field_is_kept_once_asked_for_as_often_as_it_saves_searches() -> None:
     assert pool.computed == 1
 
 
+def test_once_fields_have_paid_a_new_one_is_computed_at_its_first_request() -> None:
+    """Ski rental with what the map has shown: while the fields computed have saved less
+    than ``REUSE`` times their cost a new source waits its turn; once they have saved more
+    (robots came back to their cells) it is computed the first time it is asked for."""
+    env = random_env(5, 30, 36)
+    pool = fields.FieldPool(env)
+    for _ in range(400):
+        pool.searched(pool.n / 10)
+    free = np.flatnonzero(env.free.ravel()).astype(np.int64)
+    worth = math.ceil(fields.REUSE * pool.n / pool.search_cost)
+    for v in free[: fields._JUDGE]:
+        for _ in range(worth):
+            got = pool.slots(v[None])
+    assert got is not None and pool.computed == fields._JUDGE and pool.served == fields._JUDGE
+    new = free[fields._JUDGE : fields._JUDGE + 1]
+    assert pool.slots(new) is None  # the fields have not paid yet: searched
+    held = free[: fields._JUDGE]
+    while pool.served * pool.search_cost < 2 * fields.REUSE * pool.n * pool.computed:
+        assert pool.slots(held[pool.served % held.size][None]) is not None
+    before = pool.computed
+    other = free[-1:]
+    assert pool.slots(other) is not None and pool.computed == before + 1  # at once
+    assert pool.slots(np.concatenate([held[:2], free[-3:-1]])) is not None  # two at once
+
+
 def test_the_pool_size_comes_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
     from dsd.errors import DsdError
 
