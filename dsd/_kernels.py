@@ -36,6 +36,7 @@ __all__ = [
     "dijkstra_grid",
     "field_labels",
     "flood_cell",
+    "merge_sorted",
     "reset",
     "settled_labels",
     "whole_grid_search",
@@ -375,6 +376,31 @@ def field_labels(index, dist, slots, rank, targets):
                 out_d[t] = d
                 out_o[t] = k
     return out_d, out_o
+
+
+@njit(cache=True, nogil=True)
+def merge_sorted(a, b):
+    """The union of two increasing arrays of distinct integers, increasing, and for each of
+    its elements whether it is in ``a`` and whether in ``b`` (``np.union1d`` and two
+    ``np.isin`` in one pass)."""
+    na, nb = a.shape[0], b.shape[0]
+    out = np.empty(na + nb, np.int64)
+    in_a = np.empty(na + nb, np.bool_)
+    in_b = np.empty(na + nb, np.bool_)
+    i = j = k = 0
+    while i < na or j < nb:
+        if j >= nb or (i < na and a[i] < b[j]):
+            out[k], in_a[k], in_b[k] = a[i], True, False
+            i += 1
+        elif i >= na or b[j] < a[i]:
+            out[k], in_a[k], in_b[k] = b[j], False, True
+            j += 1
+        else:
+            out[k], in_a[k], in_b[k] = a[i], True, True
+            i += 1
+            j += 1
+        k += 1
+    return out[:k], in_a[:k], in_b[:k]
 
 
 @njit(cache=True, nogil=True, inline="always")

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from . import _kernels as K
 from .crowd import Crowd
 from .dijkstra import source_ranks, target_labels
 from .environment import Environment
@@ -198,10 +199,8 @@ def priced_gain(
     cell = (int(crowd.rc[k, 0]), int(crowd.rc[k, 1]))
     old_v, old_d = before if before is not None else _cell(env, crowd, robot, cell)[:2]
     new_v, new_d, new_reach, found, claims = _cell(env, crowd, robot, step)
-    verts = np.union1d(old_v, new_v)
+    verts, in_old, in_new = K.merge_sorted(old_v, new_v)  # both flat and increasing
     centre = env.centre(cell)
-    in_old = np.isin(verts, old_v, assume_unique=True)
-    in_new = np.isin(verts, new_v, assume_unique=True)
     changed = in_old != in_new
     # only the vertices that change owner need the nearest other robot: the robot keeps the
     # others before and after, at its old and its new distance

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dsd import DecisionRule, RobotView, tessellate
+from dsd import _kernels as K
 from dsd.cost import region_cost
 from dsd.crowd import Crowd
 from dsd.reference import decide_all, run_reference
@@ -19,6 +20,18 @@ from tests.conftest import SCENARIOS, shipped_reference
 from tests.dsd.helpers import random_env, random_sources
 
 FREE_MOVES = DecisionRule(radius=0.1, margin=0.0)  # no collision rule: every step is taken
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.sets(st.integers(0, 60)), st.sets(st.integers(0, 60)))
+def test_the_cells_before_and_after_a_step_merge_as_union1d_and_isin(a: set, b: set) -> None:
+    old = np.array(sorted(a), np.int64)
+    new = np.array(sorted(b), np.int64)
+    verts, in_old, in_new = K.merge_sorted(old, new)
+    union = np.union1d(old, new)
+    assert verts.dtype == np.int64 and np.array_equal(verts, union)
+    assert np.array_equal(in_old, np.isin(union, old))
+    assert np.array_equal(in_new, np.isin(union, new))
 
 
 def _on_vgvd(env, seed: int, n: int) -> list[tuple[int, int]]:
