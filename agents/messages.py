@@ -160,9 +160,25 @@ def _stats(v: Any, k: str) -> dict[str, int]:
 
 def _poses(v: Any, k: str) -> tuple:
     poses = []
+    isfinite = math.isfinite
     for i, p in enumerate(_list_of(v, k)):
         if not isinstance(p, list) or len(p) != 8:
             raise MessageError(f"{k}[{i}] must have 8 fields")
+        s, q, n, t, r, c, x, y = p
+        # the hot path of a run (every pose copy): what msgpack gives for a valid pose,
+        # checked without a call per field; anything else gets the field checks below
+        if (
+            type(s) is int and 0 <= s <= _MAX_ID
+            and type(q) is int and 0 <= q <= 2**62
+            and type(n) is int and 0 <= n <= 2**62
+            and type(t) is float and isfinite(t)
+            and type(r) is int and 0 <= r < 1 << 20
+            and type(c) is int and 0 <= c < 1 << 20
+            and type(x) is float and isfinite(x)
+            and type(y) is float and isfinite(y)
+        ):  # fmt: skip
+            poses.append((s, q, n, t, (r, c), (x, y)))
+            continue
         poses.append(
             (
                 _int_of(p[0], "s", 0, _MAX_ID),

@@ -72,6 +72,62 @@ def test_round_trip(msg: object) -> None:
     assert decode(encode(msg)) == msg  # type: ignore[arg-type]
 
 
+_any = st.one_of(
+    st.integers(-3, 3),
+    st.integers(2**20 - 1, 2**20),
+    st.integers(2**62, 2**62 + 1),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.booleans(),
+    st.none(),
+    st.text(max_size=2),
+)
+
+
+_valid = st.tuples(ids, ks, ks, fin, st.integers(0, 5000), st.integers(0, 5000), fin, fin).map(list)
+_copies = st.one_of(
+    _valid,
+    st.tuples(_valid, st.integers(0, 7), _any).map(
+        lambda t: [*t[0][: t[1]], t[2], *t[0][t[1] + 1 :]]
+    ),
+    st.lists(_any, min_size=8, max_size=8),
+)
+
+
+@given(st.lists(_copies, min_size=1, max_size=3))
+def test_pose_copies_take_the_fast_path_only_for_what_the_field_checks_take(
+    copies: list[list[object]],
+) -> None:
+    """A decide or deliver's pose copies are checked without a call per field when they
+    are what msgpack gives for a valid pose; the answer, or the error, is the checks'."""
+    from agents import messages as M
+
+    def checked(p: list) -> tuple:
+        return (
+            M._int_of(p[0], "s", 0, M._MAX_ID),
+            M._int_of(p[1], "q"),
+            M._int_of(p[2], "k"),
+            M._float(p[3], "time_sent"),
+            M._cell(p[4:6], "cell"),
+            M._xy(p[6:8], "xy"),
+        )
+
+    try:
+        want: object = tuple(checked(p) for p in copies)
+    except MessageError as err:
+        want = str(err)
+    try:
+        got: object = M._poses(copies, "due")
+    except MessageError as err:
+        got = str(err)
+    assert got == want
+    if isinstance(got, tuple):
+        assert [type(x) for c in got for x in (*c[:4], *c[4], *c[5])] == [
+            type(x)
+            for c in want
+            for x in (*c[:4], *c[4], *c[5])  # type: ignore[union-attr]
+        ]
+
+
 @given(st.binary(max_size=200))
 def test_garbage_never_escapes_as_anything_but_message_error(data: bytes) -> None:
     try:
