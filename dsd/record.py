@@ -11,6 +11,7 @@ The same recorder serves the reference simulator and the distributed runtime's w
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
 import os
@@ -53,12 +54,20 @@ def segment_min_distance(
     return float(math.hypot(p[0], p[1]))
 
 
+@functools.lru_cache(maxsize=8)
+def _pairs(n: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """``np.triu_indices(n, 1)``, read-only: a run asks for the same ``n`` at every sample."""
+    a, b = np.triu_indices(n, 1)
+    a.flags.writeable = b.flags.writeable = False
+    return a, b
+
+
 def pair_min_distances(p0: NDArray[np.float64], p1: NDArray[np.float64]) -> NDArray[np.float64]:
     """:func:`segment_min_distance` for every pair ``a < b`` of points moving p0 -> p1.
 
     Returns the condensed vector (pairs in ``np.triu_indices(n, 1)`` order).
     """
-    a, b = np.triu_indices(p0.shape[0], 1)
+    a, b = _pairs(p0.shape[0])
     d0 = p0[b] - p0[a]
     dv = (p1[b] - p0[b]) - (p1[a] - p0[a])
     vv = np.einsum("ij,ij->i", dv, dv)
