@@ -66,9 +66,14 @@ def _budget() -> int:
 MAX_MISS = 0.5
 _WINDOW = 4096
 #: how many searches' worth of requests a field must have had before it is computed: a
-#: field asked for that often is likely to be asked for again (robots keep their cells)
-REUSE = 3.0
-#: fields computed before the pool judges whether its fields pay (:meth:`FieldPool.slots`)
+#: field asked for that often is likely to be asked for again (robots keep their cells).
+#: At 1, the searches made while waiting cost what the field costs (ski rental: never more
+#: than twice what knowing the future would have cost)
+REUSE = 1.0
+#: once the fields computed have saved this many times what they cost, a missing field is
+#: computed at its first request (:meth:`FieldPool.slots`)
+PAID = 1.0
+#: fields computed before the pool judges whether its fields pay
 _JUDGE = 16
 
 _INF = np.iinfo(np.int64).max
@@ -108,7 +113,7 @@ class FieldPool:
         A field covers the map, a search what it reaches (:meth:`searched` keeps the
         average), so a field is computed only for a source asked for as often, recently, as
         it takes to save that many searches, and at least twice (the first time, the call
-        gets None). Once the fields computed have saved :data:`REUSE` times what they cost
+        gets None). Once the fields computed have saved :data:`PAID` times what they cost
         (``served`` calls' searches against ``computed`` fields), a missing field is
         computed the first time it is asked for: on this map, fields are used again. Nor
         when they are more than the pool holds, or when the pool is full and its fields are
@@ -132,7 +137,7 @@ class FieldPool:
         # it saves once asked for this often, or at once where fields have paid so far
         if (
             self.computed >= _JUDGE
-            and self.served * self.search_cost >= REUSE * self.n * self.computed
+            and self.served * self.search_cost >= PAID * self.n * self.computed
         ):
             worth = 1
         else:

@@ -148,14 +148,14 @@ def test_a_full_pool_whose_fields_are_not_used_again_stops_computing_them() -> N
 
 
 def test_a_field_is_kept_once_asked_for_as_often_as_it_saves_searches() -> None:
-    """Searches that settle a tenth of the map: a source's field is computed on the
+    """Searches that settle a tenth of the map: a source's field is computed on about the
     ``REUSE * 10``-th request, not before (until then its callers search)."""
     env = random_env(5, 30, 36)
     pool = fields.FieldPool(env)
     for _ in range(400):
         pool.searched(pool.n / 10)
     worth = math.ceil(fields.REUSE * pool.n / pool.search_cost)
-    assert 25 <= worth <= 35
+    assert abs(worth - fields.REUSE * 10) <= 1 and worth >= 2
     src = np.flatnonzero(env.free.ravel())[:1].astype(np.int64)
     answers = [pool.slots(src) for _ in range(worth + 2)]
     assert [a is not None for a in answers].index(True) == worth - 1
@@ -164,7 +164,7 @@ def test_a_field_is_kept_once_asked_for_as_often_as_it_saves_searches() -> None:
 
 def test_once_fields_have_paid_a_new_one_is_computed_at_its_first_request() -> None:
     """Ski rental with what the map has shown: while the fields computed have saved less
-    than ``REUSE`` times their cost a new source waits its turn; once they have saved more
+    than ``PAID`` times their cost a new source waits its turn; once they have saved more
     (robots came back to their cells) it is computed the first time it is asked for."""
     env = random_env(5, 30, 36)
     pool = fields.FieldPool(env)
@@ -179,7 +179,7 @@ def test_once_fields_have_paid_a_new_one_is_computed_at_its_first_request() -> N
     new = free[fields._JUDGE : fields._JUDGE + 1]
     assert pool.slots(new) is None  # the fields have not paid yet: searched
     held = free[: fields._JUDGE]
-    while pool.served * pool.search_cost < 2 * fields.REUSE * pool.n * pool.computed:
+    while pool.served * pool.search_cost < 2 * fields.PAID * pool.n * pool.computed:
         assert pool.slots(held[pool.served % held.size][None]) is not None
     before = pool.computed
     other = free[-1:]
