@@ -118,13 +118,14 @@ class FieldPool:
         computed the first time it is asked for: on this map, fields are used again. Nor
         when they are more than the pool holds, or when the pool is full and its fields are
         not being used again (:data:`MAX_MISS`)."""
-        want = {int(v) for v in src.tolist()}
-        missing = [v for v in want if v not in self._slot]
-        self.lookups += len(want)
-        self.misses += len(missing)
-        if self.lookups > _WINDOW:  # a moving window: the recent lookups count
-            self.lookups //= 2
-            self.misses //= 2
+        vs = src.tolist()
+        held = self._slot
+        if all(v in held for v in vs):  # the common case: every field kept
+            self._count(len(set(vs)), 0)
+            return self._take(vs)
+        want = set(vs)
+        missing = [v for v in want if v not in held]
+        self._count(len(want), len(missing))
         if len(want) > self.capacity:
             return None
         if (
@@ -156,12 +157,22 @@ class FieldPool:
             self._asked.popitem(last=False)
         if short:
             return None
+        return self._take(vs)
+
+    def _count(self, lookups: int, misses: int) -> None:
+        self.lookups += lookups
+        self.misses += misses
+        if self.lookups > _WINDOW:  # a moving window: the recent lookups count
+            self.lookups //= 2
+            self.misses //= 2
+
+    def _take(self, vs: list[int]) -> NDArray[np.int64]:
+        """The slots of the kept fields ``vs``, now the most recently used."""
         self.served += 1
-        out = np.empty(src.size, np.int64)
-        for i, v in enumerate(src.tolist()):
-            out[i] = self._slot[v]
-            self._slot.move_to_end(v)
-        return out
+        held = self._slot
+        for v in vs:
+            held.move_to_end(v)
+        return np.array([held[v] for v in vs], np.int64).reshape(len(vs))
 
     def searched(self, n_settled: float) -> None:
         """Count a search that a field could have replaced: ``n_settled`` vertices."""
