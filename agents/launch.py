@@ -11,11 +11,12 @@ declarations of one session without a link, so each message skips a socket and t
 Zenoh's network threads (the virtual office ran about 15 % faster, lockstep over Zenoh about
 20 %). Their subscriptions, and the world's when every agent is such a task, are *inline*
 (Zenoh's ``indirect=False``): a message is handed to its subscriber in the thread that
-publishes it, not through zenoh-python's callback thread and a wake-up of the loop (about
-36 us a message on one CPU, against 2 us). Each agent still declares its own subscriptions, liveliness token and publishers, and
-seals what it sends with its own key, so the world sees and trusts it exactly as it does a
-remote one. With a Zenoh configuration file naming a user per robot (``dsd secure``), each
-task opens its own client session with its own credentials instead.
+publishes it, not through zenoh-python's callback thread and a wake-up of the loop (about 36
+us a message on one CPU, against 2 us). Each agent still declares its own subscriptions,
+liveliness token and publishers, and seals what it sends with its own key, so the world sees
+and trusts it exactly as it does a remote one. With a Zenoh configuration file naming a user
+per robot (``dsd secure``), each task opens its own client session with its own credentials
+instead.
 """
 
 from __future__ import annotations

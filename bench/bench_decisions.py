@@ -7,11 +7,11 @@ Runs the scenario once under the virtual clock, agents as tasks, with the faults
 ``bench_virtual.py`` (30 % loss, delay 0.5 +- 0.2 s), and records every decision an agent
 takes: its own view, the neighbour views it decided from, the round and the command it sent.
 Then it replays them ``--replays`` times through :func:`dsd.decide` alone (no Zenoh, no
-world, a fresh plan cache per robot, in the recorded order) and checks every replayed
-command against the recorded one. It prints the time per decision, best of the replays,
-against the run's own decision time (both in this process): the replay is what an exact
-change to the decision path can be timed and checked on, without the messages' noise.
-Exits 1 if any replayed command differs.
+world, a fresh plan cache per robot and no kept distance fields, in the recorded order) and
+checks every replayed command against the recorded one. It prints the time per decision,
+best of the replays, against the run's own decision time (both in this process): the replay
+is what an exact change to the decision path can be timed and checked on, without the
+messages' noise. Exits 1 if any replayed command differs.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from typing import Any
 
 import agents.robot as robot_mod
 from agents.launch import run_distributed
-from dsd import load_scenario
+from dsd import fields, load_scenario
 from dsd.decision import PlanCache, decide
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,6 +62,7 @@ def replay(log: list[tuple[Any, ...]]) -> tuple[float, int]:
     """Seconds to take every recorded decision again, and how many came out different."""
     caches: dict[int, PlanCache] = {}
     wrong = 0
+    fields.forget()  # every replay starts with no kept fields, as the run did
     t = time.perf_counter()
     for env, rule, me, nbs, rnd, want in log:
         d = decide(env, me, nbs, rule, caches.setdefault(me.id, PlanCache()), round=rnd)

@@ -42,7 +42,7 @@ from . import _kernels as K
 from .environment import Environment
 from .errors import DsdError
 
-__all__ = ["MAX_FREE", "POOL_BYTES", "FieldPool", "cell_from_fields", "field_pool"]
+__all__ = ["MAX_FREE", "POOL_BYTES", "FieldPool", "cell_from_fields", "field_pool", "forget"]
 
 #: free cells beyond which a map keeps the multi-source search (a field is 16 bytes a cell)
 MAX_FREE = 60_000
@@ -221,6 +221,12 @@ def field_pool(env: Environment) -> FieldPool | None:
     pool = None if int(np.count_nonzero(env.free)) > MAX_FREE else FieldPool(env)
     per_env[env] = pool
     return pool
+
+
+def forget() -> None:
+    """Drop this thread's pools: the next call on any map starts cold, as a new run's
+    decisions do (a replay that times decisions must not reuse the last one's fields)."""
+    _LOCAL.per_env = None
 
 
 def cell_from_fields(

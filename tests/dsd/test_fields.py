@@ -125,6 +125,9 @@ def test_a_small_pool_evicts_and_a_call_beyond_it_searches(
 def test_a_map_beyond_the_limit_keeps_the_search(monkeypatch: pytest.MonkeyPatch) -> None:
     env = random_env(1, 20, 20)
     assert fields.field_pool(env) is fields.field_pool(env)  # one per map and thread
+    kept = fields.field_pool(env)
+    fields.forget()  # a cold start
+    assert fields.field_pool(env) is not kept
     big = random_env(1, 20, 20)  # another map (the answer is kept per map)
     monkeypatch.setattr(fields, "MAX_FREE", int(np.count_nonzero(big.free)) - 1)
     assert fields.field_pool(big) is None
