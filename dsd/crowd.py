@@ -109,7 +109,8 @@ class Crowd:
             dup = sorted({int(i) for i in self.ids if (self.ids == i).sum() > 1})
             raise GraphError(f"robot ids must be distinct, got {dup} more than once")
         self._strip: tuple[NDArray[np.int64], NDArray[np.float64], float] | None = None
-        self._dist: dict[tuple[float, float, bool], NDArray[np.float64]] = {}
+        self._dist: dict[tuple[float, float, bool], list[float]] = {}
+        self._on_list: list[bool] | None = None
 
     def _by_x(self) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:
         """The robots in order of x, their x, and how far a position may be from its cell
@@ -139,20 +140,22 @@ class Crowd:
         x0, y0 = float(point[0]), float(point[1])
         if len(self.views) <= _SMALL:  # the strip would save less than it costs
             # every robot's distance from the point, kept: a decision asks about a few points
-            # (its cell centre, its position) at several radii
+            # (its cell centre, its position) at several radii; a few robots are tested in
+            # Python faster than numpy's calls are made
             at = (x0, y0, by == "position")
             dist = self._dist.get(at)
             if dist is None:
                 pts = self.xy if by == "position" else self.centres
-                dist = self._dist[at] = np.hypot(pts[:, 0] - x0, pts[:, 1] - y0)
-            keep = dist < radius
+                dist = self._dist[at] = np.hypot(pts[:, 0] - x0, pts[:, 1] - y0).tolist()
+            skip = {self.index.get(int(i)) for i in exclude}
             if on_vgvd:
-                keep &= self.on_vgvd
-            for i in exclude:
-                j = self.index.get(int(i))
-                if j is not None:
-                    keep[j] = False
-            return np.flatnonzero(keep)
+                on = self._on_list
+                if on is None:
+                    on = self._on_list = self.on_vgvd.tolist()
+                out = [j for j, d in enumerate(dist) if d < radius and on[j] and j not in skip]
+            else:
+                out = [j for j, d in enumerate(dist) if d < radius and j not in skip]
+            return np.array(out, np.int64).reshape(len(out))
         by_x, xs, offset = self._by_x()
         wide = radius + (offset if by == "position" else 0.0)
         lo = int(np.searchsorted(xs, x0 - wide, side="left"))
