@@ -3,7 +3,9 @@
 :meth:`Mailbox.put` is safe to call from any thread and never blocks: it appends to a
 bounded deque (when full, the *oldest* item is dropped and counted — the freshest pose is
 the one worth keeping) and wakes the loop with ``call_soon_threadsafe`` only when the box
-goes from empty to non-empty, so a stalled loop cannot make the loop's own queue grow.
+goes from empty to non-empty, so a stalled loop cannot make the loop's own queue grow. A put
+on the loop's own thread (an inline subscription, whose publisher runs there) wakes the
+waiting reader directly, without a trip through the loop's selector.
 """
 
 from __future__ import annotations
