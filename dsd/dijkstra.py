@@ -164,7 +164,7 @@ def search(
         me=int(me),
         mode=int(mode),
         targets=_vertices(target),
-        blocked=np.setdiff1d(_vertices(blocked), src),
+        blocked=_NONE if blocked is None else np.setdiff1d(_vertices(blocked), src),
     )
     return SearchResult(dist, owner, first, pred, order, int(n_settled), int(hit), done)
 
