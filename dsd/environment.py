@@ -160,6 +160,12 @@ class Environment:
 
     def centres(self, cells: ArrayLike) -> NDArray[np.float64]:
         """Centres of an ``(n, 2)`` array of cells, as ``(n, 2)`` world points."""
+        if type(cells) is np.ndarray and cells.dtype == np.int64 and cells.size <= 64:
+            # a few integer cells (a decision's crowd): the same arithmetic, without numpy's
+            # calls (integers below 2**53 subtract exactly either way)
+            s, R = self.cell_size, self._shape[0]
+            pts = [((c + 0.5) * s, (R - r - 0.5) * s) for r, c in cells.reshape(-1, 2).tolist()]
+            return np.array(pts, np.float64).reshape(-1, 2)
         a = np.asarray(cells, dtype=np.float64).reshape(-1, 2)
         out = np.empty_like(a)
         np.multiply(a[:, 1] + 0.5, self.cell_size, out=out[:, 0])
@@ -183,6 +189,16 @@ class Environment:
         c = min(max(math.floor(x / self.cell_size), 0), C - 1)
         r = min(max(R - 1 - math.floor(y / self.cell_size), 0), R - 1)
         return (r, c)
+
+    def cells_of(self, points: ArrayLike) -> list[tuple[int, int]]:
+        """:meth:`cell_of` of every point of ``points`` (shape ``(n, 2)``), in one pass."""
+        R, C = self.shape
+        s = self.cell_size
+        floor = math.floor
+        return [
+            (min(max(R - 1 - floor(y / s), 0), R - 1), min(max(floor(x / s), 0), C - 1))
+            for x, y in np.asarray(points, dtype=np.float64).reshape(-1, 2).tolist()
+        ]
 
     def neighbours(self, cell: tuple[int, int]) -> list[tuple[int, int]]:
         """Graph neighbours of ``cell`` in direction order E, NE, N, NW, W, SW, S, SE."""

@@ -219,7 +219,8 @@ class RunRecorder:
         live = np.ones(self.n, bool) if alive is None else np.asarray(alive, bool)
         s = self.summary
         prev = self.positions[-1] if self.positions else None
-        cells = [self.env.cell_of(p) for p in pts]
+        cells = self.env.cells_of(pts)
+        steps = None if prev is None else (pts - prev).tolist()
         for i in range(self.n):
             if not live[i]:
                 continue
@@ -228,8 +229,8 @@ class RunRecorder:
             on = bool(self.env.vgvd[cells[i]])
             self._on_vgvd += on
             self._samples += 1
-            if prev is not None:
-                s.path_length_m[i] += float(math.hypot(*(pts[i] - prev[i])))
+            if steps is not None:
+                s.path_length_m[i] += math.hypot(*steps[i])
         idx = np.flatnonzero(live)
         if idx.size >= 2:
             d = pair_min_distances(pts[idx] if prev is None else prev[idx], pts[idx])

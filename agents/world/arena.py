@@ -86,7 +86,7 @@ class Arena:
         """Every robot's cell: the one it stands on (lockstep) or the one of its point."""
         if lockstep:
             return list(self.cells)
-        return [self.env.cell_of(p) for p in self.xy]
+        return self.env.cells_of(self.xy)
 
     # -- realtime -------------------------------------------------------------------------
     def start_realtime(self) -> None:

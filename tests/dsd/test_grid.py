@@ -38,6 +38,31 @@ def test_centre_convention_and_cell_of() -> None:
             assert env.cell_of(env.centre((r, c))) == (r, c)
 
 
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.floats(-2, 5), st.floats(-2, 5)), max_size=12))
+def test_cells_of_is_cell_of_for_every_point(points: list[tuple[float, float]]) -> None:
+    """On cell borders too (multiples of 0.3 are not exact) and outside the grid (clipped)."""
+    env = Environment.from_arrays(
+        np.ones((7, 9), bool), np.zeros((7, 9), bool), 1.0, w1=2, w2=1, cell_size=0.3
+    )
+    border = [(0.3 * k, 0.3 * (k + 1)) for k in range(-1, 11)]
+    pts = np.array(points + border, np.float64).reshape(-1, 2)
+    assert env.cells_of(pts) == [env.cell_of(p) for p in pts]
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 6), st.integers(0, 8)), max_size=70))
+def test_centres_of_a_few_cells_are_those_of_many(cells: list[tuple[int, int]]) -> None:
+    env = Environment.from_arrays(
+        np.ones((7, 9), bool), np.zeros((7, 9), bool), 1.0, w1=2, w2=1, cell_size=0.3
+    )
+    a = np.array(cells, np.int64).reshape(-1, 2)
+    got = env.centres(a)
+    want = env.centres(a.astype(np.float64))  # numpy's arithmetic
+    assert got.dtype == want.dtype and got.shape == want.shape == (len(cells), 2)
+    assert np.array_equal(got, want)
+
+
 def test_padding_keeps_the_lower_left_corner() -> None:
     # 25 x 35 px with 10 px cells -> 3 x 4 cells; 5 px padded on top, 5 px on the right.
     free = np.ones((25, 35), bool)
