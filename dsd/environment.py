@@ -184,11 +184,7 @@ class Environment:
 
     def cell_of(self, point: ArrayLike) -> tuple[int, int]:
         """The cell containing world point ``(x, y)`` (clipped to the grid)."""
-        x, y = (float(v) for v in np.asarray(point, dtype=np.float64).reshape(2))
-        R, C = self.shape
-        c = min(max(math.floor(x / self.cell_size), 0), C - 1)
-        r = min(max(R - 1 - math.floor(y / self.cell_size), 0), R - 1)
-        return (r, c)
+        return self.cells_of(np.asarray(point, dtype=np.float64).reshape(1, 2))[0]
 
     def cells_of(self, points: ArrayLike) -> list[tuple[int, int]]:
         """:meth:`cell_of` of every point of ``points`` (shape ``(n, 2)``), in one pass."""

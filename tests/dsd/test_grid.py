@@ -40,14 +40,20 @@ def test_centre_convention_and_cell_of() -> None:
 
 @settings(max_examples=100, deadline=None)
 @given(st.lists(st.tuples(st.floats(-2, 5), st.floats(-2, 5)), max_size=12))
-def test_cells_of_is_cell_of_for_every_point(points: list[tuple[float, float]]) -> None:
-    """On cell borders too (multiples of 0.3 are not exact) and outside the grid (clipped)."""
+def test_cells_of_is_the_cell_of_every_point(points: list[tuple[float, float]]) -> None:
+    """``floor(x / s)``, rows counted from the top; on cell borders too (multiples of 0.3
+    are not exact) and outside the grid (clipped)."""
     env = Environment.from_arrays(
         np.ones((7, 9), bool), np.zeros((7, 9), bool), 1.0, w1=2, w2=1, cell_size=0.3
     )
     border = [(0.3 * k, 0.3 * (k + 1)) for k in range(-1, 11)]
     pts = np.array(points + border, np.float64).reshape(-1, 2)
-    assert env.cells_of(pts) == [env.cell_of(p) for p in pts]
+    want = [
+        (min(max(6 - math.floor(float(y) / 0.3), 0), 6), min(max(math.floor(float(x) / 0.3), 0), 8))
+        for x, y in pts
+    ]
+    assert env.cells_of(pts) == want
+    assert [env.cell_of(p) for p in pts] == want
 
 
 @settings(max_examples=100, deadline=None)
