@@ -128,11 +128,7 @@ class FieldPool:
         self._count(len(want), len(missing))
         if len(want) > self.capacity:
             return None
-        if (
-            missing
-            and len(self._slot) + len(missing) > self.capacity
-            and self.misses > MAX_MISS * self.lookups
-        ):
+        if len(held) + len(missing) > self.capacity and self.misses > MAX_MISS * self.lookups:
             return None
         # a field covers the map, a search what it reaches: a field is worth the searches
         # it saves once asked for this often, or at once where fields have paid so far
