@@ -67,6 +67,13 @@ def pair_min_distances(p0: NDArray[np.float64], p1: NDArray[np.float64]) -> NDAr
 
     Returns the condensed vector (pairs in ``np.triu_indices(n, 1)`` order).
     """
+    if p0.shape[0] <= _FEW:
+        return _pair_min_few(p0.tolist(), p1.tolist())
+    return _pair_min_numpy(p0, p1)
+
+
+def _pair_min_numpy(p0: NDArray[np.float64], p1: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`pair_min_distances`, vectorised."""
     a, b = _pairs(p0.shape[0])
     d0 = p0[b] - p0[a]
     dv = (p1[b] - p0[b]) - (p1[a] - p0[a])
@@ -76,6 +83,36 @@ def pair_min_distances(p0: NDArray[np.float64], p1: NDArray[np.float64]) -> NDAr
         t = np.where(vv > 0.0, np.clip(num / np.where(vv > 0.0, vv, 1.0), 0.0, 1.0), 0.0)
     q = d0 + t[:, None] * dv
     return np.hypot(q[:, 0], q[:, 1])
+
+
+#: up to this many points, :func:`pair_min_distances` loops in Python: in a run, between
+#: other work, its dozen numpy calls on a few points cost more than the arithmetic
+_FEW = 24
+
+
+def _pair_min_few(p0: list[list[float]], p1: list[list[float]]) -> NDArray[np.float64]:
+    """:func:`pair_min_distances` of a few points, bit for bit: the same operations in the
+    same order on Python floats (numpy's two-term dot product rounds each product, then adds
+    them, as below), and numpy's ``hypot`` for the last step (``math.hypot`` rounds
+    differently)."""
+    n = len(p0)
+    qx: list[float] = []
+    qy: list[float] = []
+    for a in range(n):
+        ax, ay = p0[a]
+        ux = p1[a][0] - ax
+        uy = p1[a][1] - ay
+        for b in range(a + 1, n):
+            bx, by = p0[b]
+            d0x = bx - ax
+            d0y = by - ay
+            dvx = (p1[b][0] - bx) - ux
+            dvy = (p1[b][1] - by) - uy
+            vv = dvx * dvx + dvy * dvy
+            t = min(max(-(d0x * dvx + d0y * dvy) / vv, 0.0), 1.0) if vv > 0.0 else 0.0
+            qx.append(d0x + t * dvx)
+            qy.append(d0y + t * dvy)
+    return np.hypot(np.array(qx, np.float64), np.array(qy, np.float64))
 
 
 def write_final_poses(path: Path, summary: Summary) -> None:
@@ -216,30 +253,39 @@ class RunRecorder:
         """Record robot positions (``(n, 2)`` metres) and H* after ``iteration``, and each
         robot's last decision mode if known (for the recordings, not the CSV)."""
         pts = np.asarray(points, dtype=np.float64).reshape(self.n, 2)
-        live = np.ones(self.n, bool) if alive is None else np.asarray(alive, bool)
+        flags = [True] * self.n if alive is None else [bool(a) for a in alive]
+        live = np.array(flags, bool).reshape(self.n)
         s = self.summary
         prev = self.positions[-1] if self.positions else None
         cells = self.env.cells_of(pts)
+        clearance, vgvd = self.env.clearance, self.env.vgvd
         steps = None if prev is None else (pts - prev).tolist()
-        for i in range(self.n):
-            if not live[i]:
-                continue
-            cl = float(self.env.clearance[cells[i]])
-            s.min_clearance_m = min(s.min_clearance_m, cl)
-            on = bool(self.env.vgvd[cells[i]])
+        idx = [i for i in range(self.n) if flags[i]]
+        on_now: list[bool] = []
+        for i in idx:
+            c = cells[i]
+            s.min_clearance_m = min(s.min_clearance_m, float(clearance[c]))
+            on = bool(vgvd[c])
+            on_now.append(on)
             self._on_vgvd += on
             self._samples += 1
             if steps is not None:
                 s.path_length_m[i] += math.hypot(*steps[i])
-        idx = np.flatnonzero(live)
-        if idx.size >= 2:
-            d = pair_min_distances(pts[idx] if prev is None else prev[idx], pts[idx])
-            s.min_pair_distance_m = min(s.min_pair_distance_m, float(d.min()))
-            s.collisions += int(np.count_nonzero(d < 2.0 * self.radius - 1e-9))
+        if len(idx) >= 2:
+            if len(idx) <= _FEW:  # the Python loop on lists, without the copies and calls
+                now = pts.tolist()
+                was = now if prev is None else prev.tolist()
+                d = _pair_min_few([was[i] for i in idx], [now[i] for i in idx]).tolist()
+            else:
+                d = _pair_min_numpy(pts[idx] if prev is None else prev[idx], pts[idx]).tolist()
+            s.min_pair_distance_m = min(s.min_pair_distance_m, min(d))
+            lim = 2.0 * self.radius - 1e-9
+            s.collisions += sum(1 for x in d if x < lim)
         s.H.append(float(H))
         s.iterations = iteration
-        on_now = [bool(self.env.vgvd[cells[i]]) for i in idx]
-        s.on_vgvd_final = float(np.mean(on_now)) if on_now else 0.0
+        # the share of live robots on the VGVD (as numpy's mean of the flags: an exact
+        # count over an exact count, rounded once)
+        s.on_vgvd_final = sum(on_now) / len(on_now) if on_now else 0.0
         self.positions.append(pts.copy())
         self.alive.append(live.copy())
         self.modes.append(None if modes is None else list(modes))
