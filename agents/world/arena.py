@@ -24,6 +24,10 @@ __all__ = ["Arena"]
 
 Cell = tuple[int, int]
 
+#: movers x robots up to which the clear-of-all test loops in Python (numpy's calls on a
+#: few points cost more than the arithmetic)
+_FEW_PAIRS = 256
+
 
 class Arena:
     """True cells and positions of ``n`` robots of ``radius`` on ``env``, from ``starts``."""
@@ -156,6 +160,24 @@ class Arena:
         if not movers:
             return {}
         lim = 2 * self.radius - 1e-9
+        if len(movers) * len(live) <= _FEW_PAIRS:
+            # a few robots: the distances in Python, as :meth:`_clashes` computes them (a
+            # mover found clear here is clear there whatever the order)
+            xy = self.xy.tolist()
+            to = {i: prop[i][0].tolist() for i in movers}
+            hypot = math.hypot
+            out: dict[int, bool] = {}
+            for i in movers:
+                qx, qy = to[i]
+                out[i] = not any(
+                    j != i
+                    and (
+                        hypot(qx - xy[j][0], qy - xy[j][1]) < lim
+                        or (j in to and hypot(qx - to[j][0], qy - to[j][1]) < lim)
+                    )
+                    for j in live
+                )
+            return out
         old = self.xy[live]
         new = old.copy()
         pos = {r: k for k, r in enumerate(live)}
