@@ -39,6 +39,7 @@ __all__ = [
     "merge_sorted",
     "reset",
     "settled_labels",
+    "step_change",
     "whole_grid_search",
 ]
 
@@ -490,6 +491,44 @@ def flood_cell(cols, edges, index, dist, slots, rank, me, me_v, mark):
     for j in range(n_rim):
         mark[rim[j]] = 0
     return out, border
+
+
+@njit(cache=True, nogil=True)
+def step_change(dist, s, p, others, phi):
+    """What one source's step from ``p`` to ``s`` does to H*, from single-source fields
+    (rows of ``dist``, ticks over the free cells, ``INF`` where unreachable), every source
+    in ``others`` staying: ``sum phi (a^2 - b^2)`` and ``sum phi (a^2 + b^2)`` over the
+    cells where they differ, ``a = min(d_s, o)``, ``b = min(d_p, o)``, ``o`` the nearest
+    other source (ticks squared, in float64). ``ok`` is False where a cell is reached from
+    one of ``s`` and ``p`` only (the sums are then not finite)."""
+    delta = 0.0
+    scale = 0.0
+    for v in range(dist.shape[1]):
+        a = dist[s, v]
+        b = dist[p, v]
+        if a == b:
+            continue
+        m = min(a, b)
+        o = INF
+        for k in range(others.shape[0]):
+            d = dist[others[k], v]
+            if d < o:
+                o = d
+                if o <= m:
+                    break
+        if o <= m:
+            continue  # the nearest other robot keeps it, before and after
+        if a > o:
+            a = o
+        if b > o:
+            b = o
+        if a == INF or b == INF:
+            return 0.0, 0.0, False
+        fa = float(a)
+        fb = float(b)
+        delta += phi[v] * (fa * fa - fb * fb)
+        scale += phi[v] * (fa * fa + fb * fb)
+    return delta, scale, True
 
 
 @njit(cache=True, nogil=True)

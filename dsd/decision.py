@@ -27,7 +27,9 @@
    robot knows stands on the VGVD, a robot whose descent plan is to rest takes its line-25
    step ``t_k`` if that lowers H* when it alone moves, the cells re-drawn
    (:func:`dsd.repartition.move_gain`: exact, from the robot's own cell before and after
-   and the nearest other robot of each vertex of either), and if in round ``r``:
+   and the nearest other robot of each vertex of either; a step that kept distance fields
+   prove cannot lower H*, :func:`dsd.repartition.cannot_lower`, is not priced), and if in
+   round ``r``:
 
    (i) every robot of ``N_k``, the robots whose cells that step changes, plans to rest
        (no descent step), and
@@ -137,7 +139,7 @@ from .environment import Environment
 from .errors import GraphError
 from .methods import METHODS, euclidean_cells, free_centres
 from .neighbours import ClaimBound, claim_reach, own_search
-from .repartition import Gain, Reliance, priced_gain, priority
+from .repartition import Gain, Reliance, cannot_lower, priced_gain, priority
 
 __all__ = [
     "DEADBANDS",
@@ -395,9 +397,9 @@ class _Plan:
     origin: tuple[int, int] | None = None
     region: NDArray[np.int64] | None = None  # flat vertices of the own cell
     region_d: NDArray[np.float64] | None = None  # and their d* (rest plans on the VGVD)
-    # a rest plan's re-partition price: the robots it depended on, the price, and what the
-    # price relies on beyond the plan's own cell
-    gain: tuple[tuple[object, ...], Gain, Reliance | None] | None = None
+    # a rest plan's re-partition price: the robots it depended on, the price (None: proved
+    # not to lower H*), and what the price relies on beyond the plan's own cell
+    gain: tuple[tuple[object, ...], Gain | None, Reliance | None] | None = None
     here: float = 0.0
     alts: list[tuple[int, int]] | None = None
     # robots farther than ``reach`` metres (cell centres) cannot change the plan
@@ -777,30 +779,40 @@ def _still_holds(
 REPARTITION_CELLS = 64.0
 
 
-def _cached_gain(env: Environment, me: RobotView, crowd: Crowd, plan: _Plan) -> Gain:
-    """:func:`dsd.repartition.move_gain` of the step of ``me``'s resting ``plan``: once per
-    snapshot in a shared crowd, else kept on the plan (whose own cell it prices) while the
-    robots it depends on keep their cells."""
+#: a crowd memo's answer for a step not priced yet
+_UNPRICED = object()
+
+
+def _cached_gain(env: Environment, me: RobotView, crowd: Crowd, plan: _Plan) -> Gain | None:
+    """:func:`dsd.repartition.move_gain` of the step of ``me``'s resting ``plan``, or None
+    where :func:`dsd.repartition.cannot_lower` proves that it does not lower H* (the price
+    is then not needed): once per snapshot in a shared crowd, else kept on the plan (whose
+    own cell it prices) while the robots it depends on keep their cells (every other robot,
+    for a proof)."""
     assert plan.proposed is not None and plan.region is not None and plan.region_d is not None
     memo_key = ("gain", me.id, plan.proposed)
     if crowd.shared:
-        hit = crowd.memo.get(memo_key)
-        if isinstance(hit, Gain):
+        hit = crowd.memo.get(memo_key, _UNPRICED)
+        if hit is None or isinstance(hit, Gain):
             return hit
     if plan.gain is not None:
         was, gain, relies = plan.gain
-        key = _gain_key(env, me, crowd, gain.depends)
+        key = _gain_key(env, me, crowd, math.inf if gain is None else gain.depends)
         if was == key or (
             relies is not None
             and _still_holds(env, was, key, relies.robots, partial(relies.spoilt_by, env))
         ):
             plan.gain = (key, gain, relies)
             return gain
-    gain, relies = priced_gain(env, crowd, me.id, plan.proposed, (plan.region, plan.region_d))
+    priced: Gain | None = None
+    relies = None
+    if not cannot_lower(env, crowd, me.id, plan.proposed):
+        priced, relies = priced_gain(env, crowd, me.id, plan.proposed, (plan.region, plan.region_d))
     if crowd.shared:
-        crowd.memo[memo_key] = gain
-    plan.gain = (_gain_key(env, me, crowd, gain.depends), gain, relies)
-    return gain
+        crowd.memo[memo_key] = priced
+    depends = math.inf if priced is None else priced.depends
+    plan.gain = (_gain_key(env, me, crowd, depends), priced, relies)
+    return priced
 
 
 def _gain_key(env: Environment, me: RobotView, crowd: Crowd, depends: float) -> tuple[object, ...]:
@@ -820,7 +832,7 @@ def _wants(
     if plan.mode != "rest" or plan.proposed is None or plan.region_d is None:
         return None
     gain = _cached_gain(env, me, crowd, plan)
-    if not gain.lowers or gain.reach > REPARTITION_CELLS * env.cell_size:
+    if gain is None or not gain.lowers or gain.reach > REPARTITION_CELLS * env.cell_size:
         return None
     if _blocker(env, me, crowd, gain.step, rule, 0, way=True) is not None:
         # forbidden in every round while the others stand still, which (i) asks of them:

@@ -105,6 +105,7 @@ class FieldPool:
         self.served = 0  # calls answered from kept fields
         self.lookups = 0
         self.misses = 0
+        self._density: NDArray[np.float64] | None = None
 
     def slots(self, src: NDArray[np.int64]) -> NDArray[np.int64] | None:
         """The slots holding the fields of the source vertices ``src`` (free cells), or
@@ -154,6 +155,34 @@ class FieldPool:
         if short:
             return None
         return self._take(vs)
+
+    def keep(self, vs: list[int]) -> NDArray[np.int64]:
+        """The slots of the fields of the vertices ``vs`` (free cells), each computed now if
+        it is not kept (warming a pool, or testing what reads it)."""
+        want = set(vs)
+        if len(want) > self.capacity:
+            raise DsdError(f"{len(want)} fields asked for, the pool holds {self.capacity}")
+        for v in want:
+            if v not in self._slot:
+                s = self._new_slot(want)
+                self._fill(s, v)
+                self._slot[v] = s
+        return self._take(vs)
+
+    def kept(self, vs: list[int]) -> NDArray[np.int64] | None:
+        """The slots of the fields of the vertices ``vs`` if every one is kept, else None;
+        never computes one (for callers with an answer of their own to fall back on)."""
+        held = self._slot
+        if all(v in held for v in vs):
+            return self._take(vs)
+        return None
+
+    @property
+    def density(self) -> NDArray[np.float64]:
+        """The map's density over the free cells, in the fields' order."""
+        if self._density is None:
+            self._density = self.env.density.ravel()[np.flatnonzero(self.env.free.ravel())]
+        return self._density
 
     def _count(self, lookups: int, misses: int) -> None:
         self.lookups += lookups

@@ -31,9 +31,10 @@ from . import _kernels as K
 from .crowd import Crowd
 from .dijkstra import source_ranks, target_labels
 from .environment import Environment
+from .fields import field_pool
 from .neighbours import ClaimBound, OwnSearch, own_search, vgvd_distance
 
-__all__ = ["Gain", "Reliance", "move_gain", "priced_gain", "priority"]
+__all__ = ["Gain", "Reliance", "cannot_lower", "move_gain", "priced_gain", "priority"]
 
 _MASK = (1 << 64) - 1
 
@@ -169,6 +170,40 @@ def _nearest_other(
         ):
             return dist, owner, (math.inf if len(idx) >= total else rho), vx, floor
         rho *= 2.0
+
+
+#: other robots up to which :func:`cannot_lower` scans the map (it reads every one's field
+#: at every free cell it cannot settle sooner)
+SCAN_SOURCES = 32
+
+
+def cannot_lower(env: Environment, crowd: Crowd, robot: int, step: tuple[int, int]) -> bool:
+    """True only if ``robot``'s step to ``step`` cannot lower H* (:attr:`Gain.lowers` of
+    :func:`priced_gain` is False): a certificate from kept single-source fields
+    (:mod:`dsd.fields`), at the cost of one pass over them. False says nothing: price it.
+
+    With every other robot on the VGVD staying, H* changes by exactly ``sum phi (min(d_s,
+    o)^2 - min(d_p, o)^2)`` over the map, ``d_s`` and ``d_p`` the distances from the step
+    and from the robot's cell, ``o`` from the nearest other robot (who owns a cell does not
+    change the distance it is served at, so ties do not matter). Where every field is kept,
+    that sum is read off them; a sum at least ``1e-10`` of its own scale above zero is a
+    true change of at least zero, and then :func:`priced_gain`'s (its rounding is some
+    ``1e-13`` of the same scale) cannot fall below its ``-1e-9`` threshold. On the faulty
+    office under the virtual clock 98 % of the priced steps do not lower H*."""
+    pool = field_pool(env)
+    if pool is None:
+        return False
+    k = crowd.index[robot]
+    flat = crowd.flat.tolist()
+    on = crowd.on_vgvd.tolist()
+    others = [f for j, f in enumerate(flat) if j != k and on[j]]
+    if len(others) > SCAN_SOURCES:
+        return False
+    slots = pool.kept([env.flat(step), flat[k], *others])
+    if slots is None:
+        return False
+    delta, scale, ok = K.step_change(pool.dist, slots[0], slots[1], slots[2:], pool.density)
+    return bool(ok) and delta >= 1e-10 * scale
 
 
 def move_gain(

@@ -14,8 +14,9 @@ from dsd import DecisionRule, RobotView, tessellate
 from dsd import _kernels as K
 from dsd.cost import region_cost
 from dsd.crowd import Crowd
+from dsd.fields import field_pool, forget
 from dsd.reference import decide_all, run_reference
-from dsd.repartition import move_gain, priority
+from dsd.repartition import cannot_lower, move_gain, priority
 from tests.conftest import SCENARIOS, shipped_reference
 from tests.dsd.helpers import random_env, random_sources
 
@@ -64,6 +65,41 @@ def test_move_gain_is_the_change_of_H_star_and_names_the_cells_it_changes(
                 changed = before.owner != after.owner
                 others = set(before.owner[changed].tolist()) | set(after.owner[changed].tolist())
                 assert gain.touched == others - {k, -1}
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10**6), st.integers(1, 9), st.sampled_from([1.0, 0.5, 0.3]))
+def test_the_fields_give_the_change_of_H_star_and_prove_only_steps_that_do_not_lower_it(
+    seed: int, n: int, p_vgvd: float
+) -> None:
+    forget()
+    env = random_env(seed, 18, 22, p_vgvd=p_vgvd, w1=float(1 + seed % 12))
+    cells = _on_vgvd(env, seed, n)
+    if not cells:
+        return
+    ids = list(range(len(cells)))
+    before = tessellate(env, cells, ids)
+    pool = field_pool(env)
+    assert pool is not None
+    crowd = Crowd(env, [RobotView(i, c) for i, c in zip(ids, cells, strict=True)])
+    for k in ids:
+        for step in env.neighbours(cells[k]):
+            if not env.vgvd[step]:
+                continue
+            moved = list(cells)
+            moved[k] = step
+            change = tessellate(env, moved, ids).cost - before.cost
+            others = [env.flat(c) for j, c in enumerate(cells) if j != k]
+            slots = pool.keep([env.flat(step), env.flat(cells[k]), *others])
+            delta, scale, ok = K.step_change(pool.dist, slots[0], slots[1], slots[2:], pool.density)
+            assert ok
+            got = delta * env.tick**2 * env.cell_area
+            assert got == pytest.approx(change, rel=1e-9, abs=1e-9 * before.cost)
+            proved = cannot_lower(env, crowd, k, step)  # every field is kept now
+            assert proved == (delta >= 1e-10 * scale)
+            if proved:
+                assert not move_gain(env, crowd, k, step).lowers
+    forget()
 
 
 def _repartition_moves(env, cells, ids, decisions) -> int:
