@@ -26,7 +26,7 @@ from typing import Any
 
 import agents.robot as robot_mod
 from agents.launch import run_distributed
-from dsd import fields, load_scenario
+from dsd import cost, fields, load_scenario
 from dsd.decision import PlanCache, decide
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,7 +62,9 @@ def replay(log: list[tuple[Any, ...]]) -> tuple[float, int]:
     """Seconds to take every recorded decision again, and how many came out different."""
     caches: dict[int, PlanCache] = {}
     wrong = 0
-    fields.forget()  # every replay starts with no kept fields, as the run did
+    # every replay starts with no kept fields nor region costs, as the run did
+    fields.forget()
+    cost.forget()
     t = time.perf_counter()
     for env, rule, me, nbs, rnd, want in log:
         d = decide(env, me, nbs, rule, caches.setdefault(me.id, PlanCache()), round=rnd)

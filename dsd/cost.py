@@ -19,8 +19,9 @@ from numpy.typing import NDArray
 from .dijkstra import Gradient, cell_sums, search, source_ranks, target_labels
 from .environment import Environment
 from .errors import GraphError
+from .fields import field_pool
 
-__all__ = ["Tessellation", "cell_costs", "deployment_cost", "region_cost", "tessellate"]
+__all__ = ["Tessellation", "cell_costs", "deployment_cost", "forget", "region_cost", "tessellate"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,16 +135,35 @@ def region_cost(env: Environment, source: tuple[int, int], verts: NDArray[np.int
 
 
 _REGION_KEEP = 4096
+_UNREACHED = np.iinfo(np.int64).max  # a field's distance where the source does not reach
 _REGION_LOCK = threading.Lock()
 _REGION_MEMO: weakref.WeakKeyDictionary[Environment, OrderedDict[tuple[object, ...], float]] = (
     weakref.WeakKeyDictionary()
 )
 
 
+def forget() -> None:
+    """Drop every map's remembered region costs: the next :func:`region_cost` computes, as
+    in a new run (a replay that times decisions must not reuse the last one's answers)."""
+    with _REGION_LOCK:
+        _REGION_MEMO.clear()
+
+
 def _region_cost(env: Environment, source: tuple[int, int], verts: NDArray[np.int64]) -> float:
-    src = np.array([env.flat(source)], dtype=np.int64)
-    dist, owner = target_labels(env, src, verts)
-    if not (owner >= 0).all():
-        return float("inf")  # a region cell the search did not settle: unreachable
+    v = env.flat(source)
+    pool = field_pool(env)
+    slots = None if pool is None else pool.slots(np.array([v], np.int64))
+    if pool is not None and slots is not None:
+        # the source's kept field (dsd.fields): the search's distances, without the search
+        at = pool.index[verts]
+        if bool((at < 0).any()):
+            return float("inf")  # an obstacle in the region
+        dist = pool.dist[int(slots[0]), at]
+        if bool((dist == _UNREACHED).any()):
+            return float("inf")
+    else:
+        dist, owner = target_labels(env, np.array([v], dtype=np.int64), verts)
+        if not (owner >= 0).all():
+            return float("inf")  # a region cell the search did not settle: unreachable
     dv = dist.astype(np.float64) * env.tick
     return float(np.dot(dv * dv, env.density.ravel()[verts]) * env.cell_area)

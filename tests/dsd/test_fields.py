@@ -200,3 +200,31 @@ def test_the_pool_size_comes_from_the_environment(monkeypatch: pytest.MonkeyPatc
     monkeypatch.setenv("DSD_FIELDS_MIB", "lots")
     with pytest.raises(DsdError, match="DSD_FIELDS_MIB: a whole number of MiB, got 'lots'"):
         fields.FieldPool(env)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_region_cost_from_a_kept_field_is_the_searched_one(seed: int) -> None:
+    """The dead-band's cost of a region from a source: bit for bit what the search to the
+    region gives, unreachable and obstacle cells included (infinite)."""
+    from dsd.cost import _region_cost
+
+    env = random_env(seed, 26, 30, p_block=0.3, p_vgvd=0.4)
+    fields.forget()
+    pool = fields.field_pool(env)
+    assert pool is not None
+    rng = np.random.default_rng(seed)
+    free = np.flatnonzero(env.free.ravel())
+    for source in random_sources(env, seed, 6):
+        regions = [np.sort(rng.choice(free, size=n, replace=False)) for n in (1, 12, 80)]
+        regions.append(np.sort(np.append(regions[1], np.flatnonzero(~env.free.ravel())[0])))
+        for verts in regions:
+            dist, owner = target_labels(env, np.array([env.flat(source)], np.int64), verts)
+            if (owner >= 0).all():
+                dv = dist.astype(np.float64) * env.tick
+                want = float(np.dot(dv * dv, env.density.ravel()[verts]) * env.cell_area)
+            else:
+                want = math.inf
+            pool.keep([env.flat(source)])
+            got = _region_cost(env, source, verts)
+            assert got == want or (math.isinf(got) and math.isinf(want))
+    fields.forget()
