@@ -51,45 +51,41 @@ class Crowd:
         an id.
     """
 
+    # what depends on the robots' ids and cells only (:meth:`_place`, :meth:`_same_cells`)
+    ids: NDArray[np.int64]
+    rc: NDArray[np.int64]
+    flat: NDArray[np.int64]
+    centres: NDArray[np.float64]
+    on_vgvd: NDArray[np.bool_]
+    count_on_vgvd: int
+    all_on_vgvd: bool
+    index: dict[int, int]
+
     def __init__(
-        self, env: Environment, views: Sequence[RobotView], *, shared: bool = False
+        self,
+        env: Environment,
+        views: Sequence[RobotView],
+        *,
+        shared: bool = False,
+        like: Crowd | None = None,
     ) -> None:
         n = len(views)
         self.env = env
         self.shared = shared
         self._cells: OwnCells | None = None
-        self._rows: list[tuple[int, int, int]] | None = None
         #: answers that depend only on this snapshot, kept for the robots deciding from it
         self.memo: dict[object, object] = {}
         self.views = list(views)
         ids = [v.id for v in views]
-        self.ids = np.array(ids, np.int64).reshape(n)
-        R, C = env.shape
         cells = [v.cell for v in views]
-        if all(
-            type(c) is tuple and len(c) == 2 and type(c[0]) is int and type(c[1]) is int
-            and 0 <= c[0] < R and 0 <= c[1] < C
-            for c in cells
-        ):  # fmt: skip
-            self.rc = np.array(cells, np.int64).reshape(n, 2)
-        else:  # anything but a pair of ints in the grid: as exact integers in the grid?
-            try:
-                exact = np.array(cells, dtype=np.float64).reshape(n, 2)
-            except (TypeError, ValueError):
-                for v in views:
-                    env.check_cell(v.cell, f"robot {v.id} cell")  # raises, naming the robot
-                raise
-            self.rc = exact.astype(np.int64)
-            r, c = self.rc[:, 0], self.rc[:, 1]
-            if n and not (
-                (self.rc == exact).all() and r.min() >= 0 and c.min() >= 0
-                and r.max() < R and c.max() < C
-            ):  # fmt: skip
-                for v in views:
-                    env.check_cell(v.cell, f"robot {v.id} cell")  # raises, naming the first
-        rows, cols = self.rc[:, 0], self.rc[:, 1]
-        self.flat = rows * C + cols
-        self.centres = env.centres(self.rc)
+        self._ids_cells = (ids, cells)
+        if like is not None and like.env is env and like._ids_cells == self._ids_cells:
+            self._same_cells(like)
+        else:
+            self._rows: list[tuple[int, int, int]] | None = None
+            self._on_list: list[bool] | None = None
+            self._dist: dict[tuple[float, float, bool], list[float]] = {}
+            self._place(ids, cells)
         pos = [v.position for v in views]
         if None in pos:
             self.xy = self.centres.copy()
@@ -101,6 +97,48 @@ class Crowd:
         unc = [float(v.uncertainty) for v in views]
         self.uncertainty = np.array(unc, np.float64).reshape(n)
         self.max_uncertainty = max(unc) if n else 0.0
+        self._strip: tuple[NDArray[np.int64], NDArray[np.float64], float] | None = None
+
+    def _same_cells(self, like: Crowd) -> None:
+        """What depends on the robots' ids and cells only, from a crowd of the same robots
+        in the same cells (an agent's last decision's: its neighbours moved within their
+        cells, or not at all): the arrays (read-only, shared), the index, and the answers
+        to place queries about cell centres."""
+        self.ids, self.rc, self.flat, self.centres = like.ids, like.rc, like.flat, like.centres
+        self.on_vgvd, self.count_on_vgvd = like.on_vgvd, like.count_on_vgvd
+        self.all_on_vgvd, self.index = like.all_on_vgvd, like.index
+        self._rows, self._on_list = like._rows, like._on_list
+        self._dist = {at: d for at, d in like._dist.items() if not at[2]}
+
+    def _place(self, ids: list[int], cells: Sequence[object]) -> None:
+        """The ids, cells (validated), flat vertices, centres and VGVD flags as arrays."""
+        env, n = self.env, len(ids)
+        self.ids = np.array(ids, np.int64).reshape(n)
+        R, C = env.shape
+        if all(
+            type(c) is tuple and len(c) == 2 and type(c[0]) is int and type(c[1]) is int
+            and 0 <= c[0] < R and 0 <= c[1] < C
+            for c in cells
+        ):  # fmt: skip
+            self.rc = np.array(cells, np.int64).reshape(n, 2)
+        else:  # anything but a pair of ints in the grid: as exact integers in the grid?
+            try:
+                exact = np.array(cells, dtype=np.float64).reshape(n, 2)
+            except (TypeError, ValueError):
+                for v in self.views:
+                    env.check_cell(v.cell, f"robot {v.id} cell")  # raises, naming the robot
+                raise
+            self.rc = exact.astype(np.int64)
+            r, c = self.rc[:, 0], self.rc[:, 1]
+            if n and not (
+                (self.rc == exact).all() and r.min() >= 0 and c.min() >= 0
+                and r.max() < R and c.max() < C
+            ):  # fmt: skip
+                for v in self.views:
+                    env.check_cell(v.cell, f"robot {v.id} cell")  # raises, naming the first
+        rows, cols = self.rc[:, 0], self.rc[:, 1]
+        self.flat = rows * C + cols
+        self.centres = env.centres(self.rc)
         self.on_vgvd = env.vgvd[rows, cols]
         self.count_on_vgvd = int(np.count_nonzero(self.on_vgvd))
         self.all_on_vgvd = self.count_on_vgvd == n
@@ -108,9 +146,8 @@ class Crowd:
         if len(self.index) != n:
             dup = sorted({int(i) for i in self.ids if (self.ids == i).sum() > 1})
             raise GraphError(f"robot ids must be distinct, got {dup} more than once")
-        self._strip: tuple[NDArray[np.int64], NDArray[np.float64], float] | None = None
-        self._dist: dict[tuple[float, float, bool], list[float]] = {}
-        self._on_list: list[bool] | None = None
+        for a in (self.ids, self.rc, self.flat, self.centres, self.on_vgvd):
+            a.flags.writeable = False  # a later crowd of the same cells shares them
 
     def _by_x(self) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:
         """The robots in order of x, their x, and how far a position may be from its cell

@@ -455,6 +455,7 @@ class PlanCache:
         self.key: tuple[object, ...] | None = None
         self.plan: _Plan | None = None
         self.peers: dict[int, tuple[tuple[object, ...], _Plan]] = {}
+        self.crowd: Crowd | None = None  # the last crowd built (its cells' arrays are re-used)
         self.hits = 0
         self.misses = 0
 
@@ -985,10 +986,16 @@ def _give_way(
     return None
 
 
-def _crowd(env: Environment, me: RobotView, neighbours: Sequence[RobotView] | Crowd) -> Crowd:
+def _crowd(
+    env: Environment,
+    me: RobotView,
+    neighbours: Sequence[RobotView] | Crowd,
+    cache: PlanCache | None = None,
+) -> Crowd:
     """The crowd a decision queries: ``neighbours`` itself when it is a :class:`Crowd` that
     holds ``me`` as it is (the reference engine's, shared by every robot), else one built
-    from ``me`` and the neighbours (but any that carries ``me``'s id)."""
+    from ``me`` and the neighbours (but any that carries ``me``'s id), with what depends on
+    cells only taken from the robot's last crowd (``cache``) where no cell changed."""
     if isinstance(neighbours, Crowd):
         k = neighbours.index.get(me.id)
         if k is not None and neighbours.views[k] == me:
@@ -996,7 +1003,11 @@ def _crowd(env: Environment, me: RobotView, neighbours: Sequence[RobotView] | Cr
         views: list[RobotView] = neighbours.views
     else:
         views = list(neighbours)
-    return Crowd(env, [me, *(nb for nb in views if nb.id != me.id)])
+    like = None if cache is None else cache.crowd
+    crowd = Crowd(env, [me, *(nb for nb in views if nb.id != me.id)], like=like)
+    if cache is not None:
+        cache.crowd = crowd
+    return crowd
 
 
 def decide(
@@ -1021,7 +1032,7 @@ def decide(
     if not env.free[cell]:
         raise GraphError(f"robot {me.id} stands in {cell}, which is not a free cell")
     me = me if me.cell == cell else RobotView(me.id, cell, me.position, me.uncertainty)
-    crowd = _crowd(env, me, neighbours)
+    crowd = _crowd(env, me, neighbours, cache)
     plan = _cached_plan(env, me, crowd, rule, cache)
     grad, size = plan.gradient, plan.cell_size
     own: Decision

@@ -25,22 +25,39 @@ from .helpers import random_env, random_sources
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.parametrize("like", ["none", "same cells", "a cell changed"])
 @pytest.mark.parametrize("n", [6, 60])  # a small crowd tests every robot, a large one a strip
 @pytest.mark.parametrize("seed", range(6))
-def test_near_is_a_brute_force_range_query(seed: int, n: int) -> None:
+def test_near_is_a_brute_force_range_query(seed: int, n: int, like: str) -> None:
+    """Also for a crowd built like an earlier one (an agent's next decision: what depends
+    on cells taken from it when no cell changed), whose earlier answers were asked for."""
     env = random_env(seed, 30, 40)
     rng = np.random.default_rng(seed)
     cells = random_sources(env, seed, n)
-    views = [
-        RobotView(
-            i,
-            c,
-            position=tuple(env.centre(c) + rng.normal(0, 0.2, 2)) if i % 3 == 0 else None,
-            uncertainty=float(rng.random()) if i % 4 == 0 else 0.0,
-        )
-        for i, c in enumerate(cells)
-    ]
-    crowd = Crowd(env, views)
+
+    def views_at(cells: list[tuple[int, int]]) -> list[RobotView]:
+        return [
+            RobotView(
+                i,
+                c,
+                position=tuple(env.centre(c) + rng.normal(0, 0.2, 2)) if i % 3 == 0 else None,
+                uncertainty=float(rng.random()) if i % 4 == 0 else 0.0,
+            )
+            for i, c in enumerate(cells)
+        ]
+
+    earlier = None
+    if like != "none":
+        earlier = Crowd(env, views_at(cells))
+        for k in range(n):  # answers kept for the points a decision asks about
+            for by in ("cell", "position"):
+                earlier.near(earlier.centres[k], 3.0, by=by)
+        if like == "a cell changed":
+            cells = [*cells[1:], cells[0]]
+    views = views_at(cells)
+    crowd = Crowd(env, views, like=earlier)
+    if earlier is not None:  # the arrays are shared only when no cell changed
+        assert (crowd.centres is earlier.centres) == (like == "same cells")
     for _ in range(40):
         p = rng.random(2) * (env.shape[1] * env.cell_size, env.shape[0] * env.cell_size)
         r = float(rng.random() * 8)
@@ -55,6 +72,10 @@ def test_near_is_a_brute_force_range_query(seed: int, n: int) -> None:
                     and (env.vgvd[views[k].cell] or not on)
                 ]
                 assert crowd.near(p, r, exclude=skip, by=by, on_vgvd=on).tolist() == want
+    for k in range(n):  # the points asked about before
+        for by, pts in (("cell", crowd.centres), ("position", crowd.xy)):
+            want = [j for j in range(n) if np.hypot(*(pts[j] - crowd.centres[k])) < 3.0]
+            assert crowd.near(crowd.centres[k], 3.0, by=by).tolist() == want
 
 
 def test_a_crowd_names_the_robot_at_fault() -> None:
