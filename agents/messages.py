@@ -58,6 +58,7 @@ __all__ = [
     "Command",
     "Count",
     "Decide",
+    "Decided",
     "Deliver",
     "Field",
     "Hello",
@@ -297,6 +298,39 @@ class Command:
     by: Annotated[int | None, MaybeRobot] = None
 
 
+@message("decided", "robot -> world")
+@dataclass(frozen=True)
+class Decided:
+    """Virtual clock: a robot's answer to ``decide``, its :class:`Pose` (``seq``) and the
+    :class:`Command` it decided (``seq + 1``, the same ``k``) in one message, where the
+    realtime clock's robot sends the two. The world takes it as the two, in that order."""
+
+    robot: Annotated[int, RobotId]
+    seq: Annotated[int, Count]
+    k: Annotated[int, Count]
+    time: Annotated[float, Number]
+    cell: Annotated[tuple[int, int], CellF]
+    xy: Annotated[tuple[float, float], XY]
+    target: Annotated[tuple[int, int], CellF]
+    mode: Annotated[str, Text(64)]
+    by: Annotated[int | None, MaybeRobot] = None
+
+    @classmethod
+    def of(cls, pose: Pose, cmd: Command) -> Decided:
+        """The one message for ``pose`` and the command sent right after it."""
+        if (cmd.robot, cmd.seq, cmd.k) != (pose.robot, pose.seq + 1, pose.k):
+            raise ValueError(f"{cmd} does not follow {pose}")
+        return cls(
+            pose.robot, pose.seq, pose.k, pose.time, pose.cell, pose.xy, cmd.target, cmd.mode,
+            cmd.by,
+        )  # fmt: skip
+
+    def parts(self) -> tuple[Pose, Command]:
+        """The pose and the command, as if sent one after the other."""
+        pose = Pose(self.robot, self.seq, self.k, self.time, self.cell, self.xy)
+        return pose, Command(self.robot, self.seq + 1, self.k, self.target, self.mode, self.by)
+
+
 @message("bye", "robot -> world")
 @dataclass(frozen=True)
 class Bye:
@@ -374,7 +408,7 @@ class State:
     H: Annotated[float, Number]
 
 
-Message = Hello | Beat | Pose | Command | Bye | Tick | Deliver | Decide | Stop | State
+Message = Hello | Beat | Pose | Command | Decided | Bye | Tick | Deliver | Decide | Stop | State
 
 
 def encode(msg: Any) -> bytes:

@@ -39,6 +39,7 @@ from .messages import (
     Bye,
     Command,
     Decide,
+    Decided,
     Deliver,
     Hello,
     MessageError,
@@ -235,7 +236,9 @@ class RobotAgent:
         self.belief: Fix | Track | None = None
 
     # -- plumbing -------------------------------------------------------------------------
-    def _up(self, msg: Hello | Beat | Pose | Command | Bye, *, beat: bool = False) -> None:
+    def _up(
+        self, msg: Hello | Beat | Pose | Command | Decided | Bye, *, beat: bool = False
+    ) -> None:
         key = keys.up(self.run_id, self.robot)
         body = encode(msg)
         # the heartbeat thread sends too: a counter is taken and published under one lock, so
@@ -249,7 +252,7 @@ class RobotAgent:
             else:
                 self._up_ctr += 1
                 self.bus.publish(key, seal_counted(self.key, key, self._up_ctr, body))
-        self.stats["sent"] += 1 if isinstance(msg, Pose) else 0
+        self.stats["sent"] += 1 if isinstance(msg, Pose | Decided) else 0  # poses sent
 
     def beat_if_idle(self) -> None:
         """(Heartbeat thread.) An authenticated heartbeat if nothing was sent for
@@ -257,11 +260,12 @@ class RobotAgent:
         token) nobody else can produce. Every message counts as one."""
         self._up(Beat(self.robot), beat=True)
 
-    def _command(self, cmd: Command) -> None:
-        """Send a decision (loop thread: the fix filter is not shared with the decider)."""
+    def _command(self, cmd: Command, pose: Pose | None = None) -> None:
+        """Send a decision (loop thread: the fix filter is not shared with the decider),
+        with the pose sent just before it in the same message if ``pose`` is given."""
         if self.belief is not None:
             self.belief.command(cmd)
-        self._up(cmd)
+        self._up(cmd if pose is None else Decided.of(pose, cmd))
 
     async def bootstrap(self) -> None:
         deadline = time.monotonic() + self.bootstrap_timeout
@@ -496,9 +500,9 @@ class RobotAgent:
                     if self.cell is None or self.xy is None:
                         continue  # an old tick: nothing to decide from
                     self.seq += 1
-                    self._up(Pose(self.robot, self.seq, self.k, self.now, self.cell, self.xy))
+                    pose = Pose(self.robot, self.seq, self.k, self.now, self.cell, self.xy)
                     self._nb().expire(self.k, self.now)
-                    self._command(self._decide())
+                    self._command(self._decide(), pose)  # one message: nothing comes between
                 elif isinstance(msg, Stop):
                     self.stop_reason = msg.reason
                     return

@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from .. import keys
-from ..messages import Beat, Bye, Command, Hello, MessageError, Pose, decode
+from ..messages import Beat, Bye, Command, Decided, Hello, MessageError, Pose, decode
 from .roster import ARENA
 
 if TYPE_CHECKING:
@@ -59,7 +59,10 @@ def _up(w: World, key: str, payload: bytes, ctr: int) -> None:
     if rid is None or robot != rid or not 0 <= rid < w.n:
         w.drop("spoofed", f"{key}: message claims robot {robot!r}")
         return
-    lie = isinstance(msg, Pose) and not w.localiser.plausible(rid, msg)
+    # a decided is the pose and the command the robot sent in one (virtual clock); a pose
+    # that lies makes the whole message a lie, its command included
+    parts = msg.parts() if isinstance(msg, Decided) else (msg,)
+    lie = isinstance(parts[0], Pose) and not w.localiser.plausible(rid, parts[0])
     if not w.links.take(rid, ctr):
         w.drop("replayed", f"robot {rid}: link counter {ctr} already taken")
         return
@@ -68,6 +71,14 @@ def _up(w: World, key: str, payload: bytes, ctr: int) -> None:
         # real messages, nor does it count as a sign of life
         w.links.taken(rid, ctr)
         roster.heard_from(rid)
+    for m in parts[:1] if lie else parts:
+        _one(w, rid, key, m, lie)
+
+
+def _one(w: World, rid: int, key: str, msg: Any, lie: bool) -> None:
+    """What robot ``rid``'s message ``msg`` does, its link checks passed (``lie``: a pose
+    that is not what the world told the robot)."""
+    roster = w.roster
     state = roster.state[rid]
     if isinstance(msg, Beat):
         return

@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import threading
 import time
+from pathlib import Path
 
 import msgpack
 import pytest
@@ -20,10 +21,11 @@ import pytest
 from agents import keys
 from agents.auth import seal_counted
 from agents.launch import run_distributed
-from agents.messages import MAX_MESSAGE_BYTES, Deliver, Pose, Stop, Tick, encode
+from agents.messages import MAX_MESSAGE_BYTES, Decided, Deliver, Pose, Stop, Tick, encode
 from agents.transport import open_bus
 from agents.world import World
 from dsd import load_scenario, run_scenario_reference
+from tests.agents.test_virtual import _behaviour
 from tests.conftest import SCENARIOS
 
 FLOOD = 100_000
@@ -244,3 +246,44 @@ def test_the_lockstep_and_virtual_clocks_give_a_slow_agent_a_longer_lease() -> N
             r.heard[i] = quiet if i == 0 else time.monotonic()
         r._beat_checked = time.monotonic()  # the world's loop was not held up
         assert r.lost_heartbeats() == ([0] if lease == BEAT_LEASE else [])
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_a_decided_whose_pose_lies_is_dropped_command_and_all(tmp_path: Path) -> None:
+    """Under the virtual clock a robot answers ``decide`` with its pose and its command in
+    one message. A compromised robot 1 sends one whose pose is not what it was told, with a
+    link counter and sequence numbers so high that, were its command taken, robot 1's real
+    messages would all be refused as replays: the run is the one without it (the virtual
+    clock replays bit for bit), the drop counted."""
+    sc = load_scenario(
+        SCENARIOS / "paper_simple_room.yaml", ["runtime.settle_time=2.0", "runtime.max_time=300"]
+    )
+    await run_distributed(sc, out=tmp_path / "clean", clock="virtual")
+    sent = threading.Event()
+
+    def start(world: World) -> None:
+        def lie() -> None:
+            bus = open_bus(mode="client", connect=world.endpoint)
+            try:
+                deadline = time.monotonic() + 60
+                while world.k < 20 and time.monotonic() < deadline:
+                    time.sleep(0.001)
+                assert world.keys is not None
+                key, k = keys.up(world.run_id, 1), world.k
+                msg = Decided(1, 2**41, k, float(k), (5, 5), (2.0, 2.0), (5, 6), "gradient")
+                bus.publish(key, seal_counted(world.keys[1], key, 2**41, encode(msg)))
+                sent.set()
+            finally:
+                bus.close()
+
+        threading.Thread(target=lie, daemon=True).start()
+
+    s, _ = await run_distributed(sc, out=tmp_path / "attacked", clock="virtual", on_ready=start)
+    assert sent.is_set()
+    assert s.extra["messages"]["world_dropped"].get("misreported", 0) == 1
+    clean, attacked = _behaviour(tmp_path / "clean"), _behaviour(tmp_path / "attacked")
+    assert attacked[0] == clean[0]  # the trajectories, byte for byte
+    for summary in (clean[1], attacked[1]):
+        summary["messages"].pop("world_dropped")
+    assert attacked[1] == clean[1]

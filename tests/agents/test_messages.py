@@ -14,6 +14,7 @@ from agents.messages import (
     Bye,
     Command,
     Decide,
+    Decided,
     Deliver,
     Hello,
     MessageError,
@@ -39,6 +40,18 @@ messages = st.one_of(
     st.builds(Hello, ids),
     st.builds(Pose, ids, ks, ks, fin, cells, xys),
     st.builds(Command, ids, ks, ks, cells, st.sampled_from(["gradient", "rest", "to_vgvd"])),
+    st.builds(
+        Decided,
+        ids,
+        ks,
+        ks,
+        fin,
+        cells,
+        xys,
+        cells,
+        st.sampled_from(["gradient", "rest", "yield"]),
+        st.one_of(st.none(), ids),
+    ),
     st.builds(Bye, ids, st.dictionaries(st.text(max_size=10), st.integers(0, 10**9), max_size=5)),
     st.builds(Tick, ks, fin, cells, xys),
     st.builds(
@@ -228,3 +241,17 @@ def test_a_new_message_type_is_one_declaration() -> None:
         unregister("ping")
     with pytest.raises(MessageError, match="unknown message type"):
         decode(msgpack.packb({"v": 1, "t": "ping", "robot": 3, "note": "hi"}))
+
+
+def test_a_decided_is_the_pose_and_the_command_after_it() -> None:
+    pose = Pose(3, 41, 7, 1.25, (4, 5), (2.25, 2.75))
+    cmd = Command(3, 42, 7, (4, 6), "gradient", 1)
+    both = Decided.of(pose, cmd)
+    assert decode(encode(both)).parts() == (pose, cmd)
+    for wrong in (
+        Command(3, 41, 7, (4, 6), "gradient"),  # not the next sequence number
+        Command(3, 42, 8, (4, 6), "gradient"),  # another step's
+        Command(2, 42, 7, (4, 6), "gradient"),  # another robot's
+    ):
+        with pytest.raises(ValueError, match="does not follow"):
+            Decided.of(pose, wrong)
