@@ -16,12 +16,20 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .dijkstra import Gradient, cell_sums, search, source_ranks, target_labels
+from .dijkstra import Gradient, SearchResult, cell_sums, search, source_ranks, target_labels
 from .environment import Environment
 from .errors import GraphError
 from .fields import field_pool
 
-__all__ = ["Tessellation", "cell_costs", "deployment_cost", "forget", "region_cost", "tessellate"]
+__all__ = [
+    "Tessellation",
+    "cell_costs",
+    "deployment_cost",
+    "forget",
+    "region_cost",
+    "tessellate",
+    "tessellation_cost",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,15 +77,8 @@ def tessellate(
     gradient: Gradient = "line17",
 ) -> Tessellation:
     """Owners, distances, first vertices, every robot's gradient and H* in one search."""
-    cl = _cells(env, cells)
-    res = search(env, cl, ranks=source_ranks(env, cl, ids))
+    res, costs, grads = _sums(env, cells, ids, gradient)
     R, C = env.shape
-    src = np.array([env.flat(c) for c in cl], dtype=np.int64)
-    verts = np.flatnonzero(res.done)
-    costs, grads = cell_sums(
-        env, verts, res.owner[verts], res.first[verts], res.dist[verts], src, gradient
-    )
-    costs = costs * env.cell_area
     reach = res.owner >= 0
     return Tessellation(
         owner=res.owner.reshape(R, C),
@@ -89,9 +90,34 @@ def tessellate(
     )
 
 
+def _sums(
+    env: Environment,
+    cells: Sequence[tuple[int, int]],
+    ids: Sequence[int] | None,
+    gradient: Gradient,
+) -> tuple[SearchResult, NDArray[np.float64], NDArray[np.float64]]:
+    """The search of :func:`tessellate`, each robot's share of H* and its gradient."""
+    cl = _cells(env, cells)
+    res = search(env, cl, ranks=source_ranks(env, cl, ids))
+    src = np.array([env.flat(c) for c in cl], dtype=np.int64)
+    verts = np.flatnonzero(res.done)
+    costs, grads = cell_sums(
+        env, verts, res.owner[verts], res.first[verts], res.dist[verts], src, gradient
+    )
+    return res, costs * env.cell_area, grads
+
+
+def tessellation_cost(
+    env: Environment, cells: Sequence[tuple[int, int]], ids: Sequence[int] | None = None
+) -> float:
+    """:func:`tessellate`'s H* alone, bit for bit, without the arrays over the map (what
+    the world samples while robots move)."""
+    return float(_sums(env, cells, ids, "line17")[1].sum())
+
+
 def deployment_cost(env: Environment, cells: Sequence[tuple[int, int]]) -> float:
     """H* (eq. 11) of robots standing at ``cells``."""
-    return tessellate(env, cells).cost
+    return tessellation_cost(env, cells)
 
 
 def cell_costs(env: Environment, source: tuple[int, int], region: NDArray[np.bool_]) -> float:

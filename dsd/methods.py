@@ -31,7 +31,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from .cost import tessellate
+from .cost import tessellate, tessellation_cost
 from .environment import Environment
 
 __all__ = [
@@ -190,7 +190,7 @@ def method_cost(
         idv = list(range(len(cells))) if ids is None else list(ids)
         idx, d2, _ = euclidean_cells(env, env.centres(cells), idv)
         return float(np.dot(d2, env.density.ravel()[idx]) * env.cell_area)
-    return tessellate(env, cells, ids).cost
+    return tessellation_cost(env, cells, ids)
 
 
 def method_owner(

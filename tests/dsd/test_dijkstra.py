@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 from scipy.sparse.csgraph import dijkstra as sp_dijkstra
 
 from dsd import Environment, GraphError, modified_dijkstra, tessellate
+from dsd.cost import tessellation_cost
 from tests.dsd.helpers import graph_csr, random_env, random_sources
 
 
@@ -164,6 +165,15 @@ def test_tessellation_matches_each_robots_own_dijkstra() -> None:
         assert np.allclose(r.gradient, t.gradients[i])
     d = np.where(t.owner >= 0, t.distance, 0.0)
     assert t.cost == pytest.approx(float((d**2 * env.density).sum() * env.cell_area))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_cost_alone_is_the_tessellations_bit_for_bit(seed: int) -> None:
+    env = random_env(seed, 30, 40, w1=float(1 + seed))
+    cells = random_sources(env, seed, 2 + seed)
+    ids = [7 * i % 11 for i in range(len(cells))]  # ids other than the order: other ties
+    assert tessellation_cost(env, cells, ids) == tessellate(env, cells, ids).cost
+    assert tessellation_cost(env, cells) == tessellate(env, cells).cost
 
 
 def test_errors() -> None:
