@@ -178,7 +178,9 @@ def forget() -> None:
 def _region_cost(env: Environment, source: tuple[int, int], verts: NDArray[np.int64]) -> float:
     v = env.flat(source)
     pool = field_pool(env)
-    slots = None if pool is None else pool.slots(np.array([v], np.int64))
+    slots = None
+    if pool is not None:  # computed by the pool's own rule while it has room, else if kept
+        slots = pool.slots(np.array([v], np.int64)) if pool.has_room() else pool.kept([v])
     if pool is not None and slots is not None:
         # the source's kept field (dsd.fields): the search's distances, without the search
         at = pool.index[verts]

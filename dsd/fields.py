@@ -62,8 +62,11 @@ def _budget() -> int:
 
 
 #: the share of field lookups that miss beyond which a full pool stops computing fields:
-#: a field costs about one search, so it must serve about two to pay
-MAX_MISS = 0.5
+#: there every new field pushes out one that may be asked for again. At 0.5, 100 agents
+#: as tasks on the realtime scale benchmark's map (a pool of about 110 fields) computed
+#: 2 547 fields of 5 ms in 20 s, half their decision time, and decided 0.92 times a
+#: second each; at 0.1 the pool computes 111 and then serves, and they decide 1.45 times
+MAX_MISS = 0.1
 _WINDOW = 4096
 #: how many searches' worth of requests a field must have had before it is computed: a
 #: field asked for that often is likely to be asked for again (robots keep their cells).
@@ -168,6 +171,10 @@ class FieldPool:
                 self._fill(s, v)
                 self._slot[v] = s
         return self._take(vs)
+
+    def has_room(self) -> bool:
+        """Whether a new field would not push an old one out."""
+        return len(self._slot) < self.capacity
 
     def kept(self, vs: list[int]) -> NDArray[np.int64] | None:
         """The slots of the fields of the vertices ``vs`` if every one is kept, else None;

@@ -102,6 +102,9 @@ def test_a_small_pool_evicts_and_a_call_beyond_it_searches(
     cells = random_sources(env, 3, 24)
     pool = fields.FieldPool(env, budget=1)
     _eager(pool)
+    # robots in turn miss more often than a full pool keeps computing for (MAX_MISS, the
+    # test below): here it computes whatever is asked for, so that it evicts
+    monkeypatch.setattr(fields, "MAX_MISS", 1.0)
     assert pool.capacity == 16
     for i in range(len(cells)):
         near = [i, *((i + d) % len(cells) for d in range(1, 6))]
