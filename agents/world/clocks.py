@@ -60,12 +60,17 @@ Clock = Callable[["World"], Awaitable[Outcome]]
 
 
 async def _wait_joining(w: World) -> None:
-    """Lockstep: hold the iteration until every robot being (re)started has said hello
-    (or its join timeout passed); one whose place is taken is admitted later."""
+    """Lockstep: hold the iteration until every robot being (re)started has said hello and
+    its liveliness token is seen, as :meth:`Roster.admit` asks (or its join timeout
+    passed); one whose place is taken is admitted later. (The hello and the token arrive
+    by different paths: with agents as tasks the hello comes inline and can overtake the
+    token, and waiting for the hello alone admitted such a robot one iteration late.)"""
     roster = w.roster
     while True:
         w.apply_events()
-        if not roster.respawn and all(i in roster.hello for i in roster.joining):
+        if not roster.respawn and all(
+            i in roster.hello and i in roster.tokens for i in roster.joining
+        ):
             return
         await w.pump(0.05)
 
