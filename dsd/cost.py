@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from . import _kernels as K
 from .dijkstra import Gradient, SearchResult, cell_sums, search, source_ranks, target_labels
 from .environment import Environment
 from .errors import GraphError
@@ -161,7 +162,6 @@ def region_cost(env: Environment, source: tuple[int, int], verts: NDArray[np.int
 
 
 _REGION_KEEP = 4096
-_UNREACHED = np.iinfo(np.int64).max  # a field's distance where the source does not reach
 _REGION_LOCK = threading.Lock()
 _REGION_MEMO: weakref.WeakKeyDictionary[Environment, OrderedDict[tuple[object, ...], float]] = (
     weakref.WeakKeyDictionary()
@@ -187,7 +187,7 @@ def _region_cost(env: Environment, source: tuple[int, int], verts: NDArray[np.in
         if bool((at < 0).any()):
             return float("inf")  # an obstacle in the region
         dist = pool.dist[int(slots[0]), at]
-        if bool((dist == _UNREACHED).any()):
+        if bool((dist == K.INF).any()):  # where the source does not reach
             return float("inf")
     else:
         dist, owner = target_labels(env, np.array([v], dtype=np.int64), verts)

@@ -123,10 +123,11 @@ class FieldPool:
         when they are more than the pool holds, or when the pool is full and its fields are
         not being used again (:data:`MAX_MISS`)."""
         vs = src.tolist()
-        held = self._slot
-        if all(v in held for v in vs):  # the common case: every field kept
+        got = self.kept(vs)
+        if got is not None:  # the common case: every field kept
             self._count(len(set(vs)), 0)
-            return self._take(vs)
+            return got
+        held = self._slot
         want = set(vs)
         missing = [v for v in want if v not in held]
         self._count(len(want), len(missing))
@@ -147,9 +148,7 @@ class FieldPool:
         for v in missing:
             asked = self._asked.pop(v, 0) + 1
             if asked >= worth:
-                s = self._new_slot(want)
-                self._fill(s, v)
-                self._slot[v] = s
+                self._compute(v, want)
             else:
                 self._asked[v] = asked
                 short = True
@@ -167,9 +166,7 @@ class FieldPool:
             raise DsdError(f"{len(want)} fields asked for, the pool holds {self.capacity}")
         for v in want:
             if v not in self._slot:
-                s = self._new_slot(want)
-                self._fill(s, v)
-                self._slot[v] = s
+                self._compute(v, want)
         return self._take(vs)
 
     def has_room(self) -> bool:
@@ -226,6 +223,12 @@ class FieldPool:
             if v not in keep:
                 return self._slot.pop(v)
         raise AssertionError("a pool that holds fewer fields than one call needs")
+
+    def _compute(self, v: int, keep: set[int]) -> None:
+        """Compute and keep the field of ``v``, in a slot none of ``keep`` holds."""
+        s = self._new_slot(keep)
+        self._fill(s, v)
+        self._slot[v] = s
 
     def _fill(self, slot: int, v: int) -> None:
         from .dijkstra import local_search  # dijkstra imports this module's users
