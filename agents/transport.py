@@ -131,6 +131,7 @@ class ZenohBus:
         self._decls: list[_Decl] = []
         self._lock = threading.Lock()
         self._pubs: dict[str, Any] = {}
+        self._heard: dict[str, list[bool]] = {}
         self.closed = False
 
     # -- bookkeeping --------------------------------------------------------------------
@@ -161,8 +162,21 @@ class ZenohBus:
         self._publisher(key).put(payload)
 
     def heard(self, key: str) -> bool:
-        # Zenoh's matching status: subscribers anywhere the routers know of, not only local
-        return bool(self._publisher(key).matching_status.matching)
+        # Zenoh's matching status (subscribers anywhere the routers know of, not only
+        # local), kept up to date by a matching listener: asking Zenoh each time cost
+        # 27 us, and the world asks at every sample
+        flag = self._heard.get(key)
+        if flag is None:
+            pub = self._publisher(key)
+            flag = [False]
+
+            def changed(status: Any) -> None:  # Zenoh's thread
+                flag[0] = bool(status.matching)
+
+            self._keep(pub.declare_matching_listener(changed))  # before the first reading,
+            flag[0] = bool(pub.matching_status.matching)  # so that no change falls between
+            self._heard[key] = flag
+        return flag[0]
 
     def subscribe(
         self, key: str, on_sample: Callable[[str, bytes], None], *, inline: bool = False

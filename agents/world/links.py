@@ -61,13 +61,20 @@ class Links:
         self.unauthenticated = 0  # up messages dropped for a missing or wrong tag
         self.replayed_before_queue = 0
         self.box: Mailbox[tuple[Any, ...]] | None = None
+        # each robot's up key, read once (only the n real ones are kept, so that no flood
+        # of made-up keys can grow it)
+        self._rid: dict[str, int] = {}
 
     def on_up(self, key: str, payload: bytes) -> None:
         """Transport thread: check the tag before anything is queued (see agents.auth)."""
         assert self.box is not None
         ctr = -1
         if self.keys is not None:
-            rid = keys.robot_of(key, run=self.run, kind="up")
+            rid = self._rid.get(key)
+            if rid is None:
+                rid = keys.robot_of(key, run=self.run, kind="up")
+                if rid is not None and 0 <= rid < self.n:
+                    self._rid[key] = rid
             opened = None
             if rid is not None and 0 <= rid < self.n:
                 opened = unseal_counted(self.keys[rid], key, payload)
