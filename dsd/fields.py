@@ -87,10 +87,13 @@ class FieldPool:
     ``INT64_MAX`` where unreachable) and ``first[slot]`` (flat first vertex, -1 at the
     source and where unreachable) over the free cells, in the order of ``index``.
 
-    Not thread-safe: :func:`field_pool` gives each thread its own."""
+    Not thread-safe: :func:`field_pool` gives each thread its own. It refers to its map
+    weakly: :func:`field_pool` keeps it in a dictionary keyed weakly by the map, which a
+    strong reference back would keep alive, with the pool's fields, for good (64 MiB a run
+    in a process that makes runs one after another)."""
 
     def __init__(self, env: Environment, budget: int | None = None) -> None:
-        self.env = env
+        self._env = weakref.ref(env)
         free = np.flatnonzero(env.free.ravel())
         self.index = np.full(env.free.size, -1, np.int64)
         self.index[free] = np.arange(free.size)
@@ -110,6 +113,13 @@ class FieldPool:
         self.misses = 0
         self._density: NDArray[np.float64] | None = None
 
+
+    @property
+    def env(self) -> Environment:
+        env = self._env()
+        if env is None:  # the map is gone: so is every caller that could reach this pool
+            raise ReferenceError("the FieldPool's environment no longer exists")
+        return env
     def slots(self, src: NDArray[np.int64]) -> NDArray[np.int64] | None:
         """The slots holding the fields of the source vertices ``src`` (free cells), or
         None: the caller searches instead.

@@ -231,3 +231,19 @@ def test_a_region_cost_from_a_kept_field_is_the_searched_one(seed: int) -> None:
             got = _region_cost(env, source, verts)
             assert got == want or (math.isinf(got) and math.isinf(want))
     fields.forget()
+
+
+def test_a_map_and_its_fields_go_once_nothing_else_holds_the_map() -> None:
+    """The pool of a map is kept per map, weakly: a process that makes runs one after the
+    other must not keep every run's map and fields (it kept 64 MiB a run)."""
+    import gc
+    import weakref
+
+    env = random_env(3, 20, 24, p_vgvd=0.4)
+    pool = fields.field_pool(env)
+    assert pool is not None
+    pool.keep([int(np.flatnonzero(env.free.ravel())[0])])
+    gone_env, gone_pool = weakref.ref(env), weakref.ref(pool)
+    del env, pool
+    gc.collect()
+    assert gone_env() is None and gone_pool() is None
