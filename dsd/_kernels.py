@@ -76,6 +76,7 @@ def dijkstra_grid(
     excluded,
     vgvd_targets,
     blocked,
+    bound,
     mark,
     dist,
     owner,
@@ -116,6 +117,14 @@ def dijkstra_grid(
         Every special vertex but the ``excluded`` ones is a target too.
     blocked : int64[B]
         Vertices the search never enters (e.g. cells occupied by other robots); not sources.
+    bound : int
+        ``MODE_SETTLE_TARGETS``: a distance (ticks) no target is thought to lie beyond, or
+        ``INF``. A settled vertex whose distance plus the cheapest conceivable path to the
+        targets' bounding box (W2 steps, straight and diagonal, :func:`_to_box`) exceeds it
+        is not expanded: it lies on no path of at most ``bound`` to a target, so every target
+        within ``bound`` gets the labels it gets without one (all its shortest paths, ties
+        included, survive). A target beyond ``bound`` may come out unsettled or too far:
+        the caller checks and searches again without it.
     mark : uint8[V], scratch
         Must arrive all zero; left all zero.
     dist, owner, first, pred : arrays of size V, outputs
@@ -138,16 +147,22 @@ def dijkstra_grid(
     for i in range(blocked.shape[0]):
         dist[blocked[i]] = -1
     remaining = 0
+    box = np.array([rows, -1, cols, -1], np.int64)  # the targets' rows and columns
     for i in range(targets.shape[0]):
         v = targets[i]
+        r, c = v // cols, v % cols
+        box[0], box[1] = min(box[0], r), max(box[1], r)
+        box[2], box[3] = min(box[2], c), max(box[3], c)
         if not mark[v] & 2:
             mark[v] |= 2
             remaining += 1
     for i in range(excluded.shape[0]):
         mark[excluded[i]] |= 4
+    if mode != MODE_SETTLE_TARGETS or remaining == 0:
+        bound = INF
     n_settled, hit, n_touched = _search(
         cols, edges, special, ticks, src, rank, me, mode, remaining, vgvd_targets, mark,
-        dist, owner, first, pred, order, settled, touched,
+        dist, owner, first, pred, order, settled, touched, bound, box,
     )  # fmt: skip
     for i in range(blocked.shape[0]):
         dist[blocked[i]] = INF
@@ -158,12 +173,26 @@ def dijkstra_grid(
     return n_settled, hit, n_touched
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _to_box(q, cols, box, straight, diagonal):
+    """The cheapest conceivable path from vertex ``q`` into the rows ``box[0]..box[1]`` and
+    columns ``box[2]..box[3]``: the octile distance at the cheapest straight and diagonal
+    edge costs (every path there makes at least that many steps of each kind)."""
+    r, c = q // cols, q % cols
+    dr = max(box[0] - r, r - box[1], 0)
+    dc = max(box[2] - c, c - box[3], 0)
+    lo, hi = min(dr, dc), max(dr, dc)
+    return straight * (hi - lo) + diagonal * lo
+
+
 @njit(cache=True, nogil=True)
 def _search(
     cols, edges, special, ticks, src, rank, me, mode, remaining, vgvd_targets, mark,
-    dist, owner, first, pred, order, settled, touched,
+    dist, owner, first, pred, order, settled, touched, bound, box,
 ):  # fmt: skip
     """The search proper of :func:`dijkstra_grid` (targets, exclusions and blocks marked)."""
+    straight = min(ticks[0], ticks[2])
+    diagonal = min(ticks[1], ticks[3], 2 * straight)
     n_touched = 0
     # Bucket queue of width 2**shift <= the smallest edge cost. Relaxing an edge adds at
     # least that much, so no vertex can improve another vertex of its own bucket: a bucket
@@ -255,6 +284,8 @@ def _search(
             remaining -= 1
             if remaining == 0:
                 break
+        if bound != INF and key + _to_box(q, cols, box, straight, diagonal) > bound:
+            continue  # on no path of at most `bound` to a target
         r_own = rank[k_own]
         f_q = first[q]
         is_src = key == 0
@@ -609,6 +640,7 @@ def whole_grid_search(
     n_settled, hit, _ = dijkstra_grid(
         rows, cols, edges, special, ticks, src, rank, me, mode,
         none if targets is None else targets, none, False, none if blocked is None else blocked,
-        np.zeros(V, np.uint8), dist, owner, first, pred, order, settled, np.empty(V, np.int64),
+        INF, np.zeros(V, np.uint8), dist, owner, first, pred, order, settled,
+        np.empty(V, np.int64),
     )  # fmt: skip
     return dist, owner, first, pred, order, settled, n_settled, hit

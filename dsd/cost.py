@@ -130,9 +130,20 @@ def cell_costs(env: Environment, source: tuple[int, int], region: NDArray[np.boo
     return region_cost(env, source, np.flatnonzero(np.asarray(region, dtype=bool).ravel()))
 
 
-def region_cost(env: Environment, source: tuple[int, int], verts: NDArray[np.int64]) -> float:
+def region_cost(
+    env: Environment,
+    source: tuple[int, int],
+    verts: NDArray[np.int64],
+    *,
+    within: int | None = None,
+) -> float:
     """:func:`cell_costs` of the region of flat vertices ``verts`` (increasing order), at
     the cost of the search to them rather than of the map.
+
+    ``within``: what the caller knows of d* from ``source`` to the region, in ticks: no
+    region vertex farther (a robot's step from its cell: the cell's largest d* plus the
+    step). The search then leaves out where no path that short runs
+    (:func:`~dsd.dijkstra.target_labels`); the answer is the same with or without it.
 
     Remembered per map (the last ``_REGION_KEEP`` answers, by the source and a 128-bit
     BLAKE2b digest of the vertex list): the dead-band prices the same step of the same cell
@@ -152,7 +163,7 @@ def region_cost(env: Environment, source: tuple[int, int], verts: NDArray[np.int
         if memo is not None and key in memo:
             memo.move_to_end(key)
             return memo[key]
-    value = _region_cost(env, source, verts)
+    value = _region_cost(env, source, verts, within)
     with _REGION_LOCK:
         memo = _REGION_MEMO.setdefault(env, OrderedDict())
         memo[key] = value
@@ -175,7 +186,9 @@ def forget() -> None:
         _REGION_MEMO.clear()
 
 
-def _region_cost(env: Environment, source: tuple[int, int], verts: NDArray[np.int64]) -> float:
+def _region_cost(
+    env: Environment, source: tuple[int, int], verts: NDArray[np.int64], within: int | None
+) -> float:
     v = env.flat(source)
     pool = field_pool(env)
     slots = None
@@ -190,7 +203,7 @@ def _region_cost(env: Environment, source: tuple[int, int], verts: NDArray[np.in
         if bool((dist == K.INF).any()):  # where the source does not reach
             return float("inf")
     else:
-        dist, owner = target_labels(env, np.array([v], dtype=np.int64), verts)
+        dist, owner = target_labels(env, np.array([v], dtype=np.int64), verts, within=within)
         if not (owner >= 0).all():
             return float("inf")  # a region cell the search did not settle: unreachable
     dv = dist.astype(np.float64) * env.tick

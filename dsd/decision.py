@@ -401,6 +401,7 @@ class _Plan:
     # not to lower H*), and what the price relies on beyond the plan's own cell
     gain: tuple[tuple[object, ...], Gain | None, Reliance | None] | None = None
     here: float = 0.0
+    within: int | None = None  # no vertex of `region` farther from `origin` (ticks): `_farthest`
     alts: list[tuple[int, int]] | None = None
     # robots farther than ``reach`` metres (cell centres) cannot change the plan
     reach: float = math.inf
@@ -413,7 +414,9 @@ class _Plan:
             self.alts = (
                 []
                 if self.origin is None or self.region is None
-                else _cheaper_steps(env, self.origin, self.region, self.here, skip=self.step)
+                else _cheaper_steps(
+                    env, self.origin, self.region, self.here, skip=self.step, within=self.within
+                )
             )
         return self.alts
 
@@ -425,14 +428,16 @@ def _cheaper_steps(
     here: float,
     *,
     skip: tuple[int, int] | None = None,
+    within: int | None = None,
 ) -> list[tuple[int, int]]:
     """The VGVD steps from ``cell`` (but ``skip``) that lower the cost of ``region`` (flat
-    vertices) below ``here``, cheapest first."""
+    vertices) below ``here``, cheapest first (``within``: the largest d* from ``cell`` to
+    ``region``, :func:`_farthest`, if known)."""
     ranked: list[tuple[float, tuple[int, int]]] = []
     for c in env.neighbours(cell):
         if c == skip or not env.vgvd[c]:
             continue
-        cost = region_cost(env, c, region)
+        cost = region_cost(env, c, region, within=_plus(within, env.edge_ticks(cell, c)))
         if cost < here * (1.0 - 1e-12):
             ranked.append((cost, c))
     return [c for _, c in sorted(ranked)]
@@ -635,9 +640,10 @@ def _plan_cell(
     step = res_md.next_cell
     if rule.deadband != "none":
         here = res_md.cell_cost
-        there = region_cost(env, step, own)
+        within = _farthest(env, res_md)
+        there = region_cost(env, step, own, within=_plus(within, env.edge_ticks(cell, step)))
         if not there < here * (1.0 - 1e-12):
-            alts = _cheaper_steps(env, cell, own, here, skip=step)
+            alts = _cheaper_steps(env, cell, own, here, skip=step, within=within)
             if not alts:
                 rest = _Plan(None, "rest", step, grad, size, region=own, reach=reach)
                 rest.region_d = res_md.cell_distances()
@@ -651,13 +657,29 @@ def _plan_cell(
                 origin=cell,
                 region=own,
                 here=here,
+                within=within,
                 alts=alts[1:],
                 reach=reach,
             )
         return _Plan(
-            step, "gradient", step, grad, size, origin=cell, region=own, here=here, reach=reach
-        )
+            step, "gradient", step, grad, size, origin=cell, region=own, here=here,
+            within=within, reach=reach,
+        )  # fmt: skip
     return _Plan(step, "gradient", step, grad, size, reach=reach)
+
+
+def _farthest(env: Environment, res_md: DijkstraResult | OwnCell) -> int | None:
+    """The largest d* (ticks, rounded up) of the robot's own cell, or None: a step from the
+    robot's cell is no farther from any vertex of the cell than that plus the step's edge
+    (the triangle inequality), which bounds the searches that price the step."""
+    d = res_md.cell_distances()
+    if d.size == 0 or not math.isfinite(float(d.max())):
+        return None
+    return math.ceil(float(d.max()) / env.tick) + 1
+
+
+def _plus(within: int | None, ticks: int) -> int | None:
+    return None if within is None else within + ticks
 
 
 def _plan(

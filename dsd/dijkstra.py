@@ -33,7 +33,7 @@ import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Literal
+from typing import Any, Literal, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -232,6 +232,7 @@ def _run(
     excluded: NDArray[np.int64],
     vgvd_targets: bool,
     blocked: NDArray[np.int64],
+    bound: int = K.INF,
 ) -> tuple[int, int, int]:
     """One search on ``sc`` (the caller resets it): ``(n_settled, hit, n_touched)``."""
     R, C = env.shape
@@ -252,6 +253,7 @@ def _run(
         excluded,
         vgvd_targets,
         blocked,
+        int(bound),
         sc.mark,
         sc.dist,
         sc.owner,
@@ -264,19 +266,50 @@ def _run(
     return int(n_settled), int(hit), int(n_touched)
 
 
+@overload
+def target_labels(
+    env: Environment,
+    src: NDArray[np.int64],
+    targets: NDArray[np.int64],
+    *,
+    ranks: NDArray[np.int64] | None = ...,
+    within: int | None = ...,
+    retry: Literal[True] = ...,
+) -> tuple[NDArray[np.int64], NDArray[np.int32]]: ...
+
+
+@overload
+def target_labels(
+    env: Environment,
+    src: NDArray[np.int64],
+    targets: NDArray[np.int64],
+    *,
+    ranks: NDArray[np.int64] | None = ...,
+    within: int | None = ...,
+    retry: bool,
+) -> tuple[NDArray[np.int64], NDArray[np.int32]] | None: ...
+
+
 def target_labels(
     env: Environment,
     src: NDArray[np.int64],
     targets: NDArray[np.int64],
     *,
     ranks: NDArray[np.int64] | None = None,
-) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+    within: int | None = None,
+    retry: bool = True,
+) -> tuple[NDArray[np.int64], NDArray[np.int32]] | None:
     """The labels of ``targets`` (flat vertices) from the sources ``src``: each one's
     distance in ticks (``INT64_MAX`` where no source reaches it) and owner (an index into
     ``src``; -1 there). The search is :func:`local_search`'s ``MODE_SETTLE_TARGETS`` and so
     are the labels; only the targets' are read, not every vertex settled on the way. Where
     the map allows, they come from kept single-source fields instead (:mod:`dsd.fields`):
-    the same labels."""
+    the same labels.
+
+    ``within``: a distance (ticks) the caller expects every target within; the search then
+    leaves out what lies on no path that short (:func:`dsd._kernels.dijkstra_grid`'s
+    ``bound``). The labels are the same: should a target come out beyond it, or unsettled,
+    the search is made again without it (``retry``; else None is returned)."""
     from .fields import field_pool  # it searches with this module
 
     pool = field_pool(env)
@@ -285,16 +318,24 @@ def target_labels(
         rk = np.arange(len(src), dtype=np.int64) if ranks is None else ranks
         return K.field_labels(pool.index, pool.dist, slots, rk, targets)
     sc = _scratch(env)
-    n_settled, _, n_touched = _run(
-        env, sc, src, ranks, -1, K.MODE_SETTLE_TARGETS, targets, _NONE, False, _NONE
-    )
-    if pool is not None:
-        pool.searched(n_settled)
-    try:
-        done = sc.done[targets]
-        return np.where(done, sc.dist[targets], _INF), np.where(done, sc.owner[targets], -1)
-    finally:
-        K.reset(sc.touched, n_touched, sc.dist, sc.owner, sc.first, sc.pred, sc.done)
+    bound = K.INF if within is None else int(within)
+    while True:
+        n_settled, _, n_touched = _run(
+            env, sc, src, ranks, -1, K.MODE_SETTLE_TARGETS, targets, _NONE, False, _NONE, bound
+        )
+        if pool is not None:
+            pool.searched(n_settled)
+        try:
+            done = sc.done[targets]
+            dist = sc.dist[targets]
+            if bound != K.INF and not (done.all() and int(dist.max()) <= bound):
+                if not retry:
+                    return None
+                bound = K.INF  # a target beyond the bound: again, without it
+                continue
+            return np.where(done, dist, _INF), np.where(done, sc.owner[targets], -1)
+        finally:
+            K.reset(sc.touched, n_touched, sc.dist, sc.owner, sc.first, sc.pred, sc.done)
 
 
 def local_search(

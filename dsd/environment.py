@@ -202,6 +202,12 @@ class Environment:
         e = int(self.edges[r, c])
         return [(r + int(DIR_DR[k]), c + int(DIR_DC[k])) for k in range(8) if (e >> k) & 1]
 
+    def edge_ticks(self, a: tuple[int, int], b: tuple[int, int]) -> int:
+        """The cost in ticks of the edge between neighbouring cells ``a`` and ``b`` (see
+        :mod:`dsd._kernels`: W2 between two VGVD cells, else W1; diagonals longer)."""
+        diag = a[0] != b[0] and a[1] != b[1]
+        return int(self.ticks[int(diag) + (2 if self.vgvd[a] and self.vgvd[b] else 0)])
+
     def check_cell(self, cell: object, what: str = "cell") -> tuple[int, int]:
         """Validate a ``(row, col)`` pair inside the grid; returns it as ints."""
         try:

@@ -113,13 +113,13 @@ class FieldPool:
         self.misses = 0
         self._density: NDArray[np.float64] | None = None
 
-
     @property
     def env(self) -> Environment:
         env = self._env()
         if env is None:  # the map is gone: so is every caller that could reach this pool
             raise ReferenceError("the FieldPool's environment no longer exists")
         return env
+
     def slots(self, src: NDArray[np.int64]) -> NDArray[np.int64] | None:
         """The slots holding the fields of the source vertices ``src`` (free cells), or
         None: the caller searches instead.

@@ -125,12 +125,34 @@ class Reliance:
         return False
 
 
+def _within(
+    env: Environment,
+    old_d: NDArray[np.float64],
+    new_d: NDArray[np.float64],
+    in_old: NDArray[np.bool_],
+    in_new: NDArray[np.bool_],
+    edge: int,
+) -> int | None:
+    """How far (ticks) the nearest other robot can be from a vertex that changes owner with
+    a step: no farther than the robot before the step from one it loses (which the robot
+    after the step does not win, though within one edge of it), nor than the robot after
+    the step from one it gains (which the robot before it did not win): the larger of the
+    two distances plus the step's ``edge`` (ticks)."""
+    lost = old_d[~in_new[in_old]]
+    won = new_d[~in_old[in_new]]
+    far = max(float(lost.max()) if lost.size else 0.0, float(won.max()) if won.size else 0.0)
+    if not math.isfinite(far):
+        return None
+    return math.ceil(far / env.tick) + 1 + edge
+
+
 def _nearest_other(
     env: Environment,
     crowd: Crowd,
     robot: int,
     centre: NDArray[np.float64],
     verts: NDArray[np.int64],
+    within: int | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], float, NDArray[np.float64], NDArray[np.float64]]:
     """For each vertex of ``verts`` (flat, increasing): d* to the nearest robot on the VGVD
     but ``robot`` (``inf`` if none reaches it) and that robot's id (-1), with the crowd's
@@ -140,7 +162,8 @@ def _nearest_other(
     Starts with the robots near ``centre`` and widens until every robot left out is provably
     farther from every vertex than the robot found: a robot on the VGVD ``rho`` or more from
     ``centre`` is at least ``W2 (rho - |v - centre|) + (W1 - W2) h(v)`` from vertex ``v``
-    (the bound of :mod:`dsd.neighbours`)."""
+    (the bound of :mod:`dsd.neighbours`). ``within``: as :func:`target_labels`'s, for the
+    nearest other robot of any of ``verts`` (:func:`_within`)."""
     if verts.size == 0:
         return np.zeros(0), np.zeros(0, np.int64), 0.0, np.zeros((0, 2)), np.zeros(0)
     C = env.shape[1]
@@ -156,12 +179,20 @@ def _nearest_other(
         if idx.size:
             cells = [(int(crowd.rc[j, 0]), int(crowd.rc[j, 1])) for j in idx]
             ids = crowd.ids[idx]
-            d, o = target_labels(
+            got = target_labels(
                 env,
                 crowd.flat[idx].astype(np.int64),
                 verts,
                 ranks=source_ranks(env, cells, ids.tolist()),
+                within=within,
+                retry=len(idx) >= total,
             )
+            if got is None:
+                # a vertex's nearest robot among these is farther than its nearest of all
+                # can be: one is left out, so the test below would fail; widen at once
+                rho *= 2.0
+                continue
+            d, o = got
             hit = o >= 0
             dist[hit] = d[hit].astype(np.float64) * env.tick
             owner[hit] = ids[o[hit]]
@@ -239,7 +270,10 @@ def priced_gain(
     changed = in_old != in_new
     # only the vertices that change owner need the nearest other robot: the robot keeps the
     # others before and after, at its old and its new distance
-    other, owner, rho, at, floor = _nearest_other(env, crowd, robot, centre, verts[changed])
+    other, owner, rho, at, floor = _nearest_other(
+        env, crowd, robot, centre, verts[changed],
+        _within(env, old_d, new_d, in_old, in_new, env.edge_ticks(cell, step)),
+    )  # fmt: skip
     d_old = np.zeros(verts.size)
     d_old[in_old] = old_d
     d_old[changed & ~in_old] = other[~in_old[changed]]

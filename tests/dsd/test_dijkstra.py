@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -184,3 +186,53 @@ def test_errors() -> None:
         modified_dijkstra(env, [(5, 5)], 0)
     with pytest.raises(GraphError, match="method"):
         modified_dijkstra(env, [(0, 0)], 0, method="slow")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("w1", [10.0, 1.5])  # small W1: many equal path lengths, ties
+@pytest.mark.parametrize("seed", range(6))
+def test_a_bounded_target_search_gives_the_unbounded_labels_whatever_the_bound(
+    seed: int, w1: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``target_labels(within=...)`` leaves out what lies on no path that short to the
+    targets: each target's distance and owner (ties included) are those of the plain
+    search, for bounds that hold (tight or loose) and for bounds that do not (then it
+    searches again, once); a bound that holds never settles more, and settles less."""
+    from dsd import dijkstra as DJ
+    from dsd import fields
+
+    monkeypatch.setattr(fields, "field_pool", lambda env: None)  # the search, not fields
+    env = random_env(seed, 40, 46, p_vgvd=0.4, w1=w1)
+    rng = np.random.default_rng(seed)
+    cells = random_sources(env, seed, 3)
+    src = np.array([env.flat(c) for c in cells], np.int64)
+    ranks = DJ.source_ranks(env, cells, [2, 0, 1])
+    free = np.flatnonzero(env.free.ravel())
+    settled: list[int] = []
+    real_run = DJ._run
+
+    def counting_run(*args: Any) -> tuple[int, int, int]:
+        out = real_run(*args)
+        settled.append(out[0])
+        return out
+
+    monkeypatch.setattr(DJ, "_run", counting_run)
+    saved = 0
+    for size in (1, 5, 40):
+        c = free[rng.integers(free.size)]
+        near = free[np.abs(free // env.shape[1] - c // env.shape[1]) <= 3]
+        targets = np.sort(rng.choice(near, size=min(size, near.size), replace=False))
+        settled.clear()
+        want = DJ.target_labels(env, src, targets, ranks=ranks)
+        plain = settled[0]
+        reached = want[1] >= 0
+        far = int(want[0][reached].max()) if reached.any() else 0
+        for within in (far, far + 1, 2 * far + 5, far // 2, 0):
+            settled.clear()
+            got = DJ.target_labels(env, src, targets, ranks=ranks, within=within)
+            assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+            holds = bool(reached.all()) and far <= within
+            assert len(settled) == (1 if holds else 2)  # searched again without a bound
+            if holds:
+                assert settled[0] <= plain
+                saved += plain - settled[0]
+    assert saved > 0

@@ -228,7 +228,7 @@ def test_a_region_cost_from_a_kept_field_is_the_searched_one(seed: int) -> None:
             else:
                 want = math.inf
             pool.keep([env.flat(source)])
-            got = _region_cost(env, source, verts)
+            got = _region_cost(env, source, verts, None)
             assert got == want or (math.isinf(got) and math.isinf(want))
     fields.forget()
 

@@ -213,7 +213,7 @@ def test_remembered_region_costs_are_the_costs(monkeypatch: pytest.MonkeyPatch) 
     for _ in range(3):
         for c in cells:
             for r in regions:
-                assert cost.region_cost(env, c, r) == cost._region_cost(env, c, r)
+                assert cost.region_cost(env, c, r) == cost._region_cost(env, c, r, None)
     assert len(cost._REGION_MEMO[env]) <= 8
 
 
