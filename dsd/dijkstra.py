@@ -33,7 +33,7 @@ import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Literal, overload
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,6 +49,7 @@ __all__ = [
     "LocalResult",
     "SearchResult",
     "cell_sums",
+    "labels_within",
     "local_search",
     "modified_dijkstra",
     "result_from_labels",
@@ -266,28 +267,7 @@ def _run(
     return int(n_settled), int(hit), int(n_touched)
 
 
-@overload
-def target_labels(
-    env: Environment,
-    src: NDArray[np.int64],
-    targets: NDArray[np.int64],
-    *,
-    ranks: NDArray[np.int64] | None = ...,
-    within: int | None = ...,
-    retry: Literal[True] = ...,
-) -> tuple[NDArray[np.int64], NDArray[np.int32]]: ...
-
-
-@overload
-def target_labels(
-    env: Environment,
-    src: NDArray[np.int64],
-    targets: NDArray[np.int64],
-    *,
-    ranks: NDArray[np.int64] | None = ...,
-    within: int | None = ...,
-    retry: bool,
-) -> tuple[NDArray[np.int64], NDArray[np.int32]] | None: ...
+Labels = tuple[NDArray[np.int64], NDArray[np.int32]]
 
 
 def target_labels(
@@ -297,8 +277,7 @@ def target_labels(
     *,
     ranks: NDArray[np.int64] | None = None,
     within: int | None = None,
-    retry: bool = True,
-) -> tuple[NDArray[np.int64], NDArray[np.int32]] | None:
+) -> Labels:
     """The labels of ``targets`` (flat vertices) from the sources ``src``: each one's
     distance in ticks (``INT64_MAX`` where no source reaches it) and owner (an index into
     ``src``; -1 there). The search is :func:`local_search`'s ``MODE_SETTLE_TARGETS`` and so
@@ -309,33 +288,74 @@ def target_labels(
     ``within``: a distance (ticks) the caller expects every target within; the search then
     leaves out what lies on no path that short (:func:`dsd._kernels.dijkstra_grid`'s
     ``bound``). The labels are the same: should a target come out beyond it, or unsettled,
-    the search is made again without it (``retry``; else None is returned)."""
+    the search is made again without it."""
+    got = _field_labels(env, src, targets, ranks)
+    if got is None:
+        got = _searched_labels(env, src, targets, ranks, within)
+    if got is None:  # a target beyond `within`: again, without it
+        got = _searched_labels(env, src, targets, ranks, None)
+    assert got is not None
+    return got
+
+
+def labels_within(
+    env: Environment,
+    src: NDArray[np.int64],
+    targets: NDArray[np.int64],
+    within: int,
+    *,
+    ranks: NDArray[np.int64] | None = None,
+) -> Labels | None:
+    """:func:`target_labels` with ``within``, or None where a target lies beyond it (the
+    caller has a better next step than the search without it)."""
+    got = _field_labels(env, src, targets, ranks)
+    return got if got is not None else _searched_labels(env, src, targets, ranks, within)
+
+
+def _field_labels(
+    env: Environment,
+    src: NDArray[np.int64],
+    targets: NDArray[np.int64],
+    ranks: NDArray[np.int64] | None,
+) -> Labels | None:
+    """:func:`target_labels` from kept fields, or None where the pool does not give them."""
     from .fields import field_pool  # it searches with this module
 
     pool = field_pool(env)
     slots = None if pool is None else pool.slots(src)
-    if pool is not None and slots is not None:  # the same labels, from kept fields
-        rk = np.arange(len(src), dtype=np.int64) if ranks is None else ranks
-        return K.field_labels(pool.index, pool.dist, slots, rk, targets)
-    sc = _scratch(env)
+    if pool is None or slots is None:
+        return None
+    rk = np.arange(len(src), dtype=np.int64) if ranks is None else ranks
+    labels: Labels = K.field_labels(pool.index, pool.dist, slots, rk, targets)
+    return labels
+
+
+def _searched_labels(
+    env: Environment,
+    src: NDArray[np.int64],
+    targets: NDArray[np.int64],
+    ranks: NDArray[np.int64] | None,
+    within: int | None,
+) -> Labels | None:
+    """:func:`target_labels` by the search, or None where a target lies beyond ``within``."""
+    from .fields import field_pool
+
     bound = K.INF if within is None else int(within)
-    while True:
-        n_settled, _, n_touched = _run(
-            env, sc, src, ranks, -1, K.MODE_SETTLE_TARGETS, targets, _NONE, False, _NONE, bound
-        )
-        if pool is not None:
-            pool.searched(n_settled)
-        try:
-            done = sc.done[targets]
-            dist = sc.dist[targets]
-            if bound != K.INF and not (done.all() and int(dist.max()) <= bound):
-                if not retry:
-                    return None
-                bound = K.INF  # a target beyond the bound: again, without it
-                continue
-            return np.where(done, dist, _INF), np.where(done, sc.owner[targets], -1)
-        finally:
-            K.reset(sc.touched, n_touched, sc.dist, sc.owner, sc.first, sc.pred, sc.done)
+    sc = _scratch(env)
+    n_settled, _, n_touched = _run(
+        env, sc, src, ranks, -1, K.MODE_SETTLE_TARGETS, targets, _NONE, False, _NONE, bound
+    )
+    pool = field_pool(env)
+    if pool is not None:
+        pool.searched(n_settled)
+    try:
+        done = sc.done[targets]
+        dist = sc.dist[targets]
+        if bound != K.INF and not (done.all() and int(dist.max()) <= bound):
+            return None
+        return np.where(done, dist, _INF), np.where(done, sc.owner[targets], -1)
+    finally:
+        K.reset(sc.touched, n_touched, sc.dist, sc.owner, sc.first, sc.pred, sc.done)
 
 
 def local_search(

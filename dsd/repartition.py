@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from . import _kernels as K
 from .crowd import Crowd
-from .dijkstra import source_ranks, target_labels
+from .dijkstra import labels_within, source_ranks, target_labels
 from .environment import Environment
 from .fields import field_pool
 from .neighbours import ClaimBound, OwnSearch, own_search, vgvd_distance
@@ -179,13 +179,12 @@ def _nearest_other(
         if idx.size:
             cells = [(int(crowd.rc[j, 0]), int(crowd.rc[j, 1])) for j in idx]
             ids = crowd.ids[idx]
-            got = target_labels(
-                env,
-                crowd.flat[idx].astype(np.int64),
-                verts,
-                ranks=source_ranks(env, cells, ids.tolist()),
-                within=within,
-                retry=len(idx) >= total,
+            flat = crowd.flat[idx].astype(np.int64)
+            ranks = source_ranks(env, cells, ids.tolist())
+            got = (
+                labels_within(env, flat, verts, within, ranks=ranks)
+                if within is not None and len(idx) < total
+                else target_labels(env, flat, verts, ranks=ranks, within=within)
             )
             if got is None:
                 # a vertex's nearest robot among these is farther than its nearest of all

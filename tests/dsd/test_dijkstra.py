@@ -196,7 +196,8 @@ def test_a_bounded_target_search_gives_the_unbounded_labels_whatever_the_bound(
     """``target_labels(within=...)`` leaves out what lies on no path that short to the
     targets: each target's distance and owner (ties included) are those of the plain
     search, for bounds that hold (tight or loose) and for bounds that do not (then it
-    searches again, once); a bound that holds never settles more, and settles less."""
+    searches again, once, or with ``labels_within`` says so); a bound that holds never
+    settles more, and settles less."""
     from dsd import dijkstra as DJ
     from dsd import fields
 
@@ -235,4 +236,9 @@ def test_a_bounded_target_search_gives_the_unbounded_labels_whatever_the_bound(
             if holds:
                 assert settled[0] <= plain
                 saved += plain - settled[0]
+            alone = DJ.labels_within(env, src, targets, within, ranks=ranks)
+            assert (alone is None) == (not holds)  # without searching again, it says so
+            assert alone is None or (
+                np.array_equal(alone[0], want[0]) and np.array_equal(alone[1], want[1])
+            )
     assert saved > 0
