@@ -327,3 +327,6 @@ class OwnCell:
 
     def cell_distances(self) -> NDArray[np.float64]:
         return self._dist.astype(np.float64) * self._env.tick
+
+    def cell_farthest(self) -> int | None:
+        return int(self._dist.max()) if self._dist.size else None

@@ -401,7 +401,7 @@ class _Plan:
     # not to lower H*), and what the price relies on beyond the plan's own cell
     gain: tuple[tuple[object, ...], Gain | None, Reliance | None] | None = None
     here: float = 0.0
-    within: int | None = None  # no vertex of `region` farther from `origin` (ticks): `_farthest`
+    within: int | None = None  # no vertex of `region` farther from `origin` (ticks)
     alts: list[tuple[int, int]] | None = None
     # robots farther than ``reach`` metres (cell centres) cannot change the plan
     reach: float = math.inf
@@ -432,7 +432,7 @@ def _cheaper_steps(
 ) -> list[tuple[int, int]]:
     """The VGVD steps from ``cell`` (but ``skip``) that lower the cost of ``region`` (flat
     vertices) below ``here``, cheapest first (``within``: the largest d* from ``cell`` to
-    ``region``, :func:`_farthest`, if known)."""
+    ``region``, if known)."""
     ranked: list[tuple[float, tuple[int, int]]] = []
     for c in env.neighbours(cell):
         if c == skip or not env.vgvd[c]:
@@ -640,7 +640,9 @@ def _plan_cell(
     step = res_md.next_cell
     if rule.deadband != "none":
         here = res_md.cell_cost
-        within = _farthest(env, res_md)
+        # a step is no farther from any vertex of the cell than the cell's largest d* plus
+        # the step's edge (the triangle inequality): a bound for the searches that price it
+        within = res_md.cell_farthest()
         there = region_cost(env, step, own, within=_plus(within, env.edge_ticks(cell, step)))
         if not there < here * (1.0 - 1e-12):
             alts = _cheaper_steps(env, cell, own, here, skip=step, within=within)
@@ -666,16 +668,6 @@ def _plan_cell(
             within=within, reach=reach,
         )  # fmt: skip
     return _Plan(step, "gradient", step, grad, size, reach=reach)
-
-
-def _farthest(env: Environment, res_md: DijkstraResult | OwnCell) -> int | None:
-    """The largest d* (ticks, rounded up) of the robot's own cell, or None: a step from the
-    robot's cell is no farther from any vertex of the cell than that plus the step's edge
-    (the triangle inequality), which bounds the searches that price the step."""
-    d = res_md.cell_distances()
-    if d.size == 0 or not math.isfinite(float(d.max())):
-        return None
-    return math.ceil(float(d.max()) / env.tick) + 1
 
 
 def _plus(within: int | None, ticks: int) -> int | None:

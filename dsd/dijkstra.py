@@ -516,6 +516,11 @@ class DijkstraResult:
         """d* of the robot's own cell's vertices (aligned with :meth:`cell_vertices`)."""
         return self._labels.dist[self._own].astype(np.float64) * self._env.tick
 
+    def cell_farthest(self) -> int | None:
+        """The largest d* of the robot's own cell, in ticks (None for an empty cell)."""
+        d = self._labels.dist[self._own]
+        return int(d.max()) if d.size else None
+
 
 def _check_sources(env: Environment, sources: Sequence[object], me: int) -> list[tuple[int, int]]:
     if len(sources) == 0:
