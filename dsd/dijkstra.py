@@ -351,7 +351,7 @@ def _searched_labels(
     try:
         done = sc.done[targets]
         dist = sc.dist[targets]
-        if bound != K.INF and not (done.all() and int(dist.max()) <= bound):
+        if bound != K.INF and targets.size and not (done.all() and int(dist.max()) <= bound):
             return None
         return np.where(done, dist, _INF), np.where(done, sc.owner[targets], -1)
     finally:

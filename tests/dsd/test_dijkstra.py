@@ -242,3 +242,6 @@ def test_a_bounded_target_search_gives_the_unbounded_labels_whatever_the_bound(
                 np.array_equal(alone[0], want[0]) and np.array_equal(alone[1], want[1])
             )
     assert saved > 0
+    none = np.zeros(0, np.int64)  # no targets: nothing beyond any bound
+    for got in (DJ.target_labels(env, src, none, within=0), DJ.labels_within(env, src, none, 0)):
+        assert got is not None and got[0].size == 0 and got[1].size == 0
