@@ -4,7 +4,8 @@ Without a map it draws one (``NAME_map.png``: a 12 x 8 m room with a dividing wa
 doors and a pillar). With ``--map`` it takes a ROS map (``.yaml``) or an image (then the
 resolution is asked for, ``--resolution``). Robots start spread over the largest part of the
 map a robot fits in (farthest-point picks, from the free cell nearest the map's centre), so
-the scenario runs as written; every key is there with its default and a comment.
+the scenario runs as written, and the density's peak lies in that same part; every key is
+there with its default and a comment.
 """
 
 from __future__ import annotations
@@ -142,17 +143,22 @@ def write_new(
         chosen.append(j)
         d = np.minimum(d, np.hypot(*(pts - pts[j]).T))
     starts = pts[chosen]
-    R, C = env.shape
-    width, height = C * env.cell_size, R * env.cell_size
+    # the density's peak on a free cell of that same part, a quarter in from its left and
+    # top: on a map whose frame is mostly unknown, or with parts no robot reaches, a point
+    # of the frame would put the coverage where no robot can go
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    aim = lo + (hi - lo) * np.array([0.25, 0.75])
+    cx, cy = pts[int(np.argmin(np.hypot(*(pts - aim).T)))]
+    span = float(max(hi - lo)) + env.cell_size
     text = _TEMPLATE.format(
         name=name,
         file=out.name,
         description=description,
         map_block=map_block,
         cell_px=cell_px,
-        cx=width * 0.25,
-        cy=height * 0.75,
-        sigma=max(width, height) / 6,
+        cx=cx,
+        cy=cy,
+        sigma=span / 6,
         radius=radius,
         positions="\n".join(f"    - [{x:.2f}, {y:.2f}]" for x, y in starts),
     )

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from agents.cli import main
-from dsd import Environment, load_scenario
-from dsd.build import start_warnings
+from dsd import Environment, build_environment, load_scenario
+from dsd.build import start_cells, start_warnings
 from tests.conftest import ROOT, SCENARIOS
 
 MAZE = str(SCENARIOS / "maze.yaml")
@@ -305,3 +305,23 @@ def test_dsd_new_writes_a_scenario_that_runs_as_is(
     ):
         assert main([*argv, "--out", str(tmp_path)]) == 2
         assert words in capsys.readouterr().err
+
+
+def test_dsd_new_puts_the_coverage_where_the_robots_can_go(tmp_path: Path) -> None:
+    # a map with a small room no robot is placed in, at the frame's top left, and a large
+    # one on the right: the density's peak used to sit at a fixed point of the frame (a
+    # quarter in from the left, a quarter down), in the empty room
+    from PIL import Image
+
+    free = np.zeros((200, 400), np.uint8)
+    free[10:190, 10:110] = 254  # the small room, 5 x 9 m
+    free[10:190, 130:390] = 254  # the large one, 13 x 9 m
+    Image.fromarray(free).save(tmp_path / "two.png")
+    args = ["--resolution", "0.05", "--robots", "5", "--out", str(tmp_path)]
+    assert main(["new", "two", "--map", str(tmp_path / "two.png"), *args]) == 0
+    sc = load_scenario(tmp_path / "two.yaml")
+    env = build_environment(sc)
+    starts = env.centres(start_cells(sc, env))
+    assert (starts[:, 0] > 6.5).all()  # every robot in the large room
+    peak = np.unravel_index(int(np.argmax(env.density)), env.shape)
+    assert env.free[peak] and (peak[1] + 0.5) * env.cell_size > 6.5  # and the peak too
