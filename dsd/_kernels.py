@@ -36,7 +36,9 @@ __all__ = [
     "dijkstra_grid",
     "field_labels",
     "flood_cell",
+    "may_claim",
     "merge_sorted",
+    "near_in_strip",
     "reset",
     "settled_labels",
     "step_change",
@@ -560,6 +562,64 @@ def step_change(dist, s, p, others, phi):
         delta += phi[v] * (fa * fa - fb * fb)
         scale += phi[v] * (fa * fa + fb * fb)
     return delta, scale, True
+
+
+@njit(cache=True, nogil=True)
+def near_in_strip(by_x, xs, px, py, on, x0, y0, radius, wide, only_on, skip):
+    """:meth:`dsd.crowd.Crowd.near` over a large crowd: the indices ``j`` (increasing) of
+    the points ``(px[j], py[j])`` closer than ``radius`` to ``(x0, y0)``, among those in
+    the strip ``|xs - x0| <= wide`` (``xs`` increasing, the x of the robots ``by_x``), on
+    the VGVD (``on``) if ``only_on``, but the indices ``skip``."""
+    lo = np.searchsorted(xs, x0 - wide, side="left")
+    hi = np.searchsorted(xs, x0 + wide, side="right")
+    out = np.empty(max(hi - lo, 0), np.int64)
+    n = 0
+    for i in range(lo, hi):
+        j = by_x[i]
+        if only_on and not on[j]:
+            continue
+        if not np.hypot(px[j] - x0, py[j] - y0) < radius:
+            continue
+        dropped = False
+        for k in range(skip.shape[0]):
+            if skip[k] == j:
+                dropped = True
+                break
+        if not dropped:
+            out[n] = j
+            n += 1
+    return np.sort(out[:n])
+
+
+@njit(cache=True, nogil=True)
+def may_claim(x, y, bound, px, py, w2, any_only):
+    """For each point ``(px[i], py[i])``, whether ``w2 |p - q_j| <= bound[j]`` for some
+    ``j`` (``q_j = (x[j], y[j])``), as :class:`dsd.neighbours.ClaimBound` asks it; with
+    ``any_only``, stops at the first point for which it holds. A point farther from the
+    box of the ``q_j`` than ``max(bound) / w2`` is not tested further (exact: the distance
+    to the box bounds the distance to every ``q_j`` from below)."""
+    n = px.shape[0]
+    m = x.shape[0]
+    out = np.zeros(n, np.bool_)
+    if m == 0:
+        return out
+    x0 = x.min()
+    x1 = x.max()
+    y0 = y.min()
+    y1 = y.max()
+    top = bound.max()
+    for i in range(n):
+        gx = max(max(x0 - px[i], px[i] - x1), 0.0)
+        gy = max(max(y0 - py[i], py[i] - y1), 0.0)
+        if w2 * np.hypot(gx, gy) > top:
+            continue
+        for j in range(m):
+            if w2 * np.hypot(x[j] - px[i], y[j] - py[i]) <= bound[j]:
+                out[i] = True
+                break
+        if out[i] and any_only:
+            break
+    return out
 
 
 @njit(cache=True, nogil=True)

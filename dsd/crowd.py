@@ -98,6 +98,7 @@ class Crowd:
         self.uncertainty = np.array(unc, np.float64).reshape(n)
         self.max_uncertainty = max(unc) if n else 0.0
         self._strip: tuple[NDArray[np.int64], NDArray[np.float64], float] | None = None
+        self._cols: dict[bool, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
 
     def _same_cells(self, like: Crowd) -> None:
         """What depends on the robots' ids and cells only, from a crowd of the same robots
@@ -195,18 +196,23 @@ class Crowd:
             return np.array(out, np.int64).reshape(len(out))
         by_x, xs, offset = self._by_x()
         wide = radius + (offset if by == "position" else 0.0)
-        lo = int(np.searchsorted(xs, x0 - wide, side="left"))
-        hi = int(np.searchsorted(xs, x0 + wide, side="right"))
-        k = np.sort(by_x[lo:hi])
-        pts = self.xy[k] if by == "position" else self.centres[k]
-        keep = np.hypot(pts[:, 0] - x0, pts[:, 1] - y0) < radius
-        if on_vgvd:
-            keep &= self.on_vgvd[k]
-        for i in exclude:
-            j = self.index.get(int(i))
-            if j is not None:
-                keep &= k != j
-        return k[keep]
+        px, py = self._xs_ys(by == "position")
+        drop = [j for j in (self.index.get(int(i)) for i in exclude) if j is not None]
+        return K.near_in_strip(
+            by_x, xs, px, py, self.on_vgvd, x0, y0, float(radius), wide, on_vgvd,
+            np.array(drop, np.int64),
+        )  # fmt: skip
+
+    def _xs_ys(self, position: bool) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The x and y of the robots' positions (``position``) or cell centres, contiguous."""
+        got = self._cols.get(position)
+        if got is None:
+            pts = self.xy if position else self.centres
+            got = self._cols[position] = (
+                np.ascontiguousarray(pts[:, 0]),
+                np.ascontiguousarray(pts[:, 1]),
+            )
+        return got
 
     def others(self, exclude: Iterable[int], *, on_vgvd: bool = False) -> NDArray[np.int64]:
         """Indices, in crowd order, of every robot but the ids in ``exclude``; only those on

@@ -736,7 +736,7 @@ def _cached_plan(
         key = _plan_key(env, me, crowd, rule, reach)
         if old[0] == key or (
             plan.border is not None
-            and _still_holds(env, old[0], key, plan.border[0], plan.border[1].may_claim)
+            and _still_holds(env, old[0], key, plan.border[0], plan.border[1].any_claim)
         ):
             if peer:
                 cache.peers[me.id] = (key, plan)

@@ -118,22 +118,14 @@ class ClaimBound:
     def may_claim(self, pts: NDArray[np.float64]) -> NDArray[np.bool_]:
         """For each point of ``pts`` (metres, shape ``(n, 2)``), whether a robot standing
         on the VGVD there might claim part of the cell."""
-        x, y, bound = self.x, self.y, self.bound
-        out = np.zeros(len(pts), dtype=bool)
-        if x.size == 0:
-            return out
-        # Prefilter, exact: the distance to the cell's bounding box is a lower bound of the
-        # distance to any of its centres, so a candidate too far from the box cannot claim.
-        gx = np.maximum(np.maximum(x.min() - pts[:, 0], pts[:, 0] - x.max()), 0.0)
-        gy = np.maximum(np.maximum(y.min() - pts[:, 1], pts[:, 1] - y.max()), 0.0)
-        maybe = np.flatnonzero(self.w2 * np.hypot(gx, gy) <= bound.max())
-        for a in range(0, maybe.size, 64):  # 64 candidates x the cell at a time
-            k = maybe[a : a + 64]
-            lb = self.w2 * np.hypot(
-                x[None, :] - pts[k, 0][:, None], y[None, :] - pts[k, 1][:, None]
-            )
-            out[k] = (lb <= bound[None, :]).any(axis=1)
-        return out
+        pts = np.asarray(pts, np.float64)
+        return K.may_claim(self.x, self.y, self.bound, pts[:, 0], pts[:, 1], self.w2, False)
+
+    def any_claim(self, pts: NDArray[np.float64]) -> bool:
+        """Whether a robot on the VGVD at any of ``pts`` might claim part of the cell."""
+        pts = np.asarray(pts, np.float64)
+        got = K.may_claim(self.x, self.y, self.bound, pts[:, 0], pts[:, 1], self.w2, True)
+        return bool(got.any())
 
     def reach(self, centre: NDArray[np.float64]) -> float:
         """Metres from ``centre`` (the robot's cell centre) beyond which no robot can claim

@@ -115,7 +115,7 @@ class Reliance:
     def spoilt_by(self, env: Environment, pts: NDArray[np.float64]) -> bool:
         """Whether a robot on the VGVD at one of ``pts`` (metres, ``(n, 2)``), not there
         when the gain was priced, might change it."""
-        if self.claims.may_claim(pts).any():
+        if self.claims.any_claim(pts):
             return True
         at, dist, floor = self.near
         guard = dist * (1 + 1e-9) + 1e-12
