@@ -33,6 +33,8 @@ __all__ = [
     "MODE_SETTLE_TARGETS",
     "accumulate",
     "bordering_owners",
+    "claim_bound",
+    "claim_reach",
     "dijkstra_grid",
     "field_labels",
     "flood_cell",
@@ -589,6 +591,34 @@ def near_in_strip(by_x, xs, px, py, on, x0, y0, radius, wide, only_on, skip):
             out[n] = j
             n += 1
     return np.sort(out[:n])
+
+
+@njit(cache=True, nogil=True)
+def claim_bound(verts, dist, h, rows, cols, size, w12, rel, eps):
+    """:func:`dsd.neighbours._claim_bound` in one pass: the centres ``(x, y)`` (metres) of
+    the flat vertices ``verts`` and ``bound = (dist - w12 h[v]) rel + eps``, each operation
+    as numpy does it on the arrays (so bit for bit the same)."""
+    n = verts.shape[0]
+    x = np.empty(n)
+    y = np.empty(n)
+    bound = np.empty(n)
+    for i in range(n):
+        v = verts[i]
+        x[i] = ((v % cols) + 0.5) * size
+        y[i] = (rows - v // cols - 0.5) * size
+        bound[i] = (dist[i] - w12 * h[v]) * rel + eps
+    return x, y, bound
+
+
+@njit(cache=True, nogil=True)
+def claim_reach(x, y, bound, cx, cy, w2):
+    """``max(hypot(x - cx, y - cy) + bound / w2)`` (:meth:`ClaimBound.reach`); 0 if empty."""
+    top = 0.0
+    for i in range(x.shape[0]):
+        r = np.hypot(x[i] - cx, y[i] - cy) + bound[i] / w2
+        if i == 0 or r > top:
+            top = r
+    return top
 
 
 @njit(cache=True, nogil=True)

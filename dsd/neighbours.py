@@ -98,13 +98,11 @@ def _claim_bound(
 ) -> tuple[NDArray[np.floating[Any]], NDArray[np.floating[Any]], NDArray[np.float64]]:
     """``(x, y, bound)`` over the robot's cell: a robot at ``p`` might claim cell ``q`` only
     if ``W2 |p - q| <= bound(q)``, ``d*_me(q) - (W1 - W2) h(q)`` with a relative guard."""
-    cells = res.cell_vertices()
     R, C = env.shape
-    s = env.cell_size
-    x = ((cells % C) + 0.5) * s
-    y = (R - cells // C - 0.5) * s
-    slack = res.cell_distances() - (env.w1 - env.w2) * vgvd_distance(env).ravel()[cells]
-    return x, y, slack * (1 + 1e-9) + 1e-12
+    return K.claim_bound(
+        res.cell_vertices(), res.cell_distances(), vgvd_distance(env).ravel(), R, C,
+        float(env.cell_size), float(env.w1 - env.w2), 1 + 1e-9, 1e-12,
+    )  # fmt: skip
 
 
 class ClaimBound:
@@ -133,7 +131,7 @@ class ClaimBound:
         if self.x.size == 0:
             return 0.0
         return float(
-            np.max(np.hypot(self.x - centre[0], self.y - centre[1]) + self.bound / self.w2)
+            K.claim_reach(self.x, self.y, self.bound, float(centre[0]), float(centre[1]), self.w2)
         )
 
 

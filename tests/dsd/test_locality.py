@@ -306,3 +306,35 @@ def test_a_kept_repartition_price_is_the_price(seed: int) -> None:
             kept += 1
         cells = moved if rng.uniform() < 0.5 else cells
     assert kept >= 10, kept
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_compiled_claim_bound_is_the_numpy_one_bit_for_bit(seed: int) -> None:
+    """The claim bound, its reach and the claim test are compiled loops; they must give
+    the floats the array expressions of the bound's definition give (a robot's sources,
+    and so every kept plan's reach, follow from them), and the test must be the plain
+    test of every candidate against every vertex."""
+    from dsd.neighbours import ClaimBound, vgvd_distance
+
+    env = random_env(seed, 34, 40, p_vgvd=0.35)
+    cells = random_sources(env, seed, 9)
+    res = own_search(env, Crowd(env, [RobotView(i, c) for i, c in enumerate(cells)]), 0, cells[0])
+    verts, dist = res.result.cell_vertices(), res.result.cell_distances()
+    R, C = env.shape
+    s = env.cell_size
+    x = ((verts % C) + 0.5) * s
+    y = (R - verts // C - 0.5) * s
+    slack = dist - (env.w1 - env.w2) * vgvd_distance(env).ravel()[verts]
+    bound = slack * (1 + 1e-9) + 1e-12
+    cb = ClaimBound(env, res.result)
+    for got, want in ((cb.x, x), (cb.y, y), (cb.bound, bound)):
+        assert got.tobytes() == want.tobytes()
+    centre = env.centre(cells[0])
+    want_reach = float(np.max(np.hypot(x - centre[0], y - centre[1]) + bound / env.w2))
+    assert cb.reach(centre) == want_reach
+    rng = np.random.default_rng(seed)
+    ang, rad = rng.random(300) * 2 * np.pi, rng.random(300) * 1.5 * want_reach
+    pts = centre + np.column_stack([np.cos(ang), np.sin(ang)]) * rad[:, None]
+    plain = (env.w2 * np.hypot(x[None] - pts[:, :1], y[None] - pts[:, 1:]) <= bound[None]).any(1)
+    assert cb.may_claim(pts).tolist() == plain.tolist() and 0 < plain.sum() < len(pts)
+    assert cb.any_claim(pts) and not cb.any_claim(pts[~plain])
