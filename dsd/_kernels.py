@@ -44,6 +44,7 @@ __all__ = [
     "reset",
     "settled_labels",
     "step_change",
+    "target_results",
     "whole_grid_search",
 ]
 
@@ -650,6 +651,29 @@ def may_claim(x, y, bound, px, py, w2, any_only):
         if out[i] and any_only:
             break
     return out
+
+
+@njit(cache=True, nogil=True)
+def target_results(targets, done, dist, owner, bound):
+    """The labels of ``targets`` after a search: each one's distance (``INF`` where it was
+    not settled) and owner (-1 there), and whether every target was settled within
+    ``bound`` (ticks)."""
+    n = targets.shape[0]
+    d = np.empty(n, np.int64)
+    o = np.empty(n, np.int32)
+    ok = True
+    for i in range(n):
+        v = targets[i]
+        if done[v]:
+            d[i] = dist[v]
+            o[i] = owner[v]
+            if dist[v] > bound:
+                ok = False
+        else:
+            d[i] = INF
+            o[i] = -1
+            ok = False
+    return d, o, ok
 
 
 @njit(cache=True, nogil=True)

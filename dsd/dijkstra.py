@@ -349,11 +349,10 @@ def _searched_labels(
     if pool is not None:
         pool.searched(n_settled)
     try:
-        done = sc.done[targets]
-        dist = sc.dist[targets]
-        if bound != K.INF and targets.size and not (done.all() and int(dist.max()) <= bound):
+        dist, owner, ok = K.target_results(targets, sc.done, sc.dist, sc.owner, bound)
+        if bound != K.INF and not ok:
             return None
-        return np.where(done, dist, _INF), np.where(done, sc.owner[targets], -1)
+        return dist, owner
     finally:
         K.reset(sc.touched, n_touched, sc.dist, sc.owner, sc.first, sc.pred, sc.done)
 

@@ -253,6 +253,7 @@ class FieldPool:
 
 
 _LOCAL = threading.local()
+_ABSENT = object()
 
 
 def field_pool(env: Environment) -> FieldPool | None:
@@ -261,8 +262,9 @@ def field_pool(env: Environment) -> FieldPool | None:
     per_env = getattr(_LOCAL, "per_env", None)
     if per_env is None:
         per_env = _LOCAL.per_env = weakref.WeakKeyDictionary()
-    if env in per_env:
-        return per_env[env]
+    got = per_env.get(env, _ABSENT)  # one weak-key lookup, not two
+    if got is not _ABSENT:
+        return got
     pool = None if int(np.count_nonzero(env.free)) > MAX_FREE else FieldPool(env)
     per_env[env] = pool
     return pool
