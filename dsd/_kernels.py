@@ -19,6 +19,8 @@ wins, ``rank`` being a caller-given total order of the sources (e.g. by cell, th
 
 from __future__ import annotations
 
+import heapq
+
 import numpy as np
 from numba import njit
 
@@ -33,6 +35,7 @@ __all__ = [
     "MODE_SETTLE_TARGETS",
     "accumulate",
     "bordering_owners",
+    "cell_at_step",
     "claim_bound",
     "claim_reach",
     "dijkstra_grid",
@@ -592,6 +595,173 @@ def near_in_strip(by_x, xs, px, py, on, x0, y0, radius, wide, only_on, skip):
             out[n] = j
             n += 1
     return np.sort(out[:n])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _ahead(d1, j1, d2, j2, flat, ids):
+    """Whether label ``(d1, j1)`` beats ``(d2, j2)``: the smaller distance, then the source
+    of smaller ``(flat cell, id)`` (:func:`dsd.dijkstra.source_ranks`); ``j`` -1: none."""
+    if d1 != d2:
+        return d1 < d2
+    if j2 < 0:
+        return j1 >= 0
+    if j1 < 0:
+        return False
+    return flat[j1] < flat[j2] or (flat[j1] == flat[j2] and ids[j1] < ids[j2])
+
+
+@njit(cache=True, nogil=True)
+def cell_at_step(
+    cols, edges, special, ticks, vk, dist, owner, flat, ids, me, s, pos, sd, done,
+):  # fmt: skip
+    """A robot's cell were it standing at vertex ``s``, every other source staying, from the
+    tessellation of all of them (``dist``, ``owner``: its labels over the grid, owners as
+    indices into ``flat`` and ``ids``, the sources' vertices and ids; ``me`` the robot's
+    index, ``vk`` its cell there, flat and increasing).
+
+    Outside ``vk`` the tessellation's label is the nearest other source's, with its tie-break.
+    Inside, the nearest other source's shortest path last enters ``vk`` from a vertex outside
+    it (or starts inside, from a source sharing the robot's vertex), so a search seeded from
+    ``vk``'s rim with those labels, kept inside ``vk``, gives it (``od``, ``oo``, aligned with
+    ``vk``). The robot's cell at ``s`` is then what a search from
+    ``s`` alone wins against those labels (a cell holds the shortest paths to its vertices).
+
+    ``pos`` (int64[V], all -1), ``sd`` (int64[V], all ``INF``) and ``done`` (bool[V], all
+    False) are scratch, left as they came. Returns the cell's vertices (increasing), their
+    d*, ``od``, ``oo``, and which sources own a vertex next to the cell (bool per source)."""
+    nk = vk.shape[0]
+    offs = np.empty(8, np.int64)
+    for k in range(8):
+        offs[k] = DIR_DR[k] * cols + DIR_DC[k]
+    for i in range(nk):
+        pos[vk[i]] = i
+    od = np.full(nk, INF, np.int64)
+    oo = np.full(nk, -1, np.int64)
+    heap = [(np.int64(0), np.int64(0))]
+    heap.pop()
+    for i in range(nk):
+        v = vk[i]
+        ev = edges[v]
+        sv = special[v]
+        for k in range(8):
+            if not (ev >> k) & 1:
+                continue
+            w = v + offs[k]
+            if pos[w] >= 0 or owner[w] < 0 or owner[w] == me:
+                continue
+            d = dist[w] + ticks[(k & 1) + (2 if (sv and special[w]) else 0)]
+            if _ahead(d, owner[w], od[i], oo[i], flat, ids):
+                od[i] = d
+                oo[i] = owner[w]
+    for j in range(flat.shape[0]):  # another robot on the robot's own vertex: a source inside
+        q = pos[flat[j]]
+        if j != me and q >= 0 and _ahead(np.int64(0), np.int64(j), od[q], oo[q], flat, ids):
+            od[q] = 0
+            oo[q] = j
+    for i in range(nk):
+        if oo[i] >= 0:
+            heapq.heappush(heap, (od[i], np.int64(i)))
+    seen = np.zeros(nk, np.bool_)
+    while len(heap) > 0:
+        d, q = heapq.heappop(heap)
+        if seen[q] or d != od[q]:
+            continue
+        seen[q] = True
+        j = oo[q]
+        v = vk[q]
+        ev = edges[v]
+        sv = special[v]
+        for k in range(8):
+            if not (ev >> k) & 1:
+                continue
+            w = v + offs[k]
+            iw = pos[w]
+            if iw < 0 or seen[iw]:
+                continue
+            nd = d + ticks[(k & 1) + (2 if (sv and special[w]) else 0)]
+            if _ahead(nd, j, od[iw], oo[iw], flat, ids):
+                od[iw] = nd
+                oo[iw] = j
+                heapq.heappush(heap, (nd, iw))
+    # the robot's wave from s, kept where it wins
+    ms_flat = np.empty(flat.shape[0] + 1, np.int64)
+    ms_ids = np.empty(flat.shape[0] + 1, np.int64)
+    ms_flat[:-1] = flat
+    ms_ids[:-1] = ids
+    ms_flat[-1] = s
+    ms_ids[-1] = ids[me]
+    mine = flat.shape[0]  # the robot at s, as a source after every other
+    cell = np.empty(16, np.int64)
+    n = 0
+    heap2 = [(np.int64(0), np.int64(0))]
+    heap2.pop()
+    touched = np.empty(16, np.int64)
+    nt = 0
+    ps = pos[s]
+    o_d = od[ps] if ps >= 0 else dist[s]
+    o_j = oo[ps] if ps >= 0 else (owner[s] if owner[s] != me else -1)
+    if _ahead(np.int64(0), mine, o_d, o_j, ms_flat, ms_ids):
+        sd[s] = 0
+        touched[nt] = s
+        nt += 1
+        heapq.heappush(heap2, (np.int64(0), np.int64(s)))
+    while len(heap2) > 0:
+        d, v = heapq.heappop(heap2)
+        if done[v] or d != sd[v]:
+            continue
+        done[v] = True
+        if n == cell.shape[0]:
+            cell = _grow(cell, n)
+        cell[n] = v
+        n += 1
+        ev = edges[v]
+        sv = special[v]
+        for k in range(8):
+            if not (ev >> k) & 1:
+                continue
+            w = v + offs[k]
+            if done[w]:
+                continue
+            nd = d + ticks[(k & 1) + (2 if (sv and special[w]) else 0)]
+            if nd >= sd[w]:
+                continue
+            pw = pos[w]
+            o_d = od[pw] if pw >= 0 else dist[w]
+            o_j = oo[pw] if pw >= 0 else (owner[w] if owner[w] != me else -1)
+            if o_j < 0:
+                o_d = INF
+            if not _ahead(nd, mine, o_d, o_j, ms_flat, ms_ids):
+                continue
+            if sd[w] == INF:
+                if nt == touched.shape[0]:
+                    touched = _grow(touched, nt)
+                touched[nt] = w
+                nt += 1
+            sd[w] = nd
+            heapq.heappush(heap2, (nd, w))
+    cell = np.sort(cell[:n])
+    cd = np.empty(n, np.int64)
+    border = np.zeros(flat.shape[0], np.bool_)
+    for a in range(n):
+        v = cell[a]
+        cd[a] = sd[v]
+        ev = edges[v]
+        for k in range(8):
+            if not (ev >> k) & 1:
+                continue
+            w = v + offs[k]
+            if done[w]:
+                continue
+            pw = pos[w]
+            o_j = oo[pw] if pw >= 0 else (owner[w] if owner[w] != me else -1)
+            if o_j >= 0:
+                border[o_j] = True
+    for a in range(nt):
+        sd[touched[a]] = INF
+        done[touched[a]] = False
+    for i in range(nk):
+        pos[vk[i]] = -1
+    return cell, cd, od, oo, border
 
 
 @njit(cache=True, nogil=True)

@@ -34,7 +34,7 @@ from .errors import GraphError
 if TYPE_CHECKING:
     from .decision import RobotView
 
-__all__ = ["Crowd", "OwnCell", "OwnCells"]
+__all__ = ["Crowd", "OwnCell", "OwnCells", "StepCell"]
 
 
 #: crowds of at most this many robots answer place queries by testing every robot
@@ -231,6 +231,11 @@ class Crowd:
             self._cells = OwnCells(self.env, self, gradient)
         return self._cells
 
+    def tessellation(self) -> OwnCells:
+        """:meth:`own_cells` in whichever gradient form it was last computed (its cells and
+        labels are the same in both)."""
+        return self._cells if self._cells is not None else self.own_cells()
+
     def seen(self, idx: NDArray[np.int64]) -> tuple[tuple[int, int, int], ...]:
         """``(id, row, col)`` of the robots ``idx``, sorted by id: what a plan depended on
         (equal exactly when the robots and their cells are)."""
@@ -264,6 +269,10 @@ class OwnCells:
         costs, grads = cell_sums(env, verts, owner, res.first[verts], dist, src, gradient)
         self._owner = np.full(env.shape[0] * env.shape[1], -1, np.int64)
         self._owner[verts] = owner
+        self._grid_dist = res.dist  # every vertex's label: d* to its owner (ticks)
+        self._flat = crowd.flat[on]
+        self._ids = crowd.ids[on]
+        self._scratch: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]] | None = None
         self._pts = crowd.centres[on]
         by = np.argsort(owner, kind="stable")  # each robot's vertices together, in flat order
         self._verts, self._dist = verts[by], dist[by]
@@ -286,6 +295,29 @@ class OwnCells:
             float(self._costs[i]),
             self._touching(i),
         )
+
+    def at_step(self, robot: int, step: tuple[int, int]) -> StepCell:
+        """Robot ``robot``'s cell were it at ``step``, every other robot staying, and the
+        nearest other robot of every vertex of its cell here (:func:`dsd._kernels.
+        cell_at_step`: the labels a search from the robot at ``step`` and the others gives,
+        bit for bit, at a cost of the two cells rather than of the search)."""
+        env = self._env
+        i = self._row[robot]
+        a, b = int(self._span[i]), int(self._span[i + 1])
+        vk = self._verts[a:b]
+        if self._scratch is None:
+            V = env.shape[0] * env.shape[1]
+            self._scratch = (
+                np.full(V, -1, np.int64),
+                np.full(V, K.INF, np.int64),
+                np.zeros(V, np.bool_),
+            )
+        pos, sd, done = self._scratch
+        cell, dist, od, oo, border = K.cell_at_step(
+            env.shape[1], env.edges.ravel(), env.vgvd.ravel(), env.ticks, vk, self._grid_dist,
+            self._owner, self._flat, self._ids, i, env.flat(step), pos, sd, done,
+        )  # fmt: skip
+        return StepCell(self, vk, cell, dist, od, oo, border)
 
     def _touching(self, i: int) -> float:
         """Metres to the farthest robot whose cell touches robot ``i``'s (along an edge):
@@ -336,3 +368,56 @@ class OwnCell:
 
     def cell_farthest(self) -> int | None:
         return int(self._dist.max()) if self._dist.size else None
+
+
+class StepCell:
+    """:meth:`OwnCells.at_step`'s answer: the robot's cell at the step (read like a
+    :class:`~dsd.dijkstra.DijkstraResult`), the robots owning a vertex next to it, and the
+    nearest other robot of any vertex of the robot's cell here or at the step."""
+
+    def __init__(
+        self,
+        cells: OwnCells,
+        here: NDArray[np.int64],
+        verts: NDArray[np.int64],
+        dist: NDArray[np.int64],
+        od: NDArray[np.int64],
+        oo: NDArray[np.int64],
+        border: NDArray[np.bool_],
+    ) -> None:
+        self._cells = cells
+        self._env = cells._env
+        self._here = here
+        self._verts = verts
+        self._dist = dist
+        self._od = od
+        self._oo = oo
+        #: ids of the robots owning a vertex next to the cell at the step
+        self.bordering = frozenset(cells._ids[np.flatnonzero(border)].tolist())
+
+    def cell_vertices(self) -> NDArray[np.int64]:
+        return self._verts
+
+    def cell_distances(self) -> NDArray[np.float64]:
+        return self._dist.astype(np.float64) * self._env.tick
+
+    def cell_farthest(self) -> int | None:
+        return int(self._dist.max()) if self._dist.size else None
+
+    def nearest_other(
+        self, verts: NDArray[np.int64]
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """For each vertex of ``verts`` (flat, in the robot's cell here or at the step): d*
+        (ticks) to the nearest other robot and that robot's id (``INT64_MAX`` and -1 where
+        none reaches it), with the crowd's tie-break."""
+        here = self._here
+        at = np.searchsorted(here, verts)
+        inside = at < here.size
+        inside[inside] = here[at[inside]] == verts[inside]
+        d = self._cells._grid_dist[verts].copy()
+        o = self._cells._owner[verts].copy()
+        d[inside] = self._od[at[inside]]
+        o[inside] = self._oo[at[inside]]
+        d[o < 0] = K.INF
+        ids = np.where(o >= 0, self._cells._ids[np.maximum(o, 0)], -1)
+        return d, ids

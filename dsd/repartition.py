@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _kernels as K
-from .crowd import Crowd
+from .crowd import Crowd, StepCell
 from .dijkstra import labels_within, source_ranks, target_labels
 from .environment import Environment
 from .fields import field_pool
@@ -202,6 +202,39 @@ def _nearest_other(
         rho *= 2.0
 
 
+def _farthest(env: Environment, crowd: Crowd, step: tuple[int, int], ids: frozenset[int]) -> float:
+    """Metres from ``step``'s centre to the farthest of the robots ``ids`` (0 with none)."""
+    if not ids:
+        return 0.0
+    pts = crowd.centres[[crowd.index[i] for i in ids]]
+    c = env.centre(step)
+    return float(np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1]).max())
+
+
+def _others_known(
+    env: Environment, centre: NDArray[np.float64], verts: NDArray[np.int64], at_step: StepCell
+) -> tuple[NDArray[np.float64], NDArray[np.int64], float, NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`_nearest_other` from the tessellation's labels (:meth:`StepCell.nearest_other`),
+    with the radius beyond which no robot could be nearer to any of ``verts`` than the one
+    found (the same bound: a robot on the VGVD ``rho`` from ``centre`` is at least ``W2 (rho
+    - |v - centre|) + (W1 - W2) h(v)`` from ``v``)."""
+    if verts.size == 0:
+        return np.zeros(0), np.zeros(0, np.int64), 0.0, np.zeros((0, 2)), np.zeros(0)
+    C = env.shape[1]
+    vx = env.centres(np.column_stack([verts // C, verts % C]))
+    off = np.hypot(vx[:, 0] - centre[0], vx[:, 1] - centre[1])
+    floor = (env.w1 - env.w2) * vgvd_distance(env).ravel()[verts]
+    d, owner = at_step.nearest_other(verts)
+    hit = owner >= 0
+    dist = np.full(verts.size, np.inf)
+    dist[hit] = d[hit].astype(np.float64) * env.tick
+    if not hit.all():
+        return dist, owner, math.inf, vx, floor
+    need = off + (dist * (1 + 1e-9) + 1e-12 - floor) / env.w2
+    rho = max(float(need.max()), 0.0) * (1 + 1e-6) + 1e-6
+    return dist, owner, rho, vx, floor
+
+
 #: other robots up to which :func:`cannot_lower` scans the map (it reads every one's field
 #: at every free cell it cannot settle sooner)
 SCAN_SOURCES = 32
@@ -263,16 +296,29 @@ def priced_gain(
     k = crowd.index[robot]
     cell = (int(crowd.rc[k, 0]), int(crowd.rc[k, 1]))
     old_v, old_d = before if before is not None else _cell(env, crowd, robot, cell)[:2]
-    new_v, new_d, new_reach, found, claims = _cell(env, crowd, robot, step)
-    verts, in_old, in_new = K.merge_sorted(old_v, new_v)  # both flat and increasing
     centre = env.centre(cell)
-    changed = in_old != in_new
-    # only the vertices that change owner need the nearest other robot: the robot keeps the
-    # others before and after, at its old and its new distance
-    other, owner, rho, at, floor = _nearest_other(
-        env, crowd, robot, centre, verts[changed],
-        _within(env, old_d, new_d, in_old, in_new, env.edge_ticks(cell, step)),
-    )  # fmt: skip
+    if crowd.shared and crowd.on_vgvd[k]:
+        # every robot decides from this crowd: the step's cell and the nearest others from
+        # the one tessellation of all of them, instead of two searches
+        at_step = crowd.tessellation().at_step(robot, step)
+        new_v, new_d = at_step.cell_vertices(), at_step.cell_distances()
+        claims = ClaimBound(env, at_step)
+        bordering = at_step.bordering
+        new_reach = max(claims.reach(env.centre(step)), _farthest(env, crowd, step, bordering))
+        verts, in_old, in_new = K.merge_sorted(old_v, new_v)
+        changed = in_old != in_new
+        other, owner, rho, at, floor = _others_known(env, centre, verts[changed], at_step)
+    else:
+        new_v, new_d, new_reach, found, claims = _cell(env, crowd, robot, step)
+        bordering = found.bordering
+        verts, in_old, in_new = K.merge_sorted(old_v, new_v)  # both flat and increasing
+        changed = in_old != in_new
+        # only the vertices that change owner need the nearest other robot: the robot keeps
+        # the others before and after, at its old and its new distance
+        other, owner, rho, at, floor = _nearest_other(
+            env, crowd, robot, centre, verts[changed],
+            _within(env, old_d, new_d, in_old, in_new, env.edge_ticks(cell, step)),
+        )  # fmt: skip
     d_old = np.zeros(verts.size)
     d_old[in_old] = old_d
     d_old[changed & ~in_old] = other[~in_old[changed]]
@@ -294,4 +340,4 @@ def priced_gain(
     gain = Gain(robot, cell, step, delta, h_old, touched, reach, depends)
     if new_v.size == 0:
         return gain, None
-    return gain, Reliance(found.bordering | touched, claims, (at, other, floor))
+    return gain, Reliance(bordering | touched, claims, (at, other, floor))

@@ -268,11 +268,13 @@ def test_a_cell_stays_while_its_bordering_robots_stay_and_no_robot_may_claim_it(
     assert kept >= 15 and changed_by_bordering >= 5, (kept, changed_by_bordering)
 
 
+@pytest.mark.parametrize("shared", [False, True])
 @pytest.mark.parametrize("seed", range(4))
-def test_a_kept_repartition_price_is_the_price(seed: int) -> None:
+def test_a_kept_repartition_price_is_the_price(seed: int, shared: bool) -> None:
     """:class:`dsd.repartition.Reliance`: one robot moves anywhere; whenever the price of a
     robot's step relies on nothing it changed, pricing it afresh gives the same change of
-    H* and the same robots touched."""
+    H* and the same robots touched. Also where a shared crowd prices from its tessellation
+    (its price relies on the final owners next to the step's cell)."""
     from dsd.repartition import priced_gain
 
     env = random_env(seed, 34, 40, p_vgvd=0.35)
@@ -281,7 +283,7 @@ def test_a_kept_repartition_price_is_the_price(seed: int) -> None:
     rng = np.random.default_rng([seed, 6])
     kept = 0
     for trial in range(80):
-        crowd = Crowd(env, [RobotView(i, c) for i, c in enumerate(cells)])
+        crowd = Crowd(env, [RobotView(i, c) for i, c in enumerate(cells)], shared=shared)
         me = int(rng.integers(len(cells)))
         steps = [c for c in env.neighbours(cells[me]) if env.vgvd[c]]
         if not env.vgvd[cells[me]] or not steps:
@@ -294,7 +296,7 @@ def test_a_kept_repartition_price_is_the_price(seed: int) -> None:
         moved = list(cells)
         moved[j] = free[int(rng.integers(len(free)))]
         again, _ = priced_gain(
-            env, Crowd(env, [RobotView(i, c) for i, c in enumerate(moved)]), me, step
+            env, Crowd(env, [RobotView(i, c) for i, c in enumerate(moved)], shared=shared), me, step
         )
         spoilt = env.vgvd[moved[j]] and relies.spoilt_by(env, env.centres([moved[j]]))
         if j not in relies.robots and not spoilt:
@@ -338,3 +340,49 @@ def test_the_compiled_claim_bound_is_the_numpy_one_bit_for_bit(seed: int) -> Non
     plain = (env.w2 * np.hypot(x[None] - pts[:, :1], y[None] - pts[:, 1:]) <= bound[None]).any(1)
     assert cb.may_claim(pts).tolist() == plain.tolist() and 0 < plain.sum() < len(pts)
     assert cb.any_claim(pts) and not cb.any_claim(pts[~plain])
+
+
+@pytest.mark.parametrize("shared", [False, True])
+@pytest.mark.parametrize("seed", range(3))
+def test_a_price_does_not_change_with_robots_beyond_what_it_depends_on(
+    seed: int, shared: bool
+) -> None:
+    """:attr:`dsd.repartition.Gain.depends`, which keys a kept price: a robot that stays
+    farther than it from the pricing robot, before and after it moves, leaves the price
+    as it was (on a map large enough for prices not to depend on every robot)."""
+    from dsd.repartition import priced_gain
+
+    env = random_env(seed, 60, 80, p_vgvd=1.0)  # W1 costs no longer reach across the map
+    cells = random_sources(env, seed, 40)
+    free = [tuple(int(x) for x in np.unravel_index(v, env.shape)) for v in np.flatnonzero(env.free)]
+    rng = np.random.default_rng([seed, 7])
+    beyond = 0
+    for trial in range(60):
+        crowd = Crowd(env, [RobotView(i, c) for i, c in enumerate(cells)], shared=shared)
+        me = int(rng.integers(len(cells)))
+        steps = [c for c in env.neighbours(cells[me]) if env.vgvd[c]]
+        if not env.vgvd[cells[me]] or not steps:
+            continue
+        step = steps[int(rng.integers(len(steps)))]
+        gain, _ = priced_gain(env, crowd, me, step)
+        centre = env.centre(cells[me])
+        far = [
+            j for j in range(len(cells))
+            if j != me and np.hypot(*(env.centre(cells[j]) - centre)) > gain.depends
+        ]  # fmt: skip
+        if not far:
+            continue
+        j = far[int(rng.integers(len(far)))]
+        land = [c for c in free if np.hypot(*(env.centre(c) - centre)) > gain.depends]
+        moved = list(cells)
+        moved[j] = land[int(rng.integers(len(land)))]
+        views = [RobotView(i, c) for i, c in enumerate(moved)]
+        again, _ = priced_gain(env, Crowd(env, views, shared=shared), me, step)
+        assert (again.delta, again.before, again.touched) == (
+            gain.delta,
+            gain.before,
+            gain.touched,
+        ), f"trial {trial}"
+        beyond += 1
+        cells = moved
+    assert beyond >= 10, beyond

@@ -67,6 +67,54 @@ def test_move_gain_is_the_change_of_H_star_and_names_the_cells_it_changes(
                 assert gain.touched == others - {k, -1}
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(0, 10**6),
+    st.integers(2, 12),
+    st.sampled_from([1.0, 0.5, 0.3]),
+    st.booleans(),
+)
+def test_a_shared_crowd_prices_a_step_from_its_tessellation_bit_for_bit(
+    seed: int, n: int, p_vgvd: float, stacked: bool
+) -> None:
+    """In a shared crowd the step's cell and the nearest others come from the one
+    tessellation (:meth:`dsd.crowd.OwnCells.at_step`), not from two searches: the same
+    change of H*, the same scale, the same robots touched and the same reach, bit for bit,
+    also with robots sharing a cell and steps onto another robot's cell (ties everywhere:
+    integer edge costs on a small grid); off-VGVD robots stand by, as in a run."""
+    from dsd.repartition import priced_gain
+
+    forget()  # no kept fields: both crowds search where they do not use the tessellation
+    env = random_env(seed, 16, 20, p_vgvd=p_vgvd, w1=float(1 + seed % 12))
+    cells = random_sources(env, seed, n)
+    if stacked:
+        cells[-1] = cells[0]  # two robots on one cell
+    views = [RobotView(i, c) for i, c in enumerate(cells)]
+    alone, shared = Crowd(env, views), Crowd(env, views, shared=True)
+    for k, c in enumerate(cells):
+        if not env.vgvd[c]:
+            continue
+        for step in env.neighbours(c):
+            if not env.vgvd[step]:
+                continue
+            a, ra = priced_gain(env, alone, k, step)
+            b, rb = priced_gain(env, shared, k, step)
+            got, want = (
+                (b.delta, b.before, b.touched, b.reach),
+                (a.delta, a.before, a.touched, a.reach),
+            )
+            assert got == want
+            assert (ra is None) == (rb is None)
+            if rb is not None and ra is not None:
+                # what the price relies on: the same cell and nearest others; a robot far
+                # enough away to be left out by one is left out by a bound that holds
+                assert np.array_equal(rb.claims.x, ra.claims.x)
+                assert np.array_equal(rb.claims.bound, ra.claims.bound)
+                for x, y in zip(rb.near, ra.near, strict=True):
+                    assert np.array_equal(x, y)
+    forget()
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10**6), st.integers(1, 9), st.sampled_from([1.0, 0.5, 0.3]))
 def test_the_fields_give_the_change_of_H_star_and_prove_only_steps_that_do_not_lower_it(
