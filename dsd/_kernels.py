@@ -653,11 +653,14 @@ def cell_at_step(
             if _ahead(d, owner[w], od[i], oo[i], flat, ids):
                 od[i] = d
                 oo[i] = owner[w]
-    for j in range(flat.shape[0]):  # another robot on the robot's own vertex: a source inside
-        q = pos[flat[j]]
-        if j != me and q >= 0 and _ahead(np.int64(0), np.int64(j), od[q], oo[q], flat, ids):
-            od[q] = 0
-            oo[q] = j
+    # another robot on the robot's own vertex is a source inside the cell (no other can be:
+    # any other source's vertex is its own, or that of a robot there ranked before it)
+    q = pos[flat[me]]
+    for j in range(flat.shape[0]):
+        if flat[j] == flat[me] and j != me and q >= 0:
+            if _ahead(np.int64(0), np.int64(j), od[q], oo[q], flat, ids):
+                od[q] = 0
+                oo[q] = j
     for i in range(nk):
         if oo[i] >= 0:
             heapq.heappush(heap, (od[i], np.int64(i)))
