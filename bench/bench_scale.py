@@ -188,10 +188,16 @@ def main() -> int:
                 "wall_s": summary.wall_s,
                 "H_start": summary.H[0],
                 "H_end": summary.H[-1],
+                "collisions": summary.collisions,
+                "min_clearance_m": summary.min_clearance_m,
+                "min_pair_distance_m": summary.min_pair_distance_m,
             }
             print(
                 f"full deployment of {args.full} robots: {summary.outcome} after "
-                f"{summary.iterations} iterations in {summary.wall_s:.1f} s"
+                f"{summary.iterations} iterations in {summary.wall_s:.1f} s; H* "
+                f"{summary.H[0]:.4g} -> {summary.H[-1]:.4g}, collisions {summary.collisions}, "
+                f"min clearance {summary.min_clearance_m:.3f} m, closest pair "
+                f"{summary.min_pair_distance_m:.3f} m"
             )
     out["load_end"] = os.getloadavg()[0]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
