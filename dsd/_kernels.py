@@ -610,6 +610,17 @@ def _ahead(d1, j1, d2, j2, flat, ids):
     return flat[j1] < flat[j2] or (flat[j1] == flat[j2] and ids[j1] < ids[j2])
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _other(v, pos, od, oo, dist, owner):
+    """:func:`cell_at_step`'s label of the nearest other source at vertex ``v``: from the
+    search inside the robot's cell there (``pos[v]`` its index in ``od``, ``oo``), else the
+    tessellation's (never the robot's own: its vertices are all in that cell); ``(INF, -1)``
+    where no other source reaches ``v``."""
+    p = pos[v]
+    d, j = (od[p], oo[p]) if p >= 0 else (dist[v], owner[v])
+    return (d, j) if j >= 0 else (INF, np.int64(-1))
+
+
 @njit(cache=True, nogil=True)
 def cell_at_step(
     cols, edges, special, ticks, vk, dist, owner, flat, ids, me, s, pos, sd, done,
@@ -700,9 +711,7 @@ def cell_at_step(
     heap2.pop()
     touched = np.empty(16, np.int64)
     nt = 0
-    ps = pos[s]
-    o_d = od[ps] if ps >= 0 else dist[s]
-    o_j = oo[ps] if ps >= 0 else (owner[s] if owner[s] != me else -1)
+    o_d, o_j = _other(s, pos, od, oo, dist, owner)
     if _ahead(np.int64(0), mine, o_d, o_j, ms_flat, ms_ids):
         sd[s] = 0
         touched[nt] = s
@@ -728,11 +737,7 @@ def cell_at_step(
             nd = d + ticks[(k & 1) + (2 if (sv and special[w]) else 0)]
             if nd >= sd[w]:
                 continue
-            pw = pos[w]
-            o_d = od[pw] if pw >= 0 else dist[w]
-            o_j = oo[pw] if pw >= 0 else (owner[w] if owner[w] != me else -1)
-            if o_j < 0:
-                o_d = INF
+            o_d, o_j = _other(w, pos, od, oo, dist, owner)
             if not _ahead(nd, mine, o_d, o_j, ms_flat, ms_ids):
                 continue
             if sd[w] == INF:
@@ -755,8 +760,7 @@ def cell_at_step(
             w = v + offs[k]
             if done[w]:
                 continue
-            pw = pos[w]
-            o_j = oo[pw] if pw >= 0 else (owner[w] if owner[w] != me else -1)
+            o_j = _other(w, pos, od, oo, dist, owner)[1]
             if o_j >= 0:
                 border[o_j] = True
     for a in range(nt):

@@ -338,7 +338,25 @@ class OwnCells:
         return float(self._far[i])
 
 
-class OwnCell:
+class _Cell:
+    """A robot's cell read like a :class:`~dsd.dijkstra.DijkstraResult`: its vertices (flat,
+    increasing) and their d* (ticks, ``_dist``)."""
+
+    _env: Environment
+    _verts: NDArray[np.int64]
+    _dist: NDArray[np.int64]
+
+    def cell_vertices(self) -> NDArray[np.int64]:
+        return self._verts
+
+    def cell_distances(self) -> NDArray[np.float64]:
+        return self._dist.astype(np.float64) * self._env.tick
+
+    def cell_farthest(self) -> int | None:
+        return int(self._dist.max()) if self._dist.size else None
+
+
+class OwnCell(_Cell):
     """One robot's part of :class:`OwnCells`, read like a :class:`~dsd.dijkstra.DijkstraResult`."""
 
     def __init__(
@@ -360,17 +378,8 @@ class OwnCell:
         #: metres to the farthest robot whose cell touches this one
         self.sources_reach = sources_reach
 
-    def cell_vertices(self) -> NDArray[np.int64]:
-        return self._verts
 
-    def cell_distances(self) -> NDArray[np.float64]:
-        return self._dist.astype(np.float64) * self._env.tick
-
-    def cell_farthest(self) -> int | None:
-        return int(self._dist.max()) if self._dist.size else None
-
-
-class StepCell:
+class StepCell(_Cell):
     """:meth:`OwnCells.at_step`'s answer: the robot's cell at the step (read like a
     :class:`~dsd.dijkstra.DijkstraResult`), the robots owning a vertex next to it, and the
     nearest other robot of any vertex of the robot's cell here or at the step."""
@@ -394,15 +403,6 @@ class StepCell:
         self._oo = oo
         #: ids of the robots owning a vertex next to the cell at the step
         self.bordering = frozenset(cells._ids[np.flatnonzero(border)].tolist())
-
-    def cell_vertices(self) -> NDArray[np.int64]:
-        return self._verts
-
-    def cell_distances(self) -> NDArray[np.float64]:
-        return self._dist.astype(np.float64) * self._env.tick
-
-    def cell_farthest(self) -> int | None:
-        return int(self._dist.max()) if self._dist.size else None
 
     def nearest_other(
         self, verts: NDArray[np.int64]

@@ -146,6 +146,18 @@ def _within(
     return math.ceil(far / env.tick) + 1 + edge
 
 
+def _bound_terms(
+    env: Environment, centre: NDArray[np.float64], verts: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The terms of the bound of :mod:`dsd.neighbours` at the flat vertices ``verts``: their
+    centres (metres), distances from ``centre`` and ``(W1 - W2) h``."""
+    C = env.shape[1]
+    vx = env.centres(np.column_stack([verts // C, verts % C]))
+    off = np.hypot(vx[:, 0] - centre[0], vx[:, 1] - centre[1])
+    floor = (env.w1 - env.w2) * vgvd_distance(env).ravel()[verts]
+    return vx, off, floor
+
+
 def _nearest_other(
     env: Environment,
     crowd: Crowd,
@@ -166,10 +178,7 @@ def _nearest_other(
     nearest other robot of any of ``verts`` (:func:`_within`)."""
     if verts.size == 0:
         return np.zeros(0), np.zeros(0, np.int64), 0.0, np.zeros((0, 2)), np.zeros(0)
-    C = env.shape[1]
-    vx = env.centres(np.column_stack([verts // C, verts % C]))
-    off = np.hypot(vx[:, 0] - centre[0], vx[:, 1] - centre[1])
-    floor = (env.w1 - env.w2) * vgvd_distance(env).ravel()[verts]
+    vx, off, floor = _bound_terms(env, centre, verts)
     total = len(crowd.others((robot,), on_vgvd=True))
     rho = float(off.max()) + 4.0 * env.cell_size
     while True:
@@ -220,10 +229,7 @@ def _others_known(
     - |v - centre|) + (W1 - W2) h(v)`` from ``v``)."""
     if verts.size == 0:
         return np.zeros(0), np.zeros(0, np.int64), 0.0, np.zeros((0, 2)), np.zeros(0)
-    C = env.shape[1]
-    vx = env.centres(np.column_stack([verts // C, verts % C]))
-    off = np.hypot(vx[:, 0] - centre[0], vx[:, 1] - centre[1])
-    floor = (env.w1 - env.w2) * vgvd_distance(env).ravel()[verts]
+    vx, off, floor = _bound_terms(env, centre, verts)
     d, owner = at_step.nearest_other(verts)
     hit = owner >= 0
     dist = np.full(verts.size, np.inf)
