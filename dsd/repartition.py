@@ -211,12 +211,12 @@ def _nearest_other(
         rho *= 2.0
 
 
-def _farthest(env: Environment, crowd: Crowd, step: tuple[int, int], ids: frozenset[int]) -> float:
-    """Metres from ``step``'s centre to the farthest of the robots ``ids`` (0 with none)."""
+def _farthest(env: Environment, crowd: Crowd, cell: tuple[int, int], ids: frozenset[int]) -> float:
+    """Metres from ``cell``'s centre to the farthest of the robots ``ids`` (0 with none)."""
     if not ids:
         return 0.0
     pts = crowd.centres[[crowd.index[i] for i in ids]]
-    c = env.centre(step)
+    c = env.centre(cell)
     return float(np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1]).max())
 
 
@@ -303,6 +303,7 @@ def priced_gain(
     cell = (int(crowd.rc[k, 0]), int(crowd.rc[k, 1]))
     old_v, old_d = before if before is not None else _cell(env, crowd, robot, cell)[:2]
     centre = env.centre(cell)
+    at_step = None
     if crowd.shared and crowd.on_vgvd[k]:
         # every robot decides from this crowd: the step's cell and the nearest others from
         # the one tessellation of all of them, instead of two searches
@@ -311,16 +312,16 @@ def priced_gain(
         claims = ClaimBound(env, at_step)
         bordering = at_step.bordering
         new_reach = max(claims.reach(env.centre(step)), _farthest(env, crowd, step, bordering))
-        verts, in_old, in_new = K.merge_sorted(old_v, new_v)
-        changed = in_old != in_new
-        other, owner, rho, at, floor = _others_known(env, centre, verts[changed], at_step)
     else:
         new_v, new_d, new_reach, found, claims = _cell(env, crowd, robot, step)
         bordering = found.bordering
-        verts, in_old, in_new = K.merge_sorted(old_v, new_v)  # both flat and increasing
-        changed = in_old != in_new
-        # only the vertices that change owner need the nearest other robot: the robot keeps
-        # the others before and after, at its old and its new distance
+    verts, in_old, in_new = K.merge_sorted(old_v, new_v)  # both flat and increasing
+    changed = in_old != in_new
+    # only the vertices that change owner need the nearest other robot: the robot keeps the
+    # others before and after, at its old and its new distance
+    if at_step is not None:
+        other, owner, rho, at, floor = _others_known(env, centre, verts[changed], at_step)
+    else:
         other, owner, rho, at, floor = _nearest_other(
             env, crowd, robot, centre, verts[changed],
             _within(env, old_d, new_d, in_old, in_new, env.edge_ticks(cell, step)),
@@ -335,10 +336,7 @@ def priced_gain(
     h_old = float(np.dot(phi, d_old * d_old)) * env.cell_area
     h_new = float(np.dot(phi, d_new * d_new)) * env.cell_area
     touched = frozenset(int(i) for i in np.unique(owner) if i >= 0)
-    reach = 0.0
-    if touched:
-        pts = crowd.centres[[crowd.index[i] for i in touched]]
-        reach = float(np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]).max())
+    reach = _farthest(env, crowd, cell, touched)
     delta = h_new - h_old if math.isfinite(h_new) and math.isfinite(h_old) else math.inf
     # robots farther than this from the robot's cell change neither the new cell nor the
     # nearest others of the changed vertices (the old cell is the caller's plan's)
