@@ -89,6 +89,14 @@ def _print_result(summary: Summary, out: Path) -> None:
         f"{msgs.get('sent', 0)}, delivered {msgs.get('delivered', 0)}, lost "
         f"{msgs.get('lost', 0)}"
     )
+    late = summary.extra.get("timeouts", 0)
+    if late:  # a robot that did not answer in time stayed where it was that iteration
+        print(
+            f"dsd: {late} robot message{'s' if late != 1 else ''} missed the step timeout "
+            "(runtime.step_timeout): "
+            "those robots stayed where they were, so this run is not the one its clock "
+            "reproduces (under lockstep, the reference run)"
+        )
     print(f"dsd: results in {out}/")
     print(f"dsd: outcome: {core_cli.summary_outcome_line(summary)}")
 

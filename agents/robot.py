@@ -27,6 +27,7 @@ import numpy as np
 from dsd.decision import Deadband, DecisionRule, PlanCache, RobotView, decide
 from dsd.environment import Environment
 from dsd.errors import DsdError
+from dsd.warmup import take_every_path
 
 from . import keys
 from .auth import LinkGuard, seal_counted, unseal, unseal_counted
@@ -128,16 +129,21 @@ _WARM_LOCK = threading.Lock()
 
 
 def warm_up(env: Environment, rule: DecisionRule, ids: tuple[int, int]) -> None:
-    """Take the decision path once on ``env`` (once per process), from a cell off the VGVD
-    and from one on it with a neighbour, and throw the decisions away.
+    """Take every compiled path of a decision once (:func:`dsd.warmup.take_every_path`,
+    once per process and kind of rule), then the decision path on ``env`` (once per
+    process), from a cell off the VGVD and from one on it with a neighbour, and throw the
+    decisions away.
 
-    A process's first decision loads every compiled kernel from numba's cache and builds
-    the map's own caches: about a second of CPU, mostly holding the GIL. Taken before the
-    agent says hello, that second falls before the world's clock starts. Taken in the
-    first realtime period, it starved the heartbeat threads: 20 agent processes on 2 CPUs
-    were all taken for dead within 5 s. The caches it fills are exact (what is computed
-    is the same with or without them), so a run does not change; ``ids`` are two ids no
-    robot of the run has."""
+    A process's first decisions load the compiled kernels from numba's cache (or compile
+    them) and build the map's own caches: about a second of CPU, mostly holding the GIL,
+    and up to tens of seconds where the cache lacks a kernel. Taken before the agent says
+    hello, that falls before the world's clock starts. Taken in the first realtime period,
+    it starved the heartbeat threads: 20 agent processes on 2 CPUs were all taken for dead
+    within 5 s; taken in the first lockstep iteration (a kernel only a crowd of more than
+    32 calls), it outlasted the world's step timeout. The caches it fills are exact (what
+    is computed is the same with or without them), so a run does not change; ``ids`` are
+    two ids no robot of the run has."""
+    take_every_path(rule)
     with _WARM_LOCK:
         if env in _WARM:
             return

@@ -105,6 +105,14 @@ def _claim_bound(
     )  # fmt: skip
 
 
+def _columns(pts: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The x and y of ``pts`` (shape ``(n, 2)``), each contiguous: a kernel is compiled per
+    memory layout, and a column of one point is contiguous where one of several is not (two
+    compilations of one kernel, the second in the middle of a run)."""
+    pts = np.asarray(pts, np.float64)
+    return np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
+
+
 class ClaimBound:
     """The bound of the module docstring over one robot's cell, kept: which robots standing
     on the VGVD might claim part of it, and how far from the robot they can be."""
@@ -116,13 +124,13 @@ class ClaimBound:
     def may_claim(self, pts: NDArray[np.float64]) -> NDArray[np.bool_]:
         """For each point of ``pts`` (metres, shape ``(n, 2)``), whether a robot standing
         on the VGVD there might claim part of the cell."""
-        pts = np.asarray(pts, np.float64)
-        return K.may_claim(self.x, self.y, self.bound, pts[:, 0], pts[:, 1], self.w2, False)
+        xs, ys = _columns(pts)
+        return K.may_claim(self.x, self.y, self.bound, xs, ys, self.w2, False)
 
     def any_claim(self, pts: NDArray[np.float64]) -> bool:
         """Whether a robot on the VGVD at any of ``pts`` might claim part of the cell."""
-        pts = np.asarray(pts, np.float64)
-        got = K.may_claim(self.x, self.y, self.bound, pts[:, 0], pts[:, 1], self.w2, True)
+        xs, ys = _columns(pts)
+        got = K.may_claim(self.x, self.y, self.bound, xs, ys, self.w2, True)
         return bool(got.any())
 
     def reach(self, centre: NDArray[np.float64]) -> float:

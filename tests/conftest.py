@@ -37,3 +37,26 @@ def shipped_reference(name: str, *overrides: str) -> tuple[Any, Any, Any]:
     from dsd import load_scenario, run_scenario_reference
 
     return run_scenario_reference(load_scenario(SCENARIOS / f"{name}.yaml", list(overrides)), None)
+
+
+def crowded_warehouse(tmp: Path, n: int) -> Path:
+    """The AWS warehouse (a real SLAM map) with ``n`` robots spread over its open floor."""
+    import yaml
+
+    from dsd import load_scenario
+    from dsd.build import build_environment
+
+    src = SCENARIOS / "aws_small_warehouse.yaml"
+    doc = yaml.safe_load(src.read_text())
+    env = build_environment(load_scenario(src))
+    spots: list[tuple[int, int]] = []
+    for r, c in np.argwhere(env.free & (env.clearance >= 0.45))[::7]:
+        if all(max(abs(r - a), abs(c - b)) >= 4 for a, b in spots):
+            spots.append((int(r), int(c)))
+    pick = sorted(np.random.default_rng(0).choice(len(spots), n, replace=False))
+    doc["name"] = f"warehouse_{n}"
+    doc["map"]["ros"] = str((src.parent / doc["map"]["ros"]).resolve())
+    doc["robots"] = {"radius": 0.2, "cells": [list(spots[i]) for i in pick]}
+    out = tmp / f"warehouse_{n}.yaml"
+    out.write_text(yaml.safe_dump(doc))
+    return out

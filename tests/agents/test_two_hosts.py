@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from dsd import load_scenario, run_scenario_reference
-from tests.conftest import ROOT, SCENARIOS
+from tests.conftest import ROOT, SCENARIOS, crowded_warehouse
 
 WORLD_IP = "10.200.0.1"
 
@@ -153,6 +153,7 @@ def test_world_and_agents_on_two_hosts(two_hosts: tuple[str, str], tmp_path: Pat
     data = json.loads((tmp_path / "world" / "summary.json").read_text())
     ref, _, _ = run_scenario_reference(load_scenario(scen), None)
     assert data["finished"] and data["converged"]
+    assert data["timeouts"] == 0, out  # a robot timed out: lockstep is no longer the reference
     assert data["H"] == ref.H  # the observer changed nothing
     assert data["byes"] == list(range(n))
     assert data["messages"]["world_dropped"] == {}
@@ -162,35 +163,12 @@ def test_world_and_agents_on_two_hosts(two_hosts: tuple[str, str], tmp_path: Pat
     assert any((tmp_path / "watch").glob("frame_*.png"))
 
 
-def _crowded_warehouse(tmp: Path, n: int) -> Path:
-    """The AWS warehouse (a real SLAM map) with ``n`` robots spread over its open floor."""
-    import numpy as np
-    import yaml
-
-    from dsd.build import build_environment
-
-    src = SCENARIOS / "aws_small_warehouse.yaml"
-    doc = yaml.safe_load(src.read_text())
-    env = build_environment(load_scenario(src))
-    spots: list[tuple[int, int]] = []
-    for r, c in np.argwhere(env.free & (env.clearance >= 0.45))[::7]:
-        if all(max(abs(r - a), abs(c - b)) >= 4 for a, b in spots):
-            spots.append((int(r), int(c)))
-    pick = sorted(np.random.default_rng(0).choice(len(spots), n, replace=False))
-    doc["name"] = f"warehouse_{n}"
-    doc["map"]["ros"] = str((src.parent / doc["map"]["ros"]).resolve())
-    doc["robots"] = {"radius": 0.2, "cells": [list(spots[i]) for i in pick]}
-    out = tmp / f"warehouse_{n}.yaml"
-    out.write_text(yaml.safe_dump(doc))
-    return out
-
-
 @pytest.mark.slow
 def test_fifty_agents_on_two_hosts_equal_the_reference(tmp_path: Path) -> None:
     """``dsd agent --robots``: 25 agents per host process, each host in its own network
     namespace, one world in a third; lockstep gives the reference run byte for byte."""
     n = 50
-    scen = _crowded_warehouse(tmp_path, n)
+    scen = crowded_warehouse(tmp_path, n)
     with _hosts(2) as hosts:
         (ns_w, _), *agent_hosts = hosts
         world_cmd = _in(ns_w, "world", str(scen), "--listen", "tcp/0.0.0.0:7447")
@@ -209,7 +187,8 @@ def test_fifty_agents_on_two_hosts_equal_the_reference(tmp_path: Path) -> None:
                 cmd = _in(ns, "agent", "--connect", f"tcp/{world_ip}:7447", "--run", "hosts50")
                 procs.append(_start([*cmd, "--robots", share, "--keys", str(keys)]))
             out, _ = world.communicate(timeout=300)
-            assert world.returncode == 0, "".join(head) + out
+            out = "".join(head) + out
+            assert world.returncode == 0, out
             for p, share in zip(procs, shares, strict=True):
                 p_out, _ = p.communicate(timeout=60)
                 assert p.returncode == 0, p_out
@@ -219,6 +198,7 @@ def test_fifty_agents_on_two_hosts_equal_the_reference(tmp_path: Path) -> None:
     run_scenario_reference(load_scenario(scen), tmp_path / "ref")
     data = json.loads((tmp_path / "world" / "summary.json").read_text())
     assert data["finished"] and data["converged"]
+    assert data["timeouts"] == 0, out  # a robot timed out: lockstep is no longer the reference
     assert data["byes"] == list(range(n))
     assert (tmp_path / "world" / "trajectories.csv").read_bytes() == (
         tmp_path / "ref" / "trajectories.csv"

@@ -1,0 +1,79 @@
+"""dsd.warmup: after it, a deployment's decisions load no compiled kernel."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import dsd
+from dsd import load_scenario
+from tests.conftest import ROOT, crowded_warehouse
+
+# Run in a fresh interpreter, where no kernel is loaded yet: take the warm-up, then decide
+# for every robot of every iteration of a recorded run as a lockstep agent does (hearing
+# every other robot, with a plan cache of its own), and say which kernels the warm-up loaded
+# and which signatures the decisions added after it.
+_REPLAY = """
+import json, sys
+import numpy as np
+import pytest
+import dsd._kernels as K
+from numba.core.registry import CPUDispatcher
+from dsd import load_scenario
+from dsd.build import build_environment, decision_rule
+from dsd.decision import PlanCache, RobotView, decide
+from dsd.warmup import take_every_path
+
+def loaded():
+    return {(n, str(s)) for n, f in vars(K).items() if isinstance(f, CPUDispatcher)
+            for s in f.signatures}
+
+sc = load_scenario(sys.argv[1], sys.argv[3:])
+pos = np.load(sys.argv[2])
+env = build_environment(sc)
+rule = decision_rule(sc, env)
+take_every_path(rule)
+warm = loaded()
+caches = [PlanCache() for _ in range(pos.shape[1])]
+for k, at in enumerate(pos):
+    views = [RobotView(i, c) for i, c in enumerate(env.cells_of(at))]
+    for v in views:
+        decide(env, v, views, rule, caches[v.id], round=k + 1)
+print(json.dumps({"warm": sorted({n for n, _ in warm}),
+                  "new": sorted(f"{n} {s}" for n, s in loaded() - warm)}))
+"""
+
+
+@pytest.mark.parametrize(
+    "method", ["gvd", pytest.param("geodesic", marks=pytest.mark.slow), "euclidean"]
+)
+def test_after_the_warm_up_fifty_robots_on_a_real_map_load_no_kernel(
+    tmp_path: Path, method: str
+) -> None:
+    """The 50 robots of the two-host test on the AWS warehouse: their decisions take the
+    paths a lone robot's do not (a crowd of more than 32, re-partition prices, kept plans
+    checked against the claim bound, cells flooded from kept fields). Each such kernel
+    loaded or compiled in the middle of a lockstep iteration; compiled, it outlasted the
+    world's step timeout and the run was no longer the reference run."""
+    scen = crowded_warehouse(tmp_path, 50)
+    overrides = [f"method={method}"]
+    run = dsd.run(load_scenario(scen, overrides))
+    np.save(tmp_path / "pos.npy", run.positions)
+    got = subprocess.run(
+        [sys.executable, "-c", _REPLAY, str(scen), str(tmp_path / "pos.npy"), *overrides],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert got.returncode == 0, got.stderr
+    said = json.loads(got.stdout.splitlines()[-1])
+    assert said["new"] == []
+    if method != "euclidean":  # the paths that went missing are among those it takes
+        assert {"near_in_strip", "merge_sorted", "may_claim", "flood_cell"} <= set(said["warm"])
