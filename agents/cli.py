@@ -117,6 +117,8 @@ def _distributed(
         agent_configs(args.zenoh_config, sc.n_robots)  # a file the agents cannot use fails here
     out = Path(args.out) if args.out else Path("runs") / sc.name
     core_cli.prepare_out(out, args.force)
+    if agents != "external":  # the agents decide here
+        core_cli.note_compiling()
     clock = args.clock or sc.runtime.clock
     if agents != "external":
         print(
@@ -246,6 +248,7 @@ def _cmd_agent(args: argparse.Namespace) -> int:
         if args.key_file is not None:
             raise DsdError("--key-file holds one robot's key; with --robots give --keys FOLDER")
         keys = read_agent_keys(robots, args.keys)
+        core_cli.note_compiling()
         res = _run_async(
             host_main(
                 connect=args.connect,
@@ -277,6 +280,7 @@ def _cmd_agent(args: argparse.Namespace) -> int:
             "--key-file: required (dsd world writes one per robot into OUT/keys/ and prints "
             f"it; or set ${KEY_ENV} to the key's hex)"
         )
+    core_cli.note_compiling()
     stats = _run_async(
         agent_main(
             connect=args.connect,

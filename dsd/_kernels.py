@@ -20,6 +20,7 @@ wins, ``rank`` being a caller-given total order of the sources (e.g. by cell, th
 from __future__ import annotations
 
 import heapq
+import os
 
 import numpy as np
 from numba import njit
@@ -48,6 +49,7 @@ __all__ = [
     "settled_labels",
     "step_change",
     "target_results",
+    "uncached",
     "whole_grid_search",
 ]
 
@@ -60,6 +62,25 @@ MODE_OWN_CELL = 1  # stop once no unsettled vertex is labelled `me`
 INF = np.iinfo(np.int64).max
 MODE_FIRST_TARGET = 2  # stop at the first settled target vertex
 MODE_SETTLE_TARGETS = 3  # stop once every target vertex is settled
+
+
+def uncached() -> list[str]:
+    """The kernels of which numba's on-disk cache holds nothing yet: their first call in a
+    process compiles them (all of them: about 20 s of CPU on the machine of the README's
+    figures, against 2 s for a run once they are cached). Read from numba's cache index
+    files, a detail of numba's; where they cannot be read, [] (nothing is claimed)."""
+    from numba.core.registry import CPUDispatcher
+
+    out = []
+    try:
+        for name, f in globals().items():
+            if isinstance(f, CPUDispatcher) and not name.startswith("_"):
+                index = f._cache._cache_file._index_path  # type: ignore[attr-defined]
+                if not os.path.exists(index):
+                    out.append(name)
+    except AttributeError:  # another numba's layout
+        return []
+    return sorted(out)
 
 
 @njit(cache=True)

@@ -113,6 +113,22 @@ def _terminate(signum: int, frame: object) -> None:
     signal.raise_signal(signal.SIGINT)
 
 
+def note_compiling() -> None:
+    """One line on stderr when this run will compile search kernels (a fresh install, or a
+    version whose kernels changed): otherwise a newcomer's first run sits silent for tens of
+    seconds before it starts."""
+    from ._kernels import uncached
+
+    cold = uncached()
+    if "dijkstra_grid" in cold:  # the search every run makes: a cache that has none of it
+        print(
+            f"dsd: compiling the search kernels into numba's cache ({len(cold)} of them; once "
+            "per install and version, tens of seconds)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+
 def prepare_out(out: Path, force: bool) -> None:
     """Create ``out``; refuse one that holds a previous run unless ``force``."""
     if out.exists() and not out.is_dir():
@@ -181,6 +197,7 @@ def run_reference(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario, getattr(args, "set", ()))
     out = Path(args.out) if args.out else Path("runs") / sc.name
     prepare_out(out, args.force)
+    note_compiling()
     print(
         f"dsd: running {sc.name} ({sc.n_robots} robots) with the {args.engine} engine into {out}/",
         flush=True,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -77,3 +78,21 @@ def test_after_the_warm_up_fifty_robots_on_a_real_map_load_no_kernel(
     assert said["new"] == []
     if method != "euclidean":  # the paths that went missing are among those it takes
         assert {"near_in_strip", "merge_sorted", "may_claim", "flood_cell"} <= set(said["warm"])
+
+
+def test_the_kernels_not_yet_in_numbas_cache_are_named(tmp_path: Path) -> None:
+    """What ``dsd run`` tells a newcomer before the first run compiles: with an empty cache
+    every kernel is named; once one has been called (and so cached), it is not."""
+    code = (
+        "import json, numpy as np, dsd._kernels as K; a = K.uncached(); "
+        "K.merge_sorted(np.arange(3), np.arange(2, 5)); print(json.dumps([a, K.uncached()]))"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    got = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
+        timeout=300, check=False,
+    )  # fmt: skip
+    assert got.returncode == 0, got.stderr
+    before, after = json.loads(got.stdout)
+    assert {"merge_sorted", "dijkstra_grid", "near_in_strip"} <= set(before)
+    assert set(before) - set(after) == {"merge_sorted"}
