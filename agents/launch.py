@@ -42,7 +42,7 @@ from dsd.scenario import Scenario
 from . import keys
 from .auth import new_secret, robot_key, write_private
 from .placement import CpuSpec, choose_cpus, confined
-from .robot import BootCache, RobotAgent
+from .robot import BootCache, RobotAgent, warm_up
 from .transport import ZenohBus, open_bus, sets_identity
 from .world import World
 
@@ -538,6 +538,17 @@ def _run_on_network(bus: ZenohBus, run: str, settle: float = 1.0) -> bool:
         time.sleep(0.05)
 
 
+def _fill_kernel_cache(world: World) -> None:
+    """Take an agent's warm-up here, before any agent process starts: the processes then
+    load the compiled kernels from numba's cache instead of each compiling them. On a fresh
+    install, six agent processes compiling at once on 2 CPUs took over a minute, and none
+    had joined when the world's join timeout (60 s) ran out."""
+    from dsd.build import decision_rule
+
+    n, env = world.n, world.env_m  # the map the agents decide on (their bootstrap's)
+    warm_up(env, decision_rule(world.sc, env), (n, n + 1))
+
+
 async def _run_distributed(
     scenario: Scenario,
     *,
@@ -610,6 +621,8 @@ async def _run_distributed(
         world.cpus = sorted(cpus) if cpus else None
         if local is None:
             endpoint.extend(world.endpoint)
+        if agents in ("processes", "hosts"):
+            await asyncio.to_thread(_fill_kernel_cache, world)
         if callable(on_ready):
             on_ready(world)
         async with asyncio.TaskGroup() as tg:

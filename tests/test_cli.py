@@ -325,3 +325,25 @@ def test_dsd_new_puts_the_coverage_where_the_robots_can_go(tmp_path: Path) -> No
     assert (starts[:, 0] > 6.5).all()  # every robot in the large room
     peak = np.unravel_index(int(np.argmax(env.density)), env.shape)
     assert env.free[peak] and (peak[1] + 0.5) * env.cell_size > 6.5  # and the peak too
+
+
+@pytest.mark.slow
+def test_a_fresh_install_runs_agents_as_processes(tmp_path: Path) -> None:
+    """On an empty numba cache (a fresh install) the launcher compiles the kernels once
+    before it starts the agent processes, which then load them. When each of the office's
+    six agent processes compiled them itself, on 2 CPUs none had joined within the world's
+    60 s join timeout and the run failed."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    cmd = [sys.executable, "-m", "agents.cli", "run", str(SCENARIOS / "paper_office.yaml")]
+    got = subprocess.run(
+        [*cmd, "--agents", "processes", "--out", str(tmp_path / "out")],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=600, check=False,
+    )  # fmt: skip
+    assert got.returncode == 0, got.stdout + got.stderr
+    assert "outcome: converged" in got.stdout
+    # the newcomer is told once, by the launcher; the agents found the kernels cached
+    assert got.stderr.count("compiling the search kernels") == 1, got.stderr
