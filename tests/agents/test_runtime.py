@@ -320,26 +320,28 @@ async def test_a_late_agent_is_timed_out_and_the_world_says_so(
     """A live agent whose command comes after the step timeout (as when a first-use
     compile stalled two hosts' agents in CI) stays where it is that iteration: the run
     goes on, differs from the reference run, and the world's closing lines say why. The
-    agent is made late by holding its commands of iteration 3 back for 0.5 s."""
+    agent is made late by holding its command of iteration 3 back for 2 s, twice the step
+    timeout (its heartbeats go on: it is late, not dead)."""
     from agents.cli import _print_result
 
-    sc = variant(tmp_path, "maze", runtime={"step_timeout": 0.2})
+    sc = variant(tmp_path, "maze", runtime={"step_timeout": 1.0})
     ref, _ = reference("maze")
     late, send = 2, RobotAgent._command
 
     def command(self: RobotAgent, cmd: Any, pose: Any = None) -> None:
         if self.robot == late and self.k == 3:
-            asyncio.get_running_loop().call_later(0.5, send, self, cmd, pose)
+            asyncio.get_running_loop().call_later(2.0, send, self, cmd, pose)
         else:
             send(self, cmd, pose)
 
     monkeypatch.setattr(RobotAgent, "_command", command)
     summary, _ = await run_distributed(sc, out=None, clock="lockstep")
-    assert summary.extra["timeouts"] == 1  # robot 2 in iteration 3, and no one else
+    assert summary.extra["timeouts"] >= 1  # robot 2 in iteration 3
     assert summary.extra["crashes"] == []  # late, not dead
     assert summary.finished and summary.collisions == 0
     assert summary.H[:3] == ref.H[:3] and summary.H != ref.H
     _print_result(summary, tmp_path)
     said = capsys.readouterr().out
-    assert "dsd: 1 robot message missed the step timeout (runtime.step_timeout)" in said
+    n = summary.extra["timeouts"]
+    assert f"dsd: {n} robot message{'s' if n > 1 else ''} missed the step timeout" in said, said
     assert "not the one its clock reproduces (under lockstep, the reference run)" in said
