@@ -24,7 +24,6 @@ decisions of a 50-robot deployment on a real map load no kernel.
 from __future__ import annotations
 
 import threading
-from dataclasses import replace
 
 import numpy as np
 
@@ -37,7 +36,7 @@ __all__ = ["take_every_path"]
 #: up through a sorted strip (:meth:`dsd.crowd.Crowd.near`)
 ROBOTS = 36
 #: rounds of the warm-up deployment: enough for the robots to come to rest and price
-#: re-partition steps (the corridor's robots rest from the second round)
+#: re-partition steps (under the default dead-band 138 of its 146 decisions are to rest)
 ROUNDS = 4
 
 _DONE: set[tuple[str, str, str]] = set()  # the rules' kinds this process has taken
@@ -45,12 +44,12 @@ _LOCK = threading.Lock()
 
 
 def _corridor(rule: DecisionRule) -> Environment:
-    """A straight corridor with its VGVD along the middle, two robots' spacing a cell."""
+    """A straight corridor with its VGVD along the middle, its cells sized so that robots two
+    cells apart keep more than ``2 r + margin`` between them."""
     rows, cols = 9, 2 * ROBOTS + 8
     free = np.ones((rows, cols), bool)
     vgvd = np.zeros((rows, cols), bool)
     vgvd[rows // 2] = True
-    # two cells a robot: neighbours on the VGVD keep 2 r + margin apart
     cell = (2 * rule.radius + rule.margin) / 1.5
     density = np.ones((rows, cols))
     density[:, cols // 3 :] = 2.0  # a step in the density: the robots' cells differ
@@ -84,4 +83,4 @@ def take_every_path(rule: DecisionRule) -> None:
     # a robot off the VGVD among them, and one alone
     off = RobotView(ROBOTS, (0, 2 * ROBOTS))
     decide(env, off, [RobotView(i, c) for i, c in enumerate(cells)], rule)
-    decide(env, RobotView(0, cells[0]), [], replace(rule))
+    decide(env, RobotView(0, cells[0]), [], rule)

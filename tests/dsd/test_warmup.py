@@ -96,3 +96,18 @@ def test_the_kernels_not_yet_in_numbas_cache_are_named(tmp_path: Path) -> None:
     before, after = json.loads(got.stdout)
     assert {"merge_sorted", "dijkstra_grid", "near_in_strip"} <= set(before)
     assert set(before) - set(after) == {"merge_sorted"}
+
+
+@pytest.mark.parametrize("method", ["gvd", "geodesic", "euclidean"])
+def test_the_warm_up_takes_every_kind_of_rule(method: str) -> None:
+    """Every dead-band and gradient a scenario may set, for each method: the warm-up's own
+    deployment must decide under each (an agent takes it before it says hello)."""
+    from dsd import warmup
+    from dsd.decision import DEADBANDS, DecisionRule
+    from dsd.dijkstra import GRADIENTS
+
+    for deadband in DEADBANDS:
+        for gradient in GRADIENTS:
+            rule = DecisionRule(0.25, 0.1, deadband=deadband, method=method, gradient=gradient)
+            warmup.take_every_path(rule)
+            assert (deadband, method, gradient) in warmup._DONE
