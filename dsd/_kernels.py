@@ -83,6 +83,22 @@ def uncached() -> list[str]:
     return sorted(out)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _offsets(cols):
+    """The flat offset of each of the 8 directions on a grid ``cols`` wide."""
+    offs = np.empty(8, np.int64)
+    for k in range(8):
+        offs[k] = DIR_DR[k] * cols + DIR_DC[k]
+    return offs
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _edge_ticks(ticks, k, special_v, special_w):
+    """The cost of the edge in direction ``k`` between two vertices: diagonal or straight,
+    on the VGVD (both ends special) or not."""
+    return ticks[(k & 1) + (2 if (special_v and special_w) else 0)]
+
+
 @njit(cache=True)
 def _grow(a, n):
     b = np.empty(max(2 * a.shape[0], n + 1), a.dtype)
@@ -248,9 +264,7 @@ def _search(
     cnt_me = 0  # unsettled vertices tentatively labelled `me`
     if mode == MODE_SETTLE_TARGETS and remaining == 0:
         return 0, -1, 0
-    offs = np.empty(8, np.int64)
-    for k in range(8):
-        offs[k] = DIR_DR[k] * cols + DIR_DC[k]
+    offs = _offsets(cols)
     # Seed: a vertex holding several sources goes to the one of smallest rank.
     for s in range(src.shape[0]):
         v = src[s]
@@ -324,7 +338,7 @@ def _search(
             if not (ed >> k) & 1:
                 continue
             w = q + offs[k]
-            d2 = key + ticks[(k & 1) + (2 if (sq and special[w]) else 0)]
+            d2 = key + _edge_ticks(ticks, k, sq, special[w])
             dw = dist[w]
             if d2 > dw:
                 continue  # also every settled and every blocked vertex
@@ -403,9 +417,7 @@ def bordering_owners(order, n, cols, edges, owner, me, n_src):
     ``me`` to one labelled ``s`` (settled or not). After ``MODE_OWN_CELL`` these are the
     sources that bound ``me``'s cell; the others could be left out and the cell would stay."""
     out = np.zeros(n_src, np.bool_)
-    offs = np.empty(8, np.int64)
-    for k in range(8):
-        offs[k] = DIR_DR[k] * cols + DIR_DC[k]
+    offs = _offsets(cols)
     for i in range(n):
         q = order[i]
         if owner[q] != me:
@@ -491,9 +503,7 @@ def flood_cell(cols, edges, index, dist, slots, rank, me, me_v, mark):
     its shortest paths). ``mark`` (uint8 over the grid) must arrive all zero and is left so.
     Returns the cell's vertices, increasing, and which sources own a vertex next to it."""
     border = np.zeros(slots.shape[0], np.bool_)
-    offs = np.empty(8, np.int64)
-    for k in range(8):
-        offs[k] = DIR_DR[k] * cols + DIR_DC[k]
+    offs = _offsets(cols)
     cell = np.empty(256, np.int64)  # the cell's vertices, found so far; a queue
     rim = np.empty(256, np.int64)  # the vertices next to it that it does not win
     n_cell = 0
@@ -662,9 +672,7 @@ def cell_at_step(
     False) are scratch, left as they came. Returns the cell's vertices (increasing), their
     d*, ``od``, ``oo``, and which sources own a vertex next to the cell (bool per source)."""
     nk = vk.shape[0]
-    offs = np.empty(8, np.int64)
-    for k in range(8):
-        offs[k] = DIR_DR[k] * cols + DIR_DC[k]
+    offs = _offsets(cols)
     for i in range(nk):
         pos[vk[i]] = i
     od = np.full(nk, INF, np.int64)
@@ -681,7 +689,7 @@ def cell_at_step(
             w = v + offs[k]
             if pos[w] >= 0 or owner[w] < 0 or owner[w] == me:
                 continue
-            d = dist[w] + ticks[(k & 1) + (2 if (sv and special[w]) else 0)]
+            d = dist[w] + _edge_ticks(ticks, k, sv, special[w])
             if _ahead(d, owner[w], od[i], oo[i], flat, ids):
                 od[i] = d
                 oo[i] = owner[w]
@@ -713,7 +721,7 @@ def cell_at_step(
             iw = pos[w]
             if iw < 0 or seen[iw]:
                 continue
-            nd = d + ticks[(k & 1) + (2 if (sv and special[w]) else 0)]
+            nd = d + _edge_ticks(ticks, k, sv, special[w])
             if _ahead(nd, j, od[iw], oo[iw], flat, ids):
                 od[iw] = nd
                 oo[iw] = j
@@ -755,7 +763,7 @@ def cell_at_step(
             w = v + offs[k]
             if done[w]:
                 continue
-            nd = d + ticks[(k & 1) + (2 if (sv and special[w]) else 0)]
+            nd = d + _edge_ticks(ticks, k, sv, special[w])
             if nd >= sd[w]:
                 continue
             o_d, o_j = _other(w, pos, od, oo, dist, owner)
