@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dsd import Environment, build_environment, load_scenario
 from dsd import _kernels as K
-from dsd import build_environment, load_scenario
 from dsd.build import decision_rule
 from dsd.crowd import Crowd
 from dsd.decision import PlanCache, RobotView, decide
@@ -217,6 +217,23 @@ def test_remembered_region_costs_are_the_costs(monkeypatch: pytest.MonkeyPatch) 
     assert len(cost._REGION_MEMO[env]) <= 8
 
 
+def _free_cells(env: Environment) -> list[tuple[int, int]]:
+    """Every free cell of ``env``, row by row."""
+    return [(int(r), int(c)) for r, c in np.argwhere(env.free)]
+
+
+def _a_step(
+    env: Environment, cells: list[tuple[int, int]], rng: np.random.Generator
+) -> tuple[int, tuple[int, int]] | None:
+    """A random robot and a random VGVD step of it, or None where the robot drawn is off
+    the VGVD or has no such step."""
+    me = int(rng.integers(len(cells)))
+    steps = [c for c in env.neighbours(cells[me]) if env.vgvd[c]]
+    if not env.vgvd[cells[me]] or not steps:
+        return None
+    return me, steps[int(rng.integers(len(steps)))]
+
+
 def _same_cell(a: object, b: object) -> bool:
     return (
         np.array_equal(a.cell_vertices(), b.cell_vertices())  # type: ignore[attr-defined]
@@ -240,7 +257,7 @@ def test_a_cell_stays_while_its_bordering_robots_stay_and_no_robot_may_claim_it(
 
     env = random_env(seed, 34, 40, p_vgvd=0.35)
     cells = random_sources(env, seed, 16)
-    free = [tuple(int(x) for x in np.unravel_index(v, env.shape)) for v in np.flatnonzero(env.free)]
+    free = _free_cells(env)
     rng = np.random.default_rng([seed, 5])
     kept = changed_by_bordering = 0
     for trial in range(200):
@@ -279,16 +296,15 @@ def test_a_kept_repartition_price_is_the_price(seed: int, shared: bool) -> None:
 
     env = random_env(seed, 34, 40, p_vgvd=0.35)
     cells = random_sources(env, seed, 14)
-    free = [tuple(int(x) for x in np.unravel_index(v, env.shape)) for v in np.flatnonzero(env.free)]
+    free = _free_cells(env)
     rng = np.random.default_rng([seed, 6])
     kept = 0
     for trial in range(80):
         crowd = Crowd(env, [RobotView(i, c) for i, c in enumerate(cells)], shared=shared)
-        me = int(rng.integers(len(cells)))
-        steps = [c for c in env.neighbours(cells[me]) if env.vgvd[c]]
-        if not env.vgvd[cells[me]] or not steps:
+        drawn = _a_step(env, cells, rng)
+        if drawn is None:
             continue
-        step = steps[int(rng.integers(len(steps)))]
+        me, step = drawn
         gain, relies = priced_gain(env, crowd, me, step)
         if relies is None:
             continue
@@ -354,16 +370,15 @@ def test_a_price_does_not_change_with_robots_beyond_what_it_depends_on(
 
     env = random_env(seed, 60, 80, p_vgvd=1.0)  # W1 costs no longer reach across the map
     cells = random_sources(env, seed, 40)
-    free = [tuple(int(x) for x in np.unravel_index(v, env.shape)) for v in np.flatnonzero(env.free)]
+    free = _free_cells(env)
     rng = np.random.default_rng([seed, 7])
     beyond = 0
     for trial in range(60):
         crowd = Crowd(env, [RobotView(i, c) for i, c in enumerate(cells)], shared=shared)
-        me = int(rng.integers(len(cells)))
-        steps = [c for c in env.neighbours(cells[me]) if env.vgvd[c]]
-        if not env.vgvd[cells[me]] or not steps:
+        drawn = _a_step(env, cells, rng)
+        if drawn is None:
             continue
-        step = steps[int(rng.integers(len(steps)))]
+        me, step = drawn
         gain, _ = priced_gain(env, crowd, me, step)
         centre = env.centre(cells[me])
         far = [
