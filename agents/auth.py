@@ -22,6 +22,11 @@ captured genuine messages costs CPU but can never push real ones out of a mailbo
 learns where both of its counters stand from its bootstrap answer, which is sealed over a
 nonce of its own query, so an old answer cannot be replayed to a restarted agent either.
 
+**Liveliness is a hint.** A token that goes (the world's, or a robot's) is confirmed over the
+authenticated link before anyone acts on it: a robot asks the world ``alive`` (the answer,
+:data:`ALIVE`, sealed over a fresh nonce), the world waits for the robot's next
+authenticated message (:mod:`agents.world.roster`).
+
 The ``state`` stream and the map answered to a query without a robot id are public (for
 observers) and carry no tag.
 """
@@ -36,6 +41,7 @@ import threading
 from pathlib import Path
 
 __all__ = [
+    "ALIVE",
     "COUNTER_BYTES",
     "TAG_BYTES",
     "LinkGuard",
@@ -50,6 +56,10 @@ __all__ = [
 
 TAG_BYTES = 16
 COUNTER_BYTES = 8
+#: the world's answer to a robot's ``<id>/<nonce>/alive`` query on its environment key,
+#: sealed with the robot's key over the nonce: proof that the world is still there, which a
+#: liveliness token (anyone may declare and withdraw one of its name) is not
+ALIVE = b"dsd-world-alive"
 
 
 def write_private(path: Path, text: str) -> Path:

@@ -43,7 +43,18 @@ class Bus(Protocol):
 
     def serve(self, key: str, on_query: QueryHandler) -> Handle: ...
 
-    def query(self, key: str, *, timeout: float, payload: bytes | None = None) -> list[bytes]: ...
+    def query(
+        self,
+        key: str,
+        *,
+        timeout: float,
+        payload: bytes | None = None,
+        accept: Callable[[bytes], bool] | None = None,
+    ) -> list[bytes]:
+        """Every reply of every queryable matching ``key`` within ``timeout`` s, in the order
+        they arrive, none consolidated away (a stranger's reply must not hide the genuine
+        one); with ``accept``, the replies up to the first one it accepts."""
+        ...
 
     def token(self, key: str) -> Handle: ...
 
@@ -133,21 +144,32 @@ class MemoryBus:
             self.net.queryables.append(entry)
         return self._keep(_MemHandle(lambda: self._drop(self.net.queryables, entry)))
 
-    def query(self, key: str, *, timeout: float, payload: bytes | None = None) -> list[bytes]:
+    def query(
+        self,
+        key: str,
+        *,
+        timeout: float,
+        payload: bytes | None = None,
+        accept: Callable[[bytes], bool] | None = None,
+    ) -> list[bytes]:
         with self.net.lock:
             qs = [cb for pat, cb in self.net.queryables if _matches(pat, key)]
         out: list[bytes] = []
-        done = threading.Event()
+        cond = threading.Condition()
 
         def reply(b: bytes) -> None:
-            out.append(bytes(b))
-            done.set()
+            with cond:
+                out.append(bytes(b))
+                cond.notify_all()
+
+        def over() -> bool:  # every queryable answered, or one answer was accepted
+            return len(out) >= len(qs) or (accept is not None and any(map(accept, out)))
 
         for cb in qs:
             cb(key, payload, reply)
-        if qs:
-            done.wait(timeout)
-        return out
+        with cond:
+            cond.wait_for(over, timeout)
+            return list(out)
 
     def token(self, key: str) -> Handle:
         with self.net.lock:

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 from dsd import cli as core_cli
 from dsd.errors import DsdError
+from dsd.limits import MAX_ROBOTS, check_count
 from dsd.record import Summary
 
 from .world.clocks import CLOCKS
@@ -240,10 +241,11 @@ def _cmd_agent(args: argparse.Namespace) -> int:
         raise DsdError("give --robot I (one agent) or --robots LIST (many, e.g. 0-49 or 0,3,5-9)")
     if args.robots is not None:
         try:
-            robots = parse_ranges(args.robots)
+            robots = parse_ranges(args.robots, below=MAX_ROBOTS)
         except ValueError:
             raise DsdError(
-                f"--robots must be robot numbers such as '0-49' or '0,3,5-9', got {args.robots!r}"
+                f"--robots must be robot numbers below {MAX_ROBOTS} (dsd.limits) such as "
+                f"'0-49' or '0,3,5-9', got {args.robots!r}"
             ) from None
         if args.key_file is not None:
             raise DsdError("--key-file holds one robot's key; with --robots give --keys FOLDER")
@@ -354,6 +356,7 @@ def _cmd_secure(args: argparse.Namespace) -> int:
     n = load_scenario(args.scenario).n_robots if args.scenario else args.robots
     if n is None or n < 1:
         raise DsdError("give a SCENARIO or --robots N")
+    check_count(n, most=MAX_ROBOTS, what="--robots")  # before a file is written
     files = write_secure_configs(Path(args.out), n)
     print(f"dsd: wrote {len(files)} files into {args.out}/ for {n} robots:")
     print(f"  dsd world ... --zenoh-config {files['world']}")

@@ -35,6 +35,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from dsd.errors import DsdError
+from dsd.limits import MAX_KEY_BYTES, read_limited
 from dsd.outcome import format_ids
 from dsd.record import Summary
 from dsd.scenario import Scenario
@@ -77,15 +78,22 @@ def write_agent_keys(folder: Path, secret: bytes, n: int) -> list[Path]:
 def read_agent_key(path: Path | None) -> bytes | None:
     """The key from ``--key-file``, else from $DSD_AGENT_KEY, else None."""
     if path is not None:
-        try:
-            text = path.read_text().strip()
-        except OSError as err:
-            raise DsdError(f"--key-file {path}: cannot read it ({err.strerror or err})") from err
+        text = _key_text(path, f"--key-file {path}")
     else:
         text = os.environ.get(KEY_ENV, "").strip()
     if not text:
         return None
     return _key_of(text, str(path) if path is not None else f"${KEY_ENV}")
+
+
+def _key_text(path: Path, where: str) -> str:
+    """A key file's text: a regular file of at most ``MAX_KEY_BYTES`` (a FIFO or a link to
+    /dev/zero is refused in one line, not read)."""
+    data = read_limited(path, max_bytes=MAX_KEY_BYTES, what=where)
+    try:
+        return data.decode("ascii").strip()
+    except UnicodeDecodeError:
+        raise DsdError(f"{where}: not a hex key") from None
 
 
 def _key_of(text: str, where: str) -> bytes:
@@ -106,13 +114,7 @@ def read_agent_keys(robots: Sequence[int], folder: Path | None) -> dict[int, byt
         out = {}
         for i in robots:
             path = folder / f"robot_{i}.key"
-            try:
-                text = path.read_text()
-            except OSError as err:
-                raise DsdError(
-                    f"--keys {folder}: cannot read {path.name} ({err.strerror or err})"
-                ) from err
-            out[i] = _key_of(text, str(path))
+            out[i] = _key_of(_key_text(path, f"--keys {folder}: {path.name}"), str(path))
         return out
     given: dict[int, bytes] = {}
     for part in filter(None, os.environ.get(KEYS_ENV, "").split(",")):

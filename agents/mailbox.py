@@ -1,9 +1,10 @@
 """Handing samples from the bus's threads to the asyncio loop, bounded.
 
 :meth:`Mailbox.put` is safe to call from any thread and never blocks: it appends to a
-bounded deque (when full, the *oldest* item is dropped and counted — the freshest pose is
-the one worth keeping) and wakes the loop with ``call_soon_threadsafe`` only when the box
-goes from empty to non-empty, so a stalled loop cannot make the loop's own queue grow. A put
+deque bounded in items and in bytes (when full, the *oldest* item is dropped and counted —
+the freshest pose is the one worth keeping) and wakes the loop with ``call_soon_threadsafe``
+only when the box goes from empty to non-empty, so a stalled loop cannot make the loop's own
+queue grow. A put
 on the loop's own thread (an inline subscription, whose publisher runs there) wakes the
 waiting reader directly, without a trip through the loop's selector.
 """
@@ -23,10 +24,15 @@ T = TypeVar("T")
 class Mailbox(Generic[T]):
     """A bounded multi-producer, single-consumer box (consumer: one asyncio task)."""
 
-    def __init__(self, loop: asyncio.AbstractEventLoop, maxlen: int = 4096) -> None:
+    def __init__(
+        self, loop: asyncio.AbstractEventLoop, maxlen: int = 4096, max_bytes: int = 64 << 20
+    ) -> None:
         self._loop = loop
         self._items: deque[T] = deque()
+        self._sizes: deque[int] = deque()  # each item's size, as its putter gave it
+        self._bytes = 0
         self._maxlen = int(maxlen)
+        self._max_bytes = int(max_bytes)
         self._lock = threading.Lock()
         self._thread = threading.get_ident()  # the loop's (a box is made on it)
         self._waiter: asyncio.Future[None] | None = None
@@ -34,14 +40,20 @@ class Mailbox(Generic[T]):
         self.received = 0
         self.high_water = 0
 
-    def put(self, item: T) -> None:
-        """Add ``item`` (any thread)."""
+    def put(self, item: T, size: int = 0) -> None:
+        """Add ``item`` of ``size`` bytes (any thread). The box holds at most ``maxlen``
+        items and ``max_bytes`` bytes: past either, the oldest go."""
         with self._lock:
             self.received += 1
-            if len(self._items) >= self._maxlen:
+            self._bytes += size
+            while self._items and (
+                len(self._items) >= self._maxlen or self._bytes > self._max_bytes
+            ):
                 self._items.popleft()
+                self._bytes -= self._sizes.popleft()
                 self.dropped += 1
             self._items.append(item)
+            self._sizes.append(size)
             self.high_water = max(self.high_water, len(self._items))
             wake = len(self._items) == 1
         if wake:
@@ -63,6 +75,8 @@ class Mailbox(Generic[T]):
         with self._lock:
             items = list(self._items)
             self._items.clear()
+            self._sizes.clear()
+            self._bytes = 0
         return items
 
     async def get_all(self, timeout: float | None = None) -> list[T]:

@@ -34,15 +34,16 @@ __all__ = ["CpuSpec", "choose_cpus", "confined", "parse_cpus", "parse_ranges"]
 CpuSpec = Literal["auto", "all"] | Collection[int]
 
 
-def parse_ranges(text: str) -> list[int]:
-    """Numbers such as ``0``, ``0,2`` or ``0-3,7`` (ranges inclusive), sorted and distinct;
-    ValueError for anything else."""
+def parse_ranges(text: str, *, below: int = 1 << 16) -> list[int]:
+    """Numbers such as ``0``, ``0,2`` or ``0-3,7`` (ranges inclusive), sorted and distinct,
+    each below ``below`` (checked before a range is expanded: ``0-999999999`` is refused,
+    not listed); ValueError for anything else."""
     out: set[int] = set()
     for part in text.strip().split(","):
         lo, sep, hi = part.strip().partition("-")
         a = int(lo)
         b = int(hi) if sep else a
-        if a < 0 or b < a:
+        if a < 0 or b < a or b >= below:
             raise ValueError(part)
         out.update(range(a, b + 1))
     return sorted(out)

@@ -13,6 +13,7 @@ neighbours' positions only from ``deliver`` messages; a neighbour not heard from
 from __future__ import annotations
 
 import asyncio
+import functools
 import hashlib
 import logging
 import secrets
@@ -30,7 +31,7 @@ from dsd.errors import DsdError
 from dsd.warmup import take_every_path
 
 from . import keys
-from .auth import LinkGuard, seal_counted, unseal, unseal_counted
+from .auth import ALIVE, LinkGuard, seal_counted, unseal, unseal_counted
 from .belief import Fix, Track
 from .bus import Bus
 from .config import RunConfig, decode_bootstrap
@@ -64,7 +65,14 @@ class AgentError(DsdError):
 # an agent that has sent nothing for BEAT_PERIOD sends a heartbeat (agents.world.BEAT_LEASE:
 # 0.8 s, so a robot may miss seven in a row before it is taken for dead)
 BEAT_PERIOD = 0.1
-_WORLD_GONE = b"\x00world-gone"  # put in the mailbox (never sent) when the world's token goes
+# put in the mailbox (never sent): the world's token went (a hint), and the world then did not
+# answer its authenticated ``alive`` query (proof)
+_WORLD_TOKEN_GONE = b"\x00world-token-gone"
+_WORLD_GONE = b"\x00world-gone"
+# how often an agent asks the world whether it is there, after its token went, before it
+# takes the world for gone (a world whose queryable is gone answers nothing at once)
+ALIVE_TRIES = 3
+ALIVE_TIMEOUT = 3.0
 
 
 _DECIDER: ThreadPoolExecutor | None = None
@@ -222,6 +230,7 @@ class RobotAgent:
             "unauthenticated": 0,  # down messages dropped for a missing or wrong tag
             "replayed": 0,  # ticks older than the newest one
             "replayed_link": 0,  # down messages dropped before queueing: counter not newer
+            "world_token_hints": 0,  # the world's token went, but the world answered
         }
         self.k = 0
         self.now = 0.0
@@ -240,6 +249,7 @@ class RobotAgent:
         self._beating = True  # until the heartbeat thread lets go of this agent
         # under localisation noise: Fix (lockstep) or Track (realtime), set at bootstrap
         self.belief: Fix | Track | None = None
+        self._asking: asyncio.Task[None] | None = None  # is the world there? (its token went)
 
     # -- plumbing -------------------------------------------------------------------------
     def _up(
@@ -279,11 +289,18 @@ class RobotAgent:
         while True:
             # a fresh nonce per query: the answer is sealed over it, so it cannot be an old one
             nonce = secrets.token_hex(8)
+            topic = f"{key}/{nonce}"
+            # every reply is read (a stranger's queryable may answer too: issue 34), up to
+            # the first whose tag is right
             replies = await asyncio.to_thread(
-                self.bus.query, key, timeout=2.0, payload=f"{self.robot}/{nonce}".encode()
+                self.bus.query,
+                key,
+                timeout=2.0,
+                payload=f"{self.robot}/{nonce}".encode(),
+                accept=functools.partial(self._tagged, topic),
             )
             for data in replies:
-                body = unseal(self.key, f"{key}/{nonce}", data)
+                body = unseal(self.key, topic, data)
                 if body is None:
                     log.warning("robot %d: bootstrap reply with a wrong tag, ignored", self.robot)
                     continue
@@ -323,6 +340,9 @@ class RobotAgent:
                 )
             await asyncio.sleep(0.2)  # retry: the world may not be up yet (not a sync)
 
+    def _tagged(self, topic: str, data: bytes) -> bool:
+        return self.key is None or unseal(self.key, topic, data) is not None
+
     async def run(self) -> dict[str, int]:
         await self.bootstrap()
         assert self.cfg is not None
@@ -356,13 +376,13 @@ class RobotAgent:
                         down,
                     )
                 return
-            box.put(body)
+            box.put(body, len(body))
 
         sub = self.bus.subscribe(down, on_down, inline=self.inline)
         # An agent must not outlive its world (SIGKILLed, say): when the world's liveliness
         # token goes, the agent ends.
         world_tok = self.bus.watch_tokens(
-            keys.world_alive(self.run_id), lambda k: None, lambda k: box.put(_WORLD_GONE)
+            keys.world_alive(self.run_id), lambda k: None, lambda k: box.put(_WORLD_TOKEN_GONE)
         )
         assert self.env is not None
         self.rule = self._rule()  # once: the run's parameters do not change
@@ -382,6 +402,8 @@ class RobotAgent:
             self.stats["plan_reused"] = self.plans.hits
             self._up(Bye(self.robot, {**self.stats, "mailbox_dropped": box.dropped}))
         finally:
+            if self._asking is not None:
+                self._asking.cancel()
             _HEART.remove(self)
             world_tok.undeclare()
             sub.undeclare()
@@ -402,7 +424,40 @@ class RobotAgent:
             gradient="eq12" if self.cfg.gradient == "eq12" else "line17",
         )
 
+    def world_answers(self) -> bool:
+        """(Any thread.) Whether the world answers an ``alive`` query with its tag, over a
+        fresh nonce: the proof that it is there, which its liveliness token is not."""
+        key = keys.env(self.run_id)
+        nonce = secrets.token_hex(8)
+        topic = f"{key}/{nonce}/alive"
+
+        def genuine(data: bytes) -> bool:
+            return unseal(self.key, topic, data) == ALIVE
+
+        replies = self.bus.query(
+            key,
+            timeout=ALIVE_TIMEOUT,
+            payload=f"{self.robot}/{nonce}/alive".encode(),
+            accept=genuine,
+        )
+        return any(map(genuine, replies))
+
+    async def _ask_world(self, box: Mailbox[bytes]) -> None:
+        """The world's token went: take the world for gone only if it does not answer."""
+        for attempt in range(ALIVE_TRIES):
+            if await asyncio.to_thread(self.world_answers):
+                self.stats["world_token_hints"] += 1
+                log.info("robot %d: the world's token went, but the world answers", self.robot)
+                return
+            if attempt + 1 < ALIVE_TRIES:
+                await asyncio.sleep(0.2)  # between tries, not a synchronisation
+        box.put(_WORLD_GONE)
+
     def _take(self, data: bytes) -> Any:
+        if data is _WORLD_TOKEN_GONE:
+            if self._asking is None or self._asking.done():
+                self._asking = asyncio.get_running_loop().create_task(self._ask_world(self.box))
+            return None
         if data is _WORLD_GONE:
             self.stop_reason = "the world is gone"
             log.warning("robot %d: the world's liveliness token is gone; stopping", self.robot)

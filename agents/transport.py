@@ -28,6 +28,7 @@ from typing import Any, Literal
 import zenoh
 
 from dsd.errors import DsdError
+from dsd.limits import MAX_TEXT_BYTES, regular_file
 
 from .bus import Handle, QueryHandler
 
@@ -48,15 +49,27 @@ def zenoh_message(err: BaseException) -> str:
     return _RUST_WHERE.sub("", str(err)).strip()
 
 
-def sets_identity(config_file: Path) -> bool:
-    """Whether a Zenoh configuration file gives a user (``transport/auth/usrpwd``) or turns
-    on access control: then it is one party's, not to be handed to others."""
+def load_config(config_file: Path) -> zenoh.Config:
+    """A Zenoh configuration file, checked to be a regular file of at most
+    ``MAX_TEXT_BYTES`` before Zenoh reads it (``/dev/zero`` took Zenoh 4.2 GiB)."""
+    regular_file(
+        config_file,
+        max_bytes=MAX_TEXT_BYTES,
+        error=TransportError,
+        what=f"--zenoh-config {config_file}",
+    )
     try:
-        cfg = zenoh.Config.from_file(str(config_file))
+        return zenoh.Config.from_file(str(config_file))
     except Exception as err:
         raise TransportError(
             f"{config_file}: not a valid Zenoh configuration ({zenoh_message(err)})"
         ) from err
+
+
+def sets_identity(config_file: Path) -> bool:
+    """Whether a Zenoh configuration file gives a user (``transport/auth/usrpwd``) or turns
+    on access control: then it is one party's, not to be handed to others."""
+    cfg = load_config(config_file)
     user = cfg.get_json("transport/auth/usrpwd/user")
     acl = cfg.get_json("access_control/enabled")
     return user not in (None, "null", '""') or acl == "true"
@@ -77,12 +90,7 @@ def endpoint_problem(endpoint: str) -> str | None:
 def _config(
     mode: Mode, listen: list[str], connect: list[str], config_file: Path | None, lease_ms: int
 ) -> zenoh.Config:
-    try:
-        cfg = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
-    except Exception as err:
-        raise TransportError(
-            f"{config_file}: not a valid Zenoh configuration ({zenoh_message(err)})"
-        ) from err
+    cfg = load_config(config_file) if config_file else zenoh.Config()
     cfg.insert_json5("mode", json.dumps(mode))
     for what, endpoints in (("listen", listen), ("connect", connect)):
         for e in endpoints:
@@ -208,11 +216,31 @@ class ZenohBus:
 
         return self._keep(self.session.declare_queryable(key, cb))
 
-    def query(self, key: str, *, timeout: float, payload: bytes | None = None) -> list[bytes]:
+    def query(
+        self,
+        key: str,
+        *,
+        timeout: float,
+        payload: bytes | None = None,
+        accept: Callable[[bytes], bool] | None = None,
+    ) -> list[bytes]:
+        # Every queryable's every reply, unconsolidated: Zenoh's default consolidation keeps
+        # one reply per key expression, the latest, so a stranger's queryable answering a
+        # little after the world's hid the world's answer from every agent (issue 34)
         out = []
-        for rep in self.session.get(key, timeout=timeout, payload=payload):
+        replies = self.session.get(
+            key,
+            timeout=timeout,
+            payload=payload,
+            target=zenoh.QueryTarget.ALL,
+            consolidation=zenoh.ConsolidationMode.NONE,
+        )
+        for rep in replies:
             if rep.ok is not None:
-                out.append(rep.ok.payload.to_bytes())
+                data = rep.ok.payload.to_bytes()
+                out.append(data)
+                if accept is not None and accept(data):
+                    break  # a queryable that never answers cannot hold the caller
         return out
 
     def token(self, key: str) -> Handle:

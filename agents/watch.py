@@ -52,6 +52,30 @@ def find_runs(bus: Any, wait: float = 2.0) -> list[str]:
     return sorted(found)
 
 
+def _bootstrap(bus: Any, run: str) -> tuple[Any, Any]:
+    """The run's public map: the first reply on its environment key that decodes. Every
+    reply is read (a stranger's queryable may answer too, before or after the world's); an
+    observer has no key, so a stranger's well-formed map would be believed (README,
+    security)."""
+    key = keys.env(run)
+    found: list[tuple[Any, Any]] = []
+    errors: list[str] = []
+
+    def decodes(data: bytes) -> bool:
+        try:
+            found.append(decode_bootstrap(data))
+        except MessageError as err:
+            errors.append(str(err))
+        return bool(found)
+
+    bus.query(key, timeout=5.0, accept=decodes)
+    if found:
+        return found[0]
+    if not errors:
+        raise DsdError(f"run {run}: no world answered on {key}")
+    raise DsdError(f"run {run}: bad answer on {key}: {errors[-1]}")
+
+
 def watch(
     *,
     connect: list[str],
@@ -111,13 +135,7 @@ def watch(
                 raise DsdError(f"several runs on {where}: {runs}; pick one with --run")
             run = runs[0]
         keys.check_run_id(run)
-        replies = bus.query(keys.env(run), timeout=5.0)
-        if not replies:
-            raise DsdError(f"run {run}: no world answered on {keys.env(run)}")
-        try:
-            env, cfg = decode_bootstrap(replies[0])
-        except MessageError as err:
-            raise DsdError(f"run {run}: bad answer on {keys.env(run)}: {err}") from err
+        env, cfg = _bootstrap(bus, run)
         feed = _Feed(env, cfg, run)
         sub = bus.subscribe(keys.state(run), feed.on_state)
         tok = bus.watch_tokens(keys.world_alive(run), lambda k: None, lambda k: feed.ended.set())
@@ -126,7 +144,7 @@ def watch(
         # loaded machine a short run could end before it arrived, and the view saw 0 states).
         # A query goes on the same link after the declaration, so its answer means the router
         # has taken the declaration in.
-        bus.query(keys.env(run), timeout=10.0)
+        bus.query(keys.env(run), timeout=10.0, accept=lambda data: True)
         if on_ready is not None:
             on_ready(run, cfg.n_robots)
         try:

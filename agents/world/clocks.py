@@ -50,9 +50,13 @@ if TYPE_CHECKING:
     from .arena import Cell
     from .core import World
 
-__all__ = ["CLOCKS", "Clock", "lockstep", "realtime", "virtual"]
+__all__ = ["CLOCKS", "MISSED_STEPS", "Clock", "lockstep", "realtime", "virtual"]
 
 log = logging.getLogger("dsd.world")
+
+#: lockstep and virtual: a robot that misses the step timeout this many times in a row is
+#: crashed (``cause: unresponsive``), and the run goes on without it
+MISSED_STEPS = 3
 
 #: what a clock's loop returns: (converged, iterations to converge or None, reason)
 Outcome = tuple[bool, int | None, str]
@@ -77,7 +81,10 @@ async def _wait_joining(w: World) -> None:
 
 async def _wait_for(w: World, waiting: Callable[[], list[int]], when: str) -> None:
     """Wait until ``waiting()`` names no robot, or the step timeout passed (each robot still
-    waited for is counted in ``timeouts``)."""
+    waited for is counted in ``timeouts``). A robot that misses :data:`MISSED_STEPS` waits
+    in a row is crashed (``cause: unresponsive``): one that says hello and beats but never
+    sends a pose or a command would otherwise hold every iteration for the step timeout."""
+    asked = set(waiting())
     deadline = time.monotonic() + w.sc.runtime.step_timeout
     while late := waiting():
         left = deadline - time.monotonic()
@@ -89,8 +96,15 @@ async def _wait_for(w: World, waiting: Callable[[], list[int]], when: str) -> No
                 late,
                 w.sc.runtime.step_timeout,
             )
-            return
+            for i in late:
+                w.missed[i] = w.missed.get(i, 0) + 1
+                if w.missed[i] >= MISSED_STEPS:
+                    w.crash(i, cause="unresponsive")
+            asked -= set(late)
+            break
         await w.pump(left)
+    for i in asked:
+        w.missed.pop(i, None)  # answered in time: its count starts again
 
 
 async def _collect(w: World, store: dict[int, Any], k: int) -> None:
@@ -133,7 +147,7 @@ async def lockstep(w: World) -> Outcome:
             cmd = w.cmds.get(i)
             if cmd is None or cmd.k != k:
                 continue
-            w.last[i] = (cmd.mode, cmd.by)
+            w.decided(i, cmd)
             step = w.localiser.resolve(arena.cells[i], cmd.target, cmd.mode)
             if step is not None:
                 targets[i] = step
@@ -181,7 +195,7 @@ class _Floor:
             cmd = w.cmds.pop(i, None)
             if cmd is None:
                 continue
-            w.last[i] = (cmd.mode, cmd.by)
+            w.decided(i, cmd)
             tgt = w.localiser.resolve(arena.goal[i], cmd.target, cmd.mode)
             if tgt is None:
                 w.invalid_commands += 1

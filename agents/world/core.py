@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -46,7 +47,7 @@ from . import inbox, results
 from .arena import Arena
 from .clocks import CLOCKS
 from .links import DropLog, Links
-from .localisation import Localiser
+from .localisation import Localiser, hold_reach
 from .roster import ARENA, BEAT_CHECK, BEAT_LEASE, WAITED_BEAT_LEASE, Actuator, Roster
 
 __all__ = ["World", "WorldError"]
@@ -124,7 +125,8 @@ class World:
         self.env_m = decision_environment(self.env, self.method)
         self.boot = encode_bootstrap(self.env_m, self.cfg)
         self.faults = scenario.faults
-        self.links = Links(bus, self.run_id, self.n, secret)
+        self.drop = DropLog()
+        self.links = Links(bus, self.run_id, self.n, secret, self.drop)
         self.channel = Channel(
             scenario.faults, lockstep=clock == "lockstep", seed=self.seed, n=self.n, env=self.env
         )
@@ -158,9 +160,9 @@ class World:
         if clock != "lockstep":  # times in seconds; a grid step takes a cell at the speed
             self.recorder.time_unit = "s"
             self.recorder.step_time = self.env.cell_size / self.cfg.speed
-        self.drop = DropLog()
         self.invalid_commands = 0
         self.timeouts = 0
+        self.missed: dict[int, int] = {}  # step timeouts each robot missed in a row
         self.decisions = 0  # virtual clock: decisions asked for
         self.k = 0
         self.now = 0.0
@@ -169,6 +171,7 @@ class World:
         self.cmds: dict[int, Command] = {}
         self._last_seq: dict[int, int] = {}  # newest pose/cmd sequence number per robot
         self.last: dict[int, tuple[str | None, int | None]] = {}  # each robot's last decision
+        self._hold_reach = hold_reach(self.cfg, self.env.cell_size, clock)
         self.tick_lag: list[float] = []
         self.ready = asyncio.Event()  # set once the world listens (agents may query)
         self.endpoint: list[str] = []
@@ -236,6 +239,8 @@ class World:
         for item in await box.get_all(timeout):
             inbox.handle(self, item)
         if not self.stopping:
+            for i in self.roster.lost_tokens():
+                self.crash(i, cause="liveliness lost")
             for i in self.roster.lost_heartbeats():
                 self.crash(i, cause="heartbeat lost")
 
@@ -271,6 +276,32 @@ class World:
     def modes(self) -> list[str | None]:
         """Each robot's last decision mode (None: none yet)."""
         return [self.last.get(i, (None, None))[0] for i in range(self.n)]
+
+    def decided(self, i: int, cmd: Command) -> None:
+        """Record robot ``i``'s decision (its mode, and who held it back). A robot's word
+        that another held it back (``blocked``, ``yield``) is checked against the truth: the
+        robot it names must be near enough (where it is or, crashed, where it was last) to
+        hold it back with what the robot may have known
+        (:func:`.localisation.hold_reach`). A claim that cannot be true is dropped
+        (``misreported``) and the robot counts as held back by nobody, so that a compromised
+        robot can neither end a run as ``deadlocked`` nor blame a robot far from it; one
+        that names a robot close by cannot be told from the truth."""
+        mode: str | None = cmd.mode
+        by = cmd.by
+        if mode in HELD_MODES:
+            xy = self.arena.xy
+            # (the robot named may have crashed: its last pose holds others back until it
+            # expires, and the world keeps where it was)
+            near = (
+                by is not None
+                and by != i
+                and 0 <= by < self.n
+                and math.dist(xy[i], xy[by]) <= self._hold_reach
+            )
+            if not near:
+                self.drop("misreported", f"robot {i} says {mode} by {by}, which is not near it")
+                mode, by = None, None
+        self.last[i] = (mode, by)
 
     def held(self) -> bool:
         """Whether a robot in the arena last decided to stay for another robot's sake."""

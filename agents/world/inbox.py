@@ -4,7 +4,8 @@ Every item of the world's mailbox is a map query, a liveliness token that came o
 robot's message whose tag and link counter :class:`~agents.world.links.Links` has already
 checked. A message must name its sender, decode, be newer than the last one taken, and (a
 pose) be what the world told that robot; what fails is dropped and counted by reason
-(``world_dropped`` in the summary). A token that goes, of a robot that said hello, is a crash.
+(``world_dropped`` in the summary). A token that goes, of a robot that said hello, is a crash
+if the robot then stays silent (:meth:`.roster.Roster.lost_tokens`).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ def _token(w: World, kind: str, key: str) -> None:
     else:
         roster.tokens.discard(rid)
         if roster.state[rid] in ARENA and rid in roster.hello and not w.stopping:
-            w.crash(rid, cause="liveliness lost")
+            roster.token_gone(rid)  # a hint: crashed only if it stays silent (roster)
 
 
 def _up(w: World, key: str, payload: bytes, ctr: int) -> None:

@@ -8,23 +8,31 @@ the outbox side.
   counter of its link.
 - **Bootstrap**: a robot asks for the map with ``<id>/<nonce>`` and gets it sealed with its
   key over the nonce, after where its two link counters stand (so an old answer cannot be
-  replayed to it); anyone else gets the public, untagged map.
+  replayed to it); anyone else gets the public, untagged map. The same query with
+  ``/alive`` after the nonce is a robot's check that this world is still there.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
 
 from .. import keys
-from ..auth import robot_key, seal, seal_counted, unseal_counted
+from ..auth import ALIVE, robot_key, seal, seal_counted, unseal_counted
 from ..bus import Bus
 from ..mailbox import Mailbox
 from ..messages import Decide, Deliver, Stop, Tick, encode
 
-__all__ = ["DropLog", "Links"]
+__all__ = ["MAX_QUERY_BYTES", "MAX_UP_BYTES", "DropLog", "Links"]
+
+#: the largest message a robot may send up (tag and counter included); larger ones are
+#: dropped on the transport thread, unread
+MAX_UP_BYTES = 16 << 10
+#: the largest payload of a query on the environment key
+MAX_QUERY_BYTES = 256
 
 log = logging.getLogger("dsd.world")
 
@@ -36,21 +44,28 @@ class DropLog:
         self.every = every
         self.last: dict[str, float] = {}
         self.counts: dict[str, int] = {}
+        self._lock = threading.Lock()  # the loop and the transport threads both count
 
     def __call__(self, what: str, detail: str) -> None:
-        self.counts[what] = self.counts.get(what, 0) + 1
         now = time.monotonic()
-        if now - self.last.get(what, -1e9) >= self.every:
-            self.last[what] = now
-            log.warning("dropped %s (%d so far): %s", what, self.counts[what], detail)
+        with self._lock:
+            n = self.counts[what] = self.counts.get(what, 0) + 1
+            say = now - self.last.get(what, -1e9) >= self.every
+            if say:
+                self.last[what] = now
+        if say:
+            log.warning("dropped %s (%d so far): %s", what, n, detail)
 
 
 class Links:
     """The links of run ``run``'s ``n`` robots over ``bus``; ``secret`` None: no
     authentication (in-memory tests)."""
 
-    def __init__(self, bus: Bus, run: str, n: int, secret: bytes | None) -> None:
+    def __init__(
+        self, bus: Bus, run: str, n: int, secret: bytes | None, drop: DropLog | None = None
+    ) -> None:
         self.bus = bus
+        self.drop = DropLog() if drop is None else drop
         self.run = run
         self.n = n
         self.keys = None if secret is None else [robot_key(secret, i) for i in range(n)]
@@ -66,8 +81,15 @@ class Links:
         self._rid: dict[str, int] = {}
 
     def on_up(self, key: str, payload: bytes) -> None:
-        """Transport thread: check the tag before anything is queued (see agents.auth)."""
+        """Transport thread: check the size, then the tag, before anything is queued (see
+        agents.auth)."""
         assert self.box is not None
+        if len(payload) > MAX_UP_BYTES:
+            # no robot sends anything near this (a bye, the largest, is some hundred bytes):
+            # refused before its tag is even computed, so that a compromised robot's
+            # correctly tagged megabytes cost neither hashing nor memory
+            self.drop("oversized", f"{key}: {len(payload)} bytes (at most {MAX_UP_BYTES})")
+            return
         ctr = -1
         if self.keys is not None:
             rid = self._rid.get(key)
@@ -94,23 +116,37 @@ class Links:
                 # queued, so no flood of them can push real messages out of the mailbox
                 self.replayed_before_queue += 1
                 return
-        self.box.put(("up", key, payload, ctr))
+        self.box.put(("up", key, payload, ctr), len(payload))
 
     def on_query(self, key: str, payload: bytes | None, reply: Callable[[bytes], None]) -> None:
         assert self.box is not None
-        self.box.put(("query", reply, payload))
+        if payload is not None and len(payload) > MAX_QUERY_BYTES:
+            # a robot's query is ``<id>/<nonce>[/alive]``: this one is not answered
+            self.drop("oversized", f"{key}: a query of {len(payload)} bytes")
+            return
+        self.box.put(("query", reply, payload), len(payload or b""))
 
     def answer(self, reply: Callable[[bytes], None], payload: bytes | None, boot: bytes) -> None:
-        """Answer a map query (on the loop): sealed for a robot, public for anyone else."""
-        rid, nonce = None, ""
+        """Answer a map query (on the loop): sealed for a robot, public for anyone else. A
+        robot's ``<id>/<nonce>/alive`` asks only whether this world is still there (its
+        world token went, which a stranger can fake): the answer is :data:`ALIVE`, sealed
+        over the nonce, so that only this world can give it."""
+        rid, nonce, ping = None, "", False
         if payload:
             try:
                 text = bytes(payload).decode("ascii")
             except UnicodeDecodeError:
                 text = ""
             head, _, nonce = text.partition("/")
+            nonce, _, what = nonce.partition("/")
+            ping = what == "alive"
             rid = keys.parse_robot_id(head)
-        if self.keys is not None and rid is not None and 0 <= rid < self.n and nonce:
+        if ping:
+            key = None
+            if self.keys is not None and rid is not None and 0 <= rid < self.n:
+                key = self.keys[rid]
+            reply(seal(key, f"{keys.env(self.run)}/{nonce[:64]}/alive", ALIVE))
+        elif self.keys is not None and rid is not None and 0 <= rid < self.n and nonce:
             bases = self.down_ctr[rid].to_bytes(8, "big") + (self.up_last[rid] + 1).to_bytes(
                 8, "big"
             )

@@ -16,13 +16,14 @@ import numpy as np
 from dsd.decision import STAY_MODES
 from dsd.environment import Environment
 
+from ..config import RunConfig
 from ..messages import Pose, Tick
 from .arena import Arena, Cell
 
-__all__ = ["Localiser"]
+__all__ = ["Localiser", "hold_reach"]
 
-# what the world told a robot at a tick: (cell given, xy given, true xy)
-_Told = tuple[Cell, tuple[float, float], tuple[float, float]]
+# what the world told a robot at a tick: (cell given, xy given, true xy, the tick's time)
+_Told = tuple[Cell, tuple[float, float], tuple[float, float], float]
 
 
 class Localiser:
@@ -45,7 +46,7 @@ class Localiser:
         cell, xy = self.localise(i)
         told = self._told[i]
         xi = self.arena.xy[i]
-        told[k] = (cell, xy, (float(xi[0]), float(xi[1])))
+        told[k] = (cell, xy, (float(xi[0]), float(xi[1])), now)
         told.pop(k - self._keep, None)
         return Tick(k, now, cell, xy)
 
@@ -73,12 +74,15 @@ class Localiser:
         With noise a robot may report the mean of its fixes (see ``agents.robot``): it must
         lie within 8 sigma of where the robot truly was (one step more under the realtime
         clock, where a robot can still be finishing an edge while it holds), and its cell
-        must be the given one or the one of its point. A tick too old to remember does not
-        verify."""
+        must be the given one or the one of its point. Its time must be the tick's: a pose
+        stamped in the future (1e300, say) would be kept by its neighbours for ever after its
+        robot died. A tick too old to remember does not verify."""
         told = self._told[rid].get(p.k)
         if told is None:
             return False
-        cell, xy, truth = told
+        cell, xy, truth, when = told
+        if p.time != when:
+            return False
         if self.sigma <= 0:
             return p.cell == cell and p.xy == xy
         slack = 8.0 * self.sigma
@@ -114,3 +118,24 @@ class Localiser:
                 best, dbest = nb, d
         self.corrected += 1
         return best
+
+
+def hold_reach(cfg: RunConfig, cell_size: float, clock: str) -> float:
+    """How far apart (metres, true positions) two robots can be when one is held back by
+    the other (decision ``blocked`` or ``yield``), whatever the one knew.
+
+    The collision rule and giving way look only at neighbours within ``2 r + margin`` of a
+    step's end (:mod:`dsd.decision`), inflated by the neighbour's uncertainty: its age (at
+    most ``neighbour_timeout``, after which it is forgotten) at one step per iteration or the
+    speed limit, and the localisation noise of both. On top: both robots' steps, and under
+    the clocks that run on, how far both can move between the decision and its check
+    (a second at the speed limit)."""
+    step = math.sqrt(2.0) * cell_size
+    if clock == "lockstep":
+        age = cfg.neighbour_timeout * step
+        lag = 0.0
+    else:
+        age = cfg.neighbour_timeout * cfg.speed
+        lag = 2.0 * cfg.speed * 1.0
+    noise = 16.0 * cfg.localization_sigma
+    return 2.0 * cfg.radius + cfg.margin + 4.0 * step + 2.0 * age + noise + lag

@@ -2,11 +2,12 @@
 
 Each robot is in one state: ``up`` (in the arena and talking), ``frozen`` (in the arena,
 silent: a scheduled fault), ``absent`` (not joined yet: a late join) or ``down`` (crashed).
-A robot is crashed when its liveliness token goes, when its agent has sent nothing
-authenticated for ``BEAT_LEASE`` (a stranger may hold a token with its name, but cannot forge
-its tag), or by a scheduled crash. Scheduled faults (``faults.robots``) freeze, unfreeze,
-crash, restart and late-join robots; robots the launcher owns are started and killed through
-an :class:`Actuator`.
+A robot is crashed when its liveliness token goes and its agent says nothing authenticated
+for a moment after (``LEAVE_CONFIRM``: a stranger can make a token seem to go), when its agent
+has sent nothing authenticated for ``BEAT_LEASE`` (a stranger may hold a token with its name,
+but cannot forge its tag), or by a scheduled crash. Scheduled faults (``faults.robots``)
+freeze, unfreeze, crash, restart and late-join robots; robots the launcher owns are started
+and killed through an :class:`Actuator`.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from dsd.scenario import LIFECYCLE, FaultsSpec
 
 from .arena import Arena
 
-__all__ = ["BEAT_LEASE", "WAITED_BEAT_LEASE", "Actuator", "Roster"]
+__all__ = ["BEAT_LEASE", "LEAVE_CONFIRM", "WAITED_BEAT_LEASE", "Actuator", "Roster"]
 
 # seconds without an authenticated message after which a robot is crashed; its agent sends a
 # heartbeat when it has sent nothing for BEAT_PERIOD (agents.robot), and its liveliness token
@@ -34,6 +35,13 @@ BEAT_LEASE = 0.8
 # timeout.
 WAITED_BEAT_LEASE = 3.0
 BEAT_CHECK = 0.1  # seconds between looks at the heartbeats
+# A robot's liveliness token going is a hint, never proof (issue 34): a stranger who declares
+# and withdraws a token of that name makes Zenoh deliver the withdrawal to sessions in the
+# world's process although the agent's own token is still there. So a token that goes only
+# shortens the robot's lease: it is crashed if nothing authenticated arrives from it within
+# this share of its heartbeat lease after the token went (0.4 s realtime, 1.5 s lockstep and
+# virtual), where a live agent sends something every 0.1-0.15 s.
+LEAVE_CONFIRM = 0.5
 ARENA = ("up", "frozen")  # robot states whose disc is in the arena
 
 log = logging.getLogger("dsd.world")
@@ -81,6 +89,11 @@ class Roster:
         # when each robot was last heard from by an authenticated message (its heartbeat
         # among them): the evidence of life a stranger cannot forge or mask
         self.heard: dict[int, float] = {}
+        # robots whose token went, and when: crashed unless they speak again (LEAVE_CONFIRM);
+        # and when each last spoke, frozen or not (a frozen robot's agent still beats)
+        self.left: dict[int, float] = {}
+        self.said: dict[int, float] = {}
+        self.token_hints = 0  # tokens that went of robots that were not gone
         self._beat_checked = time.monotonic()
 
     # -- who is where ---------------------------------------------------------------------
@@ -107,8 +120,28 @@ class Roster:
     # -- evidence of life -----------------------------------------------------------------
     def heard_from(self, rid: int) -> None:
         """An authenticated message of robot ``rid`` was taken."""
+        self.said[rid] = now = time.monotonic()
         if self.state[rid] != "frozen":
-            self.heard[rid] = time.monotonic()
+            self.heard[rid] = now
+
+    def token_gone(self, rid: int) -> None:
+        """Robot ``rid``'s liveliness token went: a hint, to be confirmed by its silence."""
+        self.left[rid] = time.monotonic()
+
+    def lost_tokens(self) -> list[int]:
+        """Robots in the arena whose token went and that have sent nothing authenticated
+        since, for ``LEAVE_CONFIRM`` of their lease (one that spoke since is no longer
+        suspect)."""
+        now = time.monotonic()
+        out = []
+        for i, t in list(self.left.items()):
+            if self.state[i] not in ARENA or i not in self.hello or self.said.get(i, -1.0) > t:
+                del self.left[i]  # spoke after its token went, or is not talking anyway
+                self.token_hints += 1
+            elif now - t > LEAVE_CONFIRM * self.beat_lease:
+                del self.left[i]
+                out.append(i)
+        return out
 
     def lost_heartbeats(self) -> list[int]:
         """Talking robots that have sent nothing authenticated for ``beat_lease`` s."""
@@ -117,6 +150,8 @@ class Roster:
             # the world's own loop was held up: what did not arrive meanwhile says nothing
             for i in self.heard:
                 self.heard[i] = max(self.heard[i], now - BEAT_CHECK)
+            for i in self.left:
+                self.left[i] = max(self.left[i], now - BEAT_CHECK)
         self._beat_checked = now
         return [
             i
