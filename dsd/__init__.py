@@ -9,6 +9,8 @@ metres, x along columns, y up, origin at the map's lower-left corner; the centre
 
 from __future__ import annotations
 
+# first: numba must have a writable cache before any kernel is decorated (dsd._jit)
+from . import _jit  # noqa: F401
 from .api import Result, run
 from .build import build_environment, load_occupancy, start_cells
 from .cost import Tessellation, cell_costs, deployment_cost, tessellate

@@ -52,7 +52,7 @@ def ensure_cache() -> None:
         if "cannot cache" not in str(err):
             raise
         folder = _private_folder()
-        config.CACHE_DIR = folder
+        config.CACHE_DIR = folder  # type: ignore[attr-defined]
         os.environ["NUMBA_CACHE_DIR"] = folder  # the agent processes of a run, too
         log.warning(
             "dsd: numba cannot write its cache beside dsd nor in the user's cache folder; "

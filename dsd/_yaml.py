@@ -15,6 +15,7 @@ from typing import Any
 import yaml
 
 from .errors import DsdError
+from .limits import MAX_TEXT_BYTES, read_limited
 
 __all__ = ["did_you_mean", "load_yaml"]
 
@@ -49,7 +50,7 @@ _StrictLoader.add_constructor(
 )
 
 
-def load_yaml(path: Path, error: type[DsdError], *, max_bytes: int = 4 << 20) -> Any:
+def load_yaml(path: Path, error: type[DsdError], *, max_bytes: int = MAX_TEXT_BYTES) -> Any:
     """Read one YAML document from ``path`` strictly.
 
     Parameters
@@ -62,19 +63,11 @@ def load_yaml(path: Path, error: type[DsdError], *, max_bytes: int = 4 << 20) ->
     max_bytes
         Larger files are refused before parsing.
     """
+    data = read_limited(path, max_bytes=max_bytes, error=error)
     try:
-        size = path.stat().st_size
-        if size > max_bytes:
-            raise error(f"{path}: file is {size} bytes, more than the {max_bytes} allowed")
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError as err:
-        raise error(f"{path}: no such file") from err
-    except IsADirectoryError as err:
-        raise error(f"{path}: is a directory, not a YAML file") from err
+        text = data.decode("utf-8")
     except UnicodeDecodeError as err:
         raise error(f"{path}: not UTF-8 text ({err.reason} at byte {err.start})") from err
-    except OSError as err:
-        raise error(f"{path}: cannot read ({err.strerror or err})") from err
     try:
         return yaml.load(text, Loader=_StrictLoader)
     except yaml.YAMLError as err:

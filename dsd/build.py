@@ -13,6 +13,7 @@ from .environment import Environment
 from .errors import DsdError, MapError, ScenarioError
 from .grid import centre_clearance, discretise
 from .gvd import compute_gvd, obstacle_distance
+from .limits import CELL_BYTES, MAX_CELLS
 from .maps import OccupancyMap, load_image, load_ros_map
 from .scenario import Scenario
 
@@ -128,6 +129,23 @@ def build_environment(scenario: Scenario) -> Environment:
     p = scenario.grid.cell_px
     cell = p * res
     radius_px = scenario.robots.radius / res
+    H, W = occ.shape
+    cells = -(-H // p) * -(-W // p)
+    if cells > MAX_CELLS:
+        raise ScenarioError(
+            f"the map's {W} x {H} pixels in cells of {p} px make {cells} cells, more than the "
+            f"{MAX_CELLS} allowed (dsd.limits: about {CELL_BYTES} bytes each while the grid is "
+            "built); use larger cells",
+            file=scenario.file,
+            key="grid.cell_px",
+        )
+    if not radius_px < max(H, W):
+        raise ScenarioError(
+            f"a robot of radius {scenario.robots.radius} m is {radius_px:.3g} pixels at "
+            f"{res:g} m/px, larger than the map ({W} x {H} px)",
+            file=scenario.file,
+            key="robots.radius",
+        )
     prune_m = scenario.gvd.prune_length if scenario.gvd.prune_length is not None else 4 * cell
     sep = scenario.gvd.min_separation_px
     if sep is None:

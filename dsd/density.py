@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import MapError
+from .maps import open_image
 from .schema import num
 
 __all__ = [
@@ -84,14 +85,10 @@ Density = Gaussian | Uniform | Mixture | ImageDensity
 def _image_grid(
     spec: ImageDensity, rows: int, cols: int, cell_px: int | None, map_shape: tuple[int, int] | None
 ) -> NDArray[np.float64]:
-    from PIL import Image, UnidentifiedImageError
-
     try:
-        with Image.open(spec.path) as img:
+        with open_image(spec.path, "density image") as img:
             arr = np.asarray(img.convert("L"), dtype=np.float64)
-    except FileNotFoundError as err:
-        raise MapError(f"{spec.path}: no such density image") from err
-    except (UnidentifiedImageError, OSError, ValueError) as err:
+    except (OSError, ValueError) as err:
         raise MapError(f"{spec.path}: cannot read density image ({err})") from err
     if arr.shape == (rows, cols):
         grid = arr

@@ -23,10 +23,13 @@ One deliberate deviation: in ``trinary`` mode a grey value of exactly 205 — wh
 
 from __future__ import annotations
 
+import contextlib
 import math
+import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,6 +37,10 @@ from scipy import ndimage as ndi
 
 from ._yaml import did_you_mean, load_yaml
 from .errors import MapError, file_problem
+from .limits import MAX_IMAGE_BYTES, MAX_MAP_PIXELS, MIN_RESOLUTION, regular_file
+
+if TYPE_CHECKING:
+    from PIL.Image import Image as PILImage
 
 __all__ = [
     "DEFAULT_SPECKLE_PX",
@@ -42,6 +49,7 @@ __all__ = [
     "load_image",
     "load_map",
     "load_ros_map",
+    "open_image",
     "remove_speckles",
 ]
 
@@ -51,7 +59,6 @@ DEFAULT_SPECKLE_PX = 0
 
 MapMode = Literal["trinary", "scale", "raw"]
 _ROS_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode")
-_MAX_PIXELS = 64_000_000
 _SAVER_UNKNOWN = 205.0  # grey value map_saver writes for unknown cells
 
 
@@ -117,17 +124,43 @@ class OccupancyMap:
         return (self.free.shape[1] * self.resolution, self.free.shape[0] * self.resolution)
 
 
-def _read_pixels(path: Path) -> tuple[NDArray[np.float64], NDArray[np.bool_] | None]:
-    """Grey values in [0, 255] and an alpha mask (True = transparent) or None."""
+@contextlib.contextmanager
+def open_image(path: Path, what: str = "image") -> Iterator[PILImage]:
+    """An image file opened for decoding, its size checked first: a regular file of at
+    most :data:`~dsd.limits.MAX_IMAGE_BYTES` whose header (read, not yet decoded) gives at
+    most :data:`~dsd.limits.MAX_MAP_PIXELS` pixels. Pillow's own bomb check, which warns
+    and then raises past its larger limit, never comes into it."""
     from PIL import Image, UnidentifiedImageError
 
+    if not Path(path).exists():
+        raise MapError(f"{path}: no such {what} file")
+    regular_file(path, max_bytes=MAX_IMAGE_BYTES, error=MapError)
+    too_big = f"{path}: {what} has more than the {MAX_MAP_PIXELS} pixels allowed (dsd.limits)"
+    with warnings.catch_warnings():
+        # Pillow's limit is above ours: past it, ours says so in one line
+        warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+        try:
+            src = Image.open(path)
+        except Image.DecompressionBombError as err:
+            raise MapError(too_big) from err
+        except UnidentifiedImageError as err:
+            raise MapError(f"{path}: not an image Pillow can read (PNG, PGM, ...)") from err
+        except (OSError, SyntaxError, ValueError) as err:
+            raise MapError(f"{path}: cannot read {what} ({err})") from err
+    with src:
+        if src.width * src.height > MAX_MAP_PIXELS:
+            raise MapError(
+                f"{path}: {what} of {src.width} x {src.height} pixels is more than the "
+                f"{MAX_MAP_PIXELS} allowed (dsd.limits)"
+            )
+        yield src
+
+
+def _read_pixels(path: Path) -> tuple[NDArray[np.float64], NDArray[np.bool_] | None]:
+    """Grey values in [0, 255] and an alpha mask (True = transparent) or None."""
     try:
-        with Image.open(path) as src:
-            img: Image.Image = src
-            if img.width * img.height > _MAX_PIXELS:
-                raise MapError(
-                    f"{path}: {img.width} x {img.height} pixels is more than {_MAX_PIXELS}"
-                )
+        with open_image(path) as src:
+            img: PILImage = src
             img.load()
             mode = img.mode
             if mode in ("I", "I;16", "I;16B", "I;16L", "F"):
@@ -141,10 +174,6 @@ def _read_pixels(path: Path) -> tuple[NDArray[np.float64], NDArray[np.bool_] | N
                 img = img.convert("L")
                 mode = "L"
             arr = np.asarray(img, dtype=np.float64)
-    except FileNotFoundError as err:
-        raise MapError(f"{path}: no such image file") from err
-    except UnidentifiedImageError as err:
-        raise MapError(f"{path}: not an image Pillow can read (PNG, PGM, ...)") from err
     except (OSError, SyntaxError, ValueError) as err:
         raise MapError(f"{path}: cannot read image ({err})") from err
     if arr.ndim == 2:
@@ -235,8 +264,11 @@ def _check_resolution(resolution: float, where: str) -> float:
         res = float(resolution)
     except (TypeError, ValueError) as err:
         raise MapError(f"{where}: `resolution` must be a number, got {resolution!r}") from err
-    if not math.isfinite(res) or res <= 0.0:
-        raise MapError(f"{where}: `resolution` must be a positive number of metres, got {res!r}")
+    if not math.isfinite(res) or res < MIN_RESOLUTION:
+        raise MapError(
+            f"{where}: `resolution` must be a positive number of metres per pixel, at least "
+            f"{MIN_RESOLUTION:g}, got {res!r}"
+        )
     return res
 
 

@@ -19,6 +19,7 @@ from ._yaml import load_yaml
 from .density import Density, Gaussian, ImageDensity, Mixture, Uniform
 from .errors import ScenarioError
 from .jitter import JITTERS
+from .limits import MAX_ROBOTS, MIN_RESOLUTION
 from .loss import LOSS_MODELS
 from .maps import DEFAULT_SPECKLE_PX
 from .methods import METHODS
@@ -54,7 +55,7 @@ class MapSpec:
     path: Path
     ros: bool
     resolution: float | None = field(
-        default=None, metadata=num(lo=0.0, lo_open=True, hi=100.0, help="m/px (plain images)")
+        default=None, metadata=num(lo=MIN_RESOLUTION, hi=100.0, help="m/px (plain images)")
     )
     negate: bool = field(default=False, metadata=flag(help="dark is free (as map_server)"))
     occupied_thresh: float = field(default=0.65, metadata=num(lo=0.0, hi=1.0))
@@ -481,8 +482,8 @@ def _read_robots(sec: Section) -> RobotsSpec:
     items = sec.raw(name)
     if not isinstance(items, list) or not items:
         raise sec.err(name, "must be a non-empty list of pairs")
-    if len(items) > 10_000:
-        raise sec.err(name, f"at most 10000 robots, got {len(items)}")
+    if len(items) > MAX_ROBOTS:
+        raise sec.err(name, f"at most {MAX_ROBOTS} robots (dsd.limits), got {len(items)}")
     starts: list[tuple[Literal["cell", "point"], tuple[float, float]]] = []
     for i, it in enumerate(items):
         key = f"{sec._k(name)}[{i}]"

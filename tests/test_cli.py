@@ -47,7 +47,10 @@ def test_a_bad_agent_host_is_one_clear_line(
         (["--robot", "0", "--robots", "0-3"], "give --robot I (one agent) or --robots LIST"),
         (["--robots", "3-1"], "--robots must be robot numbers"),
         (["--robots", "0-3"], "--keys: required for robots 0, 1, 2, 3"),
-        (["--robots", "0-1", "--keys", str(tmp_path)], f"--keys {tmp_path}: cannot read robot_1"),
+        (
+            ["--robots", "0-1", "--keys", str(tmp_path)],
+            f"--keys {tmp_path}: robot_1.key: no such file",
+        ),
         (["--robots", "0-1", "--key-file", "k"], "with --robots give --keys FOLDER"),
     ):
         code = main(base + extra)
@@ -143,7 +146,7 @@ def test_warnings_are_logged_and_recorded(
                 *("agent", "--connect", "tcp/127.0.0.1:9", "--run", "r", "--robot", "0"),
                 *("--key-file", "/nonexistent/robot_0.key"),
             ],
-            "--key-file /nonexistent/robot_0.key: cannot read it",
+            "--key-file /nonexistent/robot_0.key: no such file",
         ),
         (
             # item 6: without a key an agent took a stranger's map and then waited for ever
