@@ -541,10 +541,12 @@ def _run_on_network(bus: ZenohBus, run: str, settle: float = 1.0) -> bool:
 
 
 def _fill_kernel_cache(world: World) -> None:
-    """Take an agent's warm-up here, before any agent process starts: the processes then
-    load the compiled kernels from numba's cache instead of each compiling them. On a fresh
-    install, six agent processes compiling at once on 2 CPUs took over a minute, and none
-    had joined when the world's join timeout (60 s) ran out."""
+    """Take an agent's warm-up here, before any agent starts and before the world's join
+    timeout runs: agent processes then load the compiled kernels from numba's cache instead
+    of each compiling them, and agents that are tasks of this process find them loaded. On
+    a fresh install, six agent processes compiling at once on 2 CPUs took over a minute, and
+    none had joined when the world's join timeout (60 s) ran out; with agents as tasks, the
+    README's first command failed so on a machine busy with four other processes (3 min)."""
     from dsd.build import decision_rule
 
     n, env = world.n, world.env_m  # the map the agents decide on (their bootstrap's)
@@ -623,7 +625,7 @@ async def _run_distributed(
         world.cpus = sorted(cpus) if cpus else None
         if local is None:
             endpoint.extend(world.endpoint)
-        if agents in ("processes", "hosts"):
+        if agents != "external":
             await asyncio.to_thread(_fill_kernel_cache, world)
         if callable(on_ready):
             on_ready(world)

@@ -333,12 +333,40 @@ class World:
         while not all(i in roster.hello and i in roster.tokens for i in first):
             left = deadline - time.monotonic()
             if left <= 0:
-                missing = [i for i in first if i not in roster.hello]
-                raise WorldError(
-                    f"only {len(first) - len(missing)} of {len(first)} agents joined within "
-                    f"{self.sc.runtime.join_timeout:g} s (missing: {format_ids(missing, 10)})"
-                )
+                raise WorldError(self._join_failure(first))
             await self.pump(min(left, 0.5))
+
+    def _join_failure(self, first: list[int]) -> str:
+        """Why the robots in ``first`` that did not join did not: the one line of the join
+        timeout, with what each missing robot got to and what to change."""
+        roster = self.roster
+        missing = [i for i in first if not (i in roster.hello and i in roster.tokens)]
+        t = self.sc.runtime.join_timeout
+        why = []
+        never = [i for i in missing if i not in self.links.asked]
+        warming = [i for i in missing if i in self.links.asked and i not in roster.hello]
+        tokenless = [i for i in missing if i in roster.hello]
+        if warming:
+            why.append(
+                f"{format_ids(warming, 10)} got the map but had not said hello: an agent takes "
+                "its warm-up first (loading, on a fresh install compiling, the search "
+                "kernels), which a busy machine slows; give it longer with --set "
+                f"runtime.join_timeout={max(4 * t, 300):g}"
+            )
+        if never:
+            why.append(
+                f"{format_ids(never, 10)} never asked for the map: not started, or not "
+                f"reaching the world (its --connect endpoint, its --run id {self.run_id})"
+            )
+        if tokenless:
+            why.append(
+                f"{format_ids(tokenless, 10)} said hello but its liveliness token never "
+                "reached the world (a Zenoh configuration that denies it?)"
+            )
+        return (
+            f"only {len(first) - len(missing)} of {len(first)} agents joined within {t:g} s "
+            f"(runtime.join_timeout): " + "; ".join(why)
+        )
 
     async def run(self) -> Summary:
         """Wait for the agents, run the clock, stop the agents, write the results."""

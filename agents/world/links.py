@@ -74,6 +74,7 @@ class Links:
         self.down_ctr = [0] * n
         self.up_last = [-1] * n
         self.unauthenticated = 0  # up messages dropped for a missing or wrong tag
+        self.asked: set[int] = set()  # robots that were sent their bootstrap answer
         self.replayed_before_queue = 0
         self.box: Mailbox[tuple[Any, ...]] | None = None
         # each robot's up key, read once (only the n real ones are kept, so that no flood
@@ -146,7 +147,11 @@ class Links:
             if self.keys is not None and rid is not None and 0 <= rid < self.n:
                 key = self.keys[rid]
             reply(seal(key, f"{keys.env(self.run)}/{nonce[:64]}/alive", ALIVE))
-        elif self.keys is not None and rid is not None and 0 <= rid < self.n and nonce:
+        elif rid is not None and 0 <= rid < self.n and (self.keys is None or nonce):
+            self.asked.add(rid)  # (for the join timeout's message: it got this far)
+            if self.keys is None:
+                reply(boot)
+                return
             bases = self.down_ctr[rid].to_bytes(8, "big") + (self.up_last[rid] + 1).to_bytes(
                 8, "big"
             )
