@@ -84,7 +84,10 @@ class Result:
         _robots(ax, self.positions[-1], self.scenario.robots.radius)
         ax.set_title(f"{self.scenario.name}: trajectories")
         ah.plot(self.times, self.H)
-        ah.set_xlabel("iteration" if self.summary.extra.get("clock") == "lockstep" else "s")
+        # the reference engine's and lockstep's samples are iterations, the other clocks'
+        # seconds
+        timed = self.summary.extra.get("clock", "lockstep") != "lockstep"
+        ah.set_xlabel("time (s)" if timed else "iteration")
         ah.set_ylabel("deployment cost H* (lower is better)")
         ah.grid(alpha=0.3)
         fig.tight_layout()

@@ -24,10 +24,11 @@ from .build import (
 from .crowd import Crowd
 from .decision import Decision, DecisionRule, PlanCache, RobotView, decide
 from .environment import Environment
+from .errors import ScenarioError
 from .methods import METHODS, decision_environment, method_cost
 from .outcome import HELD_MODES, Outcome, RestTest, last_of, run_outcome
 from .record import RunRecorder, Summary
-from .scenario import Scenario
+from .scenario import Scenario, fault_keys
 
 log = logging.getLogger("dsd")
 
@@ -189,7 +190,22 @@ def run_scenario_reference(
 
     On KeyboardInterrupt the results gathered so far are written (``finished: false``) and
     the interrupt is re-raised.
+
+    Raises
+    ------
+    ScenarioError
+        If the scenario asks for faults: this engine has no channel and no world to inject
+        them, and a run that silently left them out would look like one that had them.
     """
+    faults = fault_keys(scenario.faults)
+    if faults:
+        raise ScenarioError(
+            f"the reference engine injects no faults ({', '.join(faults)}); the Zenoh "
+            "runtime does: dsd run without --engine reference, or dsd.run(..., "
+            'engine="zenoh")',
+            file=scenario.file,
+            key=faults[0],
+        )
     env = build_environment(scenario)
     starts = start_cells(scenario, env)
     warns = start_warnings(env, starts)

@@ -41,6 +41,7 @@ __all__ = [
     "RunSpec",
     "RuntimeSpec",
     "Scenario",
+    "fault_keys",
     "load_scenario",
     "parse_scenario",
 ]
@@ -115,7 +116,7 @@ class RobotsSpec:
 
     radius: float = field(metadata=num(lo=0.0, lo_open=True, hi=100.0, help="metres"))
     margin: float | None = field(
-        metadata=num(lo=0.0, none=True, help="metres beyond 2 r; default 0.15 m")
+        metadata=num(lo=0.0, none=True, help="metres beyond 2 r; default 2 sqrt(2) cell sizes")
     )
     starts: tuple[tuple[Literal["cell", "point"], tuple[float, float]], ...]
 
@@ -352,6 +353,22 @@ class FaultsSpec:
 
     def events_of(self, robot: int) -> list[RobotEvent]:
         return [e for e in self.events if e.robot == robot]
+
+
+def fault_keys(f: FaultsSpec) -> list[str]:
+    """The ``faults`` keys a scenario sets to a fault (empty for a fault-free run)."""
+    d = f.delay
+    named = {
+        "faults.loss": f.loss.any,
+        "faults.delay": d.fixed > 0 or d.jitter != "none",
+        "faults.duplicate": f.duplicate > 0,
+        "faults.range": f.range is not None,
+        "faults.line_of_sight": f.line_of_sight,
+        "faults.partitions": bool(f.partitions),
+        "faults.robots": bool(f.events),
+        "faults.localization.sigma": f.localization_sigma > 0,
+    }
+    return [k for k, on in named.items() if on]
 
 
 @dataclass(frozen=True)

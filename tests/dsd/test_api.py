@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -75,3 +76,23 @@ def test_the_notebook_walkthrough_runs(monkeypatch: pytest.MonkeyPatch) -> None:
     scope: dict[str, object] = {}
     for block in blocks:
         exec(compile(block, "docs/notebook.md", "exec"), scope)
+
+
+def test_faults_are_refused_by_the_engine_that_cannot_inject_them_and_run_on_the_one_that_can(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # issue 38, item 2: the reference engine ran the README's lossy example fault-free, with
+    # an empty warnings list
+    with pytest.raises(dsd.ScenarioError, match=r"key 'faults\.loss'.*engine=\"zenoh\""):
+        dsd.run(SCENARIOS / "maze.yaml", **{"faults.loss": 0.2})
+    from agents.cli import main
+
+    maze = str(SCENARIOS / "maze.yaml")
+    code = main(
+        ["run", maze, "--engine", "reference", "--set", "faults.range=5", "--out", str(tmp_path)]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and "faults.range" in err and "Traceback" not in err, err
+    assert not (tmp_path / "summary.json").exists()
+    res = dsd.run(SCENARIOS / "maze.yaml", engine="zenoh", **{"faults.loss": 0.2})
+    assert res.summary.extra["messages"]["lost"] > 0  # the README's example, faults working
