@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from .environment import Environment
 from .methods import decision_environment, method_owner
-from .plotting import _background, _extent, _fig, _palette
+from .plotting import _background, _extent, _fig, _legend, _palette
 
 __all__ = ["FrameRenderer", "write_gif"]
 
@@ -33,8 +33,16 @@ class FrameRenderer:
         self.radius = radius
         self.plt, self.fig = _fig(env)
         self.ax = self.fig.add_subplot(111)
-        self.fig.subplots_adjust(left=0.09, right=0.98, top=0.95, bottom=0.06)
+        self.fig.subplots_adjust(left=0.09, right=0.98, top=0.95, bottom=0.2)
         _background(self.ax, env, vgvd=False)
+        from matplotlib.patches import Patch
+
+        _legend(
+            self.ax,
+            env,
+            vgvd=False,
+            extra=[Patch(facecolor=(0.5, 0.5, 0.5, 0.4), label="a robot's cell, in its colour")],
+        )
         self.pal = _palette(max(n, 1))
         self.cells_img = self.ax.imshow(
             np.zeros((*env.shape, 4)), extent=_extent(env), interpolation="nearest", zorder=1

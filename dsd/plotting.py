@@ -228,10 +228,19 @@ def plot_environment(
     plt.close(fig)
 
 
+# tab10 and tab20 without their reds and oranges: the GVD is drawn red and the density's
+# contours orange, and a robot in either colour was lost against them (robot 3, tab10's red)
+_TAB10_ROBOTS = (0, 2, 4, 5, 6, 7, 8, 9)
+_TAB20_ROBOTS = (0, 1, 4, 5, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19)
+
+
 def _palette(n: int) -> NDArray[np.float64]:
+    """A colour per robot, none of them the GVD's red or the density's orange."""
     plt = _mpl()
-    cmap = plt.get_cmap("tab10" if n <= 10 else "tab20")
-    return np.array([cmap(i % cmap.N) for i in range(n)])
+    small = n <= len(_TAB10_ROBOTS)
+    cmap = plt.get_cmap("tab10" if small else "tab20")
+    hues = _TAB10_ROBOTS if small else _TAB20_ROBOTS
+    return np.array([cmap(hues[i % len(hues)]) for i in range(n)])
 
 
 def plot_tessellation(
@@ -269,19 +278,24 @@ def plot_tessellation(
 
 
 def plot_cost(
-    H: Sequence[float], path: Path, *, title: str = "", converged_at: int | None = None
+    H: Sequence[float],
+    path: Path,
+    *,
+    title: str = "",
+    converged_at: float | None = None,
+    t: Sequence[float] | None = None,
 ) -> None:
-    """H* against iteration."""
+    """H* against iteration, or against time (seconds) when ``t`` gives each sample's."""
     plt = _mpl()
     fig = plt.figure(figsize=(6, 3.5))
     ax = fig.add_subplot(111)
-    ax.plot(np.arange(len(H)), H, lw=1.5)
+    x = np.arange(len(H)) if t is None else np.asarray(t, dtype=np.float64)
+    ax.plot(x, H, lw=1.5)
     if converged_at is not None:
-        ax.axvline(
-            converged_at, color="gray", ls="--", lw=0.8, label=f"at rest after {converged_at}"
-        )
+        when = f"{converged_at:g}" if t is None else f"{converged_at:.1f} s"
+        ax.axvline(converged_at, color="gray", ls="--", lw=0.8, label=f"at rest after {when}")
         ax.legend()
-    ax.set_xlabel("iteration")
+    ax.set_xlabel("iteration" if t is None else "time (s)")
     ax.set_ylabel("deployment cost (H*)")
     ax.set_title(title or "deployment cost (H*), lower is better")
     ax.grid(alpha=0.3)

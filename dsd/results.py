@@ -32,12 +32,17 @@ def write_figures(
     env_m = decision_environment(env, method)
     pos = np.asarray(positions, dtype=np.float64)
     title = summary.scenario
-    conv = summary.iterations_to_converge if summary.converged else None
+    clock = summary.extra.get("clock", "lockstep")  # the reference engine's: iterations
+    timed = clock != "lockstep" and len(summary.extra.get("H_t", ())) == len(summary.H)
+    conv: float | None = summary.iterations_to_converge if summary.converged else None
+    if timed and summary.converged:
+        conv = summary.extra.get("converged_at_s")
     plot_cost(
         summary.H,
         out / "cost.png",
         title=f"{title}: deployment cost (H*), lower is better",
         converged_at=conv,
+        t=summary.extra["H_t"] if timed else None,
     )
     for name, k in (("tessellation_initial.png", 0), ("tessellation_final.png", -1)):
         cells = [env.cell_of(p) for p in pos[k]]
