@@ -127,22 +127,42 @@ def _distributed(
             f"agents as {agents}, into {out}/",
             flush=True,
         )
-    summary, world = _run_async(
-        run_distributed(
-            sc,
-            out=out,
-            clock=clock,
-            agents=agents,
-            seed=args.seed,
-            listen=args.listen,
-            zenoh_config=args.zenoh_config,
-            run_id=args.run_id,
-            on_ready=on_ready,
-            secret=secret,
-            cpus=cpus,
-            hosts=getattr(args, "hosts", None),
+    worlds: list[World] = []
+
+    def ready(world: World) -> None:
+        worlds.append(world)
+        if callable(on_ready):
+            on_ready(world)
+
+    try:
+        summary, world = _run_async(
+            run_distributed(
+                sc,
+                out=out,
+                clock=clock,
+                agents=agents,
+                seed=args.seed,
+                listen=args.listen,
+                zenoh_config=args.zenoh_config,
+                run_id=args.run_id,
+                on_ready=ready,
+                secret=secret,
+                cpus=cpus,
+                hosts=getattr(args, "hosts", None),
+            )
         )
-    )
+    except KeyboardInterrupt:
+        # the world wrote summary.json and trajectories.csv as they stand; the figures of
+        # the run so far go beside them (not the GIF or the recording: a Ctrl-C asks to stop)
+        w = worlds[0] if worlds else None
+        if w is not None and w.summary is not None and w.recorder.positions:
+            print(
+                f"dsd: interrupted; writing the figures of the run so far into {out}/",
+                file=sys.stderr,
+                flush=True,
+            )
+            write_figures(w.env, out, w.summary, w.recorder.positions, sc.robots.radius, sc.method)
+        raise
     rec = world.recorder
     write_figures(world.env, out, summary, rec.positions, sc.robots.radius, sc.method)
     if getattr(args, "animate", False) and rec.positions:

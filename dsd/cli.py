@@ -49,6 +49,7 @@ __all__ = [
 ]
 
 _RESULT_FILES = ("summary.json", "trajectories.csv")
+_RUN_EXTRAS = ("final_poses.yaml", "deployment.gif")  # (the GIF on request: --animate)
 
 
 @contextlib.contextmanager
@@ -130,7 +131,11 @@ def note_compiling() -> None:
 
 
 def prepare_out(out: Path, force: bool) -> None:
-    """Create ``out``; refuse one that holds a previous run unless ``force``."""
+    """Create ``out``; refuse one that holds a previous run unless ``force``, which removes
+    every file a previous run wrote there (its figures and GIF too: left beside a new
+    summary, they told of another run), and nothing else."""
+    from .results import RUN_FIGURES
+
     if out.exists() and not out.is_dir():
         raise DsdError(f"{out}: output path exists and is not a folder")
     old = [f for f in _RESULT_FILES if (out / f).exists()]
@@ -139,6 +144,12 @@ def prepare_out(out: Path, force: bool) -> None:
             f"{out}: holds a previous run ({', '.join(old)}); choose another --out "
             "or pass --force to overwrite it"
         )
+    if old:
+        for name in (*_RESULT_FILES, "summary.json.tmp", *RUN_FIGURES, *_RUN_EXTRAS):
+            try:
+                (out / name).unlink(missing_ok=True)
+            except OSError as err:
+                raise DsdError(f"{out / name}: cannot remove it ({err.strerror})") from err
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".dsd-write-test"

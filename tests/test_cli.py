@@ -187,8 +187,30 @@ def test_a_world_whose_agents_never_come_is_one_line(
         ["world", str(sc.file), "--listen", "tcp/127.0.0.1:0", "--out", str(tmp_path / "w")]
     )
     err = capsys.readouterr().err
-    assert code == 2 and "only 0 of 4 agents joined within 1 s (missing: 0, 1, 2, 3)" in err, err
+    words = "only 0 of 4 agents joined within 1 s (runtime.join_timeout): 0, 1, 2, 3 never asked"
+    assert code == 2 and words in err, err
     assert "Traceback" not in err and "ExceptionGroup" not in err
+
+
+def test_a_join_that_fails_in_the_agents_warm_up_says_why_and_what_to_change(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 38, item 1: on a busy machine the agents' warm-up outlasted the join timeout,
+    and the error named neither the cause nor the fix. Here the warm-up takes 6 s, the join
+    timeout 2 s."""
+    import time
+
+    import agents.robot
+    from tests.agents.helpers import variant
+
+    monkeypatch.setattr(agents.robot, "warm_up", lambda *args: time.sleep(6))
+    sc = variant(tmp_path, "maze", runtime={"join_timeout": 2})
+    code = main(["run", str(sc.file), "--out", str(tmp_path / "w")])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "0, 1, 2, 3 got the map but had not said hello" in err, err
+    assert "--set runtime.join_timeout=300" in err, err
+    assert "Traceback" not in err, err
 
 
 def test_a_map_image_that_is_a_folder_says_so(
@@ -350,3 +372,17 @@ def test_a_fresh_install_runs_agents_as_processes(tmp_path: Path) -> None:
     assert "outcome: converged" in got.stdout
     # the newcomer is told once, by the launcher; the agents found the kernels cached
     assert got.stderr.count("compiling the search kernels") == 1, got.stderr
+
+
+def test_force_removes_what_the_previous_run_wrote_and_nothing_else(tmp_path: Path) -> None:
+    # issue 38, item 5: --force left the previous run's PNGs and GIF beside a new summary
+    from dsd.cli import prepare_out
+    from dsd.results import RUN_FIGURES
+
+    out = tmp_path / "out"
+    out.mkdir()
+    old = ["summary.json", "trajectories.csv", "final_poses.yaml", "deployment.gif"]
+    for name in [*old, *RUN_FIGURES, "my_notes.txt"]:
+        (out / name).write_text("x")
+    prepare_out(out, force=True)
+    assert sorted(p.name for p in out.iterdir()) == ["my_notes.txt"]
