@@ -15,6 +15,7 @@ from .grid import centre_clearance, discretise
 from .gvd import compute_gvd, obstacle_distance
 from .limits import CELL_BYTES, MAX_CELLS
 from .maps import OccupancyMap, load_image, load_ros_map
+from .passages import lost_passages, passage_splits
 from .scenario import Scenario
 
 __all__ = [
@@ -365,6 +366,9 @@ def components(env: Environment) -> tuple[int, NDArray[np.int64]]:
     return int(lab.max()) + 1, lab.reshape(R, C)
 
 
+SHOWN_PASSAGES = 8  # lost passages described one by one; the rest are counted
+
+
 def start_warnings(env: Environment, starts: list[tuple[int, int]]) -> list[str]:
     """What the run will do that the user may not expect (the run still makes sense).
 
@@ -384,9 +388,14 @@ def start_warnings(env: Environment, starts: list[tuple[int, int]]) -> list[str]
             "measured against the map as loaded"
         )
     if occ is not None and env.cell_px is not None:
-        from .passages import lost_passages
-
-        out += [lp.message(env.cell_px, occ.resolution) for lp in lost_passages(env)]
+        splits = passage_splits(env)
+        shown = lost_passages(env, most=SHOWN_PASSAGES, splits=splits)
+        out += [lp.message(env.cell_px, occ.resolution) for lp in shown]
+        if len(splits) > len(shown):
+            out.append(
+                f"... and {len(splits) - len(shown)} more passages lost ({len(splits)} in all; "
+                f"the first {len(shown)} are listed above)"
+            )
     for i, c in enumerate(starts):
         comp = lab[c]
         if not env.vgvd[lab == comp].any():

@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 from .environment import Environment
 from .grid import _graph_components, discretise
 
-__all__ = ["LostPassage", "lost_passages"]
+__all__ = ["LostPassage", "lost_passages", "passage_splits"]
 
 
 @dataclass(frozen=True)
@@ -87,8 +87,25 @@ def _pixel_cells(shape_px: tuple[int, int], grid_shape: tuple[int, int], p: int)
     return rows[:, None] * C + cols[None, :]
 
 
-def lost_passages(env: Environment, *, most: int = 8) -> list[LostPassage]:
-    """Every split of a robot-safe component by the cell graph (at most ``most``).
+#: a split: where, the cell graph's component labels, the two components, their sizes
+Split = tuple[tuple[float, float], NDArray[np.int64], int, int, dict[int, int]]
+
+
+def lost_passages(
+    env: Environment, *, most: int = 8, splits: list[Split] | None = None
+) -> list[LostPassage]:
+    """The first ``most`` splits of a robot-safe component by the cell graph (of
+    ``splits``, default :func:`passage_splits`, which finds them all), each with where it
+    is and which cell size keeps it."""
+    if splits is None:
+        splits = passage_splits(env)
+    return [_passage(env, *split) for split in splits[:most]]
+
+
+def passage_splits(env: Environment) -> list[Split]:
+    """Every split of a robot-safe component by the cell graph: ``(xy, components, big,
+    small, sizes)``, cheap to find (what a split costs to describe is its keeping cell
+    size, :func:`lost_passages`).
 
     A passage is a piece of robot-safe pixels outside every free cell that touches cells of
     two cell-graph components; its position is the piece's centroid. A split no such piece
@@ -98,15 +115,17 @@ def lost_passages(env: Environment, *, most: int = 8) -> list[LostPassage]:
     if env.gvd is None or env.occupancy is None or env.cell_px is None:
         return []
     gvd, occ, p = env.gvd, env.occupancy, env.cell_px
-    labels_px, _n = ndi.label(gvd.safe, structure=np.ones((3, 3), dtype=bool))
+    eight = np.ones((3, 3), dtype=bool)
+    labels_px, _n = ndi.label(gvd.safe, structure=eight)
     comp = _components(env.free, env.edges)
     safe_of = _cell_safe_labels(env.free, labels_px, occ.shape, p)
     cell_of_px = _pixel_cells(occ.shape, env.shape, p)
     comp_px = np.where(env.free.ravel()[cell_of_px], comp.ravel()[cell_of_px], -1)
-    pieces, _n_pieces = ndi.label(gvd.safe & (comp_px < 0), structure=np.ones((3, 3), dtype=bool))
+    pieces, _n_pieces = ndi.label(gvd.safe & (comp_px < 0), structure=eight)
+    boxes = ndi.find_objects(pieces)
     res = occ.resolution
-    H = occ.shape[0]
-    out: list[LostPassage] = []
+    H, W = occ.shape
+    out: list[Split] = []
     for k in np.unique(safe_of[env.free]):
         if k == 0:
             continue
@@ -117,12 +136,19 @@ def lost_passages(env: Environment, *, most: int = 8) -> list[LostPassage]:
         joined: set[tuple[int, int]] = set()
         in_k = np.unique(pieces[(labels_px == k) & (pieces > 0)])
         for piece in in_k:
-            m = pieces == piece
-            ring = ndi.binary_dilation(m, structure=np.ones((3, 3), dtype=bool)) & ~m
-            touch = sorted({int(c) for c in np.unique(comp_px[ring]) if c >= 0 and c in size_of})
+            box = boxes[piece - 1]
+            assert box is not None
+            # the piece's box, one pixel wider each way: its ring lies inside
+            r0, r1 = max(box[0].start - 1, 0), min(box[0].stop + 1, H)
+            c0, c1 = max(box[1].start - 1, 0), min(box[1].stop + 1, W)
+            m = pieces[r0:r1, c0:c1] == piece
+            ring = ndi.binary_dilation(m, structure=eight) & ~m
+            near = comp_px[r0:r1, c0:c1][ring]
+            touch = sorted({int(c) for c in np.unique(near) if c >= 0 and c in size_of})
             if len(touch) < 2:
                 continue
             pr, pc = np.nonzero(m)
+            pr, pc = pr + r0, pc + c0
             xy = (float((pc.mean() + 0.5) * res), float((H - pr.mean() - 0.5) * res))
             for i, a in enumerate(touch):
                 for b in touch[i + 1 :]:
@@ -130,9 +156,7 @@ def lost_passages(env: Environment, *, most: int = 8) -> list[LostPassage]:
                         continue
                     joined.add((a, b))
                     big, small = sorted((a, b), key=lambda c: -size_of[c])
-                    out.append(_passage(env, xy, comp, big, small, size_of))
-                    if len(out) >= most:
-                        return out
+                    out.append((xy, comp, big, small, size_of))
         # splits that no uncovered piece explains: the closest cells of the two sides
         order = sorted(size_of, key=lambda c: -size_of[c])
         main = order[0]
@@ -146,9 +170,7 @@ def lost_passages(env: Environment, *, most: int = 8) -> list[LostPassage]:
             j = int(np.argmin(d))
             a_xy, b_xy = main_xy[int(nearest[j])], side_xy[j]
             xy = (float((a_xy[0] + b_xy[0]) / 2), float((a_xy[1] + b_xy[1]) / 2))
-            out.append(_passage(env, xy, comp, main, side, size_of))
-            if len(out) >= most:
-                return out
+            out.append((xy, comp, main, side, size_of))
     return out
 
 

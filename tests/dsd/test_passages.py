@@ -86,3 +86,22 @@ def test_a_passage_narrower_than_a_cell_is_named_with_the_cell_size_that_keeps_i
     _n2, lab2 = components(env2)
     c2 = start_cells(again, env2)
     assert lab2[c2[0]] == lab2[c2[1]]
+
+
+def test_past_the_eighth_lost_passage_the_warnings_say_how_many_there_are(
+    tmp_path: Path,
+) -> None:
+    # issue 38, item 6: the warnings stopped at 8 without saying how many there were
+    free = np.zeros((240, 600), bool)
+    free[100:140, 20:580] = True  # a hall of 2 cells' height
+    for k in range(6):  # six rooms above it and six below, each behind a 0.12 m corridor
+        x = 30 + 90 * k
+        free[20:80, x : x + 60] = True
+        free[80:100, x + 24 : x + 36] = True
+        free[160:220, x : x + 60] = True
+        free[140:160, x + 24 : x + 36] = True
+    sc = load_scenario(_scenario(tmp_path, free, cell_px=20, starts=[[3.0, 1.2]]))
+    env = build_environment(sc)
+    warns = start_warnings(env, start_cells(sc, env))
+    assert sum("passage lost near" in w for w in warns) == 8
+    assert any("and 4 more passages lost (12 in all" in w for w in warns), warns
