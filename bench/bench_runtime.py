@@ -179,6 +179,12 @@ def _scale_run(sc: Scenario, n: int, agents: str) -> dict:
         f"world mailbox high-water {msgs['world_mailbox_high_water']}, dropped "
         f"{msgs['world_mailbox_dropped']}"
     )
+    # the data plane's fan-out (issue 33): copies the world made per pose it received
+    fanout = msgs["copies"] / max(msgs["sent"], 1)
+    print(
+        f"  copies per pose {fanout:.1f} ({msgs['copies']} copies of {msgs['sent']} poses; "
+        f"issue 33's target: O(neighbours), <= 30 at 1000 agents)"
+    )
     print(
         f"  decisions per agent per second {rate:.2f} (asked: {sc.runtime.agent_hz:g}, "
         f"target >= 9: {'ok' if rate >= 9 else 'MISSED'}; one decision thread per process)"
@@ -198,6 +204,7 @@ def _scale_run(sc: Scenario, n: int, agents: str) -> dict:
         "lag": lag,
         "delivered": delivered,
         "decisions_per_agent_s": rate,
+        "copies_per_pose": fanout,
         "cpu_s": cpu,
         "cpu_children_s": cpu_children,
         "rss_mib": ru1.ru_maxrss / 1024,

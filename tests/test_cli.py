@@ -69,6 +69,7 @@ def test_unwritable_output_folder_is_one_clear_line(
     assert code == 2 and err.count("\n") == 1 and "a-file" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_a_previous_run_is_never_overwritten_silently(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -177,6 +178,7 @@ def test_bad_arguments_are_one_line_exit_2_and_nothing_written(
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_a_world_whose_agents_never_come_is_one_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -192,18 +194,19 @@ def test_a_world_whose_agents_never_come_is_one_line(
     assert "Traceback" not in err and "ExceptionGroup" not in err
 
 
+@pytest.mark.slow
 def test_a_join_that_fails_in_the_agents_warm_up_says_why_and_what_to_change(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Issue 38, item 1: on a busy machine the agents' warm-up outlasted the join timeout,
-    and the error named neither the cause nor the fix. Here the warm-up takes 6 s, the join
+    and the error named neither the cause nor the fix. Here the warm-up takes 4 s, the join
     timeout 2 s."""
     import time
 
     import agents.robot
     from tests.agents.helpers import variant
 
-    monkeypatch.setattr(agents.robot, "warm_up", lambda *args: time.sleep(6))
+    monkeypatch.setattr(agents.robot, "warm_up", lambda *args: time.sleep(4))
     sc = variant(tmp_path, "maze", runtime={"join_timeout": 2})
     code = main(["run", str(sc.file), "--out", str(tmp_path / "w")])
     err = capsys.readouterr().err
@@ -262,6 +265,7 @@ def test_watch_before_any_world_waits_then_says_what_it_waited_for(
     assert ".rs:" not in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_dsd_run_prints_the_endpoint_it_bound_and_its_run_id(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -386,3 +390,33 @@ def test_force_removes_what_the_previous_run_wrote_and_nothing_else(tmp_path: Pa
         (out / name).write_text("x")
     prepare_out(out, force=True)
     assert sorted(p.name for p in out.iterdir()) == ["my_notes.txt"]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
+def test_the_first_command_succeeds_on_a_fresh_install_of_a_busy_machine(tmp_path: Path) -> None:
+    """Issue 38, item 1: the README's first command (``dsd run`` of the simple room, agents as
+    tasks) on an empty numba cache, with four CPU-bound processes beside it on this 2-core
+    machine, failed after 3 min: the agents compiled the kernels while the world's join
+    timeout ran. Measured with the fix: 3 min 3 s, 71.6 s of CPU, exit 0."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.test_readme import readme_commands
+
+    first = readme_commands()[0].split("&&")[-1].split()
+    assert first[0].endswith("dsd") and first[1] == "run"
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(4)]
+    try:
+        env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+        got = subprocess.run(
+            [sys.executable, "-m", "agents.cli", *first[1:-3], "--out", str(tmp_path / "out")],
+            cwd=ROOT, env=env, capture_output=True, text=True, timeout=1100, check=False,
+        )  # fmt: skip
+    finally:
+        for p in busy:
+            p.kill()
+            p.wait()
+    assert got.returncode == 0, got.stdout + got.stderr
+    assert "outcome: converged" in got.stdout

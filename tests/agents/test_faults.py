@@ -155,6 +155,7 @@ def test_a_realtime_robot_tracks_itself_with_its_motion_and_its_fixes(tmp_path: 
     assert max(errs[-10:]) < 0.5 * sigma and c == b
 
 
+@pytest.mark.slow
 @pytest.mark.asyncio
 @pytest.mark.parametrize("seed", [0, 1])
 async def test_noise_of_half_a_cell_still_comes_to_rest_safely(tmp_path: Path, seed: int) -> None:

@@ -91,6 +91,7 @@ def test_confined_covers_every_thread_and_gives_each_its_own_set_back() -> None:
         t.join()
 
 
+@pytest.mark.slow
 @needs_affinity
 @pytest.mark.asyncio
 async def test_a_lockstep_run_is_kept_to_one_cpu_and_gives_it_back(tmp_path: Path) -> None:

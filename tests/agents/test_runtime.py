@@ -51,6 +51,7 @@ def cells_per_iteration(world: World) -> list[list[tuple[int, int]]]:
     return [[world.env.cell_of(p) for p in pts] for pts in world.recorder.positions]
 
 
+@pytest.mark.slow
 @pytest.mark.asyncio
 async def test_world_and_agents_on_the_in_memory_bus() -> None:
     sc = load_scenario(SCENARIOS / "maze.yaml")
@@ -232,6 +233,7 @@ async def test_two_runs_on_one_network_do_not_cross_talk(tmp_path: Path) -> None
     assert seen == {"runA": {keys.state("runA")}, "runB": {keys.state("runB")}}
 
 
+@pytest.mark.slow
 def test_state_messages_describe_the_run(tmp_path: Path) -> None:
     sc = load_scenario(SCENARIOS / "maze.yaml")
     states: list[State] = []
@@ -254,6 +256,7 @@ def test_state_messages_describe_the_run(tmp_path: Path) -> None:
     assert np.allclose([s.H for s in states], ref.H)
 
 
+@pytest.mark.slow
 @pytest.mark.asyncio
 async def test_a_run_id_already_on_the_network_is_refused(tmp_path: Path) -> None:
     # issue 16, item 6: a second world of one run id took the first one's robots as its own
@@ -313,6 +316,7 @@ def test_warming_up_a_map_without_a_roadmap_or_without_cells_off_it() -> None:
         warm_up(env, rule, (10, 11))  # nothing to take the path from, or no way off: no error
 
 
+@pytest.mark.slow
 @pytest.mark.asyncio
 async def test_a_late_agent_is_timed_out_and_the_world_says_so(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]

@@ -13,6 +13,7 @@ import dsd
 from tests.conftest import ROOT, SCENARIOS
 
 
+@pytest.mark.slow
 def test_run_returns_the_summary_and_the_samples_as_arrays() -> None:
     res = dsd.run(SCENARIOS / "maze.yaml", **{"run.max_iterations": 5})
     assert res.summary.outcome == "max_iterations" and res.summary.iterations == 5
@@ -39,6 +40,7 @@ def test_run_takes_a_document_and_underscored_overrides() -> None:
         dsd.run(doc, engine="warp")
 
 
+@pytest.mark.slow
 def test_the_zenoh_engine_equals_the_reference() -> None:
     ref = dsd.run(SCENARIOS / "maze.yaml")
     res = dsd.run(SCENARIOS / "maze.yaml", engine="zenoh", clock="lockstep")
@@ -64,6 +66,7 @@ def test_importing_the_library_imports_neither_asyncio_nor_zenoh() -> None:
     assert out.stdout.strip() == "[]", out.stdout
 
 
+@pytest.mark.slow
 def test_the_notebook_walkthrough_runs(monkeypatch: pytest.MonkeyPatch) -> None:
     # issue 15, item 5: docs/notebook.md is run, block by block, as a reader would
     import re
@@ -78,6 +81,7 @@ def test_the_notebook_walkthrough_runs(monkeypatch: pytest.MonkeyPatch) -> None:
         exec(compile(block, "docs/notebook.md", "exec"), scope)
 
 
+@pytest.mark.slow
 def test_faults_are_refused_by_the_engine_that_cannot_inject_them_and_run_on_the_one_that_can(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

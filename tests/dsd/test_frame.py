@@ -102,6 +102,7 @@ def test_a_start_in_unknown_space_says_unknown(tmp_path: Path) -> None:
         start_cells(sc, env)
 
 
+@pytest.mark.slow
 def test_inspect_draws_bad_starts_instead_of_refusing(tmp_path: Path) -> None:
     doc = _warehouse()
     doc["robots"]["positions"][1] = [1.0, 18.0]

@@ -45,6 +45,7 @@ def _trajectories(folder: Path) -> dict[tuple[int, int], tuple[float, float]]:
         }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", ["reference", "zenoh"])
 def test_a_run_recorded_as_mcap_reads_back(tmp_path: Path, engine: str) -> None:
     from agents.cli import main

@@ -106,6 +106,7 @@ def test_cli_run_writes_every_figure_and_refuses_to_overwrite(tmp_path: Path) ->
     assert again.returncode == 2 and "previous run" in again.stderr
 
 
+@pytest.mark.slow
 def test_cli_inspect(tmp_path: Path) -> None:
     p = _dsd("inspect", str(SCENARIOS / "depot.yaml"), "--out", str(tmp_path))
     assert p.returncode == 0, p.stderr

@@ -163,6 +163,7 @@ def _repartition_moves(env, cells, ids, decisions) -> int:
     return n
 
 
+@pytest.mark.slow
 def test_H_never_rises_while_robots_take_repartition_steps_in_the_same_round() -> None:
     # Random maps with every robot on the VGVD and no collision rule: every round's moves
     # are descent or re-partition steps, several of them at once. H* must fall whenever

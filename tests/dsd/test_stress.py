@@ -123,12 +123,14 @@ def _check(runs) -> None:  # type: ignore[no-untyped-def]
         assert all(rec.on_vgvd and rec.blocked_by is None for rec in r.outcome.robots)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["paper_simple_room", "aws_small_warehouse", "narrow_corridor"])
 def test_small_battery_every_robot_deploys(name: str) -> None:
     sc = load_scenario(SCENARIOS / f"{name}.yaml")
     _check(run_battery(sc, range(3)))
 
 
+@pytest.mark.slow
 def test_thirty_robots_packed_in_the_warehouse_deploy() -> None:
     # 0.3 m cells, 30 robots of 0.2 m packed. Seed 2 used to step back and forth for ever
     # (one order of the right of way for all pairs); with that mended, seed 3 waited for
@@ -149,6 +151,7 @@ def test_robots_too_large_for_their_room_rest_pressed_against_each_other() -> No
     assert max(r.iterations for r in runs) < 100
 
 
+@pytest.mark.slow
 def test_a_battery_in_two_processes_is_the_same_battery() -> None:
     sc = load_scenario(SCENARIOS / "narrow_corridor.yaml")
     assert run_battery(sc, range(1), jobs=2) == run_battery(sc, range(1))  # one run each

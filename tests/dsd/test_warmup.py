@@ -50,6 +50,7 @@ print(json.dumps({"warm": sorted({n for n, _ in warm}),
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "method", ["gvd", pytest.param("geodesic", marks=pytest.mark.slow), "euclidean"]
 )
