@@ -14,6 +14,7 @@ import contextlib
 import logging
 import signal
 import sys
+import time
 from collections.abc import Coroutine, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -134,6 +135,7 @@ def _distributed(
         if callable(on_ready):
             on_ready(world)
 
+    started = time.time()
     try:
         summary, world = _run_async(
             run_distributed(
@@ -186,6 +188,8 @@ def _distributed(
         summary,
         sc.robots.radius,
         sc.method,
+        started=started,
+        scenario=sc.file,
         times=rec.times if clock != "lockstep" else None,
         alive=rec.alive,
         modes=rec.modes,

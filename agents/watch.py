@@ -289,8 +289,14 @@ def _serve(
     except Exception as err:  # the port is taken, say
         raise DsdError(f"--foxglove {port}: cannot serve there ({err})") from err
     scene = FoxgloveScene(
-        ctx, env, cfg.radius, method=getattr(cfg, "method", "gvd"), ids=range(cfg.n_robots)
+        ctx,
+        env,
+        cfg.radius,
+        method=getattr(cfg, "method", "gvd"),
+        ids=range(cfg.n_robots),
+        epoch=time.time(),  # re-anchored at the first state: its time is the run's
     )
+    anchored = False
     if on_serving is not None:
         on_serving(server.port)
     last_k = -1
@@ -300,6 +306,8 @@ def _serve(
         while not feed.ended.is_set() and (t_end is None or time.monotonic() < t_end):
             time.sleep(1.0 / fps)
             st = feed.newest()
+            if st is not None and not anchored:
+                scene.epoch, anchored = time.time() - st.time, True  # log times: wall clock
             if want_env.is_set():
                 want_env.clear()
                 scene.environment(st.time if st is not None else 0.0)

@@ -16,6 +16,7 @@ import json
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -213,6 +214,7 @@ def run_reference(args: argparse.Namespace) -> int:
         f"dsd: running {sc.name} ({sc.n_robots} robots) with the {args.engine} engine into {out}/",
         flush=True,
     )
+    started = time.time()
     with interrupt_flag() as stop:
         summary, run, env = run_scenario_reference(sc, out, should_stop=stop.is_set)
     positions = [env.centres(c) for c in run.cells]
@@ -236,6 +238,8 @@ def run_reference(args: argparse.Namespace) -> int:
         summary,
         sc.robots.radius,
         sc.method,
+        started=started,
+        scenario=sc.file,
         modes=[None] + [[d.mode for d in ds] for ds in run.decisions],
     )
     if not summary.finished:
@@ -403,14 +407,46 @@ def write_recording(
     summary: Summary,
     radius: float,
     method: str,
+    *,
+    started: float,
+    scenario: Path | None = None,
     **samples: object,
 ) -> None:
-    """``--mcap FILE``: the run's MCAP recording (after the run: recording never slows it)."""
+    """``--mcap FILE``: the run's MCAP recording (after the run: recording never slows it).
+    Its log times start at ``started`` (the Unix time the run was started), and a metadata
+    record ``dsd`` says what ran: scenario, seed, engine, method, outcome, dsd's version."""
     if path is None:
         return
+    from importlib.metadata import PackageNotFoundError, version
+
     from .recording import write_mcap
 
-    counts = write_mcap(path, env, positions, summary.H, radius, method=method, **samples)  # type: ignore[arg-type]
+    try:
+        dsd_version = version("dsd")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        dsd_version = "unknown"
+    meta = {
+        "scenario": summary.scenario,
+        "scenario_file": str(scenario) if scenario is not None else "",
+        "seed": str(summary.seed),
+        "engine": summary.engine,
+        "method": method,
+        "robots": str(summary.robots),
+        "outcome": summary.outcome or summary.stop_reason,
+        "dsd_version": dsd_version,
+        "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started)),
+    }
+    counts = write_mcap(
+        path,
+        env,
+        positions,
+        summary.H,
+        radius,
+        method=method,
+        epoch=started,
+        metadata=meta,
+        **samples,  # type: ignore[arg-type]
+    )
     print(
         f"dsd: recording in {path} ({sum(counts.values())} messages; open it in Foxglove: "
         "Open local file)"

@@ -25,7 +25,7 @@ the reference engine, seconds since the start under the realtime clock.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -122,8 +122,12 @@ class FoxgloveScene:
         *,
         method: str = "gvd",
         ids: Sequence[int],
+        epoch: float = 0.0,
     ) -> None:
         fg = _sdk()
+        #: wall-clock seconds (Unix time) of the run's time 0: every log time and stamp is
+        #: ``epoch + t`` (with 0, a recording's timeline starts at 1970-01-01)
+        self.epoch = float(epoch)
         from foxglove import messages
 
         from .methods import decision_environment
@@ -163,7 +167,7 @@ class FoxgloveScene:
         }
 
     def _log(self, topic: str, msg: Any, t: float) -> None:
-        self.ch[topic].log(msg, log_time=_ns(t))
+        self.ch[topic].log(msg, log_time=_ns(self.epoch + t))
         self.counts[topic] += 1
 
     def environment(self, t: float) -> None:
@@ -174,10 +178,10 @@ class FoxgloveScene:
             ("vgvd", env.vgvd.astype(np.uint8)),
             ("density", env.density.astype(np.float32)),
         ]
-        self._log("/map", _grid(m, t, env.cell_size, layers), t)
+        self._log("/map", _grid(m, self.epoch + t, env.cell_size, layers), t)
         if env.gvd is not None and env.occupancy is not None:
             gvd = [("gvd", env.gvd.mask.astype(np.uint8))]
-            self._log("/gvd", _grid(m, t, env.occupancy.resolution, gvd), t)
+            self._log("/gvd", _grid(m, self.epoch + t, env.occupancy.resolution, gvd), t)
 
     def sample(
         self,
@@ -194,7 +198,7 @@ class FoxgloveScene:
         pts = np.asarray(points, dtype=np.float64)
         n = pts.shape[0]
         live = np.ones(n, bool) if alive is None else np.asarray(alive, bool)
-        sec, nsec = divmod(_ns(t), 1_000_000_000)
+        sec, nsec = divmod(_ns(self.epoch + t), 1_000_000_000)
         stamp = m.Timestamp(sec=sec, nsec=nsec)
         entities = []
         for i in range(n):
@@ -245,7 +249,7 @@ class FoxgloveScene:
             robot_of = np.array([idv[i] for i in in_run], dtype=np.int64)
             owner = np.where(owner >= 0, robot_of[np.maximum(owner, 0)], -1)
             if self._last_owner is None or not np.array_equal(owner, self._last_owner):
-                grid = _grid(m, t, env.cell_size, [("owner", owner.astype(np.int16))])
+                grid = _grid(m, self.epoch + t, env.cell_size, [("owner", owner.astype(np.int16))])
                 self._log("/tessellation", grid, t)
                 self._last_owner = owner
         self._log("/metrics", {"iteration": int(k), "time": float(t), "H": float(H)}, t)
@@ -265,9 +269,13 @@ def write_mcap(
     modes: Sequence[Sequence[str | None] | None] | None = None,
     method: str = "gvd",
     ids: Sequence[int] | None = None,
+    epoch: float = 0.0,
+    metadata: Mapping[str, str] | None = None,
 ) -> dict[str, int]:
     """Write the run (one sample per entry of ``positions``) to ``path``; returns the number
-    of messages per topic."""
+    of messages per topic. ``epoch``: the Unix time of the run's time 0 (log times are
+    ``epoch + t``); ``metadata``: written as one metadata record named ``dsd`` (scenario,
+    seed, version, ...)."""
     fg = _sdk()
     n_samples = len(positions)
     if n_samples == 0:
@@ -276,10 +284,12 @@ def write_mcap(
     n = positions[0].shape[0]
     ctx = fg.Context()  # its own: nothing else logs into this file
     scene = FoxgloveScene(
-        ctx, env, radius, method=method, ids=list(range(n)) if ids is None else ids
+        ctx, env, radius, method=method, ids=list(range(n)) if ids is None else ids, epoch=epoch
     )
     path.parent.mkdir(parents=True, exist_ok=True)
-    with fg.open_mcap(str(path), allow_overwrite=True, context=ctx):
+    with fg.open_mcap(str(path), allow_overwrite=True, context=ctx) as writer:
+        if metadata:
+            writer.write_metadata("dsd", {str(k): str(v) for k, v in metadata.items()})
         scene.environment(ts[0])
         for k in range(n_samples):
             scene.sample(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import time
 from pathlib import Path
 
 import pytest
@@ -51,6 +52,7 @@ def test_a_run_recorded_as_mcap_reads_back(tmp_path: Path, engine: str) -> None:
     from agents.cli import main
 
     out = tmp_path / "run"
+    before = time.time()
     argv = ["run", str(SCENARIOS / "maze.yaml"), "--engine", engine, "--out", str(out)]
     assert main([*argv, "--mcap", str(tmp_path / "run.mcap")]) == 0
     schemas, msgs = _read(tmp_path / "run.mcap")
@@ -65,8 +67,16 @@ def test_a_run_recorded_as_mcap_reads_back(tmp_path: Path, engine: str) -> None:
     assert len(msgs["/robots"]) == len(msgs["/robots/poses"]) == len(msgs["/metrics"]) == samples
     assert 1 <= len(msgs["/tessellation"]) <= samples  # only when the cells change
     assert [m["H"] for _, m in msgs["/metrics"]] == summary["H"]
-    # simulated time: iteration k at k seconds
-    assert [t for t, _ in msgs["/robots/poses"]] == [k * 10**9 for k in range(samples)]
+    # iteration k at k seconds after the run started, on the wall clock (issue 38, item 3:
+    # the timeline started at 1970-01-01)
+    t0 = msgs["/robots/poses"][0][0]
+    assert abs(t0 / 1e9 - before) < 300
+    assert [t - t0 for t, _ in msgs["/robots/poses"]] == [k * 10**9 for k in range(samples)]
+    with (tmp_path / "run.mcap").open("rb") as f:
+        records = {m.name: m.metadata for m in mcap_reader.make_reader(f).iter_metadata()}
+    meta = records["dsd"]
+    assert meta["scenario"] == "maze" and meta["seed"] == str(summary["seed"])
+    assert meta["dsd_version"] not in ("", "unknown") and meta["outcome"] == summary["outcome"]
     traj = _trajectories(out)
     k = samples // 2
     _, poses = msgs["/robots/poses"][k]
