@@ -33,6 +33,7 @@ from typing import Any
 import yaml
 
 from dsd.errors import DsdError
+from dsd.limits import read_limited
 from dsd.record import write_summary
 from dsd.sweep import Sweep, SweepRun
 from dsd.sweep_results import plot_sweep, result_row, write_runs_csv, write_summary_md
@@ -41,12 +42,20 @@ __all__ = ["local_cluster", "run_sweep"]
 
 log = logging.getLogger("dsd.experiment")
 
+_MAX_SUMMARY_BYTES = 64 << 20  # a summary holds H* per sample: 64 MiB is millions of them
+
+
+def _json(path: Path) -> Any:
+    """A JSON file of a sweep's folder, read as every input is (:mod:`dsd.limits`: a
+    regular file of bounded size), or None if it is missing, not one or not JSON."""
+    try:
+        return json.loads(read_limited(path, max_bytes=_MAX_SUMMARY_BYTES))
+    except (DsdError, ValueError):
+        return None
+
 
 def _finished(folder: Path) -> dict[str, Any] | None:
-    try:
-        s = json.loads((folder / "summary.json").read_text())
-    except (OSError, ValueError):
-        return None
+    s = _json(folder / "summary.json")
     return s if isinstance(s, dict) and s.get("finished") else None
 
 
@@ -266,9 +275,8 @@ def run_sweep(
     out.mkdir(parents=True, exist_ok=True)
     ident = out / "sweep.json"
     if ident.exists():
-        try:
-            old = json.loads(ident.read_text())
-        except ValueError:
+        old = _json(ident)
+        if not isinstance(old, dict):
             old = {}
         if old.get("digest") != sweep.digest and not force:
             raise DsdError(

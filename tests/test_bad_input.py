@@ -188,3 +188,19 @@ def test_an_unwritable_numba_cache_is_one_line_and_dsd_still_runs(tmp_path: Path
     assert "numba cannot write its cache" in res.stderr, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1, res.stderr
     assert res.stdout.startswith("cells "), res.stdout
+
+
+@pytest.mark.timeout(30)
+def test_a_sweep_folder_whose_summary_is_a_fifo_is_a_run_to_do_again(
+    tmp_path: Path, fifo: Path
+) -> None:
+    """A sweep resumes from its folder: what it reads there is bounded like any input."""
+    from agents.experiment import _finished
+
+    run = tmp_path / "runs" / "r0"
+    run.mkdir(parents=True)
+    (run / "summary.json").symlink_to(fifo)
+    assert _finished(run) is None
+    (run / "summary.json").unlink()
+    (run / "summary.json").write_text('{"finished": true, "H": [1.0]}')
+    assert _finished(run) == {"finished": True, "H": [1.0]}

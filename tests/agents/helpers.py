@@ -27,3 +27,14 @@ def variant(tmp: Path, name: str, **sections: dict[str, Any]) -> Scenario:
     p = tmp / f"{name}-variant.yaml"
     p.write_text(yaml.safe_dump(doc))
     return load_scenario(p)
+
+
+def until_iteration(world: Any, k: int, *, timeout: float = 60.0, poll: float = 0.001) -> bool:
+    """(A thread beside a run.) Wait until ``world`` has reached iteration or tick ``k``, at
+    most ``timeout`` s; whether it did."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while world.k < k and time.monotonic() < deadline:
+        time.sleep(poll)
+    return world.k >= k

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +27,7 @@ from agents.world.clocks import MISSED_STEPS
 from agents.world.links import MAX_UP_BYTES
 from agents.world.localisation import Localiser
 from dsd import build_environment, load_scenario, run_scenario_reference, start_cells
+from tests.agents.helpers import until_iteration
 from tests.conftest import SCENARIOS
 
 MEGABYTE_BEATS = 300
@@ -44,9 +44,7 @@ async def test_correctly_tagged_megabytes_never_reach_the_worlds_mailbox(tmp_pat
     def flood(world: World) -> None:
         bus = open_bus(mode="client", connect=world.endpoint)
         try:
-            deadline = time.monotonic() + 60
-            while world.k < 2 and time.monotonic() < deadline:
-                time.sleep(0.005)
+            until_iteration(world, 2, poll=0.005)
             assert world.keys is not None
             key = keys.up(world.run_id, 1)
             body = encode(Beat(1)) + bytes(1 << 20)  # a beat, padded to a megabyte

@@ -25,6 +25,7 @@ from agents.messages import MAX_MESSAGE_BYTES, Decided, Deliver, Pose, Stop, Tic
 from agents.transport import open_bus
 from agents.world import World
 from dsd import load_scenario, run_scenario_reference
+from tests.agents.helpers import until_iteration
 from tests.agents.test_virtual import _behaviour
 from tests.conftest import SCENARIOS
 
@@ -84,9 +85,7 @@ def attack(world: World, done: threading.Event) -> None:
                 tokens.append(bus.token(k))
             except Exception:  # a key Zenoh itself refuses is no attack vector
                 pass
-        deadline = time.monotonic() + 60
-        while world.k < 3 and time.monotonic() < deadline:
-            time.sleep(0.001)  # withdrawn once every robot is in the run
+        until_iteration(world, 3)
         for t in tokens:
             t.undeclare()
         for data in payloads(n):
@@ -105,9 +104,7 @@ def attack(world: World, done: threading.Event) -> None:
         bus.publish(keys.up(run, 1), seal_counted(k1, keys.up(run, 1), 2**40, as2))
         # ... and, as itself, that it stands elsewhere, with a sequence number so high that
         # it would also shut out robot 1's real poses as replays if it were taken
-        deadline = time.monotonic() + 60
-        while world.k < 5 and time.monotonic() < deadline:
-            time.sleep(0.001)
+        until_iteration(world, 5)
         k = world.k
         lie = encode(Pose(1, 2**41, k, float(k), (5, 5), (2.0, 2.0)))
         bus.publish(keys.up(run, 1), seal_counted(k1, keys.up(run, 1), 2**41, lie))
@@ -197,9 +194,7 @@ async def test_a_held_token_does_not_hide_a_real_crash() -> None:
         bus = open_bus(mode="client", connect=world.endpoint)
         try:
             tok = bus.token(keys.alive(world.run_id, 3))
-            deadline = time.monotonic() + 60
-            while world.k < 5 and time.monotonic() < deadline:
-                time.sleep(0.005)
+            until_iteration(world, 5, poll=0.005)
             procs = world.processes  # type: ignore[attr-defined]
             os.kill(procs[3].pid, signal.SIGKILL)
             killed.append(time.monotonic())
@@ -266,9 +261,7 @@ async def test_a_decided_whose_pose_lies_is_dropped_command_and_all(tmp_path: Pa
         def lie() -> None:
             bus = open_bus(mode="client", connect=world.endpoint)
             try:
-                deadline = time.monotonic() + 60
-                while world.k < 20 and time.monotonic() < deadline:
-                    time.sleep(0.001)
+                until_iteration(world, 20)
                 assert world.keys is not None
                 key, k = keys.up(world.run_id, 1), world.k
                 msg = Decided(1, 2**41, k, float(k), (5, 5), (2.0, 2.0), (5, 6), "gradient")
