@@ -163,10 +163,26 @@ def _distributed(
                 file=sys.stderr,
                 flush=True,
             )
-            write_figures(w.env, out, w.summary, w.recorder.positions, sc.robots.radius, sc.method)
+            write_figures(
+                w.env,
+                out,
+                w.summary,
+                w.recorder.positions,
+                sc.robots.radius,
+                sc.method,
+                getattr(args, "figures", ()),
+            )
         raise
     rec = world.recorder
-    write_figures(world.env, out, summary, rec.positions, sc.robots.radius, sc.method)
+    write_figures(
+        world.env,
+        out,
+        summary,
+        rec.positions,
+        sc.robots.radius,
+        sc.method,
+        getattr(args, "figures", ()),
+    )
     if getattr(args, "animate", False) and rec.positions:
         from dsd.animate import write_gif
 
@@ -462,6 +478,7 @@ def _add_world(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None)
     p.add_argument("--force", action="store_true")
     p.add_argument("--animate", action="store_true", help="also write deployment.gif")
+    core_cli.add_figures(p)
     p.add_argument("--mcap", type=Path, default=None, metavar="FILE", help="MCAP recording")
     core_cli.add_set(p)
     _zenoh_args(p)

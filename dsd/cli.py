@@ -146,7 +146,10 @@ def prepare_out(out: Path, force: bool) -> None:
             "or pass --force to overwrite it"
         )
     if old:
-        for name in (*_RESULT_FILES, "summary.json.tmp", *RUN_FIGURES, *_RUN_EXTRAS):
+        from .plotting import VECTOR_FORMATS
+
+        vector = [str(Path(f).with_suffix(f".{e}")) for e in VECTOR_FORMATS for f in RUN_FIGURES]
+        for name in (*_RESULT_FILES, "summary.json.tmp", *RUN_FIGURES, *vector, *_RUN_EXTRAS):
             try:
                 (out / name).unlink(missing_ok=True)
             except OSError as err:
@@ -218,7 +221,9 @@ def run_reference(args: argparse.Namespace) -> int:
     with interrupt_flag() as stop:
         summary, run, env = run_scenario_reference(sc, out, should_stop=stop.is_set)
     positions = [env.centres(c) for c in run.cells]
-    write_figures(env, out, summary, positions, sc.robots.radius, sc.method)
+    write_figures(
+        env, out, summary, positions, sc.robots.radius, sc.method, getattr(args, "figures", ())
+    )
     if getattr(args, "animate", False):
         from .animate import write_gif
 
@@ -390,6 +395,7 @@ def add_run(p: argparse.ArgumentParser, engines: Sequence[str] = ("reference",))
     p.add_argument(
         "--animate", action="store_true", help="also write deployment.gif (after the run)"
     )
+    add_figures(p)
     p.add_argument(
         "--mcap",
         type=Path,
@@ -450,6 +456,30 @@ def write_recording(
     print(
         f"dsd: recording in {path} ({sum(counts.values())} messages; open it in Foxglove: "
         "Open local file)"
+    )
+
+
+def figure_formats(text: str) -> tuple[str, ...]:
+    """``--figures``: ``png`` (always written), ``pdf``, ``svg``, comma-separated; the
+    formats to write besides PNG."""
+    from .plotting import VECTOR_FORMATS
+
+    asked = [f.strip().lower() for f in text.split(",") if f.strip()]
+    bad = [f for f in asked if f != "png" and f not in VECTOR_FORMATS]
+    if bad or not asked:
+        raise argparse.ArgumentTypeError(
+            f"formats are png, {', '.join(VECTOR_FORMATS)} (comma-separated), got {text!r}"
+        )
+    return tuple(f for f in VECTOR_FORMATS if f in asked)
+
+
+def add_figures(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--figures",
+        type=figure_formats,
+        default=(),
+        metavar="FORMATS",
+        help="the run's figures also as pdf and/or svg, e.g. png,pdf (PNG is always written)",
     )
 
 

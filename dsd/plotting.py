@@ -14,7 +14,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from .environment import Environment
 
-__all__ = ["plot_cost", "plot_environment", "plot_tessellation", "plot_trajectories"]
+__all__ = [
+    "VECTOR_FORMATS",
+    "plot_cost",
+    "plot_environment",
+    "plot_tessellation",
+    "plot_trajectories",
+    "save",
+]
 
 
 #: Set by a live viewer that has picked an interactive backend; figures are Agg otherwise.
@@ -193,6 +200,7 @@ def plot_environment(
     bad: Sequence[tuple[int, int]] = (),
     radius: float = 0.0,
     title: str = "",
+    also: Sequence[str] = (),
 ) -> None:
     """Map, GVD (red), VGVD (blue cells), density contours and robots; ``bad`` starts (not
     free, overlapping) are marked with a red cross."""
@@ -224,7 +232,7 @@ def plot_environment(
         )
     _legend(ax, env, extra=extra)
     ax.set_title(title or "map, GVD, VGVD and density")
-    fig.savefig(path, dpi=130, bbox_inches="tight")
+    save(fig, path, also)
     plt.close(fig)
 
 
@@ -232,6 +240,18 @@ def plot_environment(
 # contours orange, and a robot in either colour was lost against them (robot 3, tab10's red)
 _TAB10_ROBOTS = (0, 2, 4, 5, 6, 7, 8, 9)
 _TAB20_ROBOTS = (0, 1, 4, 5, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19)
+
+
+#: figure formats besides PNG a run may write (``--figures``): vector, for papers
+VECTOR_FORMATS = ("pdf", "svg")
+
+
+def save(fig: Any, path: Path, also: Sequence[str] = ()) -> None:
+    """``path`` (PNG), and the same figure as each of ``also`` (:data:`VECTOR_FORMATS`)
+    beside it, e.g. ``cost.pdf``."""
+    fig.savefig(path, dpi=130, bbox_inches="tight")
+    for ext in also:
+        fig.savefig(path.with_suffix(f".{ext}"), bbox_inches="tight")
 
 
 def _palette(n: int) -> NDArray[np.float64]:
@@ -251,6 +271,7 @@ def plot_tessellation(
     cells: Sequence[tuple[int, int]],
     radius: float,
     title: str = "",
+    also: Sequence[str] = (),
 ) -> None:
     """GGVD* cells coloured per robot over the map, with GVD, density and robots."""
     plt, fig = _fig(env)
@@ -273,7 +294,7 @@ def plot_tessellation(
         extra=[Patch(facecolor=(0.5, 0.5, 0.5, 0.45), label="a robot's cell, in its colour")],
     )
     ax.set_title(title)
-    fig.savefig(path, dpi=130, bbox_inches="tight")
+    save(fig, path, also)
     plt.close(fig)
 
 
@@ -284,6 +305,7 @@ def plot_cost(
     title: str = "",
     converged_at: float | None = None,
     t: Sequence[float] | None = None,
+    also: Sequence[str] = (),
 ) -> None:
     """H* against iteration, or against time (seconds) when ``t`` gives each sample's."""
     plt = _mpl()
@@ -299,12 +321,18 @@ def plot_cost(
     ax.set_ylabel("deployment cost (H*)")
     ax.set_title(title or "deployment cost (H*), lower is better")
     ax.grid(alpha=0.3)
-    fig.savefig(path, dpi=130, bbox_inches="tight")
+    save(fig, path, also)
     plt.close(fig)
 
 
 def plot_trajectories(
-    env: Environment, path: Path, *, positions: ArrayLike, radius: float, title: str = ""
+    env: Environment,
+    path: Path,
+    *,
+    positions: ArrayLike,
+    radius: float,
+    title: str = "",
+    also: Sequence[str] = (),
 ) -> None:
     """Robot trajectories (``positions`` of shape (iterations, n, 2), metres)."""
     pos = np.asarray(positions, dtype=np.float64)
@@ -329,5 +357,5 @@ def plot_trajectories(
         ],
     )
     ax.set_title(title or "trajectories")
-    fig.savefig(path, dpi=130, bbox_inches="tight")
+    save(fig, path, also)
     plt.close(fig)

@@ -25,10 +25,12 @@ def write_figures(
     positions: Sequence[np.ndarray],
     radius: float,
     method: str = "gvd",
+    formats: Sequence[str] = (),
 ) -> list[Path]:
     """Write :data:`RUN_FIGURES` from the recorded positions (metres); returns their paths.
 
-    The tessellations are the ``method``'s own cells (:mod:`dsd.methods`)."""
+    The tessellations are the ``method``'s own cells (:mod:`dsd.methods`). ``formats``:
+    also each figure as PDF and/or SVG beside its PNG (``--figures png,pdf``)."""
     env_m = decision_environment(env, method)
     pos = np.asarray(positions, dtype=np.float64)
     title = summary.scenario
@@ -43,6 +45,7 @@ def write_figures(
         title=f"{title}: deployment cost (H*), lower is better",
         converged_at=conv,
         t=summary.extra["H_t"] if timed else None,
+        also=formats,
     )
     for name, k in (("tessellation_initial.png", 0), ("tessellation_final.png", -1)):
         cells = [env.cell_of(p) for p in pos[k]]
@@ -56,8 +59,16 @@ def write_figures(
             cells=cells,
             radius=radius,
             title=f"{title}: {what} at iteration {it}, deployment cost (H*) {H:.4g}",
+            also=formats,
         )
     plot_trajectories(
-        env, out / "trajectories.png", positions=pos, radius=radius, title=f"{title}: trajectories"
+        env,
+        out / "trajectories.png",
+        positions=pos,
+        radius=radius,
+        title=f"{title}: trajectories",
+        also=formats,
     )
-    return [out / f for f in RUN_FIGURES]
+    return [out / f for f in RUN_FIGURES] + [
+        (out / f).with_suffix(f".{ext}") for ext in formats for f in RUN_FIGURES
+    ]

@@ -420,3 +420,19 @@ def test_the_first_command_succeeds_on_a_fresh_install_of_a_busy_machine(tmp_pat
             p.wait()
     assert got.returncode == 0, got.stdout + got.stderr
     assert "outcome: converged" in got.stdout
+
+
+def test_figures_for_a_paper_as_pdf_and_svg(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # issue 38, item 4: PNG only
+    out = tmp_path / "o"
+    argv = ["run", MAZE, "--engine", "reference", "--out", str(out), "--figures", "png,pdf,svg"]
+    assert main(argv) == 0
+    for stem in ("cost", "tessellation_initial", "tessellation_final", "trajectories"):
+        assert (out / f"{stem}.png").stat().st_size > 0
+        assert (out / f"{stem}.pdf").read_bytes()[:5] == b"%PDF-"
+        assert b"<svg" in (out / f"{stem}.svg").read_bytes()[:2000]
+    with pytest.raises(SystemExit):
+        main(["run", MAZE, "--figures", "tiff"])
+    assert "formats are png, pdf, svg" in capsys.readouterr().err
