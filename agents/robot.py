@@ -350,6 +350,13 @@ class RobotAgent:
             raise AgentError(
                 f"robot {self.robot} is not in run {self.run_id} ({self.cfg.n_robots} robots)"
             )
+        loops = {"lockstep": self._lockstep, "virtual": self._virtual, "realtime": self._realtime}
+        clock_loop = loops.get(self.cfg.clock)
+        if clock_loop is None:  # it used to run the realtime loop for any name it did not know
+            raise AgentError(
+                f"robot {self.robot}: the world runs the clock {self.cfg.clock!r}, which this "
+                f"agent does not know ({', '.join(loops)}): is dsd on this host older?"
+            )
         loop = asyncio.get_running_loop()
         box: Mailbox[bytes] = Mailbox(loop, maxlen=4096)
         self.box = box
@@ -393,12 +400,7 @@ class RobotAgent:
             self._up(Hello(self.robot))
             _HEART.add(self)
             self.ready.set()
-            if self.cfg.clock == "lockstep":
-                await self._lockstep(box)
-            elif self.cfg.clock == "virtual":
-                await self._virtual(box)
-            else:
-                await self._realtime(box)
+            await clock_loop(box)
             self.stats["plan_reused"] = self.plans.hits
             self._up(Bye(self.robot, {**self.stats, "mailbox_dropped": box.dropped}))
         finally:

@@ -349,3 +349,22 @@ async def test_a_late_agent_is_timed_out_and_the_world_says_so(
     n = summary.extra["timeouts"]
     assert f"dsd: {n} robot message{'s' if n > 1 else ''} missed the step timeout" in said, said
     assert "not the one its clock reproduces (under lockstep, the reference run)" in said
+
+
+@pytest.mark.asyncio
+async def test_an_agent_refuses_a_clock_it_does_not_know() -> None:
+    # issue 37: an agent ran the realtime loop for any clock name it did not know
+    from agents.config import run_config
+    from agents.robot import AgentError
+    from dsd.build import start_cells
+
+    sc = load_scenario(SCENARIOS / "maze.yaml")
+    env = build_environment(sc)
+    cfg = run_config(sc, env, run="r1", clock="lockstep", seed=0, starts=start_cells(sc, env))
+    boot = encode_bootstrap(env, dataclasses.replace(cfg, clock="sometimes"))
+    net = MemoryNetwork()
+    world_bus = net.bus()
+    world_bus.serve(keys.env("r1"), lambda key, payload, reply: reply(boot))
+    agent = RobotAgent(net.bus(), run="r1", robot=0, bootstrap_timeout=5)
+    with pytest.raises(AgentError, match="the clock 'sometimes', which this agent does not"):
+        await agent.run()
