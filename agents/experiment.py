@@ -157,6 +157,11 @@ def local_cluster(n: int) -> Any:
     no dashboard."""
     import distributed
 
+    # The scheduler and the nannies live in this process, and their loggers (distributed.*)
+    # logged their start, every worker and connection, and their close at INFO: 33 of the
+    # 38 lines of a two-run sweep on local:2. LocalCluster's silence_logs holds only while
+    # the cluster is being made; this holds for the process.
+    logging.getLogger("distributed").setLevel(logging.ERROR)
     return distributed.LocalCluster(
         n_workers=n,
         threads_per_worker=1,

@@ -72,3 +72,23 @@ def test_a_worker_killed_mid_run_loses_only_that_run(tmp_path: Path) -> None:
     assert killed, "no worker was busy to be killed"
     assert res["finished"] == len(sweep.runs) and not res["failed"]
     assert _table(tmp_path / "cluster") == _table(tmp_path / "jobs")
+
+
+@pytest.mark.slow
+def test_a_sweep_on_a_local_cluster_prints_dsds_lines_not_dasks(tmp_path: Path) -> None:
+    # issue 38, item 5: 37 of the 45 lines of `--cluster local:2` were Dask's INFO logging
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    sweep = write_sweep(tmp_path, TINY.replace("repetitions: 2", "repetitions: 1"))
+    got = subprocess.run(
+        [sys.executable, "-m", "agents.cli", "experiment", str(sweep), "--out",
+         str(tmp_path / "out"), "--cluster", "local:2"],
+        cwd=ROOT, capture_output=True, text=True, timeout=600, check=False,
+    )  # fmt: skip
+    assert got.returncode == 0, got.stderr
+    said = (got.stdout + got.stderr).splitlines()
+    assert not [line for line in said if "distributed." in line], said
+    assert len(said) <= 6, said  # the plan, a progress line per run, the end
