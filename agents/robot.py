@@ -13,7 +13,6 @@ neighbours' positions only from ``deliver`` messages; a neighbour not heard from
 from __future__ import annotations
 
 import asyncio
-import functools
 import hashlib
 import logging
 import secrets
@@ -291,16 +290,24 @@ class RobotAgent:
             nonce = secrets.token_hex(8)
             topic = f"{key}/{nonce}"
             # every reply is read (a stranger's queryable may answer too: issue 34), up to
-            # the first whose tag is right
+            # the first whose tag is right; each is unsealed once, there (the genuine one is
+            # the whole map: megabytes to hash)
+            opened: dict[int, bytes | None] = {}
+
+            def tagged(data: bytes, topic: str = topic, opened: dict = opened) -> bool:
+                if id(data) not in opened:
+                    opened[id(data)] = unseal(self.key, topic, data)
+                return opened[id(data)] is not None
+
             replies = await asyncio.to_thread(
                 self.bus.query,
                 key,
                 timeout=2.0,
                 payload=f"{self.robot}/{nonce}".encode(),
-                accept=functools.partial(self._tagged, topic),
+                accept=tagged,
             )
             for data in replies:
-                body = unseal(self.key, topic, data)
+                body = opened[id(data)] if id(data) in opened else unseal(self.key, topic, data)
                 if body is None:
                     log.warning("robot %d: bootstrap reply with a wrong tag, ignored", self.robot)
                     continue
@@ -339,9 +346,6 @@ class RobotAgent:
                     f"{self.bootstrap_timeout:g} s"
                 )
             await asyncio.sleep(0.2)  # retry: the world may not be up yet (not a sync)
-
-    def _tagged(self, topic: str, data: bytes) -> bool:
-        return self.key is None or unseal(self.key, topic, data) is not None
 
     async def run(self) -> dict[str, int]:
         await self.bootstrap()
