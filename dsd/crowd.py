@@ -20,6 +20,7 @@ Sums run in flat order per robot in both, so the gradients and cell costs are bi
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING
 
@@ -67,11 +68,18 @@ class Crowd:
         views: Sequence[RobotView],
         *,
         shared: bool = False,
+        partial: bool = False,
         like: Crowd | None = None,
     ) -> None:
         n = len(views)
         self.env = env
         self.shared = shared
+        #: the robot deciding from it may not know every robot (only those near it): then no
+        #: answer may rest on a statement about every robot (see :meth:`watch`)
+        self.partial = partial
+        # what the decisions under way read: (x, y, metres) per :meth:`watch`, innermost last
+        self._watch: list[list[float]] = []
+        self._quiet = 0
         self._cells: OwnCells | None = None
         #: answers that depend only on this snapshot, kept for the robots deciding from it
         self.memo: dict[object, object] = {}
@@ -163,6 +171,39 @@ class Crowd:
     def __len__(self) -> int:
         return len(self.views)
 
+    # -- what a decision read -----------------------------------------------------------
+    def watch(self, point: NDArray[np.float64]) -> None:
+        """Start measuring how far from ``point`` what is computed reads: every place query
+        (and every :meth:`note`) widens the measure to the farthest point its disc reaches;
+        an answer about every robot (:meth:`others`, :meth:`own_cells`) makes it infinite.
+        A robot farther than the measure from ``point`` cannot change what was computed
+        (the answers that read it are exact bounds), which is what lets a robot hear only
+        the robots near it (:attr:`dsd.decision.Decision.reach`). Nested: :meth:`unwatch`
+        ends the innermost and adds what it read to the one around it."""
+        self._watch.append([float(point[0]), float(point[1]), 0.0])
+
+    def unwatch(self) -> float:
+        """End the innermost :meth:`watch`: metres from its point that were read."""
+        x, y, far = self._watch.pop()
+        if self._watch and not self._quiet:
+            self.note(np.array((x, y)), far)
+        return far
+
+    def note(self, point: NDArray[np.float64], radius: float) -> None:
+        """Count as read every robot closer than ``radius`` to ``point`` (an answer computed
+        from the robots it found there: a kept plan's reach, say)."""
+        if not self._watch or self._quiet:
+            return
+        top = self._watch[-1]
+        far = math.hypot(float(point[0]) - top[0], float(point[1]) - top[1]) + float(radius)
+        if far > top[2]:
+            top[2] = far
+
+    def quiet(self, on: bool) -> None:
+        """Stop (``on``) or resume counting reads: the queries of a computation whose answer
+        states its own reach, which the caller notes instead (a plan's, say)."""
+        self._quiet += 1 if on else -1
+
     def near(
         self,
         point: NDArray[np.float64],
@@ -175,6 +216,8 @@ class Crowd:
         """Indices, in crowd order, of the robots whose cell centre (``by="cell"``) or
         position (``by="position"``) is closer than ``radius`` to ``point``, but the ids in
         ``exclude``; only those on the VGVD with ``on_vgvd``."""
+        if self._watch and not self._quiet:
+            self.note(point, radius)
         x0, y0 = float(point[0]), float(point[1])
         if len(self.views) <= _SMALL:  # the strip would save less than it costs
             # every robot's distance from the point, kept: a decision asks about a few points
@@ -214,9 +257,20 @@ class Crowd:
             )
         return got
 
+    def all_near(
+        self, point: NDArray[np.float64], radius: float, *, by: str = "cell", exact: bool = False
+    ) -> bool:
+        """Whether every robot closer than ``radius`` to ``point`` (as :meth:`near`) stands on
+        the VGVD and, with ``exact``, is known exactly (no position uncertainty)."""
+        idx = self.near(point, radius, by=by)
+        if not bool(self.on_vgvd[idx].all()):
+            return False
+        return not exact or not bool(self.uncertainty[idx].any())
+
     def others(self, exclude: Iterable[int], *, on_vgvd: bool = False) -> NDArray[np.int64]:
         """Indices, in crowd order, of every robot but the ids in ``exclude``; only those on
         the VGVD with ``on_vgvd``."""
+        self.note(np.zeros(2), math.inf)
         keep = self.on_vgvd.copy() if on_vgvd else np.ones(len(self.views), bool)
         for i in exclude:
             j = self.index.get(int(i))
@@ -227,6 +281,7 @@ class Crowd:
     def own_cells(self, gradient: Gradient = "line17") -> OwnCells:
         """The GGVD* cells of the crowd's robots on the VGVD, from one search (shared crowds;
         see the module docstring), with gradients of the given form. Computed on first use."""
+        self.note(np.zeros(2), math.inf)
         if self._cells is None or self._cells.gradient_form != gradient:
             self._cells = OwnCells(self.env, self, gradient)
         return self._cells

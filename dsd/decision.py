@@ -124,9 +124,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
-from typing import Literal
+from typing import Literal, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -153,6 +153,7 @@ __all__ = [
     "default_margin",
 ]
 
+_T = TypeVar("_T")
 Mode = Literal["to_vgvd", "gradient", "repartition", "yield", "rest", "blocked", "stuck"]
 Deadband = Literal["repartition", "descent", "none"]
 DEADBANDS: tuple[str, ...] = ("repartition", "descent", "none")
@@ -246,6 +247,11 @@ class Decision:
         robot's descent step would come too close to, module docstring item 3).
     cell_size : int
         Number of cells in the robot's own GGVD* cell (0 off the VGVD).
+    reach : float
+        Metres from the robot's position beyond which no robot it knows could have changed
+        this decision (``inf``: it rests on a statement about every robot). Robots farther
+        away may be left out of what the robot is told, and its decision stays the same
+        (:meth:`dsd.crowd.Crowd.watch`). Not compared.
     """
 
     target: tuple[int, int]
@@ -254,6 +260,7 @@ class Decision:
     gradient: NDArray[np.float64] | None = field(default=None, compare=False)
     blocked_by: int | None = None
     cell_size: int = 0
+    reach: float = field(default=math.inf, compare=False)
 
     @property
     def moves(self) -> bool:
@@ -575,8 +582,8 @@ def _plan_to_vgvd(
         if len(idx) == total or need < reach:
             break
         reach = max(2.0 * reach, need + 2.0 * env.cell_size)
-    # the plan depends only on the robots within `need` (or on all, if none is left out)
-    need = need if need < reach else math.inf
+    # the plan depends only on the robots within `need`: every robot within it was looked
+    # at (the query reached farther, or none was left out)
     if res.hit < 0:
         return _Plan(None, "stuck", None, None, 0, reach=need)
     step = env.unflat(res.hit_first)
@@ -727,13 +734,13 @@ def _cached_plan(
     ``peer``: ``me`` is a neighbour whose plan this robot predicts (the cache keeps one per
     neighbour, and counts only its own robot's hits and misses)."""
     if cache is None:
-        return _plan(env, me, crowd, rule)
+        return _noted(env, me, crowd, _quietly(crowd, _plan, env, me, crowd, rule))
     old = cache.peers.get(me.id) if peer else (cache.key, cache.plan)
     reach = None
     if old is not None and old[0] is not None and old[1] is not None:
         plan = old[1]
         reach = plan.reach
-        key = _plan_key(env, me, crowd, rule, reach)
+        key = _quietly(crowd, _plan_key, env, me, crowd, rule, reach)
         if old[0] == key or (
             plan.border is not None
             and _still_holds(env, old[0], key, plan.border[0], plan.border[1].any_claim)
@@ -743,14 +750,30 @@ def _cached_plan(
             else:
                 cache.key = key
             cache.hits += 0 if peer else 1
-            return plan
+            return _noted(env, me, crowd, plan)
     cache.misses += 0 if peer else 1
-    plan = _plan(env, me, crowd, rule, reach)
-    key = _plan_key(env, me, crowd, rule, plan.reach)
+    plan = _quietly(crowd, _plan, env, me, crowd, rule, reach)
+    key = _quietly(crowd, _plan_key, env, me, crowd, rule, plan.reach)
     if peer:
         cache.peers[me.id] = (key, plan)
     else:
         cache.key, cache.plan = key, plan
+    return _noted(env, me, crowd, plan)
+
+
+def _quietly(crowd: Crowd, f: Callable[..., _T], *args: object) -> _T:
+    """``f(*args)`` with ``crowd``'s reads not counted (:meth:`Crowd.quiet`): a plan states
+    what it read as its reach, a cache key reads what the answer it keys already did."""
+    crowd.quiet(True)
+    try:
+        return f(*args)
+    finally:
+        crowd.quiet(False)
+
+
+def _noted(env: Environment, me: RobotView, crowd: Crowd, plan: _Plan) -> _Plan:
+    """``plan``, its reach counted as read (:meth:`Crowd.note`): the robots it depends on."""
+    crowd.note(env.centre(me.cell), plan.reach)
     return plan
 
 
@@ -809,24 +832,32 @@ def _cached_gain(env: Environment, me: RobotView, crowd: Crowd, plan: _Plan) -> 
     if crowd.shared:
         hit = crowd.memo.get(memo_key, _UNPRICED)
         if hit is None or isinstance(hit, Gain):
+            crowd.note(env.centre(me.cell), math.inf if hit is None else hit.depends)
             return hit
+    centre = env.centre(me.cell)
     if plan.gain is not None:
         was, gain, relies = plan.gain
-        key = _gain_key(env, me, crowd, math.inf if gain is None else gain.depends)
+        depends = math.inf if gain is None else gain.depends
+        key = _quietly(crowd, _gain_key, env, me, crowd, depends)
         if was == key or (
             relies is not None
             and _still_holds(env, was, key, relies.robots, partial(relies.spoilt_by, env))
         ):
             plan.gain = (key, gain, relies)
+            crowd.note(centre, depends)
             return gain
     priced: Gain | None = None
     relies = None
-    if not cannot_lower(env, crowd, me.id, plan.proposed):
-        priced, relies = priced_gain(env, crowd, me.id, plan.proposed, (plan.region, plan.region_d))
+    # a proof that the step cannot lower H* is about every robot: not from a partial crowd
+    if crowd.partial or not cannot_lower(env, crowd, me.id, plan.proposed):
+        priced, relies = _quietly(
+            crowd, priced_gain, env, crowd, me.id, plan.proposed, (plan.region, plan.region_d)
+        )
     if crowd.shared:
         crowd.memo[memo_key] = priced
     depends = math.inf if priced is None else priced.depends
-    plan.gain = (_gain_key(env, me, crowd, depends), priced, relies)
+    plan.gain = (_quietly(crowd, _gain_key, env, me, crowd, depends), priced, relies)
+    crowd.note(centre, depends)
     return priced
 
 
@@ -869,12 +900,17 @@ def _repartition_step(
     round ``k`` (module docstring, item 3): every robot whose cell it changes stays put
     (its own plan is to rest), and no robot that ranks higher this round
     (:func:`dsd.repartition.priority`) wants such a step touching any of the same robots."""
-    if rule.deadband != "repartition" or not crowd.all_on_vgvd:
+    if rule.deadband != "repartition":
         return None
     if METHODS[rule.method].step != "roadmap" or not env.vgvd[me.cell]:
         return None
     gain = _wants(env, me, crowd, rule, plan)
     if gain is None:
+        return None
+    # every robot whose plan the conditions below can read stands on the VGVD (asked after
+    # the step is found wanted, so that a robot that wants none reads no farther than its
+    # price did: the answer is the same in either order)
+    if not crowd.all_near(env.centre(me.cell), repartition_reach(env, rule)):
         return None
     for j in sorted(gain.touched):
         nb = crowd.views[crowd.index[j]]
@@ -902,16 +938,32 @@ def _repartition_step(
     return gain.step
 
 
-def _settled(rule: DecisionRule, crowd: Crowd) -> bool:
-    """Whether a robot deciding from ``crowd`` rests when pressed against its neighbours and
+def settle_reach(rule: DecisionRule) -> float:
+    """Metres within which every robot must stand on the VGVD, known exactly, for a robot to
+    rest when pressed and give no way to descent steps (:func:`_settled`): ``2 (2 r +
+    margin) + margin``, the robots it can hold up or be held up by in one round (``2 r +
+    margin`` and a step) and the robots those can, so that a robot that gives way or not and
+    the neighbour it predicts look at the same robots near them."""
+    return 2.0 * (2.0 * rule.radius + rule.margin) + rule.margin
+
+
+def repartition_reach(env: Environment, rule: DecisionRule) -> float:
+    """Metres from a robot's cell centre within which every robot must stand on the VGVD for
+    it to take a re-partition step: the robots whose plans conditions (i) and (ii) read (at
+    most twice :data:`REPARTITION_CELLS` cells away), and their :func:`settle_reach`."""
+    return _tight(2.0 * REPARTITION_CELLS * env.cell_size + settle_reach(rule))
+
+
+def _settled(env: Environment, rule: DecisionRule, crowd: Crowd, me: RobotView) -> bool:
+    """Whether ``me``, deciding from ``crowd``, rests when pressed against its neighbours and
     gives no way to descent steps (module docstring, items 3 and 6): under a dead-band on
-    the roadmap's steps, once every robot it knows stands on the VGVD and is known exactly
-    (no stale or noisy position: a crashed robot's ghost is not pressed against)."""
+    the roadmap's steps, once every robot within :func:`settle_reach` of it stands on the
+    VGVD and is known exactly (no stale or noisy position: a crashed robot's ghost is not
+    pressed against)."""
     return (
         rule.deadband != "none"
         and METHODS[rule.method].step == "roadmap"
-        and crowd.all_on_vgvd
-        and crowd.max_uncertainty == 0.0
+        and crowd.all_near(_pos(env, me), _tight(settle_reach(rule)), by="position", exact=True)
     )
 
 
@@ -922,7 +974,7 @@ def _pressed(
     forbidden in every round while the others stand where they are (given the right of way
     over every robot), when :func:`_settled`: it is pressed against its neighbours, and
     rests (module docstring, item 3)."""
-    if not _settled(rule, crowd) or plan.mode != "gradient" or plan.step is None:
+    if not _settled(env, rule, crowd, me) or plan.mode != "gradient" or plan.step is None:
         return False
     return all(
         _blocker(env, me, crowd, c, rule, 0, way=True) is not None
@@ -954,7 +1006,7 @@ def _give_way(
     near = 2.0 * rule.radius + rule.margin
     wide = _tight(near + me.uncertainty + crowd.max_uncertainty)
     close = crowd.near(p, wide, exclude=(me.id,), by="position")
-    settled = _settled(rule, crowd)
+    settled = _settled(env, rule, crowd, me)
     for j in sorted(close.tolist(), key=lambda j: int(crowd.ids[j])):
         nb = crowd.views[j]
         if not has_way(nb.id, me.id, k):
@@ -1005,6 +1057,7 @@ def _crowd(
     me: RobotView,
     neighbours: Sequence[RobotView] | Crowd,
     cache: PlanCache | None = None,
+    partial: bool = False,
 ) -> Crowd:
     """The crowd a decision queries: ``neighbours`` itself when it is a :class:`Crowd` that
     holds ``me`` as it is (the reference engine's, shared by every robot), else one built
@@ -1018,7 +1071,7 @@ def _crowd(
     else:
         views = list(neighbours)
     like = None if cache is None else cache.crowd
-    crowd = Crowd(env, [me, *(nb for nb in views if nb.id != me.id)], like=like)
+    crowd = Crowd(env, [me, *(nb for nb in views if nb.id != me.id)], partial=partial, like=like)
     if cache is not None:
         cache.crowd = crowd
     return crowd
@@ -1032,6 +1085,7 @@ def decide(
     cache: PlanCache | None = None,
     *,
     round: int = 0,
+    partial: bool = False,
 ) -> Decision:
     """Algorithm 1 for one robot: where to go from what it knows (see module docstring).
 
@@ -1041,12 +1095,32 @@ def decide(
     right of way between close robots (:func:`has_way`). With a ``cache`` (one per robot)
     the graph part is re-used while no cell it depends on has changed; the result is the
     same as without one.
+
+    ``partial``: ``neighbours`` may hold only the robots near ``me`` (those within a
+    distance it was told, not every robot there is); then no part of the decision rests on
+    a statement about every robot (which can cost time, never changes the result), and the
+    decision is the one ``me`` makes knowing every robot whenever its
+    :attr:`Decision.reach` falls within that distance.
     """
     cell = env.check_cell(me.cell, "own cell")
     if not env.free[cell]:
         raise GraphError(f"robot {me.id} stands in {cell}, which is not a free cell")
     me = me if me.cell == cell else RobotView(me.id, cell, me.position, me.uncertainty)
-    crowd = _crowd(env, me, neighbours, cache)
+    crowd = _crowd(env, me, neighbours, cache, partial)
+    crowd.watch(_pos(env, me))
+    try:
+        d = _decide(env, me, crowd, rule, cache, round)
+    finally:
+        reach = crowd.unwatch()
+    return replace(d, reach=reach)
+
+
+def _decide(
+    env: Environment, me: RobotView, crowd: Crowd, rule: DecisionRule, cache: PlanCache | None,
+    round: int,
+) -> Decision:  # fmt: skip
+    """:func:`decide` from the crowd of what ``me`` knows."""
+    cell = me.cell
     plan = _cached_plan(env, me, crowd, rule, cache)
     grad, size = plan.gradient, plan.cell_size
     own: Decision

@@ -204,11 +204,24 @@ def _nearest_other(
             hit = o >= 0
             dist[hit] = d[hit].astype(np.float64) * env.tick
             owner[hit] = ids[o[hit]]
-        if len(idx) >= total or bool(
-            np.all(dist * (1 + 1e-9) + 1e-12 < env.w2 * (rho - off) + floor)
-        ):
-            return dist, owner, (math.inf if len(idx) >= total else rho), vx, floor
+        if bool(np.all(dist * (1 + 1e-9) + 1e-12 < env.w2 * (rho - off) + floor)):
+            return dist, owner, rho, vx, floor
+        if len(idx) >= total:
+            # none is left out: no robot is farther than the bound's radius needs (a robot
+            # that came there would be nearer to a vertex only if within it)
+            return dist, owner, _bound_radius(env, dist, off, floor), vx, floor
         rho *= 2.0
+
+
+def _bound_radius(
+    env: Environment, dist: NDArray[np.float64], off: NDArray[np.float64], floor: NDArray[np.float64]
+) -> float:
+    """Metres from the centre beyond which no robot on the VGVD is nearer to any vertex than
+    ``dist`` (``inf`` if a vertex has no robot): the bound of :func:`_nearest_other`."""
+    if not bool(np.isfinite(dist).all()):
+        return math.inf
+    need = off + (dist * (1 + 1e-9) + 1e-12 - floor) / env.w2
+    return max(float(need.max()), 0.0) * (1 + 1e-6) + 1e-6
 
 
 def _farthest(env: Environment, crowd: Crowd, cell: tuple[int, int], ids: frozenset[int]) -> float:
@@ -234,11 +247,7 @@ def _others_known(
     hit = owner >= 0
     dist = np.full(verts.size, np.inf)
     dist[hit] = d[hit].astype(np.float64) * env.tick
-    if not hit.all():
-        return dist, owner, math.inf, vx, floor
-    need = off + (dist * (1 + 1e-9) + 1e-12 - floor) / env.w2
-    rho = max(float(need.max()), 0.0) * (1 + 1e-6) + 1e-6
-    return dist, owner, rho, vx, floor
+    return dist, owner, _bound_radius(env, dist, off, floor), vx, floor
 
 
 #: other robots up to which :func:`cannot_lower` scans the map (it reads every one's field
