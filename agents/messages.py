@@ -11,12 +11,19 @@ type       direction      fields
 hello      robot -> world robot
 beat       robot -> world robot (a heartbeat, after 0.1 s with nothing else sent)
 pose       robot -> world robot, seq, k, time, cell [r, c], xy [x, y]
-cmd        robot -> world robot, seq, k, target [r, c], mode, by (optional robot id)
+cmd        robot -> world robot, seq, k, target [r, c], mode, by (optional robot id), reach
+                          (optional metres: how far from the robot its decision read)
+widen      robot -> world robot, k, radius: send me every pose within radius (its decision
+                          read farther than the last deliver's scope)
 bye        robot -> world robot, stats {str: int}
 tick       world -> robot k, time, cell, xy (the robot's true pose: its localisation)
-deliver    world -> robot k, time, poses [[src, seq, k_sent, time_sent, r, c, x, y], ...]
-decide     world -> robot k, time, n, tick (a tick), poses (as deliver's): virtual clock,
-                          decide now from these and what arrived before
+deliver    world -> robot k, time, poses [[src, seq, k_sent, time_sent, r, c, x, y], ...],
+                          and with scoped delivery scope (metres), centre [x, y] and gone
+                          [src, ...]: the robot now knows the newest pose of every robot
+                          within scope of centre, and forgets the robots of gone
+decide     world -> robot k, time, n, tick (a tick), poses, scope, centre, gone (as
+                          deliver's): virtual clock, decide now from these and what
+                          arrived before
 stop       world -> robot reason
 state      world -> all   k, time, cells [[r, c], ...], xy [[x, y], ...], alive [bool], H
 =========  =============  ===========================================================
@@ -72,6 +79,7 @@ __all__ = [
     "Stop",
     "Text",
     "Tick",
+    "Widen",
     "decode",
     "encode",
     "message",
@@ -208,6 +216,21 @@ Flags = Field(lambda v, k: tuple(_list_of(v, k)), list)
 MaybeRobot = Field(RobotId.dec, optional=True)
 
 
+def _metres(v: Any, k: str) -> float:
+    x = _float(v, k)
+    if x < 0.0:
+        raise MessageError(f"field '{k}' must be a non-negative number of metres, got {v!r:.40}")
+    return x
+
+
+#: metres, or None (left out): unbounded
+Metres = Field(_metres, optional=True)
+MaybeXY = Field(_xy, list, optional=True)
+Robots = Field(
+    lambda v, k: tuple(_int_of(i, k, 0, _MAX_ID) for i in _list_of(v, k)), list, optional=True
+)
+
+
 # -- the registry -------------------------------------------------------------------------
 @dataclass(frozen=True)
 class _Kind:
@@ -296,6 +319,9 @@ class Command:
     mode: Annotated[str, Text(64)]
     # the robot that blocks this one, or that it gives way to
     by: Annotated[int | None, MaybeRobot] = None
+    # metres from the robot beyond which nothing it knew changed this decision (None: no
+    # bound); the world delivers it the robots within that and the motion to come
+    reach: Annotated[float | None, Metres] = None
 
 
 @message("decided", "robot -> world")
@@ -314,6 +340,7 @@ class Decided:
     target: Annotated[tuple[int, int], CellF]
     mode: Annotated[str, Text(64)]
     by: Annotated[int | None, MaybeRobot] = None
+    reach: Annotated[float | None, Metres] = None
 
     @classmethod
     def of(cls, pose: Pose, cmd: Command) -> Decided:
@@ -322,13 +349,25 @@ class Decided:
             raise ValueError(f"{cmd} does not follow {pose}")
         return cls(
             pose.robot, pose.seq, pose.k, pose.time, pose.cell, pose.xy, cmd.target, cmd.mode,
-            cmd.by,
+            cmd.by, cmd.reach,
         )  # fmt: skip
 
     def parts(self) -> tuple[Pose, Command]:
         """The pose and the command, as if sent one after the other."""
         pose = Pose(self.robot, self.seq, self.k, self.time, self.cell, self.xy)
-        return pose, Command(self.robot, self.seq + 1, self.k, self.target, self.mode, self.by)
+        cmd = Command(self.robot, self.seq + 1, self.k, self.target, self.mode, self.by, self.reach)
+        return pose, cmd
+
+
+@message("widen", "robot -> world")
+@dataclass(frozen=True)
+class Widen:
+    """Scoped delivery: robot ``robot``'s decision of tick ``k`` read farther than the scope
+    it was told; the world answers with a ``deliver`` of every pose within ``radius``."""
+
+    robot: Annotated[int, RobotId]
+    k: Annotated[int, Count]
+    radius: Annotated[float, Field(_metres)]
 
 
 @message("bye", "robot -> world")
@@ -353,11 +392,18 @@ PoseCopy = tuple[int, int, int, float, tuple[int, int], tuple[float, float]]
 @message("deliver", "world -> robot")
 @dataclass(frozen=True)
 class Deliver:
-    """Poses delivered to one robot: ``(src, seq, k_sent, time_sent, cell, xy)`` each."""
+    """Poses delivered to one robot: ``(src, seq, k_sent, time_sent, cell, xy)`` each.
+
+    With scoped delivery (``scope`` set), the robot knows from then on the newest pose of
+    every robot within ``scope`` metres of ``centre`` (what it was told before and these),
+    and nothing of the robots of ``gone``: they left the scope."""
 
     k: Annotated[int, Count]
     time: Annotated[float, Number]
     poses: Annotated[tuple[PoseCopy, ...], Poses]
+    scope: Annotated[float | None, Metres] = None
+    centre: Annotated[tuple[float, float] | None, MaybeXY] = None
+    gone: Annotated[tuple[int, ...] | None, Robots] = None
 
 
 def _tick(v: Any, k: str) -> Tick:
@@ -382,6 +428,13 @@ class Decide:
     n: Annotated[int, Count]
     tick: Annotated[Tick, TickF]
     poses: Annotated[tuple[PoseCopy, ...], Poses]
+    scope: Annotated[float | None, Metres] = None
+    centre: Annotated[tuple[float, float] | None, MaybeXY] = None
+    gone: Annotated[tuple[int, ...] | None, Robots] = None
+
+    def deliver(self) -> Deliver:
+        """The pose copies as the ``deliver`` they stand for."""
+        return Deliver(self.k, self.time, self.poses, self.scope, self.centre, self.gone)
 
 
 @message("stop", "world -> robot")
@@ -408,7 +461,9 @@ class State:
     H: Annotated[float, Number]
 
 
-Message = Hello | Beat | Pose | Command | Decided | Bye | Tick | Deliver | Decide | Stop | State
+Message = (
+    Hello | Beat | Pose | Command | Decided | Widen | Bye | Tick | Deliver | Decide | Stop | State
+)
 
 
 def encode(msg: Any) -> bytes:

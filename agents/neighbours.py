@@ -43,6 +43,9 @@ class Neighbours:
         self.cfg = cfg
         self.stats = stats
         self.known: dict[int, Known] = {}
+        #: scoped delivery (:mod:`agents.world.scope`): the last deliver's (scope, centre),
+        #: within which this robot knows every robot; None: it hears every robot
+        self.scope: tuple[float, tuple[float, float]] | None = None
         self._know_starts()
 
     def _know_starts(self) -> None:
@@ -59,6 +62,10 @@ class Neighbours:
     def learn(self, msg: Deliver) -> None:
         R, C = self.env.shape
         self.stats["copies"] += len(msg.poses)
+        for src in msg.gone or ():
+            if self.known.pop(src, None) is not None:
+                self.stats["left_scope"] = self.stats.get("left_scope", 0) + 1
+        self.scope = None if msg.scope is None or msg.centre is None else (msg.scope, msg.centre)
         for src, seq, k_sent, t_sent, cell, xy in msg.poses:
             if src == self.robot or not (0 <= cell[0] < R and 0 <= cell[1] < C):
                 continue

@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import hashlib
 import logging
+import math
 import secrets
 import threading
 import time
@@ -47,6 +48,7 @@ from .messages import (
     Pose,
     Stop,
     Tick,
+    Widen,
     decode,
     encode,
 )
@@ -72,6 +74,8 @@ _WORLD_GONE = b"\x00world-gone"
 # takes the world for gone (a world whose queryable is gone answers nothing at once)
 ALIVE_TRIES = 3
 ALIVE_TIMEOUT = 3.0
+# scoped delivery: wider scopes a robot asks for before it takes a decision from the one it has
+MAX_WIDENS = 4
 
 
 _DECIDER: ThreadPoolExecutor | None = None
@@ -231,6 +235,9 @@ class RobotAgent:
             "replayed_link": 0,  # down messages dropped before queueing: counter not newer
             "world_token_hints": 0,  # the world's token went, but the world answered
         }
+        self._decided_k = -1  # lockstep: the tick last decided (a widened one decides once)
+        self._pending: Pose | None = None  # virtual: the pose of a decision being widened
+        self._widens = 0  # widen requests for the decision under way
         self.k = 0
         self.now = 0.0
         self.cell: tuple[int, int] | None = None
@@ -495,15 +502,37 @@ class RobotAgent:
         assert self.neighbours is not None
         return self.neighbours
 
-    def _decide(self) -> Command:
+    def _decide(self, *, widen: bool = False) -> Command | Widen:
+        """This robot's decision from what it knows. With scoped delivery, a decision that
+        read farther than the scope it knows every robot in is not taken where ``widen``
+        (lockstep, virtual): the request for a wider scope is returned instead, and the
+        robot decides again once it is answered (:mod:`agents.world.scope`)."""
         assert self.env is not None
         me, nbs = self._views()
         assert self.rule is not None
-        d = decide(self.env, me, nbs, self.rule, self.plans, round=self._round())
+        scope = self._nb().scope
+        d = decide(
+            self.env, me, nbs, self.rule, self.plans, round=self._round(), partial=scope is not None
+        )
+        if scope is not None:
+            radius, centre = scope
+            assert self.xy is not None
+            # what the decision read, from the scope's centre, and how far a robot's cell
+            # centre (which place queries may use) is from its position
+            far = d.reach + math.dist(self.xy, centre) + math.sqrt(0.5) * self.env.cell_size
+            if not far < radius:
+                if widen and self._widens < MAX_WIDENS:
+                    self._widens += 1
+                    self.stats["widened"] = self.stats.get("widened", 0) + 1
+                    ask = far * (1 + 1e-6) + self.env.cell_size
+                    return Widen(self.robot, self.k, ask if math.isfinite(ask) else 1e12)
+                self.stats["scope_short"] = self.stats.get("scope_short", 0) + 1
+        self._widens = 0
         self.stats["decisions"] += 1
         self.stats["moves"] += int(d.moves)
         self.seq += 1
-        return Command(self.robot, self.seq, self.k, d.target, d.mode, d.blocked_by)
+        reach = d.reach if math.isfinite(d.reach) else None
+        return Command(self.robot, self.seq, self.k, d.target, d.mode, d.blocked_by, reach)
 
     def _round(self) -> int:
         """The round that decides the right of way (:func:`dsd.decision.has_way`): the
@@ -544,9 +573,14 @@ class RobotAgent:
                     self._up(Pose(self.robot, self.seq, msg.k, msg.time, self.cell, self.xy))
                 elif isinstance(msg, Deliver):
                     self._nb().learn(msg)
-                    if msg.k == self.k and self.cell is not None:
+                    if msg.k == self.k and self.cell is not None and self._decided_k != self.k:
                         self._nb().expire(self.k, self.now)
-                        self._command(self._decide())
+                        out = self._decide(widen=True)
+                        if isinstance(out, Widen):
+                            self._up(out)  # the world's answer is a deliver of this tick
+                        else:
+                            self._decided_k = self.k
+                            self._command(out)
                 elif isinstance(msg, Stop):
                     self.stop_reason = msg.reason
                     return
@@ -561,18 +595,31 @@ class RobotAgent:
                     self._on_tick(msg)
                 elif isinstance(msg, Deliver):
                     self._nb().learn(msg)
+                    if self._pending is not None and msg.k == self.k:
+                        self._virtual_decide()  # a widened scope
                 elif isinstance(msg, Decide):
                     self._on_tick(msg.tick)
-                    self._nb().learn(Deliver(msg.k, msg.time, msg.poses))
+                    self._nb().learn(msg.deliver())
                     if self.cell is None or self.xy is None:
                         continue  # an old tick: nothing to decide from
                     self.seq += 1
-                    pose = Pose(self.robot, self.seq, self.k, self.now, self.cell, self.xy)
+                    self._pending = Pose(self.robot, self.seq, self.k, self.now, self.cell, self.xy)
                     self._nb().expire(self.k, self.now)
-                    self._command(self._decide(), pose)  # one message: nothing comes between
+                    self._virtual_decide()
                 elif isinstance(msg, Stop):
                     self.stop_reason = msg.reason
                     return
+
+    def _virtual_decide(self) -> None:
+        """Decide for the pending ``decide``: send the pose and command in one message
+        (nothing comes between), or ask for a wider scope first."""
+        out = self._decide(widen=True)
+        if isinstance(out, Widen):
+            self._up(out)
+            return
+        assert self._pending is not None
+        pose, self._pending = self._pending, None
+        self._command(out, pose)
 
     async def _realtime(self, box: Mailbox[bytes]) -> None:
         assert self.cfg is not None

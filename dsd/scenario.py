@@ -200,6 +200,15 @@ class RuntimeSpec:
         default=60.0,
         metadata=num(lo=0.0, lo_open=True, hi=3600.0, help="s to wait for every agent to join"),
     )
+    delivery: Literal["scoped", "all"] = field(
+        default="scoped",
+        metadata=one_of(
+            "scoped",
+            "all",
+            help="scoped: each robot hears the robots within its decision's reach (links "
+            "without faults); all: every robot hears every robot",
+        ),
+    )
 
 
 @dataclass(frozen=True)

@@ -138,7 +138,7 @@ async def lockstep(w: World) -> Outcome:
         for i in live:
             p = w.poses.get(i)
             if p is not None and p.k == k:
-                w.channel.send(i, p, float(k), live, arena.xy)
+                w.route(i, p, float(k))
         for j in live:
             w.deliver(j, k, float(k), always=True)
         await _collect(w, w.cmds, k)
@@ -320,10 +320,11 @@ async def _decide(w: World, batch: list[tuple[float, int]], tick: int, t_tick: f
     before: dict[int, int] = {}
     for t, i in batch:
         w.now = t
-        due = w.copies_due(i, t)
+        d = w.copies_due(i, t)
         before[i] = w._last_seq.get(i, -1)
         w.decisions += 1
-        w.links.send(i, Decide(tick, t, w.decisions, w.localiser.tick(i, tick, t_tick), due))
+        loc = w.localiser.tick(i, tick, t_tick)
+        w.links.send(i, Decide(tick, t, w.decisions, loc, d.poses, d.scope, d.centre, d.gone))
     await _wait_for(
         w,
         lambda: [
@@ -337,7 +338,7 @@ async def _decide(w: World, batch: list[tuple[float, int]], tick: int, t_tick: f
     for t, i in batch:
         p = w.poses.pop(i, None)
         if p is not None and i in live and p.seq > before[i]:
-            w.channel.send(i, p, t, live, w.arena.xy)
+            w.route(i, p, t)
 
 
 #: every clock by name (``runtime.clock``)

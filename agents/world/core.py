@@ -42,13 +42,14 @@ from ..bus import Bus
 from ..channel import Channel
 from ..config import encode_bootstrap, run_config
 from ..mailbox import Mailbox
-from ..messages import Command, Deliver, Pose, PoseCopy, Stop
+from ..messages import Command, Deliver, Pose, PoseCopy, Stop, Widen
 from . import inbox, results
 from .arena import Arena
 from .clocks import CLOCKS
 from .links import DropLog, Links
 from .localisation import Localiser, hold_reach
 from .roster import ARENA, BEAT_CHECK, BEAT_LEASE, WAITED_BEAT_LEASE, Actuator, Roster
+from .scope import Scoped, scopable
 
 __all__ = ["World", "WorldError"]
 
@@ -131,6 +132,20 @@ class World:
             scenario.faults, lockstep=clock == "lockstep", seed=self.seed, n=self.n, env=self.env
         )
         self.arena = Arena(self.env, [(int(r), int(c)) for r, c in starts], scenario.robots.radius)
+        #: scoped delivery (:mod:`.scope`), where the links allow it; else every copy is the
+        #: channel's
+        self.scoped: Scoped | None = None
+        if scenario.runtime.delivery == "scoped" and scopable(self.channel):
+            em = self.env_m
+            self.scoped = Scoped(
+                [
+                    ((int(r), int(c)), tuple(float(v) for v in em.centre((int(r), int(c)))))
+                    if em.free[int(r), int(c)]
+                    else None
+                    for r, c in starts
+                ],  # type: ignore[misc]
+                em.cell_size,
+            )
         self.roster = Roster(
             self.n,
             scenario.faults,
@@ -258,17 +273,47 @@ class World:
         """Carry out the scheduled robot faults due now."""
         self.roster.apply_events(self.now, self.arena, self.k, self.crash)
 
-    def copies_due(self, j: int, now: float) -> tuple[PoseCopy, ...]:
-        """Every pose copy for robot ``j`` due by ``now``, taken from the channel, as a
-        ``deliver`` (or a ``decide``) carries them."""
-        due: list[Pose] = self.channel.due(j, now)  # type: ignore[assignment]
-        return tuple((p.robot, p.seq, p.k, p.time, p.cell, p.xy) for p in due)
+    def route(self, i: int, pose: Pose, now: float) -> None:
+        """Robot ``i``'s pose, sent at ``now``, on its way to the robots that hear it."""
+        if self.scoped is not None:
+            self.channel.stats.sent += 1
+            self.scoped.post(pose)
+        else:
+            self.channel.send(i, pose, now, self.roster.live(), self.arena.xy)
+
+    def copies_due(self, j: int, now: float, radius: float | None = None) -> Deliver:
+        """Every pose copy for robot ``j`` due by ``now``, as a ``deliver`` (or a ``decide``)
+        carries them: from the channel, or cut to the robot's scope (or ``radius``) with
+        scoped delivery."""
+        sc = self.scoped
+        if sc is None:
+            due: list[Pose] = self.channel.due(j, now)  # type: ignore[assignment]
+            return Deliver(self.k, now, tuple((p.robot, p.seq, p.k, p.time, p.cell, p.xy) for p in due))
+        xy = self.arena.xy[j]
+        centre = sc.centre(j, (float(xy[0]), float(xy[1])))
+        poses, scope, gone = sc.cut(j, centre, radius)
+        st = self.channel.stats
+        st.copies += len(poses)
+        st.delivered += len(poses)
+        return Deliver(self.k, now, poses, scope, centre if scope is not None else None, gone)
 
     def deliver(self, j: int, k: int, now: float, *, always: bool) -> None:
         """Send robot ``j`` every pose copy due by ``now`` (an empty one too if ``always``)."""
-        due = self.copies_due(j, now)
-        if due or always:
-            self.links.send(j, Deliver(k, now, due))
+        d = self.copies_due(j, now)
+        # (scoped: always, since each deliver says the scope the robot's knowledge is cut to)
+        if d.poses or always or self.scoped is not None:
+            self.links.send(j, Deliver(k, now, d.poses, d.scope, d.centre, d.gone))
+
+    def widen(self, i: int, msg: Widen) -> None:
+        """Robot ``i`` decided from too narrow a scope: send it every pose within its
+        ``radius``, now (scoped delivery; counted and dropped otherwise, or for a tick that
+        is not the present)."""
+        if self.scoped is None or msg.k != self.k:
+            self.drop("unexpected", f"robot {i}: widen for tick {msg.k} (now {self.k})")
+            return
+        self.scoped.widened += 1
+        d = self.copies_due(i, self.now, radius=max(msg.radius, self.scoped.scope(i)))
+        self.links.send(i, Deliver(msg.k, self.now, d.poses, d.scope, d.centre, d.gone))
 
     def H(self) -> float:
         return results.true_cost(self)
@@ -288,6 +333,8 @@ class World:
         that names a robot close by cannot be told from the truth."""
         mode: str | None = cmd.mode
         by = cmd.by
+        if self.scoped is not None:
+            self.scoped.decided(i, cmd.reach)
         if mode in HELD_MODES:
             xy = self.arena.xy
             # (the robot named may have crashed: its last pose holds others back until it

@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from .. import keys
-from ..messages import Beat, Bye, Command, Decided, Hello, MessageError, Pose, decode
+from ..messages import Beat, Bye, Command, Decided, Hello, MessageError, Pose, Widen, decode
 from .roster import ARENA
 
 if TYPE_CHECKING:
@@ -85,12 +85,16 @@ def _one(w: World, rid: int, key: str, msg: Any, lie: bool) -> None:
         return
     if isinstance(msg, Hello):
         roster.hello.add(rid)
+        if w.scoped is not None:  # a robot that (re)joins knows the starts only
+            w.scoped.reset(rid)
     elif isinstance(msg, Bye):
         roster.byes[rid] = msg
     elif state == "frozen":
         w.drop("from_frozen", f"robot {rid} is frozen (a scheduled fault)")
     elif state not in ARENA:
         w.drop("from_dead", f"robot {rid} is not in the run ({state})")
+    elif isinstance(msg, Widen):
+        w.widen(rid, msg)
     elif isinstance(msg, Pose | Command) and msg.seq <= w._last_seq.get(rid, -1):
         w.drop("replayed", f"robot {rid}: seq {msg.seq} is not newer than the last")
     elif lie and isinstance(msg, Pose):
@@ -101,7 +105,7 @@ def _one(w: World, rid: int, key: str, msg: Any, lie: bool) -> None:
     elif isinstance(msg, Pose):
         w._last_seq[rid] = msg.seq
         if w.clock == "realtime":  # routed at once, sent now
-            w.channel.send(rid, msg, w.now, roster.live(), w.arena.xy)
+            w.route(rid, msg, w.now)
         else:
             w.poses[rid] = msg
     elif isinstance(msg, Command):

@@ -75,6 +75,16 @@ def summarise(
         "cpus": w.cpus,
         "graph": graph_stats(w.env),
     }
+    sc = w.scoped
+    if sc is not None:  # scoped delivery (issue 33): what it saved and what it cost
+        extra["scoped"] = {
+            "copies": sc.copies,
+            "gone": sc.gone,
+            "widened": sc.widened,
+            "agent_widened": _agent_sum(w, "widened"),
+            "agent_scope_short": _agent_sum(w, "scope_short"),
+            "agent_left_scope": _agent_sum(w, "left_scope"),
+        }
     if lags.size:
         extra["tick_lag_s"] = {
             "p50": float(np.percentile(lags, 50)),

@@ -1,0 +1,150 @@
+"""Scoped delivery: each robot hears the robots that can change its decision, not everyone.
+
+A decision states how far from the robot it read (:attr:`dsd.decision.Decision.reach`): a
+robot farther away could not have changed it. The robot sends that with its command, and
+from then on the world delivers it only the poses within its *scope*: that reach plus
+:func:`scope_slack`, the motion and growth to come before its next decision, around where
+the robot was last. Copies per pose follow the robots' neighbourhoods, not their number.
+
+Exact, not approximate: every deliver says the scope it was cut to (``scope``, ``centre``),
+and which robots the robot knew and must now forget because they left it (``gone``). With
+perfect links a robot then knows the newest pose of every robot within its scope, which is
+what it would know of them hearing everyone; it decides from that (``partial``: no part of
+the decision rests on a statement about every robot) and checks that its decision read no
+farther than the scope. If it did, it asks for more (``widen``, under the lockstep and
+virtual clocks, answered at once from the newest poses) and decides again; so its decision
+is the one it makes knowing every robot. Under the realtime clock, where nothing waits, the
+decision stands and is counted (``scope_short``).
+
+Only for links without faults (no loss, delay, duplication, range, partitions or line of
+sight): a faulty link's fate is drawn per copy from one stream, so cutting copies would
+change every later draw (issue 33's counter-based draws are the way to scope those too).
+Robots that stopped sending (crashed, frozen) are known by their last pose, as everyone
+knows them hearing everyone: a robot that comes within reach of one's last pose is told it,
+with its time, and forgets it when it would have.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..messages import Pose, PoseCopy
+
+__all__ = ["Scoped", "scope_slack", "scopable"]
+
+
+def scope_slack(cell_size: float) -> float:
+    """Metres added to a robot's last decision's reach to make its scope: the two robots of a
+    pair move a diagonal step each before the next decision, and the next decision may read
+    a little farther than the last (8 cells: on the 100-robot floor of
+    ``bench/bench_runtime.py``, 1 decision in N asked to widen; see docs/scaling.md)."""
+    return 8.0 * cell_size
+
+
+def scopable(channel: object) -> bool:
+    """Whether a channel's links deliver every copy at once, unchanged, to every robot: the
+    only links scoped delivery is exact on (module docstring)."""
+    f = channel.faults  # type: ignore[attr-defined]
+    return bool(
+        channel._perfect  # type: ignore[attr-defined]
+        and f.range is None
+        and not f.partitions
+        and not f.line_of_sight
+    )
+
+
+class Scoped:
+    """The newest pose of every robot, what each robot has been told, and each robot's
+    scope (module docstring). ``starts``: each robot's start as every robot knows it before
+    it hears anything (cell and centre; None where a robot knows none), ``cell_size``
+    metres."""
+
+    def __init__(
+        self, starts: list[tuple[tuple[int, int], tuple[float, float]] | None], cell_size: float
+    ) -> None:
+        n = self.n = len(starts)
+        self.slack = scope_slack(cell_size)
+        # half a cell's diagonal: how far a robot's cell centre (which a decision's place
+        # queries may use) is from its position
+        self.off = math.sqrt(0.5) * cell_size
+        # the starts, as poses sent at time 0 (seq 0; a robot's own poses count from 2**16):
+        # a robot that never sends is known by its start, as everyone knows it hearing
+        # everyone
+        self.last: dict[int, Pose] = {
+            j: Pose(j, 0, 0, 0.0, s[0], s[1]) for j, s in enumerate(starts) if s is not None
+        }
+        self._starts = sorted(self.last)
+        self.reach = [math.inf] * n
+        self.heard: list[dict[int, int]] = [{} for _ in range(n)]
+        self._tree: tuple[cKDTree, list[int]] | None = None
+        self.copies = 0  # poses sent to a robot (each is one copy)
+        self.widened = 0
+        self.gone = 0
+        for i in range(n):
+            self.reset(i)
+
+    def reset(self, i: int) -> None:
+        """Robot ``i`` (re)joins: it knows every robot's start (as seq 0), and hears everyone
+        until its first decision says how far it reads."""
+        self.heard[i] = {j: 0 for j in self._starts if j != i}
+        self.reach[i] = math.inf
+
+    def post(self, pose: Pose) -> None:
+        """Robot ``pose.robot``'s newest pose, routed (to whoever it is in scope of)."""
+        old = self.last.get(pose.robot)
+        if old is None or pose.seq > old.seq:
+            self.last[pose.robot] = pose
+            self._tree = None
+
+    def decided(self, i: int, reach: float | None) -> None:
+        """Robot ``i``'s last decision read ``reach`` metres (None: no bound)."""
+        self.reach[i] = math.inf if reach is None else float(reach)
+
+    def centre(self, i: int, fallback: tuple[float, float]) -> tuple[float, float]:
+        """Where robot ``i``'s scope is centred: its last pose (``fallback`` before one)."""
+        p = self.last.get(i)
+        return fallback if p is None else p.xy
+
+    def scope(self, i: int) -> float:
+        """Robot ``i``'s scope, metres (``inf``: everyone)."""
+        return self.reach[i] + self.off + self.slack
+
+    def _senders(self, centre: tuple[float, float], radius: float) -> list[int]:
+        if self._tree is None:
+            ids = sorted(self.last)
+            pts = np.array([self.last[j].xy for j in ids], np.float64).reshape(len(ids), 2)
+            self._tree = (cKDTree(pts), ids)
+        tree, ids = self._tree
+        if not ids:
+            return []
+        if not math.isfinite(radius):
+            return ids
+        # a robot exactly at the scope's edge is outside it (the robot tests ``<``)
+        return [ids[k] for k in tree.query_ball_point(centre, radius)]
+
+    def cut(
+        self, i: int, centre: tuple[float, float], radius: float | None = None
+    ) -> tuple[tuple[PoseCopy, ...], float | None, tuple[int, ...] | None]:
+        """What robot ``i``, centred at ``centre``, is to be told now: the poses within its
+        scope (or ``radius``) that it lacks, the scope (None: everyone) and the robots it
+        knew that are out of it (None: none)."""
+        scope = self.scope(i) if radius is None else radius
+        heard = self.heard[i]
+        inside = set(self._senders(centre, scope))
+        inside.discard(i)
+        out: list[PoseCopy] = []
+        for j in sorted(inside):
+            p = self.last[j]
+            if heard.get(j) != p.seq:
+                heard[j] = p.seq
+                out.append((p.robot, p.seq, p.k, p.time, p.cell, p.xy))
+        gone = [j for j in heard if j not in inside]
+        for j in gone:
+            del heard[j]
+        self.copies += len(out)
+        self.gone += len(gone)
+        finite = math.isfinite(scope)
+        return tuple(out), (scope if finite else None), (tuple(gone) if gone else None)
