@@ -43,7 +43,7 @@ class Neighbours:
         self.cfg = cfg
         self.stats = stats
         self.known: dict[int, Known] = {}
-        #: scoped delivery (:mod:`agents.world.scope`): the last deliver's (scope, centre),
+        #: scoped delivery (:mod:`agents.scope`): the last deliver's (scope, centre),
         #: within which this robot knows every robot; None: it hears every robot
         self.scope: tuple[float, tuple[float, float]] | None = None
         self._know_starts()

@@ -53,6 +53,7 @@ from .messages import (
     encode,
 )
 from .neighbours import Neighbours
+from .scope import read_from
 
 __all__ = ["AgentError", "BootCache", "RobotAgent"]
 
@@ -506,7 +507,7 @@ class RobotAgent:
         """This robot's decision from what it knows. With scoped delivery, a decision that
         read farther than the scope it knows every robot in is not taken where ``widen``
         (lockstep, virtual): the request for a wider scope is returned instead, and the
-        robot decides again once it is answered (:mod:`agents.world.scope`)."""
+        robot decides again once it is answered (:mod:`agents.scope`)."""
         assert self.env is not None
         me, nbs = self._views()
         assert self.rule is not None
@@ -517,9 +518,7 @@ class RobotAgent:
         if scope is not None:
             radius, centre = scope
             assert self.xy is not None
-            # what the decision read, from the scope's centre, and how far a robot's cell
-            # centre (which place queries may use) is from its position
-            far = d.reach + math.dist(self.xy, centre) + math.sqrt(0.5) * self.env.cell_size
+            far = read_from(d.reach, self.xy, centre, self.env.cell_size)
             if not far < radius:
                 if widen and self._widens < MAX_WIDENS:
                     self._widens += 1

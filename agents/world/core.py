@@ -49,7 +49,7 @@ from .clocks import CLOCKS
 from .links import DropLog, Links
 from .localisation import Localiser, hold_reach
 from .roster import ARENA, BEAT_CHECK, BEAT_LEASE, WAITED_BEAT_LEASE, Actuator, Roster
-from .scope import Scoped, scopable
+from ..scope import Scoped, scopable
 
 __all__ = ["World", "WorldError"]
 
@@ -132,7 +132,7 @@ class World:
             scenario.faults, lockstep=clock == "lockstep", seed=self.seed, n=self.n, env=self.env
         )
         self.arena = Arena(self.env, [(int(r), int(c)) for r, c in starts], scenario.robots.radius)
-        #: scoped delivery (:mod:`.scope`), where the links allow it; else every copy is the
+        #: scoped delivery (:mod:`agents.scope`), where the links allow it; else every copy is the
         #: channel's
         self.scoped: Scoped | None = None
         if scenario.runtime.delivery == "scoped" and scopable(self.channel):

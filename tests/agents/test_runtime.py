@@ -106,7 +106,10 @@ async def test_lockstep_reproduces_the_reference_exactly(name: str, tmp_path: Pa
     assert cells_per_iteration(world) == run.cells
     assert summary.collisions == 0 and summary.interferences == 0
     msgs = summary.extra["messages"]
-    assert msgs["delivered"] == msgs["copies"] == msgs["sent"] * (world.n - 1)
+    # scoped delivery (issue 33): every copy made arrives, and no decision read beyond its
+    # scope without widening it
+    assert msgs["delivered"] == msgs["copies"] <= msgs["sent"] * (world.n - 1)
+    assert summary.extra["scoped"]["agent_scope_short"] == 0
     data = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert data["finished"] and data["messages"]["lost"] == 0
 

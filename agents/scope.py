@@ -31,9 +31,9 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..messages import Pose, PoseCopy
+from .messages import Pose, PoseCopy
 
-__all__ = ["Scoped", "scope_slack", "scopable"]
+__all__ = ["Scoped", "read_from", "scope_slack", "scopable"]
 
 
 def scope_slack(cell_size: float) -> float:
@@ -42,6 +42,16 @@ def scope_slack(cell_size: float) -> float:
     a little farther than the last (8 cells: on the 100-robot floor of
     ``bench/bench_runtime.py``, 1 decision in N asked to widen; see docs/scaling.md)."""
     return 8.0 * cell_size
+
+
+def read_from(
+    reach: float, xy: tuple[float, float], centre: tuple[float, float], cell_size: float
+) -> float:
+    """Metres from a scope's ``centre`` that a decision taken at ``xy`` read, its
+    :attr:`~dsd.decision.Decision.reach` being ``reach``: with how far a robot's cell centre
+    (which place queries may use) is from its position. The decision is the one of full
+    knowledge if this is less than the scope."""
+    return reach + math.dist(xy, centre) + math.sqrt(0.5) * cell_size
 
 
 def scopable(channel: object) -> bool:

@@ -1,0 +1,75 @@
+"""Scoped delivery in the runtime (issue 33): with 40 robots on a real warehouse map each robot
+hears about half the others, and lockstep still equals the reference engine byte for byte
+(agents as tasks and as the tasks of host processes); the virtual clock gives the same run
+scoped as with every copy delivered."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import pytest
+
+from agents.launch import run_distributed
+from dsd import load_scenario, run_scenario_reference
+
+from ..conftest import crowded_warehouse
+
+N = 40
+
+
+def _digest(folder: Path) -> str:
+    return hashlib.sha256((folder / "trajectories.csv").read_bytes()).hexdigest()
+
+
+def _scenario(tmp: Path, *overrides: str):  # type: ignore[no-untyped-def]
+    return load_scenario(crowded_warehouse(tmp, N), ["run.max_iterations=25", *overrides])
+
+
+def _cut(summary) -> float:  # type: ignore[no-untyped-def]
+    """Copies per pose, as a share of the robots that would hear it unscoped."""
+    m = summary.extra["messages"]
+    return m["copies"] / (m["sent"] * (N - 1))
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+@pytest.mark.parametrize("agents", ["tasks", "hosts"])
+async def test_scoped_lockstep_equals_the_reference(agents: str, tmp_path: Path) -> None:
+    sc = _scenario(tmp_path)
+    ref, _run, _env = run_scenario_reference(sc, tmp_path / "ref")
+    summary, world = await run_distributed(sc, out=tmp_path / "run", clock="lockstep", agents=agents)
+    assert world.scoped is not None
+    assert _digest(tmp_path / "run") == _digest(tmp_path / "ref")
+    assert summary.H == ref.H
+    scoped = summary.extra["scoped"]
+    assert scoped["agent_scope_short"] == 0  # every decision read within what it knew
+    assert scoped["widened"] > 0 and scoped["gone"] > 0  # both paths were taken
+    assert _cut(summary) < 0.75  # and robots did not hear everyone
+    assert summary.extra["messages"]["delivered"] == summary.extra["messages"]["copies"]
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_scoped_virtual_equals_every_copy_delivered(tmp_path: Path) -> None:
+    runs = {}
+    for delivery in ("scoped", "all"):
+        sc = _scenario(tmp_path, "runtime.max_time=6", f"runtime.delivery={delivery}")
+        summary, _ = await run_distributed(sc, out=tmp_path / delivery, clock="virtual")
+        runs[delivery] = summary
+    assert _digest(tmp_path / "scoped") == _digest(tmp_path / "all")
+    assert runs["scoped"].H == runs["all"].H
+    assert _cut(runs["all"]) == 1.0
+    assert _cut(runs["scoped"]) < 0.75
+    assert runs["scoped"].extra["scoped"]["agent_scope_short"] == 0
+
+
+@pytest.mark.asyncio
+async def test_faulty_links_are_not_scoped(tmp_path: Path) -> None:
+    """Loss draws one stream per copy: the world does not cut copies on such links."""
+    sc = load_scenario(
+        crowded_warehouse(tmp_path, 6), ["run.max_iterations=3", "faults.loss=0.1"]
+    )
+    summary, world = await run_distributed(sc, out=None, clock="lockstep")
+    assert world.scoped is None and "scoped" not in summary.extra
+    assert summary.extra["messages"]["copies"] == summary.extra["messages"]["sent"] * 5
