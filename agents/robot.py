@@ -260,7 +260,7 @@ class RobotAgent:
 
     # -- plumbing -------------------------------------------------------------------------
     def _up(
-        self, msg: Hello | Beat | Pose | Command | Decided | Bye, *, beat: bool = False
+        self, msg: Hello | Beat | Pose | Command | Decided | Widen | Bye, *, beat: bool = False
     ) -> None:
         key = keys.up(self.run_id, self.robot)
         body = encode(msg)
@@ -651,4 +651,5 @@ class RobotAgent:
             self._up(Pose(self.robot, self.seq, self.k, self.now, self.cell, self.xy))
             self._nb().expire(self.k, self.now)
             cmd = await loop.run_in_executor(_decider(), self._decide)
+            assert isinstance(cmd, Command)  # (realtime does not widen)
             self._command(cmd)

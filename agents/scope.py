@@ -33,7 +33,7 @@ from scipy.spatial import cKDTree
 
 from .messages import Pose, PoseCopy
 
-__all__ = ["Scoped", "read_from", "scope_slack", "scopable"]
+__all__ = ["Scoped", "read_from", "scopable", "scope_slack"]
 
 
 def scope_slack(cell_size: float) -> float:
@@ -89,6 +89,9 @@ class Scoped:
         self._starts = sorted(self.last)
         self.reach = [math.inf] * n
         self.heard: list[dict[int, int]] = [{} for _ in range(n)]
+        # the scope and centre each robot was last told (a deliver with nothing new in it
+        # need not be sent under the realtime clock while they stay)
+        self.told: list[tuple[float | None, tuple[float, float] | None]] = [(None, None)] * n
         self._tree: tuple[cKDTree, list[int]] | None = None
         self.copies = 0  # poses sent to a robot (each is one copy)
         self.widened = 0

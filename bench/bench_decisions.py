@@ -40,13 +40,14 @@ def record(scenario: str, seed: int) -> tuple[list[tuple[Any, ...]], float, floa
     spent = [0.0]
     original = robot_mod.RobotAgent._decide
 
-    def recording(self: robot_mod.RobotAgent) -> Any:
+    def recording(self: robot_mod.RobotAgent, **kw: Any) -> Any:
         me, nbs = self._views()
         rnd = self._round()
         t = time.perf_counter()
-        cmd = original(self)
+        cmd = original(self, **kw)
         spent[0] += time.perf_counter() - t
-        log.append((self.env, self.rule, me, nbs, rnd, (cmd.target, cmd.mode, cmd.by)))
+        if isinstance(cmd, robot_mod.Command):  # (not a request for a wider scope)
+            log.append((self.env, self.rule, me, nbs, rnd, (cmd.target, cmd.mode, cmd.by)))
         return cmd
 
     sc = load_scenario(ROOT / "scenarios" / f"{scenario}.yaml", FAULTS)

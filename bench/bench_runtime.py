@@ -2,19 +2,22 @@
 
     python bench/bench_runtime.py                 # both parts
     python bench/bench_runtime.py --only lockstep
-    python bench/bench_runtime.py --only scale [--agents 100] [--seconds 20]
+    python bench/bench_runtime.py --only scale [--agents 100] [--hz 10] [--seconds 20]
+                                  [--faults loss=0.1,delay=0.05]
 
 lockstep: ``paper_simple_room`` in the reference engine and in the Zenoh runtime (lockstep,
 agents as tasks), same iterations; start-up and shutdown excluded (the world's clock loop
 only), as run by default (one CPU, :mod:`agents.placement`) and with ``--cpus all``.
 Target: ratio <= 2.
 
-scale: N agents, realtime at 10 Hz (world at 20 Hz) on a 200 x 200-cell map, no faults, for
-a fixed time, twice: as tasks of the world's process, then as tasks of host processes
-(``--agents hosts``, one per CPU but one): world tick lag p50/p99 (target p99 < one tick),
-share of pose copies delivered (target >= 99 %), decisions per agent per second (target >= 9),
-messages per second, queue high-water marks, CPU seconds. Then 20 agents as *processes* on
-the same map must converge.
+scale: N agents, realtime at ``--hz`` (10; world at 20 Hz) on a 200 x 200-cell map, no faults
+(or ``--faults``), for a fixed time: as tasks of the world's process with scoped delivery
+(issue 33) and, the baseline in the same process, with every copy delivered
+(``runtime.delivery: all``); then as tasks of host processes (``--agents hosts``, one per
+CPU but one): world tick lag p50/p99 (target p99 < one tick), share of pose copies
+delivered (target >= 99 %), copies per pose, decisions per agent per second (target >= 0.9
+of ``--hz``), messages per second, queue high-water marks, CPU seconds. Then 20 agents as
+*processes* on the same map must converge.
 """
 
 from __future__ import annotations
@@ -88,7 +91,16 @@ def lockstep(repeat: int) -> dict:
     return out
 
 
-def scale_scenario(tmp: Path, n: int, seconds: float, seed: int = 0) -> Path:
+def scale_scenario(
+    tmp: Path,
+    n: int,
+    seconds: float,
+    seed: int = 0,
+    *,
+    hz: float = 10.0,
+    delivery: str = "scoped",
+    faults: dict | None = None,
+) -> Path:
     """A 200 x 200-cell open floor with pillars, n robots on a jittered lattice."""
     rng = np.random.default_rng(seed)
     px = 1000  # 5 px per cell
@@ -126,13 +138,15 @@ def scale_scenario(tmp: Path, n: int, seconds: float, seed: int = 0) -> Path:
         "runtime": {
             "clock": "realtime",
             "world_hz": 20,
-            "agent_hz": 10,
+            "agent_hz": hz,
             "max_time": seconds,
             "settle_time": 5.0,
             "join_timeout": 300,
+            "delivery": delivery,
         },
+        **({"faults": faults} if faults else {}),
     }
-    p = tmp / "scale.yaml"
+    p = tmp / f"scale_{delivery}.yaml"
     p.write_text(yaml.safe_dump(doc))
     return p
 
@@ -163,7 +177,12 @@ def _scale_run(sc: Scenario, n: int, agents: str) -> dict:
         if agents == "tasks"
         else f"as tasks of {len(_w.processes)} host processes"  # type: ignore[attr-defined]
     )
-    print(f"\nrealtime, {n} agents {where}, 200 x 200 cells, {loop_s:.1f} s of world time")
+    unscoped = sc.runtime.delivery == "scoped" and "scoped" not in s.extra
+    print(
+        f"\nrealtime, {n} agents {where}, delivery {sc.runtime.delivery}"
+        f"{' (links with faults: not scoped)' if unscoped else ''}"
+        f", 200 x 200 cells, {loop_s:.1f} s of world time"
+    )
     print(
         f"  world tick lag p50 {1000 * lag['p50']:.2f} ms, p99 {1000 * lag['p99']:.2f} ms, "
         f"max {1000 * lag['max']:.1f} ms (one tick = {1000 * lag['period']:.0f} ms): "
@@ -185,9 +204,16 @@ def _scale_run(sc: Scenario, n: int, agents: str) -> dict:
         f"  copies per pose {fanout:.1f} ({msgs['copies']} copies of {msgs['sent']} poses; "
         f"issue 33's target: O(neighbours), <= 30 at 1000 agents)"
     )
+    if "scoped" in s.extra:
+        sd = s.extra["scoped"]
+        print(
+            f"  scoped: {sd['gone']} robots left a scope, {sd['agent_scope_short']} decisions "
+            f"read beyond theirs (realtime does not widen)"
+        )
+    hz = sc.runtime.agent_hz
     print(
-        f"  decisions per agent per second {rate:.2f} (asked: {sc.runtime.agent_hz:g}, "
-        f"target >= 9: {'ok' if rate >= 9 else 'MISSED'}; one decision thread per process)"
+        f"  decisions per agent per second {rate:.2f} (asked: {hz:g}, target >= {0.9 * hz:g}: "
+        f"{'ok' if rate >= 0.9 * hz else 'MISSED'}; one decision thread per process)"
     )
     print(
         f"  CPU {cpu:.1f} s (world process) + {cpu_children:.1f} s (agent hosts) over "
@@ -203,6 +229,7 @@ def _scale_run(sc: Scenario, n: int, agents: str) -> dict:
         "placement": agents,
         "lag": lag,
         "delivered": delivered,
+        "delivery": sc.runtime.delivery,
         "decisions_per_agent_s": rate,
         "copies_per_pose": fanout,
         "cpu_s": cpu,
@@ -215,12 +242,23 @@ def _scale_run(sc: Scenario, n: int, agents: str) -> dict:
     }
 
 
-def scale(n: int, seconds: float, n_proc: int) -> dict:
+def scale(
+    n: int, seconds: float, n_proc: int, hz: float = 10.0, faults: dict | None = None
+) -> dict:
     out: dict = {}
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
-        sc = load_scenario(scale_scenario(tmp, n, seconds))
+        sc = load_scenario(scale_scenario(tmp, n, seconds, hz=hz, faults=faults))
         out["tasks"] = _scale_run(sc, n, "tasks")
+        base = load_scenario(scale_scenario(tmp, n, seconds, hz=hz, delivery="all", faults=faults))
+        out["tasks_all"] = _scale_run(base, n, "tasks")
+        a, b = out["tasks"], out["tasks_all"]
+        copies = a["copies_per_pose"] / max(b["copies_per_pose"], 1e-9)
+        rate = a["decisions_per_agent_s"] / max(b["decisions_per_agent_s"], 1e-9)
+        print(
+            f"\n  scoped against every copy delivered (same process): copies per pose "
+            f"{copies:.2f} x, decisions per agent per second {rate:.2f} x"
+        )
         out["hosts"] = _scale_run(sc, n, "hosts")
         if n_proc:
             scp = load_scenario(scale_scenario(tmp, n_proc, 600.0))
@@ -249,6 +287,12 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=15)
     ap.add_argument("--agents", type=int, default=100)
     ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--hz", type=float, default=10.0, help="scale: each agent's decision rate")
+    ap.add_argument(
+        "--faults",
+        default="",
+        help="scale: link faults, e.g. loss=0.1,delay=0.05 (Bernoulli loss; fixed delay, s)",
+    )
     ap.add_argument("--processes", type=int, default=20)
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "runtime.json"))
     args = ap.parse_args()
@@ -256,7 +300,16 @@ def main() -> int:
     if args.only in (None, "lockstep"):
         res["lockstep"] = lockstep(args.repeat)
     if args.only in (None, "scale"):
-        res["scale"] = scale(args.agents, args.seconds, args.processes)
+        faults: dict = {}
+        for part in filter(None, args.faults.split(",")):
+            k, _, v = part.partition("=")
+            if k == "loss":
+                faults["loss"] = float(v)
+            elif k == "delay":
+                faults["delay"] = {"fixed": float(v)}
+            else:
+                ap.error(f"--faults: {k!r} is not loss or delay")
+        res["scale"] = scale(args.agents, args.seconds, args.processes, args.hz, faults or None)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(res, indent=2, default=str))
     return 0

@@ -24,7 +24,7 @@
    that only a step priced *after* re-partitioning starts.
 
    *Re-partition steps* (``deadband="repartition"``, the default): once every robot the
-   robot knows stands on the VGVD, a robot whose descent plan is to rest takes its line-25
+   robot knows within :func:`repartition_reach` stands on the VGVD, a robot whose descent plan is to rest takes its line-25
    step ``t_k`` if that lowers H* when it alone moves, the cells re-drawn
    (:func:`dsd.repartition.move_gain`: exact, from the robot's own cell before and after
    and the nearest other robot of each vertex of either; a step that kept distance fields
@@ -41,8 +41,8 @@
    forbids in every round (with the right of way over every robot) while the others stay
    where they are, since (i) asks them to stay: such a step waits for the others to move.
 
-   *Pressed robots rest.* Once every robot it knows stands on the VGVD, known exactly (no
-   stale or noisy position), a descent step that the collision rule forbids in every round
+   *Pressed robots rest.* Once every robot it knows within :func:`settle_reach` stands on
+   the VGVD, known exactly (no stale or noisy position), a descent step that the collision rule forbids in every round
    while the others stand where they are (with the right of way over every robot), when
    every other step that lowers the cell's cost is forbidden so too, is not wanted either:
    the robot is pressed against its neighbours (robots too large for their room, whose
@@ -108,7 +108,8 @@
    (mode ``yield``). The prediction only picks among allowed steps, so safety never rests on
    it; liveness does, and it is exact when both robots know the same robots (the reference
    engine, lockstep without faults). Under a dead-band, once every robot the robot knows
-   stands on the VGVD, known exactly, it gives no way to a descent step: the neighbour would
+   within :func:`settle_reach` stands on the VGVD, known exactly, it gives no way to a
+   descent step: the neighbour would
    take the room it leaves only for its own descent to want it back (robots of 0.3 m in the
    simple room so cycled until the iteration limit), and a yield is the one step that may
    raise H* (item 7). Before then, yields clear the way for robots still going to the VGVD;

@@ -214,7 +214,10 @@ def _nearest_other(
 
 
 def _bound_radius(
-    env: Environment, dist: NDArray[np.float64], off: NDArray[np.float64], floor: NDArray[np.float64]
+    env: Environment,
+    dist: NDArray[np.float64],
+    off: NDArray[np.float64],
+    floor: NDArray[np.float64],
 ) -> float:
     """Metres from the centre beyond which no robot on the VGVD is nearer to any vertex than
     ``dist`` (``inf`` if a vertex has no robot): the bound of :func:`_nearest_other`."""

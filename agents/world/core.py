@@ -42,14 +42,14 @@ from ..bus import Bus
 from ..channel import Channel
 from ..config import encode_bootstrap, run_config
 from ..mailbox import Mailbox
-from ..messages import Command, Deliver, Pose, PoseCopy, Stop, Widen
+from ..messages import Command, Deliver, Pose, Stop, Widen
+from ..scope import Scoped, scopable
 from . import inbox, results
 from .arena import Arena
 from .clocks import CLOCKS
 from .links import DropLog, Links
 from .localisation import Localiser, hold_reach
 from .roster import ARENA, BEAT_CHECK, BEAT_LEASE, WAITED_BEAT_LEASE, Actuator, Roster
-from ..scope import Scoped, scopable
 
 __all__ = ["World", "WorldError"]
 
@@ -137,15 +137,12 @@ class World:
         self.scoped: Scoped | None = None
         if scenario.runtime.delivery == "scoped" and scopable(self.channel):
             em = self.env_m
-            self.scoped = Scoped(
-                [
-                    ((int(r), int(c)), tuple(float(v) for v in em.centre((int(r), int(c)))))
-                    if em.free[int(r), int(c)]
-                    else None
-                    for r, c in starts
-                ],  # type: ignore[misc]
-                em.cell_size,
-            )
+            known: list[tuple[tuple[int, int], tuple[float, float]] | None] = []
+            for r, c in starts:
+                cell = (int(r), int(c))
+                x, y = em.centre(cell)
+                known.append((cell, (float(x), float(y))) if em.free[cell] else None)
+            self.scoped = Scoped(known, em.cell_size)
         self.roster = Roster(
             self.n,
             scenario.faults,
@@ -288,10 +285,13 @@ class World:
         sc = self.scoped
         if sc is None:
             due: list[Pose] = self.channel.due(j, now)  # type: ignore[assignment]
-            return Deliver(self.k, now, tuple((p.robot, p.seq, p.k, p.time, p.cell, p.xy) for p in due))
+            return Deliver(
+                self.k, now, tuple((p.robot, p.seq, p.k, p.time, p.cell, p.xy) for p in due)
+            )
         xy = self.arena.xy[j]
         centre = sc.centre(j, (float(xy[0]), float(xy[1])))
         poses, scope, gone = sc.cut(j, centre, radius)
+        sc.told[j] = (scope, centre if scope is not None else None)
         st = self.channel.stats
         st.copies += len(poses)
         st.delivered += len(poses)
@@ -299,9 +299,11 @@ class World:
 
     def deliver(self, j: int, k: int, now: float, *, always: bool) -> None:
         """Send robot ``j`` every pose copy due by ``now`` (an empty one too if ``always``)."""
+        sc = self.scoped
+        told = None if sc is None else sc.told[j]
         d = self.copies_due(j, now)
-        # (scoped: always, since each deliver says the scope the robot's knowledge is cut to)
-        if d.poses or always or self.scoped is not None:
+        # (scoped: also when only the scope it is cut to changed)
+        if d.poses or always or (sc is not None and (d.gone or told != sc.told[j])):
             self.links.send(j, Deliver(k, now, d.poses, d.scope, d.centre, d.gone))
 
     def widen(self, i: int, msg: Widen) -> None:

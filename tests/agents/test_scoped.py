@@ -38,7 +38,9 @@ def _cut(summary) -> float:  # type: ignore[no-untyped-def]
 async def test_scoped_lockstep_equals_the_reference(agents: str, tmp_path: Path) -> None:
     sc = _scenario(tmp_path)
     ref, _run, _env = run_scenario_reference(sc, tmp_path / "ref")
-    summary, world = await run_distributed(sc, out=tmp_path / "run", clock="lockstep", agents=agents)
+    summary, world = await run_distributed(
+        sc, out=tmp_path / "run", clock="lockstep", agents=agents
+    )
     assert world.scoped is not None
     assert _digest(tmp_path / "run") == _digest(tmp_path / "ref")
     assert summary.H == ref.H
@@ -67,9 +69,7 @@ async def test_scoped_virtual_equals_every_copy_delivered(tmp_path: Path) -> Non
 @pytest.mark.asyncio
 async def test_faulty_links_are_not_scoped(tmp_path: Path) -> None:
     """Loss draws one stream per copy: the world does not cut copies on such links."""
-    sc = load_scenario(
-        crowded_warehouse(tmp_path, 6), ["run.max_iterations=3", "faults.loss=0.1"]
-    )
+    sc = load_scenario(crowded_warehouse(tmp_path, 6), ["run.max_iterations=3", "faults.loss=0.1"])
     summary, world = await run_distributed(sc, out=None, clock="lockstep")
     assert world.scoped is None and "scoped" not in summary.extra
     assert summary.extra["messages"]["copies"] == summary.extra["messages"]["sent"] * 5
