@@ -24,12 +24,12 @@
    that only a step priced *after* re-partitioning starts.
 
    *Re-partition steps* (``deadband="repartition"``, the default): once every robot the
-   robot knows within :func:`repartition_reach` stands on the VGVD, a robot whose descent plan is to rest takes its line-25
-   step ``t_k`` if that lowers H* when it alone moves, the cells re-drawn
-   (:func:`dsd.repartition.move_gain`: exact, from the robot's own cell before and after
-   and the nearest other robot of each vertex of either; a step that kept distance fields
-   prove cannot lower H*, :func:`dsd.repartition.cannot_lower`, is not priced), and if in
-   round ``r``:
+   robot knows within :func:`repartition_reach` stands on the VGVD, a robot whose descent
+   plan is to rest takes its line-25 step ``t_k`` if that lowers H* when it alone moves, the
+   cells re-drawn (:func:`dsd.repartition.move_gain`: exact, from the robot's own cell
+   before and after and the nearest other robot of each vertex of either; a step that kept
+   distance fields prove cannot lower H*, :func:`dsd.repartition.cannot_lower`, is not
+   priced), and if in round ``r``:
 
    (i) every robot of ``N_k``, the robots whose cells that step changes, plans to rest
        (no descent step), and
@@ -42,13 +42,13 @@
    where they are, since (i) asks them to stay: such a step waits for the others to move.
 
    *Pressed robots rest.* Once every robot it knows within :func:`settle_reach` stands on
-   the VGVD, known exactly (no stale or noisy position), a descent step that the collision rule forbids in every round
-   while the others stand where they are (with the right of way over every robot), when
-   every other step that lowers the cell's cost is forbidden so too, is not wanted either:
-   the robot is pressed against its neighbours (robots too large for their room, whose
-   optimum would have them closer than the rule allows) and rests, mode ``rest`` with
-   ``blocked_by`` naming the robot in the way. A step forbidden only in this round still
-   waits for its turn (``blocked``).
+   the VGVD, known exactly (no stale or noisy position), a descent step that the collision
+   rule forbids in every round while the others stand where they are (with the right of way
+   over every robot), when every other step that lowers the cell's cost is forbidden so too,
+   is not wanted either: the robot is pressed against its neighbours (robots too large for
+   their room, whose optimum would have them closer than the rule allows) and rests, mode
+   ``rest`` with ``blocked_by`` naming the robot in the way. A step forbidden only in this
+   round still waits for its turn (``blocked``).
 
    *Claim: H* never increases once every robot is on the VGVD.* Let ``V`` be the partition
    before the round, ``F`` the robots taking descent steps, ``Q`` those taking re-partition

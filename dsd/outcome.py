@@ -39,6 +39,7 @@ from .environment import Environment
 __all__ = [
     "HELD_MODES",
     "OUTCOMES",
+    "MotionTest",
     "Outcome",
     "RestTest",
     "RobotRecord",
@@ -47,6 +48,7 @@ __all__ = [
     "outcome_line",
     "robot_records",
     "run_outcome",
+    "stop_test",
 ]
 
 OutcomeName = Literal[
@@ -87,7 +89,10 @@ class RestTest:
     def reset(self) -> None:
         self.still = 0.0
 
-    def update(self, k: int, *, moved: bool, held: bool, step: float = 1.0) -> str | None:
+    def update(
+        self, k: int, *, moved: bool, held: bool, step: float = 1.0, xy: ArrayLike | None = None
+    ) -> str | None:
+        """``xy``: the robots' positions (read by :class:`MotionTest` only)."""
         if moved:
             self.still = 0.0
             self.last_move = k
@@ -98,6 +103,50 @@ class RestTest:
         if held and self.still >= self.patience:
             return "deadlock"
         return None
+
+
+class MotionTest(RestTest):
+    """The paper's stopping test (``run.stop.kind: motion``): the run has come to an end
+    once, for ``window`` iterations (or seconds), no robot has moved farther than
+    ``threshold`` metres from where it was when the window began. Robots that step to and
+    fro between two neighbouring cells (the paper's restless rule at its optimum) stay
+    within a threshold of 1.5 cell sizes; a robot held back still makes it a deadlock, after
+    ``patience``. ``update`` takes the robots' positions (``xy``) too."""
+
+    def __init__(self, window: float, patience: float, threshold: float) -> None:
+        super().__init__(window, patience)
+        self.threshold = threshold
+        self._anchor: np.ndarray | None = None
+
+    def update(
+        self, k: int, *, moved: bool, held: bool, step: float = 1.0, xy: ArrayLike | None = None
+    ) -> str | None:
+        p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        a = self._anchor
+        if (
+            a is None
+            or a.shape != p.shape
+            or float(np.hypot(*(p - a).T).max(initial=0.0)) > (self.threshold)
+        ):
+            self._anchor = p.copy()
+            self.still = 0.0
+            self.last_move = k  # the motion settled from here
+            return None
+        self.still += step
+        if not held and self.still >= self.window:
+            return "rest"
+        if held and self.still >= self.patience:
+            return "deadlock"
+        return None
+
+
+def stop_test(
+    kind: str, window: float, patience: float, threshold: float | None, cell_size: float
+) -> RestTest:
+    """The run's end test of ``run.stop.kind`` (``threshold`` None: 1.5 cell sizes)."""
+    if kind == "motion":
+        return MotionTest(window, patience, 1.5 * cell_size if threshold is None else threshold)
+    return RestTest(window, patience)
 
 
 @dataclass(frozen=True)

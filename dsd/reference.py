@@ -26,9 +26,9 @@ from .decision import Decision, DecisionRule, PlanCache, RobotView, decide
 from .environment import Environment
 from .errors import ScenarioError
 from .methods import METHODS, decision_environment, method_cost
-from .outcome import HELD_MODES, Outcome, RestTest, last_of, run_outcome
+from .outcome import HELD_MODES, Outcome, last_of, run_outcome, stop_test
 from .record import RunRecorder, Summary
-from .scenario import Scenario, fault_keys
+from .scenario import Scenario, StopSpec, fault_keys
 
 log = logging.getLogger("dsd")
 
@@ -131,13 +131,15 @@ def run_reference(
     recorder: RunRecorder | None = None,
     on_iteration: Callable[[int, list[tuple[int, int]], float], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    stop: StopSpec | None = None,
 ) -> ReferenceRun:
     """Run synchronous rounds until the robots rest or ``max_iterations``.
 
-    ``patience`` (default ``convergence_window + 20``, the lockstep runtime's default
-    neighbour timeout) is how long positions may stand still while a robot is held back
-    before the run ends as deadlocked. ``recorder`` (if given) gets one sample per
-    iteration; ``on_iteration(k, cells, H)`` is called after each.
+    ``stop`` is the scenario's end test (``run.stop``; default: at rest, no robot moved for
+    ``convergence_window`` iterations). ``patience`` (default ``convergence_window + 20``, the
+    lockstep runtime's default neighbour timeout) is how long positions may stand still while a
+    robot is held back before the run ends as deadlocked. ``recorder`` (if given) gets one
+    sample per iteration; ``on_iteration(k, cells, H)`` is called after each.
     """
     idv = list(range(len(starts))) if ids is None else [int(i) for i in ids]
     cells = [tuple(c) for c in starts]
@@ -147,7 +149,15 @@ def run_reference(
     run.H.append(H)
     if recorder is not None:
         recorder.sample(0, env.centres(cells), H)
-    rest = RestTest(convergence_window, convergence_window + 20 if patience is None else patience)
+    stop = StopSpec() if stop is None else stop
+    window = convergence_window if stop.window is None else stop.window
+    rest = stop_test(
+        stop.kind,
+        window,
+        convergence_window + 20 if patience is None else patience,
+        stop.threshold,
+        env.cell_size,
+    )
     caches = [PlanCache() for _ in idv]
     for it in range(1, max_iterations + 1):
         if should_stop is not None and should_stop():
@@ -166,7 +176,7 @@ def run_reference(
         if on_iteration is not None:
             on_iteration(it, list(cells), H)  # type: ignore[arg-type]
         held = any(d.mode in HELD_MODES for d in decisions)
-        if rest.update(it, moved=moved, held=held) is not None:
+        if rest.update(it, moved=moved, held=held, xy=env.centres(cells)) is not None:
             run.at_rest = True
             run.iterations_to_converge = rest.last_move
             break
@@ -234,6 +244,7 @@ def run_scenario_reference(
             patience=deadlock_patience(scenario),
             recorder=rec,
             should_stop=should_stop,
+            stop=scenario.run.stop,
         )
     except KeyboardInterrupt:
         rec.finish(
@@ -316,6 +327,7 @@ def survivors_reference(
         max_iterations=scenario.run.max_iterations,
         convergence_window=scenario.run.convergence_window,
         patience=deadlock_patience(scenario),
+        stop=scenario.run.stop,
     )
     return {
         "robots": list(ids),

@@ -9,6 +9,7 @@ See ``scenarios/README.md`` (and the project README) for the schema.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -41,6 +42,7 @@ __all__ = [
     "RunSpec",
     "RuntimeSpec",
     "Scenario",
+    "StopSpec",
     "fault_keys",
     "load_scenario",
     "parse_scenario",
@@ -122,6 +124,43 @@ class RobotsSpec:
 
 
 @dataclass(frozen=True)
+class StopSpec:
+    """``run.stop:`` — when a run has come to an end (:mod:`dsd.outcome`)."""
+
+    kind: Literal["rest", "motion"] = field(
+        default="rest",
+        metadata=one_of(
+            "rest",
+            "motion",
+            help="rest: no robot moved for the window; motion: the paper's test, no robot "
+            "moved farther than threshold from where it was when the window began",
+        ),
+    )
+    threshold: float | None = field(
+        default=None,
+        metadata=num(
+            lo=0.0,
+            lo_open=True,
+            hi=1e6,
+            none=True,
+            help="motion: metres; default 1.5 cell sizes (a robot stepping to and fro between "
+            "two neighbouring cells stays within it)",
+        ),
+    )
+    window: float | None = field(
+        default=None,
+        metadata=num(
+            lo=0.0,
+            lo_open=True,
+            hi=1e6,
+            none=True,
+            help="motion: iterations (lockstep) or seconds; default run.convergence_window "
+            "or runtime.settle_time",
+        ),
+    )
+
+
+@dataclass(frozen=True)
 class RunSpec:
     """``run:`` — iteration limits, convergence test and dead-band."""
 
@@ -145,6 +184,8 @@ class RunSpec:
             "line17", "eq12", help="line17: Algorithm 2 as written; eq12: the gradient of eq. 12"
         ),
     )
+    # read as its own section (``run.stop``), after the keys above
+    stop: StopSpec = field(default_factory=StopSpec)
 
 
 @dataclass(frozen=True)
@@ -709,7 +750,10 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
     ms.done()
     density = DensitySpec(_read_density(top.section("density")))
     robots = _read_robots(top.section("robots"))
-    run = read_spec(top.section("run", required=False), RunSpec)
+    rs = top.section("run", required=False)
+    run = read_spec(rs, RunSpec, done=False)
+    run = dataclasses.replace(run, stop=read_spec(rs.section("stop", required=False), StopSpec))
+    rs.done()
     runtime = read_spec(top.section("runtime", required=False), RuntimeSpec)
     faults = _read_faults(top.section("faults", required=False))
     _check_fault_robots(faults, len(robots.starts), file)

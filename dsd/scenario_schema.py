@@ -26,6 +26,7 @@ from .scenario import (
     RobotsSpec,
     RunSpec,
     RuntimeSpec,
+    StopSpec,
 )
 from .schema import REQUIRED, field_schema, number_schema
 
@@ -34,6 +35,11 @@ __all__ = ["scenario_schema"]
 _BIG = 1e12  # the loader refuses any number beyond this (dsd.schema.number)
 _NUM = {"type": "number", "minimum": -_BIG, "maximum": _BIG}
 _PAIR = {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2}
+
+
+def _with(obj: dict[str, Any], **props: dict[str, Any]) -> dict[str, Any]:
+    """``obj`` (an object's schema) with more properties."""
+    return {**obj, "properties": {**obj["properties"], **props}}
 
 
 def _obj(props: dict[str, Any], required: Sequence[str] = ()) -> dict[str, Any]:
@@ -203,7 +209,7 @@ def scenario_schema() -> dict[str, Any]:
             "metric": spec_schema(MetricSpec),
             "density": _density_schema(),
             "robots": _robots_schema(),
-            "run": spec_schema(RunSpec),
+            "run": _with(spec_schema(RunSpec), stop=spec_schema(StopSpec)),
             "runtime": spec_schema(RuntimeSpec),
             "faults": _faults_schema(),
         },

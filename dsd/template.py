@@ -52,8 +52,10 @@ run:
   convergence_window: 3   # iterations without a move = at rest
   deadband: repartition   # repartition (rest) | descent (own cell only) | none (the paper)
   gradient: line17        # line17 (Algorithm 2 as written) | eq12 (the paper's eq. 12)
+  stop: {{kind: rest}}      # rest (nothing moved) | motion: the paper's test, add threshold, window
 runtime:                  # the distributed runtime (dsd run --engine zenoh)
   clock: lockstep         # lockstep (exact) | virtual (asynchronous, replays) | realtime
+  delivery: scoped        # scoped (each robot hears the robots within its reach) | all
 faults: {{}}                # loss, delay, duplicate, range, partitions, robots, localization
 """
 

@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dsd.methods import method_cost
-from dsd.outcome import RestTest
+from dsd.outcome import stop_test
 
 from ..messages import Decide
 
@@ -119,8 +119,12 @@ async def _collect(w: World, store: dict[int, Any], k: int) -> None:
 
 async def lockstep(w: World) -> Outcome:
     rs = w.sc.run
-    rest = RestTest(
-        rs.convergence_window, rs.convergence_window + math.ceil(w.cfg.neighbour_timeout)
+    rest = stop_test(
+        rs.stop.kind,
+        rs.convergence_window if rs.stop.window is None else rs.stop.window,
+        rs.convergence_window + math.ceil(w.cfg.neighbour_timeout),
+        rs.stop.threshold,
+        w.env.cell_size,
     )
     roster, arena = w.roster, w.arena
     for k in range(1, rs.max_iterations + 1):
@@ -163,7 +167,7 @@ async def lockstep(w: World) -> Outcome:
         moved = arena.cells != before or len(roster.fault_log) != before_faults
         if not moved and roster.pending_faults():
             rest.reset()  # not at rest while faults are still to come
-        elif rest.update(k, moved=moved, held=w.held()) is not None:
+        elif rest.update(k, moved=moved, held=w.held(), xy=arena.xy) is not None:
             return True, rest.last_move, "at rest"
     return False, None, "max_iterations"
 
@@ -180,6 +184,14 @@ class _Floor:
         self.tick = 0
         self._H_key: tuple[object, ...] | None = None
         self._H = 0.0
+        # ``run.stop.kind: motion`` (the paper's test): activity is a robot farther than the
+        # threshold from where it was when the quiet began, not any motion
+        stop = w.sc.run.stop
+        self.settle = w.sc.runtime.settle_time if stop.window is None else stop.window
+        self.threshold: float | None = None
+        if stop.kind == "motion":
+            self.threshold = 1.5 * w.env.cell_size if stop.threshold is None else stop.threshold
+        self._anchor: Any = None
         w.arena.start_realtime()
 
     def step(self, *, downs: bool) -> Outcome | None:
@@ -209,8 +221,15 @@ class _Floor:
             for j in roster.live():
                 w.deliver(j, tick, w.now, always=False)
                 w.links.send(j, w.localiser.tick(j, tick, w.now))
-        if moved_any or arena.moving(roster.live()):
-            self.last_activity = w.now
+        if self.threshold is None:
+            if moved_any or arena.moving(roster.live()):
+                self.last_activity = w.now
+        else:
+            xy = np.asarray(arena.xy, dtype=np.float64)
+            a = self._anchor
+            if a is None or float(np.hypot(*(xy - a).T).max(initial=0.0)) > self.threshold:
+                self._anchor = xy.copy()
+                self.last_activity = w.now
         if roster.pending_faults():
             self.last_activity = w.now  # not at rest while faults are still to come
         if tick % self.sample_every == 0:
@@ -228,9 +247,7 @@ class _Floor:
             return False, None, "no robot left"
         quiet = w.now - self.last_activity
         held = w.held()
-        if quiet >= rt.settle_time and (
-            not held or quiet >= rt.settle_time + w.cfg.neighbour_timeout
-        ):
+        if quiet >= self.settle and (not held or quiet >= self.settle + w.cfg.neighbour_timeout):
             # at rest; with a robot held back, only once its neighbours' poses expired
             w.converged_at = self.last_activity
             return True, None, "at rest"
