@@ -93,6 +93,8 @@ class Scoped:
         # need not be sent under the realtime clock while they stay)
         self.told: list[tuple[float | None, tuple[float, float] | None]] = [(None, None)] * n
         self._tree: tuple[cKDTree, list[int]] | None = None
+        self._posted: set[int] = set()  # robots whose pose came since the last cut_all
+        self._fresh: set[int] = set()  # robots to be cut whole at the next cut_all
         self.copies = 0  # poses sent to a robot (each is one copy)
         self.widened = 0
         self.gone = 0
@@ -104,6 +106,7 @@ class Scoped:
         until its first decision says how far it reads."""
         self.heard[i] = {j: 0 for j in self._starts if j != i}
         self.reach[i] = math.inf
+        self._fresh.add(i)
 
     def post(self, pose: Pose) -> None:
         """Robot ``pose.robot``'s newest pose, routed (to whoever it is in scope of)."""
@@ -111,6 +114,7 @@ class Scoped:
         if old is None or pose.seq > old.seq:
             self.last[pose.robot] = pose
             self._tree = None
+            self._posted.add(pose.robot)
 
     def decided(self, i: int, reach: float | None) -> None:
         """Robot ``i``'s last decision read ``reach`` metres (None: no bound)."""
@@ -161,3 +165,54 @@ class Scoped:
         self.gone += len(gone)
         finite = math.isfinite(scope)
         return tuple(out), (scope if finite else None), (tuple(gone) if gone else None)
+
+    def cut_all(
+        self, ids: list[int], centres: dict[int, tuple[float, float]]
+    ) -> dict[int, tuple[tuple[PoseCopy, ...], float | None, tuple[int, ...] | None]]:
+        """:meth:`cut` for every robot of ``ids`` (each centred at ``centres[i]``) at once, as
+        the realtime clock delivers at every world tick: a robot whose scope and centre are
+        those it was last told need hear only of the robots whose pose came since (in its
+        scope: the new pose; out of it, but heard: gone), which one query over those poses
+        finds; the others are cut whole. The answers are those of :meth:`cut`."""
+        posted = sorted(self._posted)
+        self._posted = set()
+        skipped = set(range(self.n)).difference(ids)
+        self._fresh |= skipped  # (they missed these poses: cut whole when next cut)
+        out: dict[int, tuple[tuple[PoseCopy, ...], float | None, tuple[int, ...] | None]] = {}
+        rest: list[int] = []
+        for i in ids:
+            scope = self.scope(i)
+            finite = math.isfinite(scope)
+            told = (scope if finite else None, centres[i] if finite else None)
+            if i in self._fresh or self.told[i] != told:
+                self._fresh.discard(i)
+                out[i] = self.cut(i, centres[i])
+                self.told[i] = told
+            elif posted:
+                rest.append(i)
+            else:
+                out[i] = ((), told[0], None)
+        if not rest:
+            return out
+        pts = np.array([self.last[j].xy for j in posted], np.float64).reshape(len(posted), 2)
+        at = np.array([centres[i] for i in rest], np.float64).reshape(len(rest), 2)
+        radii = np.array([self.scope(i) for i in rest], np.float64)
+        radii[~np.isfinite(radii)] = 1e300
+        near = cKDTree(pts).query_ball_point(at, radii)
+        for i, hits in zip(rest, near, strict=True):
+            heard = self.heard[i]
+            inside = {posted[k] for k in hits}
+            inside.discard(i)
+            poses: list[PoseCopy] = []
+            for j in sorted(inside):
+                p = self.last[j]
+                if heard.get(j) != p.seq:
+                    heard[j] = p.seq
+                    poses.append((p.robot, p.seq, p.k, p.time, p.cell, p.xy))
+            gone = [j for j in posted if j not in inside and j in heard]
+            for j in gone:
+                del heard[j]
+            self.copies += len(poses)
+            self.gone += len(gone)
+            out[i] = (tuple(poses), self.told[i][0], tuple(gone) if gone else None)
+        return out

@@ -218,9 +218,7 @@ class _Floor:
             arena.integrate(roster.live(), roster.in_arena(), w.cfg.speed * self.dt) or moved_any
         )
         if downs:
-            for j in roster.live():
-                w.deliver(j, tick, w.now, always=False)
-                w.links.send(j, w.localiser.tick(j, tick, w.now))
+            w.deliver_all(tick, w.now, roster.live())
         if self.threshold is None:
             if moved_any or arena.moving(roster.live()):
                 self.last_activity = w.now

@@ -306,6 +306,30 @@ class World:
         if d.poses or always or (sc is not None and (d.gone or told != sc.told[j])):
             self.links.send(j, Deliver(k, now, d.poses, d.scope, d.centre, d.gone))
 
+    def deliver_all(self, k: int, now: float, live: list[int]) -> None:
+        """The realtime clock's world tick ``k``: send every robot of ``live`` its pose
+        copies due (a deliver when there is something to tell, or with scoped delivery when
+        its scope changed: :meth:`agents.scope.Scoped.cut_all`), then its localisation."""
+        sc = self.scoped
+        if sc is None:
+            for j in live:
+                self.deliver(j, k, now, always=False)
+                self.links.send(j, self.localiser.tick(j, k, now))
+            return
+        xy = self.arena.xy
+        told = {j: sc.told[j] for j in live}
+        centres = {j: sc.centre(j, (float(xy[j][0]), float(xy[j][1]))) for j in live}
+        cuts = sc.cut_all(live, centres)
+        st = self.channel.stats
+        for j in live:
+            poses, scope, gone = cuts[j]
+            st.copies += len(poses)
+            st.delivered += len(poses)
+            if poses or gone or told[j] != sc.told[j]:
+                centre = centres[j] if scope is not None else None
+                self.links.send(j, Deliver(k, now, poses, scope, centre, gone))
+            self.links.send(j, self.localiser.tick(j, k, now))
+
     def widen(self, i: int, msg: Widen) -> None:
         """Robot ``i`` decided from too narrow a scope: send it every pose within its
         ``radius``, now (scoped delivery; counted and dropped otherwise, or for a tick that
