@@ -16,6 +16,7 @@ from .gvd import compute_gvd, obstacle_distance
 from .limits import CELL_BYTES, MAX_CELLS
 from .maps import OccupancyMap, load_image, load_ros_map
 from .passages import lost_passages, passage_splits
+from .roadmap import user_roadmap
 from .scenario import Scenario
 
 __all__ = [
@@ -154,6 +155,11 @@ def build_environment(scenario: Scenario) -> Environment:
     gvd = compute_gvd(
         occ.free, robot_radius_px=radius_px, min_separation_px=sep, prune_px=prune_m / res
     )
+    if scenario.gvd.roadmap is not None:
+        try:
+            gvd = user_roadmap(scenario.gvd.roadmap, gvd, res)
+        except MapError as err:
+            raise ScenarioError(str(err), file=scenario.file, key="gvd.roadmap") from err
     if not gvd.safe.any():
         raise ScenarioError(
             f"no free space in the map can hold a robot of radius {scenario.robots.radius} m "

@@ -92,6 +92,9 @@ class GvdSpec:
     prune_length: float | None = field(
         default=None, metadata=num(lo=0.0, none=True, help="metres; default 4 cells")
     )
+    # ``gvd.roadmap``: an image of the user's roadmap on the map's pixels, in place of the
+    # GVD (:mod:`dsd.roadmap`); read as a path, after the keys above
+    roadmap: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -741,7 +744,11 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
             f"got units {units!r} and {'a ROS map' if map_spec.ros else 'a plain image'}",
         )
     grid = read_spec(top.section("grid", required=False), GridSpec)
-    gvd = read_spec(top.section("gvd", required=False), GvdSpec)
+    gs = top.section("gvd", required=False)
+    gvd = read_spec(gs, GvdSpec, done=False)
+    if gs.raw("roadmap", None) is not None:
+        gvd = dataclasses.replace(gvd, roadmap=gs.path("roadmap"))
+    gs.done()
     ms = top.section("metric", required=False)
     metric = read_spec(ms, MetricSpec, done=False)
     w1, w2 = metric.w1, metric.w2

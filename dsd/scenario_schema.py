@@ -205,7 +205,14 @@ def scenario_schema() -> dict[str, Any]:
             "frame": {"enum": ["image", "map"], "default": "image"},
             "map": _map_schema(),
             "grid": spec_schema(GridSpec),
-            "gvd": spec_schema(GvdSpec),
+            "gvd": _with(
+                spec_schema(GvdSpec),
+                roadmap={
+                    "type": ["string", "null"],
+                    "description": "an image of the roadmap on the map's pixels, in place of "
+                    "the GVD (relative to the scenario)",
+                },
+            ),
             "metric": spec_schema(MetricSpec),
             "density": _density_schema(),
             "robots": _robots_schema(),

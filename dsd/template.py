@@ -34,6 +34,7 @@ grid:
 gvd:
   min_separation_px: null  # obstacles closer than this merge (default: the robot diameter)
   prune_length: null       # metres of GVD spur to prune (default: 4 cells)
+  roadmap: null            # an image of your own roadmap on the map's pixels, instead of the GVD
 metric:
   w1: 10                  # cost per metre off the VGVD (W1 >> W2)
   w2: 1                   # cost per metre on the VGVD
