@@ -72,7 +72,7 @@ def test_bad_roadmaps_are_refused_naming_the_key(tmp_path: Path) -> None:
         (np.ones((H, W + 1), bool), "draw it on the map's own pixels"),
         (~env.gvd.safe, "no pixel of the roadmap is where a robot can stand"),
     ):
-        with pytest.raises(ScenarioError, match="gvd.roadmap") as err:
+        with pytest.raises(ScenarioError, match=r"gvd\.roadmap") as err:
             build_environment(load_scenario(_with_roadmap(tmp_path, mask)))
         assert says in str(err.value)
     axis = _skeleton(env.gvd.safe)
