@@ -138,7 +138,7 @@ from .crowd import Crowd, OwnCell
 from .dijkstra import GRADIENTS, DijkstraResult, Gradient, local_search
 from .environment import Environment
 from .errors import GraphError
-from .methods import METHODS, euclidean_cells, free_centres
+from .methods import METHODS, euclidean_cells, free_centres, load_rules
 from .neighbours import ClaimBound, claim_reach, own_search
 from .repartition import Gain, Reliance, cannot_lower, priced_gain, priority
 
@@ -213,6 +213,8 @@ class DecisionRule:
     gradient: Gradient = "line17"
 
     def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            load_rules()  # a rule of one's own (dsd.rules), named in DSD_RULES
         if self.method not in METHODS:
             raise GraphError(f"`method` must be one of {', '.join(METHODS)}, got {self.method!r}")
         if self.deadband not in DEADBANDS:

@@ -24,6 +24,8 @@ loader (``method:``), the decision rule, both engines, the outcome and the figur
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -33,6 +35,7 @@ from numpy.typing import NDArray
 
 from .cost import tessellate, tessellation_cost
 from .environment import Environment
+from .errors import DsdError
 
 __all__ = [
     "METHODS",
@@ -41,6 +44,7 @@ __all__ = [
     "decision_environment",
     "euclidean_cells",
     "free_centres",
+    "load_rules",
     "method_cost",
     "method_owner",
     "plain_geodesic_cost",
@@ -89,6 +93,38 @@ class MethodSpec:
 METHODS: dict[str, MethodSpec] = {}
 
 
+_LOADED: set[str] = set()
+
+
+def load_rules() -> None:
+    """Import the rule files named in ``DSD_RULES`` (paths separated by ``os.pathsep``), once
+    each: each registers its rules (:func:`dsd.rules.register_rule`). The scenario loader and
+    the decision rule call it before they look a method up, so that every process (a
+    launcher's agents inherit the variable) knows the same rules.
+
+    Raises
+    ------
+    DsdError
+        Naming the file, if one cannot be read or fails as it is imported.
+    """
+    for part in os.environ.get("DSD_RULES", "").split(os.pathsep):
+        if not part.strip() or part in _LOADED:
+            continue
+        _LOADED.add(part)
+        path = os.path.abspath(part)
+        if not os.path.isfile(path):
+            raise DsdError(f"DSD_RULES: {part}: no such file")
+        name = "dsd_rule_" + os.path.splitext(os.path.basename(path))[0]
+        spec = importlib.util.spec_from_file_location(name, path)
+        if spec is None or spec.loader is None:
+            raise DsdError(f"DSD_RULES: {part}: not a Python file")
+        module = importlib.util.module_from_spec(spec)
+        try:
+            spec.loader.exec_module(module)
+        except Exception as err:  # a user's file: whatever it raises, say where
+            raise DsdError(f"DSD_RULES: {part}: {type(err).__name__}: {err}") from err
+
+
 def register_method(spec: MethodSpec) -> MethodSpec:
     """Add ``spec`` to :data:`METHODS` (a name may be registered once)."""
     if spec.name in METHODS:
@@ -101,6 +137,8 @@ def register_method(spec: MethodSpec) -> MethodSpec:
 
 def spec_of(method: str) -> MethodSpec:
     """The spec of ``method``; ``KeyError`` naming the choices for an unknown one."""
+    if method not in METHODS:
+        load_rules()
     try:
         return METHODS[method]
     except KeyError:

@@ -198,8 +198,8 @@ def outcome_line(name: str, records: Sequence[dict[str, Any]], *, roadmap: bool 
     """``converged: ...`` or, for any other outcome, which robots are held back by whom,
     which are off the VGVD and which have nowhere to go (from ``summary.json``'s
     ``outcome`` and ``final``)."""
-    if name == "converged":
-        return "converged: every robot at rest on the VGVD"
+    if name == "converged":  # (a method without a roadmap, Lloyd's, asks only for rest)
+        return "converged: every robot at rest" + (" on the VGVD" if roadmap else "")
     live = [r for r in records if r.get("alive", True)]
     parts = []
     held = [r for r in live if r.get("blocked_by") is not None]

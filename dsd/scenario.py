@@ -23,7 +23,7 @@ from .jitter import JITTERS
 from .limits import MAX_ROBOTS, MIN_RESOLUTION
 from .loss import LOSS_MODELS
 from .maps import DEFAULT_SPECKLE_PX
-from .methods import METHODS
+from .methods import METHODS, load_rules
 from .schema import REQUIRED as _REQUIRED
 from .schema import Section, flag, num, number, one_of, read_field, read_spec, short, whole
 
@@ -733,6 +733,7 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
     if not isinstance(description, str):
         raise top.err("description", "must be a string")
     seed = top.number("seed", 0, lo=0, hi=2**63 - 1, integer=True)
+    load_rules()  # rules of one's own (dsd.rules), named in DSD_RULES
     method = top.choice("method", tuple(METHODS), "gvd")  # dsd.methods' registry
     units: Units = top.choice("units", ("cells", "m"))  # type: ignore[assignment]
     frame = top.choice("frame", ("image", "map"), "image")
