@@ -142,6 +142,17 @@ class Scoped:
         # a robot exactly at the scope's edge is outside it (the robot tests ``<``)
         return [ids[k] for k in tree.query_ball_point(centre, radius)]
 
+    def _tell(self, heard: dict[int, int], inside: set[int]) -> list[PoseCopy]:
+        """The newest poses of the robots ``inside`` that a robot has not heard (``heard``:
+        what it has, updated), in id order."""
+        out: list[PoseCopy] = []
+        for j in sorted(inside):
+            p = self.last[j]
+            if heard.get(j) != p.seq:
+                heard[j] = p.seq
+                out.append((p.robot, p.seq, p.k, p.time, p.cell, p.xy))
+        return out
+
     def cut(
         self, i: int, centre: tuple[float, float], radius: float | None = None
     ) -> tuple[tuple[PoseCopy, ...], float | None, tuple[int, ...] | None]:
@@ -152,12 +163,7 @@ class Scoped:
         heard = self.heard[i]
         inside = set(self._senders(centre, scope))
         inside.discard(i)
-        out: list[PoseCopy] = []
-        for j in sorted(inside):
-            p = self.last[j]
-            if heard.get(j) != p.seq:
-                heard[j] = p.seq
-                out.append((p.robot, p.seq, p.k, p.time, p.cell, p.xy))
+        out = self._tell(heard, inside)
         gone = [j for j in heard if j not in inside]
         for j in gone:
             del heard[j]
@@ -203,12 +209,7 @@ class Scoped:
             heard = self.heard[i]
             inside = {posted[k] for k in hits}
             inside.discard(i)
-            poses: list[PoseCopy] = []
-            for j in sorted(inside):
-                p = self.last[j]
-                if heard.get(j) != p.seq:
-                    heard[j] = p.seq
-                    poses.append((p.robot, p.seq, p.k, p.time, p.cell, p.xy))
+            poses = self._tell(heard, inside)
             gone = [j for j in posted if j not in inside and j in heard]
             for j in gone:
                 del heard[j]

@@ -97,6 +97,10 @@ class RestTest:
             self.still = 0.0
             self.last_move = k
             return None
+        return self._still_for(step, held)
+
+    def _still_for(self, step: float, held: bool) -> str | None:
+        """Still for ``step`` more: at rest, deadlocked, or neither yet."""
         self.still += step
         if not held and self.still >= self.window:
             return "rest"
@@ -126,18 +130,13 @@ class MotionTest(RestTest):
         if (
             a is None
             or a.shape != p.shape
-            or float(np.hypot(*(p - a).T).max(initial=0.0)) > (self.threshold)
+            or float(np.hypot(*(p - a).T).max(initial=0.0)) > self.threshold
         ):
             self._anchor = p.copy()
             self.still = 0.0
             self.last_move = k  # the motion settled from here
             return None
-        self.still += step
-        if not held and self.still >= self.window:
-            return "rest"
-        if held and self.still >= self.patience:
-            return "deadlock"
-        return None
+        return self._still_for(step, held)
 
 
 def stop_test(
