@@ -139,9 +139,9 @@ async def test_a_robot_that_says_it_yields_to_a_far_robot_blames_nobody(
     dropped: the run ends on what the robots did, and nobody is blamed."""
     orig = RobotAgent._decide
 
-    def lying(self: RobotAgent) -> Command:
-        cmd = orig(self)
-        if self.robot != 1 or self.xy is None:
+    def lying(self: RobotAgent, **kw: bool) -> object:
+        cmd = orig(self, **kw)
+        if self.robot != 1 or self.xy is None or not isinstance(cmd, Command):
             return cmd
         known = self._nb().known
         far = max(known, key=lambda j: math.dist(known[j].xy, self.xy), default=0)

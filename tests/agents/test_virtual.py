@@ -105,10 +105,13 @@ async def test_zero_delay_one_decision_per_tick_is_lockstep_in_phase_order(
     seen: list[tuple[int, int, dict[int, int]]] = []
     orig = robot_mod.RobotAgent._decide
 
-    def spy(self: robot_mod.RobotAgent) -> object:
+    def spy(self: robot_mod.RobotAgent, **kw: bool) -> object:
         nb = self._nb()
-        seen.append((self.robot, self.k, {j: kn.k_sent for j, kn in nb.known.items()}))
-        return orig(self)
+        known = {j: kn.k_sent for j, kn in nb.known.items()}
+        out = orig(self, **kw)
+        if isinstance(out, robot_mod.Command):  # (not a request for a wider scope)
+            seen.append((self.robot, self.k, known))
+        return out
 
     monkeypatch.setattr(robot_mod.RobotAgent, "_decide", spy)
     hz, cell = 5.0, 0.1  # paper_simple_room's cells are 0.1 m; 1.5 cells a tick: a diagonal
