@@ -38,6 +38,8 @@ ROBOTS = 36
 #: rounds of the warm-up deployment: enough for the robots to come to rest and price
 #: re-partition steps (under the default dead-band 138 of its 146 decisions are to rest)
 ROUNDS = 4
+#: robots of the second, small warm-up deployment (see :func:`take_every_path`)
+FEW = 8
 
 _DONE: set[tuple[str, str, str]] = set()  # the rules' kinds this process has taken
 _LOCK = threading.Lock()
@@ -56,6 +58,25 @@ def _corridor(rule: DecisionRule) -> Environment:
     return Environment.from_arrays(free, vgvd, density, w1=10.0, w2=1.0, cell_size=cell)
 
 
+def _deploy(
+    env: Environment, rule: DecisionRule, cells: list[tuple[int, int]]
+) -> list[tuple[int, int]]:
+    """:data:`ROUNDS` rounds of robots at ``cells`` deciding with plan caches; where they end."""
+    caches = [PlanCache() for _ in cells]
+    for k in range(1, ROUNDS + 1):
+        views = [RobotView(i, c) for i, c in enumerate(cells)]
+        moves: list[Decision] = [
+            decide(env, views[i], views, rule, caches[i], round=k) for i in range(len(cells))
+        ]
+        taken = set(cells)
+        for i, d in enumerate(moves):
+            if d.moves and d.target not in taken:
+                taken.discard(cells[i])
+                taken.add(d.target)
+                cells[i] = d.target
+    return cells
+
+
 def take_every_path(rule: DecisionRule) -> None:
     """Take every compiled path :func:`dsd.decision.decide` can take under ``rule`` (its
     dead-band, method and gradient; the robot size does not change which kernels run), once
@@ -67,19 +88,11 @@ def take_every_path(rule: DecisionRule) -> None:
         _DONE.add(kind)
     env = _corridor(rule)
     row = env.shape[0] // 2
-    cells = [(row, 4 + 2 * i) for i in range(ROBOTS)]
-    caches = [PlanCache() for _ in cells]
-    for k in range(1, ROUNDS + 1):
-        views = [RobotView(i, c) for i, c in enumerate(cells)]
-        moves: list[Decision] = [
-            decide(env, views[i], views, rule, caches[i], round=k) for i in range(ROBOTS)
-        ]
-        taken = set(cells)
-        for i, d in enumerate(moves):
-            if d.moves and d.target not in taken:
-                taken.discard(cells[i])
-                taken.add(d.target)
-                cells[i] = d.target
+    cells = _deploy(env, rule, [(row, 4 + 2 * i) for i in range(ROBOTS)])
+    # and a few (at most 32 others on the VGVD: a step's price is then first tried on the
+    # kept fields, :func:`dsd.repartition.cannot_lower`), as a large run is before most of
+    # its robots reach the VGVD
+    _deploy(env, rule, [(row, 4 + 6 * i) for i in range(FEW)])
     # a robot off the VGVD among them, and one alone
     off = RobotView(ROBOTS, (0, 2 * ROBOTS))
     decide(env, off, [RobotView(i, c) for i, c in enumerate(cells)], rule)
