@@ -245,7 +245,15 @@ class _Floor:
             return False, None, "no robot left"
         quiet = w.now - self.last_activity
         held = w.held()
-        if quiet >= self.settle and (not held or quiet >= self.settle + w.cfg.neighbour_timeout):
+        # not at rest while a live robot has yet to decide anything: on a machine too busy
+        # for its first decision within the settle time, the robots stood still only because
+        # none had decided (300 agents as tasks ended "stuck" after 6.5 s of world time)
+        undecided = any(i not in w.last for i in roster.live())
+        if (
+            quiet >= self.settle
+            and not undecided
+            and (not held or quiet >= self.settle + w.cfg.neighbour_timeout)
+        ):
             # at rest; with a robot held back, only once its neighbours' poses expired
             w.converged_at = self.last_activity
             return True, None, "at rest"
