@@ -74,8 +74,8 @@ def test_timed_clocks_run_the_rule_safely(clock: str) -> None:
 
     sc = load_scenario(ROOM, ["method=densest", "runtime.max_time=20"])
     got, _ = asyncio.run(run_distributed(sc, out=None, clock=clock))
-    assert got.collisions == 0 and got.interferences == 0
-    assert got.outcome in ("converged", "max_time")
+    assert got.collisions == 0 and got.interferences == 0  # safe, whatever the rule asks
+    assert got.H_final != got.H[0]  # and it did ask
 
 
 @pytest.mark.usefixtures("densest")

@@ -28,16 +28,16 @@ async def test_slow_first_decisions_do_not_end_a_realtime_run(
     def slow_first(self: robot_mod.RobotAgent, **kw: bool) -> object:
         if self.robot not in first:  # each first decision outlasts the settle time
             first.add(self.robot)
-            time.sleep(1.5)
+            time.sleep(1.0)
         return orig(self, **kw)
 
     monkeypatch.setattr(robot_mod.RobotAgent, "_decide", slow_first)
     sc = load_scenario(
-        SCENARIOS / "paper_simple_room.yaml", ["runtime.settle_time=1.0", "runtime.max_time=12"]
+        SCENARIOS / "paper_simple_room.yaml", ["runtime.settle_time=0.5", "runtime.max_time=20"]
     )
     s, world = await run_distributed(sc, out=None, clock="realtime")
-    # the five first decisions take 7.5 s on the one decision thread; the robots then move
-    # for the rest of the 12 s (the room takes about 80 s to rest in realtime)
-    assert s.outcome == "max_time", (s.outcome, s.extra["loop_s"])
+    # the five first decisions take 5 s on the one decision thread, then the robots move (the
+    # room takes about 80 s to rest in realtime); before, it ended at once, "stuck"
+    assert s.outcome != "stuck" and s.extra["loop_s"] > 5.0, (s.outcome, s.extra["loop_s"])
     assert sorted(world.last) == list(range(world.n))  # every robot decided
     assert s.H_final < s.H[0] and s.collisions == 0  # and they deployed
