@@ -113,6 +113,7 @@ def _distributed(
     from .launch import agent_configs, run_distributed
     from .placement import parse_cpus
 
+    began = core_cli.process_age()
     cpus = parse_cpus(getattr(args, "cpus", "auto"))  # a bad --cpus fails before anything runs
     sc = load_scenario(args.scenario, getattr(args, "set", ()))
     if agents != "external":
@@ -174,6 +175,7 @@ def _distributed(
             )
         raise
     rec = world.recorder
+    drawn = time.perf_counter()
     write_figures(
         world.env,
         out,
@@ -183,6 +185,7 @@ def _distributed(
         sc.method,
         getattr(args, "figures", ()),
     )
+    drawn = time.perf_counter() - drawn
     if getattr(args, "animate", False) and rec.positions:
         from dsd.animate import write_gif
 
@@ -211,7 +214,22 @@ def _distributed(
         modes=rec.modes,
     )
     _print_result(summary, out)
+    if agents != "external":
+        print(core_cli.timing_line(_parts(world, summary, drawn), started=began))
     return 0 if summary.finished else 1
+
+
+def _parts(world: World, summary: Summary, figures: float) -> list[tuple[str, float]]:
+    """The parts of a run's wall time the timing line names."""
+    loop = float(summary.extra.get("loop_s", 0.0))
+    what = "the run"
+    ht = summary.extra.get("H_t") or ()
+    if world.clock != "lockstep" and ht and loop > 0:
+        what = f"the run ({ht[-1]:.1f} s simulated, {ht[-1] / loop:.1f} per wall second)"
+    parts = [("the map and world", world.timing.get("map", 0.0))]
+    if "kernels" in world.timing:
+        parts.append(("loading kernels", world.timing["kernels"]))
+    return [*parts, (what, loop), ("figures", figures)]
 
 
 def _cmd_run(args: argparse.Namespace) -> int:

@@ -607,6 +607,7 @@ async def _run_distributed(
                 hosts,
                 shared=wbus if agents == "tasks" else None,
             )
+        made = time.perf_counter()
         world = World(
             scenario,
             wbus,
@@ -625,8 +626,11 @@ async def _run_distributed(
         world.cpus = sorted(cpus) if cpus else None
         if local is None:
             endpoint.extend(world.endpoint)
+        world.timing["map"] = time.perf_counter() - made
         if agents != "external":
+            warm = time.perf_counter()
             await asyncio.to_thread(_fill_kernel_cache, world)
+            world.timing["kernels"] = time.perf_counter() - warm
         if callable(on_ready):
             on_ready(world)
         async with asyncio.TaskGroup() as tg:

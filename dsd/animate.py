@@ -34,7 +34,7 @@ class FrameRenderer:
         self.plt, self.fig = _fig(env)
         self.ax = self.fig.add_subplot(111)
         self.fig.subplots_adjust(left=0.09, right=0.98, top=0.95, bottom=0.2)
-        _background(self.ax, env, vgvd=False)
+        _background(self.ax, env, vgvd=False, gvd_layer=True)
         from matplotlib.patches import Patch
 
         _legend(

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import signal
 import sys
 import threading
@@ -113,6 +114,34 @@ def _terminate(signum: int, frame: object) -> None:
     if signal.getsignal(signal.SIGINT) in (signal.SIG_IGN, signal.SIG_DFL, None):
         raise KeyboardInterrupt
     signal.raise_signal(signal.SIGINT)
+
+
+def process_age() -> float | None:
+    """Wall seconds since this process started (from ``/proc``), or None off Linux."""
+    try:
+        with open("/proc/self/stat", "rb") as f:
+            start = int(f.read().rsplit(b")", 1)[1].split()[19])  # field 22, in clock ticks
+        with open("/proc/uptime", "rb") as f:
+            up = float(f.read().split()[0])
+        tick = os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
+    return max(up - start / tick, 0.0)
+
+
+def timing_line(parts: Sequence[tuple[str, float]], *, started: float | None) -> str:
+    """``dsd: 12.4 s in all: 1.2 s to start, ...``: where a run's wall time went.
+    ``started``: :func:`process_age` when the command began (what came before: imports)."""
+    now = process_age()
+    shown = [f"{s:.1f} s {what}" for what, s in parts]
+    if now is None or started is None:
+        return "dsd: wall time: " + ", ".join(shown)
+    rest = now - started - sum(s for _, s in parts)
+    return (
+        f"dsd: {now:.1f} s in all: {started:.1f} s to start, "
+        + ", ".join(shown)
+        + f", {max(rest, 0.0):.1f} s the rest"
+    )
 
 
 def note_compiling() -> None:

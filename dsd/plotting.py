@@ -57,49 +57,98 @@ def _view(env: Environment) -> tuple[tuple[float, float], tuple[float, float]]:
     return (c0 * s, c1 * s), ((R - r1) * s, (R - r0) * s)
 
 
-def _background(ax, env: Environment, *, vgvd: bool = True, density: bool = True) -> None:
+_GVD_RED = (0.85, 0.05, 0.05)
+_VGVD_BLUE = (0.2, 0.6, 1.0, 0.35)
+
+
+def _raster(
+    env: Environment,
+    view: tuple[tuple[float, float], tuple[float, float]],
+    *,
+    cells: NDArray[np.float64] | None,
+    gvd: bool,
+) -> tuple[NDArray[np.uint8], tuple[float, float, float, float]]:
+    """The map's layers blended into one RGB image: obstacles grey, then ``cells`` (an
+    ``(rows, cols, 4)`` RGBA overlay per cell: the VGVD, or each robot's cell), then the GVD
+    in red at image resolution; cut to ``view``. Returns the image and its extent (metres).
+
+    One image instead of a layer each: matplotlib resamples every image of a figure twice
+    (``bbox_inches="tight"`` draws it once to measure), which was most of a figure's time."""
+    occ = env.occupancy
+    R = env.shape[0]
+    if occ is None or env.cell_px is None:
+        rgb = np.where(env.free, 1.0, 0.25)[..., None].repeat(3, axis=2)
+        if cells is not None:
+            a = cells[..., 3:]
+            rgb = rgb * (1.0 - a) + cells[..., :3] * a
+        return _to_uint8(rgb), _extent(env)
+    res = occ.resolution
+    H, W = occ.shape
+    p = int(env.cell_px)
+    (x0, x1), (y0, y1) = view
+    # the view in image pixels (row 0 at the top), one pixel of slack each side
+    c0, c1 = max(int(x0 / res) - 1, 0), min(int(np.ceil(x1 / res)) + 1, W)
+    r0, r1 = max(H - int(np.ceil(y1 / res)) - 1, 0), min(H - int(y0 / res) + 1, H)
+    rgb = np.where(occ.free[r0:r1, c0:c1], 1.0, 0.25)[..., None].repeat(3, axis=2)
+    if cells is not None:
+        # cell (r, c) covers rows r p .. (r + 1) p of the image padded to R p rows at the top
+        top = R * p - H
+        rows = (np.arange(r0, r1) + top) // p
+        cols = np.arange(c0, c1) // p
+        up = cells[rows[:, None], cols[None, :]]
+        a = up[..., 3:]
+        rgb = rgb * (1.0 - a) + up[..., :3] * a
+    if gvd and env.gvd is not None:
+        rgb[_gvd_shown(env, view)[r0:r1, c0:c1]] = _GVD_RED
+    return _to_uint8(rgb), (c0 * res, c1 * res, (H - r1) * res, (H - r0) * res)
+
+
+def _to_uint8(rgb: NDArray[np.float64]) -> NDArray[np.uint8]:
+    out: NDArray[np.uint8] = np.rint(np.clip(rgb, 0.0, 1.0) * 255.0).astype(np.uint8)
+    return out
+
+
+def _gvd_shown(env: Environment, view: tuple[tuple[float, float], tuple[float, float]]):
+    """The GVD mask at image resolution, thickened so it reads at figure size (about 2 px
+    of the saved figure wide, whatever the map's size)."""
+    from scipy.ndimage import binary_dilation
+
+    assert env.gvd is not None and env.occupancy is not None
+    mask = env.gvd.mask
+    res = env.occupancy.resolution
+    shown = max(view[0][1] - view[0][0], view[1][1] - view[1][0]) / res  # image px in view
+    grow = max(0, round(shown / 700) - 1)
+    if grow:
+        mask = binary_dilation(mask, np.ones((3, 3), bool), iterations=grow)
+    return mask
+
+
+def _background(
+    ax,
+    env: Environment,
+    *,
+    vgvd: bool = True,
+    density: bool = True,
+    cells: NDArray[np.float64] | None = None,
+    gvd_layer: bool = False,
+) -> None:
+    """Map, VGVD cells (or ``cells``, an RGBA overlay per cell), GVD and density contours.
+
+    ``gvd_layer``: the GVD as an image of its own above everything at z-order 2 (for an
+    animation that redraws a cell overlay at z-order 1 under it every frame)."""
     R, C = env.shape
     view = _view(env)
-    if env.occupancy is not None:
-        occ = env.occupancy
-        H, W = occ.shape
-        ax.imshow(
-            np.where(occ.free, 1.0, 0.25),
-            cmap="gray",
-            vmin=0,
-            vmax=1,
-            extent=(0, W * occ.resolution, 0, H * occ.resolution),
-            interpolation="nearest",
-            zorder=0,
-        )
-    else:
-        ax.imshow(
-            np.where(env.free, 1.0, 0.25),
-            cmap="gray",
-            vmin=0,
-            vmax=1,
-            extent=_extent(env),
-            interpolation="nearest",
-            zorder=0,
-        )
-    if vgvd:
-        rgba = np.zeros((R, C, 4))
-        rgba[env.vgvd] = (0.2, 0.6, 1.0, 0.35)
-        ax.imshow(rgba, extent=_extent(env), interpolation="nearest", zorder=1)
-    if env.gvd is not None and env.occupancy is not None:
-        # the GVD as a raster at image resolution, thickened so it reads at figure size
-        # (about 2 px of the saved figure wide, whatever the map's size)
-        from scipy.ndimage import binary_dilation
-
-        mask = env.gvd.mask
+    if vgvd and cells is None:
+        cells = np.zeros((R, C, 4))
+        cells[env.vgvd] = _VGVD_BLUE
+    img, extent = _raster(env, view, cells=cells, gvd=not gvd_layer)
+    ax.imshow(img, extent=extent, interpolation="nearest", zorder=0)
+    if gvd_layer and env.gvd is not None and env.occupancy is not None:
+        mask = _gvd_shown(env, view)
         res = env.occupancy.resolution
         Hpx, Wpx = mask.shape
-        shown = max(view[0][1] - view[0][0], view[1][1] - view[1][0]) / res  # image px in view
-        grow = max(0, round(shown / 700) - 1)
-        if grow:
-            mask = binary_dilation(mask, np.ones((3, 3), bool), iterations=grow)
-        rgba = np.zeros((Hpx, Wpx, 4))
-        rgba[mask] = (0.85, 0.05, 0.05, 1.0)
+        rgba = np.zeros((Hpx, Wpx, 4), dtype=np.uint8)
+        rgba[mask] = (217, 13, 13, 255)
         ax.imshow(rgba, extent=(0, Wpx * res, 0, Hpx * res), interpolation="nearest", zorder=2)
     if density and float(env.density.max()) > float(env.density.min()):
         s = env.cell_size
@@ -120,9 +169,9 @@ def _legend(ax, env: Environment, *, vgvd: bool = True, extra: Sequence = ()) ->
 
     items: list[Any] = [Patch(facecolor=(0.25, 0.25, 0.25), label="obstacle")]
     if vgvd:
-        items.append(Patch(facecolor=(0.2, 0.6, 1.0, 0.35), label="VGVD cells (the roadmap)"))
+        items.append(Patch(facecolor=_VGVD_BLUE, label="VGVD cells (the roadmap)"))
     if env.gvd is not None:
-        items.append(Line2D([], [], color=(0.85, 0.05, 0.05), lw=2, label="GVD (max clearance)"))
+        items.append(Line2D([], [], color=_GVD_RED, lw=2, label="GVD (max clearance)"))
     if float(env.density.max()) > float(env.density.min()):
         items.append(Line2D([], [], color="darkorange", lw=1, label="density (phi) contours"))
     items += list(extra)
@@ -276,14 +325,13 @@ def plot_tessellation(
     """GGVD* cells coloured per robot over the map, with GVD, density and robots."""
     plt, fig = _fig(env)
     ax = fig.add_subplot(111)
-    _background(ax, env, vgvd=False)
     n = len(cells)
     pal = _palette(n)
     rgba = np.zeros((*env.shape, 4))
     ok = owner >= 0
     rgba[ok] = pal[owner[ok]]
     rgba[ok, 3] = 0.45
-    ax.imshow(rgba, extent=_extent(env), interpolation="nearest", zorder=1)
+    _background(ax, env, vgvd=False, cells=rgba)
     _robots(ax, env.centres(cells), radius, colors=list(pal))
     from matplotlib.patches import Patch
 

@@ -279,6 +279,23 @@ def test_dsd_run_prints_the_endpoint_it_bound_and_its_run_id(
     m = re.search(r"world of run seeme listening on tcp/127\.0\.0\.1:(\d+) ", text)
     assert m is not None and int(m.group(1)) > 0, text
     assert f"dsd watch --connect tcp/127.0.0.1:{m.group(1)} --run seeme" in text
+    # issue 38, item 9: where the wall time went, by part, the parts within the whole
+    m = re.search(r"dsd: ([\d.]+) s in all: (.*)", text)
+    assert m is not None, text
+    parts = [float(x) for x in re.findall(r"([\d.]+) s [a-z]", m.group(2))]
+    names = ("to start", "the map and world", "loading kernels", "the run", "figures", "the rest")
+    assert all(n in m.group(2) for n in names), m.group(2)
+    assert len(parts) == len(names) and sum(parts) <= float(m.group(1)) + 0.1 * len(parts)
+
+
+def test_the_timing_line_names_each_part_and_what_came_before() -> None:
+    from dsd.cli import process_age, timing_line
+
+    age = process_age()
+    assert age is not None and 0 < age < 24 * 3600  # this test's process started before it
+    line = timing_line([("figures", 1.25)], started=0.5)
+    assert line.startswith("dsd: ") and "0.5 s to start, 1.2 s figures" in line, line
+    assert timing_line([("figures", 1.25)], started=None) == "dsd: wall time: 1.2 s figures"
 
 
 def test_set_changes_a_key_through_the_strict_loader(

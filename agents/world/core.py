@@ -188,6 +188,8 @@ class World:
         self.ready = asyncio.Event()  # set once the world listens (agents may query)
         self.endpoint: list[str] = []
         self.cpus: list[int] | None = None  # the CPUs the run was kept to (agents.placement)
+        # wall seconds of what a run does around its loop, by part (the launcher fills it)
+        self.timing: dict[str, float] = {}
         self.processes: list[Any] = []  # the agent processes the launcher started, if any
         self._decls: list[Any] = []
         self.summary: Summary | None = None
