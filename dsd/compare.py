@@ -8,7 +8,9 @@ and figures); ``compare.md`` and ``compare.csv`` put them in one table:
   in metres through free cells), so coverage quality is comparable;
 - clearance to obstacles (distance from a robot's centre to the nearest obstacle, metres):
   the minimum and the mean over every recorded position of every robot, and the same at the
-  final positions;
+  final positions; the minima exact (to the nearest obstacle pixel's square, as the
+  summary's, :mod:`dsd.clearance`), the means the environment's field of the robots' cells
+  (from the cell's centre to the nearest obstacle pixel's centre, less half a pixel);
 - total path length, the share of it travelled on the GVD (both ends of a step on a VGVD
   cell), collisions.
 """
@@ -25,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .clearance import exact_clearance
 from .environment import Environment
 from .methods import METHODS, plain_geodesic_cost
 from .record import Summary
@@ -63,6 +66,7 @@ def method_metrics(
     cols = np.clip((pos[..., 0] / s).astype(np.int64), 0, C - 1)
     rows = np.clip((R - pos[..., 1] / s).astype(np.int64), 0, R - 1)
     clear = env.clearance[rows, cols]
+    exact = exact_clearance(env)
     on = env.vgvd[rows, cols]
     steps = np.hypot(*(pos[1:] - pos[:-1]).transpose(2, 0, 1)) if T > 1 else np.zeros((0, n))
     on_step = on[1:] & on[:-1] if T > 1 else np.zeros((0, n), bool)
@@ -74,9 +78,9 @@ def method_metrics(
         "time_to_converge": conv if summary.converged else None,
         "H_final_own": summary.H_final,
         "H_final_geodesic": plain_geodesic_cost(env, final_cells),
-        "min_clearance_m": float(clear.min()),
+        "min_clearance_m": summary.min_clearance_m if exact else float(clear.min()),
         "mean_clearance_m": float(clear.mean()),
-        "min_clearance_final_m": float(clear[-1].min()),
+        "min_clearance_final_m": float(exact(pos[-1]).min()) if exact else float(clear[-1].min()),
         "mean_clearance_final_m": float(clear[-1].mean()),
         "path_length_m": length,
         "path_on_gvd_share": float(steps[on_step].sum() / length) if length > 0 else 1.0,

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .clearance import exact_clearance
 from .convergence import convergence
 from .environment import Environment
 from .outcome import Outcome
@@ -227,6 +228,7 @@ class RunRecorder:
         self.modes: list[list[str | None] | None] = []  # per sample: decision modes, if known
         self._on_vgvd = 0
         self._samples = 0
+        self._exact = exact_clearance(env)
         self._t0 = time.perf_counter()
         self.out = out
         self._csv = None
@@ -240,6 +242,25 @@ class RunRecorder:
             )
 
     # -- samples ----------------------------------------------------------------------
+    def _measure_clearance(
+        self, pts: NDArray[np.float64], cells: list[tuple[int, int]], idx: list[int]
+    ) -> None:
+        """Lower ``min_clearance_m`` to the exact clearance (:mod:`dsd.clearance`) of each
+        robot that might be nearer an obstacle than any before: a robot whose cell's field
+        value, less its distance from the cell's centre and a pixel, is not below the least
+        so far cannot be (the field is at most 0.92 px above the exact clearance of the
+        centre), so the exact measure is taken only near walls."""
+        assert self._exact is not None
+        s = self.summary
+        env = self.env
+        here = np.array([cells[i] for i in idx], dtype=np.int64).reshape(-1, 2)
+        mine = pts[idx]
+        off = np.hypot(*(mine - env.centres(here)).T)
+        low = env.clearance[here[:, 0], here[:, 1]] - off - self._exact.resolution
+        near = low < s.min_clearance_m
+        if near.any():
+            s.min_clearance_m = min(s.min_clearance_m, float(self._exact(mine[near]).min()))
+
     def sample(
         self,
         iteration: int,
@@ -262,9 +283,13 @@ class RunRecorder:
         steps = None if prev is None else (pts - prev).tolist()
         idx = [i for i in range(self.n) if flags[i]]
         on_now: list[bool] = []
+        if self._exact is None:
+            for i in idx:
+                s.min_clearance_m = min(s.min_clearance_m, float(clearance[cells[i]]))
+        else:
+            self._measure_clearance(pts, cells, idx)
         for i in idx:
             c = cells[i]
-            s.min_clearance_m = min(s.min_clearance_m, float(clearance[c]))
             on = bool(vgvd[c])
             on_now.append(on)
             self._on_vgvd += on
