@@ -7,6 +7,7 @@ weights), so an agent on another machine builds a bit-identical
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import zlib
 from collections.abc import Sequence
@@ -18,6 +19,9 @@ import numpy as np
 
 from dsd.build import margin as scenario_margin
 from dsd.environment import Environment
+from dsd.gvd import GvdResult
+from dsd.limits import MAX_MAP_PIXELS
+from dsd.maps import OccupancyMap
 from dsd.scenario import DelaySpec, Scenario
 
 from .messages import SCHEMA_VERSION, MessageError
@@ -108,20 +112,28 @@ def _arr(a: np.ndarray) -> dict[str, Any]:
 def _unarr(d: Any, name: str, dtype: str, shape: tuple[int, int]) -> np.ndarray:
     if not isinstance(d, dict) or d.get("dtype") != dtype or tuple(d.get("shape", ())) != shape:
         raise MessageError(f"bootstrap field '{name}' must be a {dtype} array of shape {shape}")
+    size = int(np.prod(shape)) * np.dtype(dtype).itemsize
     try:
-        raw = zlib.decompress(d["data"], bufsize=int(np.prod(shape)) * np.dtype(dtype).itemsize)
+        # at most what the shape holds (a payload that inflates beyond is refused below)
+        raw = zlib.decompressobj().decompress(d["data"], size + 1)
     except (zlib.error, KeyError, TypeError) as err:
         raise MessageError(f"bootstrap field '{name}' is corrupt") from err
-    a = np.frombuffer(raw, dtype=dtype)
-    if a.size != int(np.prod(shape)):
+    if len(raw) != size:
         raise MessageError(
-            f"bootstrap field '{name}' has {a.size} values, expected {int(np.prod(shape))}"
+            f"bootstrap field '{name}' has {len(raw)} bytes, expected {size} for shape {shape}"
         )
-    return a.reshape(shape).copy()
+    return np.frombuffer(raw, dtype=dtype).reshape(shape).copy()
 
 
-def encode_bootstrap(env: Environment, cfg: RunConfig) -> bytes:
-    d = {
+#: an observer's map query: the bootstrap and, under ``view``, the map's pixels and GVD
+VIEW_QUERY = b"view"
+
+
+def encode_bootstrap(env: Environment, cfg: RunConfig, *, view: Environment | None = None) -> bytes:
+    """The run's map and parameters, as every robot gets them; with ``view`` (the world's
+    true environment), also what an observer draws besides the cells: the map's free pixels
+    and the GVD at image resolution (``dsd watch`` frames, Foxglove's ``/gvd``)."""
+    d: dict[str, Any] = {
         "v": SCHEMA_VERSION,
         "t": "bootstrap",
         "config": asdict(cfg),
@@ -135,7 +147,38 @@ def encode_bootstrap(env: Environment, cfg: RunConfig) -> bytes:
         "edges": _arr(env.edges),
         "clearance": _arr(env.clearance.astype(np.float64)),
     }
+    if view is not None and view.occupancy is not None and view.gvd is not None:
+        d["view"] = {
+            "free": _arr(view.occupancy.free),
+            "gvd": _arr(view.gvd.mask),
+            "resolution": view.occupancy.resolution,
+            "cell_px": view.cell_px,
+        }
     return msgpack.packb(d, use_bin_type=True)
+
+
+def _view(d: Any, env: Environment) -> Environment:
+    """``env`` with the pixels of a bootstrap's ``view`` (see :func:`encode_bootstrap`):
+    a pixel map that the cells of ``env`` cut (ceil(H / p) x ceil(W / p) cells of p px)."""
+    try:
+        shape = (int(d["free"]["shape"][0]), int(d["free"]["shape"][1]))
+        res, p = float(d["resolution"]), int(d["cell_px"])
+    except (KeyError, TypeError, ValueError, IndexError) as err:
+        raise MessageError(f"bootstrap field 'view' is missing or has bad fields ({err})") from err
+    R, C = env.shape
+    if not (0 < shape[0] and 0 < shape[1] and shape[0] * shape[1] <= MAX_MAP_PIXELS):
+        raise MessageError(f"bootstrap field 'view' has a bad pixel shape {shape}")
+    if not (math.isfinite(res) and res > 0 and 0 < p and -(-shape[0] // p) == R):
+        raise MessageError("bootstrap field 'view' does not match the cells")
+    if -(-shape[1] // p) != C or abs(p * res - env.cell_size) > 1e-9 * env.cell_size:
+        raise MessageError("bootstrap field 'view' does not match the cells")
+    free = _unarr(d["free"], "view.free", "|b1", shape)
+    mask = _unarr(d.get("gvd"), "view.gvd", "|b1", shape)
+    none = np.zeros((0, 0))
+    gvd = GvdResult(mask, none.astype(np.float32), none.astype(bool), 0, 0, 0, 0)
+    return dataclasses.replace(
+        env, occupancy=OccupancyMap(free=free, resolution=res), gvd=gvd, cell_px=p
+    )
 
 
 def decode_bootstrap(payload: bytes) -> tuple[Environment, RunConfig]:
@@ -170,4 +213,6 @@ def decode_bootstrap(payload: bytes) -> tuple[Environment, RunConfig]:
         edges=_unarr(d.get("edges"), "edges", "|u1", shape),
         clearance=_unarr(d.get("clearance"), "clearance", "<f8", shape),
     )
+    if "view" in d:
+        env = _view(d["view"], env)
     return env, cfg

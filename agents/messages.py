@@ -25,7 +25,8 @@ decide     world -> robot k, time, n, tick (a tick), poses, scope, centre, gone 
                           deliver's): virtual clock, decide now from these and what
                           arrived before
 stop       world -> robot reason
-state      world -> all   k, time, cells [[r, c], ...], xy [[x, y], ...], alive [bool], H
+state      world -> all   k, time, cells [[r, c], ...], xy [[x, y], ...], alive [bool], H,
+                          modes (optional: each robot's last decision mode, "" for none)
 =========  =============  ===========================================================
 
 ``k`` is the iteration (lockstep clock) or the world tick (realtime clock); ``time`` is
@@ -213,6 +214,7 @@ Cells = Field(
 )
 XYs = Field(lambda v, k: tuple(_xy(p, k) for p in _list_of(v, k)), lambda v: [list(p) for p in v])
 Flags = Field(lambda v, k: tuple(_list_of(v, k)), list)
+Modes = Field(lambda v, k: tuple(Text(64).dec(m, k) for m in _list_of(v, k)), list, optional=True)
 MaybeRobot = Field(RobotId.dec, optional=True)
 
 
@@ -448,6 +450,8 @@ def _same_lengths(st: State) -> None:
         isinstance(a, bool) for a in st.alive
     ):
         raise MessageError("cells, xy and alive must have the same length")
+    if st.modes is not None and len(st.modes) != len(st.cells):
+        raise MessageError("modes must have one entry per robot")
 
 
 @message("state", "world -> all", check=_same_lengths)
@@ -459,6 +463,8 @@ class State:
     xy: Annotated[tuple[tuple[float, float], ...], XYs]
     alive: Annotated[tuple[bool, ...], Flags]
     H: Annotated[float, Number]
+    # each robot's last decision mode ("": none yet), for observers (Foxglove's /decisions)
+    modes: Annotated[tuple[str, ...] | None, Modes] = None
 
 
 Message = (

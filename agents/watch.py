@@ -26,7 +26,7 @@ import numpy as np
 from dsd.errors import DsdError
 
 from . import keys
-from .config import decode_bootstrap
+from .config import VIEW_QUERY, decode_bootstrap
 from .messages import MessageError, State, decode
 from .transport import TransportError, open_bus
 
@@ -53,7 +53,8 @@ def find_runs(bus: Any, wait: float = 2.0) -> list[str]:
 
 
 def _bootstrap(bus: Any, run: str) -> tuple[Any, Any]:
-    """The run's public map: the first reply on its environment key that decodes. Every
+    """The run's public map, as drawn (cells, pixels and GVD: the world answers an
+    observer's ``view`` query so): the first reply on its environment key that decodes. Every
     reply is read (a stranger's queryable may answer too, before or after the world's); an
     observer has no key, so a stranger's well-formed map would be believed (README,
     security)."""
@@ -68,7 +69,7 @@ def _bootstrap(bus: Any, run: str) -> tuple[Any, Any]:
             errors.append(str(err))
         return bool(found)
 
-    bus.query(key, timeout=5.0, accept=decodes)
+    bus.query(key, timeout=5.0, payload=VIEW_QUERY, accept=decodes)
     if found:
         return found[0]
     if not errors:
@@ -314,7 +315,9 @@ def _serve(
             if st is None or st.k == last_k:
                 continue
             last_k = st.k
-            scene.sample(st.k, st.time, np.asarray(st.xy, dtype=np.float64), st.H, alive=st.alive)
+            xy = np.asarray(st.xy, dtype=np.float64)
+            modes = None if st.modes is None else [m or None for m in st.modes]
+            scene.sample(st.k, st.time, xy, st.H, alive=st.alive, modes=modes)
             sent += 1
     except KeyboardInterrupt:
         pass

@@ -301,3 +301,52 @@ def write_mcap(
                 modes=None if modes is None else modes[k],
             )
     return scene.counts
+
+
+#: the layout shipped for these topics (``docs/foxglove/dsd.json``), made by :func:`layout_json`
+LAYOUT_FILE = Path(__file__).resolve().parents[1] / "docs" / "foxglove" / "dsd.json"
+
+
+def layout_json() -> str:
+    """A Foxglove layout for a run's topics, made with foxglove-sdk's layout types: the map
+    in a 3D panel (cells, GVD, robots and cells as they change, seen from above in frame
+    ``map``), H\\* over time, and the newest decision modes. Import it in Foxglove with
+    Layouts > Import from file."""
+    _sdk()
+    import foxglove.layouts as fl
+
+    grid = fl.BaseRendererGridTopicSettings
+    scene = fl.ThreeDeePanel(
+        title="map, GVD, robots and their cells",
+        config=fl.ThreeDeeConfig(
+            follow_tf=_FRAME,
+            topics={
+                "/map": grid(visible=True, color_field="occupied", color_mode="gradient"),
+                "/gvd": grid(visible=True, color_field="gvd", color_mode="gradient"),
+                "/tessellation": grid(
+                    visible=True, color_field="owner", color_mode="colormap", color_map="turbo"
+                ),
+                "/robots": fl.BaseRendererSceneUpdateTopicSettings(visible=True),
+            },
+        ),
+    )
+    cost = fl.PlotPanel(
+        title="deployment cost H*",
+        config=fl.PlotConfig(
+            paths=[fl.PlotSeries(value="/metrics.H", label="H*", enabled=True)],
+            show_legend=True,
+            x_axis_val="timestamp",
+        ),
+    )
+    modes = fl.RawMessagesPanel(
+        title="decision modes", config=fl.RawMessagesConfig(topic_path="/decisions.modes")
+    )
+    side = fl.SplitContainer(
+        direction="column",
+        items=[fl.SplitItem(proportion=1, content=cost), fl.SplitItem(proportion=1, content=modes)],
+    )
+    content = fl.SplitContainer(
+        direction="row",
+        items=[fl.SplitItem(proportion=2, content=scene), fl.SplitItem(proportion=1, content=side)],
+    )
+    return json.dumps(json.loads(fl.Layout(content=content).to_json()), indent=2) + "\n"

@@ -125,6 +125,7 @@ class World:
         # the robots decide on the method's environment; the world measures on the true one
         self.env_m = decision_environment(self.env, self.method)
         self.boot = encode_bootstrap(self.env_m, self.cfg)
+        self._view_boot: bytes | None = None
         self.faults = scenario.faults
         self.drop = DropLog()
         self.links = Links(bus, self.run_id, self.n, secret, self.drop)
@@ -345,6 +346,13 @@ class World:
 
     def H(self) -> float:
         return results.true_cost(self)
+
+    def view_boot(self) -> bytes:
+        """The bootstrap with the map's pixels and GVD, for observers (made once, when the
+        first asks: no robot needs it)."""
+        if self._view_boot is None:
+            self._view_boot = encode_bootstrap(self.env_m, self.cfg, view=self.env)
+        return self._view_boot
 
     def modes(self) -> list[str | None]:
         """Each robot's last decision mode (None: none yet)."""

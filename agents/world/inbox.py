@@ -13,6 +13,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from .. import keys
+from ..config import VIEW_QUERY
 from ..messages import Beat, Bye, Command, Decided, Hello, MessageError, Pose, Widen, decode
 from .roster import ARENA
 
@@ -27,7 +28,10 @@ def handle(w: World, item: tuple[Any, ...]) -> None:
     robot's message (already authenticated by :class:`.links.Links`)."""
     kind = item[0]
     if kind == "query":
-        w.links.answer(item[1], item[2], w.boot)
+        if item[2] is not None and bytes(item[2]) == VIEW_QUERY:
+            item[1](w.view_boot())  # an observer's: the map as drawn, GVD and all
+        else:
+            w.links.answer(item[1], item[2], w.boot)
     elif kind in ("join", "leave"):
         _token(w, kind, item[1])
     else:

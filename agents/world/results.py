@@ -150,5 +150,6 @@ def publish_state(world: World, H: float) -> None:
         tuple((float(x), float(y)) for x, y in world.arena.xy),
         tuple(world.roster.alive),
         float(H),
+        tuple(m or "" for m in world.modes()),
     )
     world.bus.publish(key, encode(st))

@@ -87,3 +87,15 @@ def test_a_run_recorded_as_mcap_reads_back(tmp_path: Path, engine: str) -> None:
     assert [f.name for f in grid.fields] == ["occupied", "vgvd", "density"]  # type: ignore[attr-defined]
     modes = [m["modes"] for _, m in msgs["/decisions"]]
     assert modes and all(len(ms) == 4 for ms in modes) and "gradient" in modes[0]
+
+
+def test_the_shipped_foxglove_layout_is_made_from_the_topics_it_shows() -> None:
+    # issue 38, item 3: no Foxglove layout shipped
+    from dsd.recording import LAYOUT_FILE, layout_json
+
+    assert LAYOUT_FILE.read_text() == layout_json(), "regenerate it: see docs/runtime.md"
+    doc = json.loads(LAYOUT_FILE.read_text())
+    assert doc["version"] == 1
+    text = json.dumps(doc)
+    shown = {t for t in TOPICS if f'"{t}' in text}  # a topic, or a path into one
+    assert shown == set(TOPICS) - {"/robots/poses"}  # the discs show where robots are
