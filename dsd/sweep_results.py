@@ -193,6 +193,21 @@ def readable(v: Any) -> str:
     return str(v)
 
 
+def axis_series(
+    axes: dict[str, list[Any]], axis: str
+) -> tuple[str | None, list[tuple[str | None, str]], str]:
+    """How a sweep's plot against ``axis`` treats the other axes: with one other axis of
+    at most six values, a series per value of it (``split``); with more, every run of a
+    value of ``axis`` pooled, which the title says. Returns ``(split, [(value label or
+    None, legend)], what the medians are over)``."""
+    others = [a for a in axes if a != axis]
+    if len(others) == 1 and len(axes[others[0]]) <= 6:
+        split = others[0]
+        return split, [(label(v), f"{split}: {readable(v)}") for v in axes[split]], "seeds"
+    over = "seeds" + (", pooled over " + ", ".join(others) if others else "")
+    return None, [(None, "median over seeds")], over
+
+
 def plot_sweep(
     out: Path, sweep: Sweep, rows: Sequence[dict[str, Any]], histories: dict[str, Any]
 ) -> list[Path]:
@@ -209,42 +224,49 @@ def plot_sweep(
     unit = "s" if sweep.clock != "lockstep" else "iterations"
     for axis, values in sweep.axes.items():
         labels = [label(v) for v in values]
+        split, series, over = axis_series(sweep.axes, axis)
         fig, axs = plt.subplots(1, 2, figsize=(10, 4))
         for ax, col, title in (
             (axs[0], "H_ratio", "final H* / fault-free final H* (lower is better)"),
             (axs[1], "time_to_converge", f"time to come to rest ({unit})"),
         ):
-            med, lo, hi = [], [], []
-            for lab in labels:
-                v = [
-                    float(r[col])
-                    for r in done
-                    if r.get(f"axis:{axis}") == lab and r.get(col) not in (None, "")
-                ]
-                med.append(float(np.median(v)) if v else np.nan)
-                lo.append(min(v) if v else np.nan)
-                hi.append(max(v) if v else np.nan)
-            x = np.arange(len(labels))
-            m = np.array(med)
-            ax.errorbar(
-                x,
-                m,
-                yerr=[m - np.array(lo), np.array(hi) - m],
-                fmt="o-",
-                capsize=4,
-            )
+            handles = []
+            for s, (other, name) in enumerate(series):
+                med, lo, hi = [], [], []
+                for lab in labels:
+                    v = [
+                        float(r[col])
+                        for r in done
+                        if r.get(f"axis:{axis}") == lab
+                        and (other is None or r.get(f"axis:{split}") == other)
+                        and r.get(col) not in (None, "")
+                    ]
+                    med.append(float(np.median(v)) if v else np.nan)
+                    lo.append(min(v) if v else np.nan)
+                    hi.append(max(v) if v else np.nan)
+                shift = 0.08 * (s - (len(series) - 1) / 2)  # the series side by side
+                x = np.arange(len(labels)) + shift
+                m = np.array(med)
+                ax.errorbar(
+                    x,
+                    m,
+                    yerr=[m - np.array(lo), np.array(hi) - m],
+                    fmt="o-",
+                    capsize=4,
+                    color=f"C{s % 10}",
+                )
+                handles.append(Line2D([], [], marker="o", color=f"C{s % 10}", label=name))
             ticks = ["\n".join(textwrap.wrap(readable(v), 16)[:4]) for v in values]
-            ax.set_xticks(x, ticks, fontsize=8)
+            ax.set_xticks(np.arange(len(labels)), ticks, fontsize=8)
             ax.set_xlabel(axis)
             ax.set_title(title, fontsize=10)
             ax.grid(alpha=0.3)
-            handles = [Line2D([], [], marker="o", label="median over seeds")]
-            handles.append(Line2D([], [], color="C0", lw=1, label="bar: min to max"))
+            handles.append(Line2D([], [], color="black", lw=1, label="bar: min to max"))
             if col == "H_ratio":
                 ax.axhline(1.0, color="grey", lw=0.8)
                 handles.append(Line2D([], [], color="grey", lw=0.8, label="as without faults"))
             ax.legend(handles=handles, fontsize=7, loc="best")
-        fig.suptitle(f"{sweep.name}: median and range over seeds")
+        fig.suptitle(f"{sweep.name}: median and range over {over}")
         fig.tight_layout()
         p = out / f"sweep_{axis.replace('.', '_')}.png"
         fig.savefig(p, dpi=110)

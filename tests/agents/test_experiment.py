@@ -147,3 +147,18 @@ def test_ctrl_c_keeps_finished_runs_and_the_rerun_completes(tmp_path: Path) -> N
 def test_shipped_sweeps_load(path: Path) -> None:
     sw = load_sweep(path)
     assert sw.runs and sw.base.is_file()
+
+
+def test_a_sweep_plot_against_one_axis_says_what_it_pooled_over_the_others() -> None:
+    # issue 38, item 4: a sweep's plot against one axis pooled the others silently
+    from dsd.sweep_results import axis_series
+
+    one = {"faults.loss": [0.0, 0.2]}
+    assert axis_series(one, "faults.loss") == (None, [(None, "median over seeds")], "seeds")
+    two = {"faults.loss": [0.0, 0.2], "faults.range": [5.0, 10.0]}
+    split, series, over = axis_series(two, "faults.loss")
+    assert split == "faults.range" and over == "seeds" and len(series) == 2
+    assert series[0][1] == "faults.range: 5.0"
+    three = {**two, "seed_of_map": [1, 2]}
+    split, series, over = axis_series(three, "faults.loss")
+    assert split is None and over == "seeds, pooled over faults.range, seed_of_map"
