@@ -131,8 +131,11 @@ def _distributed(
         )
     worlds: list[World] = []
 
+    bar = core_cli.Progress("dsd: running")
+
     def ready(world: World) -> None:
         worlds.append(world)
+        world.recorder.progress = core_cli.run_progress(bar, clock)
         if callable(on_ready):
             on_ready(world)
 
@@ -154,7 +157,9 @@ def _distributed(
                 hosts=getattr(args, "hosts", None),
             )
         )
+        bar.done()
     except KeyboardInterrupt:
+        bar.done()
         # the world wrote summary.json and trajectories.csv as they stand; the figures of
         # the run so far go beside them (not the GIF or the recording: a Ctrl-C asks to stop)
         w = worlds[0] if worlds else None
@@ -186,7 +191,9 @@ def _distributed(
         getattr(args, "figures", ()),
     )
     drawn = time.perf_counter() - drawn
+    extra: list[tuple[str, float]] = []
     if getattr(args, "animate", False) and rec.positions:
+        gif = time.perf_counter()
         from dsd.animate import write_gif
 
         write_gif(
@@ -199,7 +206,10 @@ def _distributed(
             alive=rec.alive,
             H=summary.H,
             name=sc.name,
+            progress=core_cli.Progress("dsd: drawing deployment.gif"),
         )
+        extra.append(("deployment.gif", time.perf_counter() - gif))
+    recorded = time.perf_counter()
     core_cli.write_recording(
         getattr(args, "mcap", None),
         world.env,
@@ -213,9 +223,11 @@ def _distributed(
         alive=rec.alive,
         modes=rec.modes,
     )
+    if getattr(args, "mcap", None):
+        extra.append(("the recording", time.perf_counter() - recorded))
     _print_result(summary, out)
     if agents != "external":
-        print(core_cli.timing_line(_parts(world, summary, drawn), started=began))
+        print(core_cli.timing_line(_parts(world, summary, drawn) + extra, started=began))
     return 0 if summary.finished else 1
 
 

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from .environment import Environment
 from .methods import decision_environment, method_owner
 from .plotting import _background, _extent, _fig, _legend, _palette
+from .progress import Progress
 
 __all__ = ["FrameRenderer", "write_gif"]
 
@@ -116,16 +117,20 @@ def write_gif(
     max_frames: int = 160,
     H: Sequence[float] | None = None,
     name: str = "",
+    progress: Progress | None = None,
 ) -> Path:
     """Write ``path`` (a GIF) from recorded positions (samples x robots x 2, metres); each
-    frame's title gives the scenario ``name``, the time and the deployment cost ``H``."""
+    frame's title gives the scenario ``name``, the time and the deployment cost ``H``.
+    ``progress``: updated with the frames drawn so far."""
     pos = np.asarray(positions, dtype=np.float64)
     T = pos.shape[0]
     picks = np.unique(np.linspace(0, T - 1, min(T, max_frames)).round().astype(int))
     r = FrameRenderer(env, pos.shape[1], radius, method)
     try:
         frames = []
-        for k in picks:
+        for done, k in enumerate(picks):
+            if progress is not None:
+                progress.update(f"frame {done + 1} of {len(picks)}")
             label = f"t = {times[k]:.1f} s" if times is not None else f"iteration {k}"
             cost = f", deployment cost (H*) {H[k]:.4g}" if H is not None else ""
             head = f"{name}: " if name else ""
@@ -139,6 +144,8 @@ def write_gif(
             )
     finally:
         r.close()
+        if progress is not None:
+            progress.done()
     frames[0].save(
         path,
         save_all=True,

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .errors import DsdError
+from .progress import Progress
 
 if TYPE_CHECKING:
     import numpy as np
@@ -247,8 +248,14 @@ def run_reference(args: argparse.Namespace) -> int:
         flush=True,
     )
     started = time.time()
-    with interrupt_flag() as stop:
-        summary, run, env = run_scenario_reference(sc, out, should_stop=stop.is_set)
+    bar = Progress("dsd: running")
+    try:
+        with interrupt_flag() as stop:
+            summary, run, env = run_scenario_reference(
+                sc, out, should_stop=stop.is_set, progress=run_progress(bar, "lockstep")
+            )
+    finally:
+        bar.done()
     positions = [env.centres(c) for c in run.cells]
     write_figures(
         env, out, summary, positions, sc.robots.radius, sc.method, getattr(args, "figures", ())
@@ -264,6 +271,7 @@ def run_reference(args: argparse.Namespace) -> int:
             method=sc.method,
             H=summary.H,
             name=sc.name,
+            progress=Progress("dsd: drawing deployment.gif"),
         )
     write_recording(
         getattr(args, "mcap", None),
@@ -297,6 +305,17 @@ def run_reference(args: argparse.Namespace) -> int:
     )
     print(f"dsd: outcome: {summary_outcome_line(summary)}")
     return 0
+
+
+def run_progress(bar: Progress, clock: str) -> Callable[[int, float, float], None]:
+    """A recorder's progress callback that updates ``bar``: the iteration (or the run's
+    time off lockstep) and H*."""
+
+    def show(k: int, t: float, H: float) -> None:
+        when = f"iteration {k}" if clock == "lockstep" else f"t = {t:.1f} s"
+        bar.update(f"{when}, H* {H:.4g}")
+
+    return show
 
 
 def summary_outcome_line(summary: Summary) -> str:
@@ -339,7 +358,20 @@ def compare_command(args: argparse.Namespace, runner: Runner, unit: str) -> int:
     from .methods import METHODS
 
     print(f"dsd: comparing {', '.join(METHODS)} on {sc.name} into {out}/", flush=True)
-    rows = compare_methods(sc, out, runner)
+    names = list(METHODS)
+
+    def told(
+        sc_m: Scenario, where: Path
+    ) -> tuple[Summary, Sequence[NDArray[np.float64]], Environment]:
+        m = sc_m.method
+        print(f"dsd: {m} ({names.index(m) + 1} of {len(names)}) ...", flush=True)
+        began = time.perf_counter()
+        got = runner(sc_m, where)
+        took = time.perf_counter() - began
+        print(f"dsd: {m}: {summary_outcome_line(got[0])} ({took:.1f} s)", flush=True)
+        return got
+
+    rows = compare_methods(sc, out, told)
     print(write_compare(out, sc, rows, unit))
     print(
         f"dsd: table in {out}/compare.md and compare.csv, figure {out}/compare.png; each "

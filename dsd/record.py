@@ -16,7 +16,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -229,6 +229,8 @@ class RunRecorder:
         self._on_vgvd = 0
         self._samples = 0
         self._exact = exact_clearance(env)
+        # called after every sample with (iteration, time, H*): a progress line, say
+        self.progress: Callable[[int, float, float], None] | None = None
         self._t0 = time.perf_counter()
         self.out = out
         self._csv = None
@@ -316,6 +318,8 @@ class RunRecorder:
         self.modes.append(None if modes is None else list(modes))
         tt = float(iteration) if t is None else float(t)
         self.times.append(tt)
+        if self.progress is not None:
+            self.progress(iteration, tt, float(H))
         if self._writer is not None:
             out = self.env.to_frame(pts)  # the scenario's frame (the ROS map frame, or image)
             for i in range(self.n):

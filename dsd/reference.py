@@ -194,9 +194,14 @@ def run_reference(
 
 
 def run_scenario_reference(
-    scenario: Scenario, out: Path | None = None, *, should_stop: Callable[[], bool] | None = None
+    scenario: Scenario,
+    out: Path | None = None,
+    *,
+    should_stop: Callable[[], bool] | None = None,
+    progress: Callable[[int, float, float], None] | None = None,
 ) -> tuple[Summary, ReferenceRun, Environment]:
-    """Build the scenario, run the reference simulator, write results to ``out``.
+    """Build the scenario, run the reference simulator, write results to ``out``;
+    ``progress(iteration, time, H*)`` after every iteration, if given.
 
     On KeyboardInterrupt the results gathered so far are written (``finished: false``) and
     the interrupt is re-raised.
@@ -232,6 +237,7 @@ def run_scenario_reference(
         out=out,
         seed=scenario.seed,
     )
+    rec.progress = progress
     run = ReferenceRun()
     try:
         run = run_reference(
