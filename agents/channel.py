@@ -16,22 +16,33 @@ from jitter and is allowed to happen; receivers keep the newest pose per source.
 
 Units follow the clock: iterations under lockstep (a drawn delay is rounded to the nearest
 whole iteration; 0 means "before this iteration's decisions"), seconds under realtime.
+
+Every draw is counter-based (:mod:`dsd.draws`): a hash of the run's seed, the sender, the
+receiver, the sender's message counter (the how-many-th pose of it the world routes) and
+the draw's purpose, each purpose its own range of streams (:data:`STREAMS`). A copy's fate
+is therefore the same whichever other copies are made, and nothing is kept per pair of
+robots but a loss model's own state (Gilbert-Elliott's "bad" links, kept only while bad).
 """
 
 from __future__ import annotations
 
 import heapq
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from skimage.draw import line as draw_line
 
+from dsd.draws import LinkDraws, link_key
 from dsd.environment import Environment
 from dsd.loss import LOSS_MODELS
 from dsd.scenario import FaultsSpec
 
-__all__ = ["Channel", "ChannelStats"]
+__all__ = ["STREAMS", "Channel", "ChannelStats", "LinkFlags"]
+
+#: the first stream of each draw of a copy (a loss or jitter model may take up to 8)
+STREAMS = {"loss": 0, "delay": 8, "duplicate": 16, "duplicate_delay": 24}
 
 _KEEP_DELAYS = 100_000  # delays kept for the tests and the summary; the rest only counted
 
@@ -56,6 +67,32 @@ class ChannelStats:
         return {k: v for k, v in self.__dict__.items() if isinstance(v, int)}
 
 
+class LinkFlags:
+    """A flag per directed link, stored only for the links where it is set: a loss model's
+    state (``state[src, receivers]`` reads one bool per receiver, ``state[src, receivers] =
+    flags`` sets them), in place of an (n, n) array."""
+
+    def __init__(self) -> None:
+        self._on: set[tuple[int, int]] = set()
+
+    def __getitem__(self, key: tuple[int, Any]) -> NDArray[np.bool_]:
+        src, rec = key
+        on = self._on
+        return np.array([(src, int(r)) in on for r in np.asarray(rec).reshape(-1)], dtype=bool)
+
+    def __setitem__(self, key: tuple[int, Any], value: Any) -> None:
+        src, rec = key
+        rec = np.asarray(rec).reshape(-1)
+        for r, v in zip(rec.tolist(), np.broadcast_to(value, rec.shape).tolist(), strict=True):
+            if v:
+                self._on.add((src, r))
+            else:
+                self._on.discard((src, r))
+
+    def __len__(self) -> int:
+        return len(self._on)
+
+
 class Channel:
     """Per-directed-link partitions, range, line of sight, loss, delay and duplication.
 
@@ -66,9 +103,10 @@ class Channel:
     lockstep
         True under the lockstep clock (integer delays).
     seed
-        Seed of the channel's generator (distinct stream from everything else).
+        The run's seed: the channel's draws are keyed by it (distinct from every other
+        stream of the run).
     n
-        Number of robots (sizes the per-link loss state).
+        Number of robots (unused: the per-link loss state grows with the links it holds).
     env
         The environment; needed for ``line_of_sight``.
     """
@@ -84,12 +122,13 @@ class Channel:
     ) -> None:
         self.faults = faults
         self.lockstep = lockstep
-        self.rng = np.random.default_rng([int(seed), 0xC0FFEE])
+        self.key = link_key(int(seed))
         self.stats = ChannelStats()
+        self._sent: dict[int, int] = {}  # per sender: poses routed (its message counter)
         # per receiver: heap of (deliver_at, order, payload)
         self._queues: dict[int, list[tuple[float, int, object]]] = {}
         self._order = 0
-        self._bad = np.zeros((max(n, 1), max(n, 1)), dtype=bool)  # Gilbert-Elliott state
+        self._bad = LinkFlags()  # the loss model's per-link state (Gilbert-Elliott: bad)
         if faults.line_of_sight and env is None:
             raise ValueError("line_of_sight needs the environment")
         self._env = env
@@ -97,8 +136,8 @@ class Channel:
         if env is not None and faults.line_of_sight:
             cl = env.clearance
             self._opaque = (cl <= 0.0) if np.isfinite(cl).all() else ~env.free
-        # A perfect link (no loss, delay or duplication): every copy is due at once. The
-        # generator is then never drawn from; with nothing to draw for, that changes nothing.
+        # A perfect link (no loss, delay or duplication): every copy is due at once, and
+        # nothing is drawn.
         d = faults.delay
         self._perfect = (
             faults.loss.perfect and d.fixed == 0 and d.jitter == "none" and faults.duplicate == 0
@@ -106,19 +145,20 @@ class Channel:
         self._los: dict[tuple[tuple[int, int], tuple[int, int]], bool] = {}
 
     # -- draws ----------------------------------------------------------------------------
-    def _delays(self, n: int) -> NDArray[np.float64]:
+    def _delays(self, draws: LinkDraws) -> NDArray[np.float64]:
         d = self.faults.delay
+        n = len(draws.receivers)
         base = np.full(n, float(d.fixed))
-        if d.jitter != "none":  # no draw without jitter: the stream stays as it was
-            base += d.draw(self.rng, n)
+        if d.jitter != "none":
+            base += d.draw(draws, n)
         if self.lockstep:
             base = np.floor(base + 0.5)
         return base
 
-    def _losses(self, src: int, rec: list[int]) -> NDArray[np.bool_]:
+    def _losses(self, draws: LinkDraws) -> NDArray[np.bool_]:
         ls = self.faults.loss
         lost: NDArray[np.bool_] = LOSS_MODELS[ls.model].draw(
-            self.rng, ls.param, self._bad, src, np.asarray(rec, dtype=np.int64)
+            draws, ls.param, self._bad, draws.src, draws.receivers
         )
         return lost
 
@@ -161,6 +201,8 @@ class Channel:
         """Route one pose from ``src`` to every robot in ``receivers`` (sorted ids)."""
         f = self.faults
         self.stats.sent += 1
+        counter = self._sent.get(src, 0)
+        self._sent[src] = counter + 1
         rec = [r for r in receivers if r != src]
         if not rec:
             return
@@ -186,9 +228,13 @@ class Channel:
             for dst in rec:
                 self._push(dst, now, payload, 0.0)
             return
-        lost = self._losses(src, rec)
-        delays = self._delays(len(rec))
-        dup = self.rng.random(len(rec)) < f.duplicate if f.duplicate > 0 else None
+
+        def draws(purpose: str, to: list[int]) -> LinkDraws:
+            return LinkDraws(self.key, src, counter, to, first=STREAMS[purpose])
+
+        lost = self._losses(draws("loss", rec))
+        delays = self._delays(draws("delay", rec))
+        dup = draws("duplicate", rec).random(len(rec)) < f.duplicate if f.duplicate > 0 else None
         for i, dst in enumerate(rec):
             if lost[i]:
                 self.stats.lost += 1
@@ -196,7 +242,7 @@ class Channel:
             self._push(dst, now + float(delays[i]), payload, float(delays[i]))
             if dup is not None and dup[i]:
                 self.stats.duplicated += 1
-                d2 = float(self._delays(1)[0])
+                d2 = float(self._delays(draws("duplicate_delay", [dst]))[0])
                 self._push(dst, now + d2, payload, d2)
 
     def _push(self, dst: int, at: float, payload: object, delay: float) -> None:

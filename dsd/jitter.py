@@ -2,10 +2,12 @@
 
 One registry, :data:`JITTERS`. A :class:`Jitter` says everything a model is: its parameters
 (each a number key of ``faults.delay`` with its default and range), how it draws ``n``
-delays from a generator, its mean (for the neighbour timeout's default), and any check
-across its parameters. The scenario loader reads the parameters of the model named, the
-world's channel draws from it, and ``dsd schema`` can describe it. To add one, register a
-:class:`Jitter` (:func:`register_jitter`) in a module that the world's process imports.
+delays from the copies' counter-based draws (:class:`dsd.draws.LinkDraws`: a Generator's
+``uniform``, ``exponential``, ``lognormal``, ``normal`` and ``integers``), its mean (for
+the neighbour timeout's default), and any check across its parameters. The scenario
+loader reads the parameters of the model named, the world's channel draws from it, and
+``dsd schema`` can describe it. To add one, register a :class:`Jitter`
+(:func:`register_jitter`) in a module that the world's process imports.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ class Jitter:
 
     name: str
     params: dict[str, dict[str, Any]]
-    draw: Callable[[np.random.Generator, Params, int], NDArray[np.float64]]
+    draw: Callable[[Any, Params, int], NDArray[np.float64]]  # (draws, params, n): dsd.draws
     mean: Callable[[Params], float]
     # a check across the parameters: (key at fault, what is wrong), or None
     check: Callable[[Params], tuple[str, str] | None] = field(default=lambda p: None)

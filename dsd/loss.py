@@ -20,9 +20,11 @@ from numpy.typing import NDArray
 __all__ = ["LOSS_MODELS", "LossModel", "register_loss_model"]
 
 Params = Mapping[str, float]
-#: ``draw(rng, params, state, src, receivers) -> lost`` (one bool per receiver); ``state`` is
-#: an (n, n) bool array per run, the model's to use (Gilbert-Elliott: the link is "bad")
-Draw = Callable[[np.random.Generator, Params, NDArray[np.bool_], int, NDArray[np.int64]], Any]
+#: ``draw(rng, params, state, src, receivers) -> lost`` (one bool per receiver). ``rng`` gives
+#: the copies' counter-based draws (:class:`dsd.draws.LinkDraws`: ``random(size)`` and the
+#: like, one value per receiver per call); ``state`` is a flag per directed link, the model's
+#: to use (``state[src, receivers]`` to read and set; Gilbert-Elliott: the link is "bad")
+Draw = Callable[[Any, Params, Any, int, NDArray[np.int64]], Any]
 
 
 @dataclass(frozen=True)

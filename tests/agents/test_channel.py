@@ -135,3 +135,32 @@ def test_a_new_loss_model_is_one_registration(tmp_path: Path) -> None:
         assert ch.stats.lost > 0 and ch.stats.lost + len(ch.stats.delays) == ch.stats.copies
     finally:
         LOSS_MODELS.pop("toy_every_kth")
+
+
+def test_a_copys_fate_is_the_same_whichever_other_copies_are_made() -> None:
+    # issue 33, item 4: the draws were one stream, so routing one copy fewer changed the fate
+    # of every later copy; now each is a function of (seed, sender, receiver, counter)
+    spec = FaultsSpec(
+        loss=LossSpec.of(p=0.3),
+        delay=DelaySpec.of(fixed=0.1, jitter="exponential", mean=0.2),
+        duplicate=0.2,
+    )
+    full, alone = (Channel(spec, lockstep=False, seed=9) for _ in range(2))
+    pos = np.zeros((8, 2))
+    for k in range(300):
+        full.send(0, ("p", k), float(k), list(range(8)), pos)
+        alone.send(0, ("p", k), float(k), [0, 5], pos)  # only the copy to robot 5
+    assert full.due(5, 1e9) == alone.due(5, 1e9)  # same copies, duplicates, order
+    assert 0 < alone.stats.lost < 300 and alone.stats.duplicated > 0
+
+
+def test_gilbert_elliott_keeps_a_flag_per_bad_link_not_an_n_by_n_array() -> None:
+    # issue 33, item 4: no N x N state (its rate and bursts: tests/agents/test_faults.py)
+    spec = FaultsSpec(loss=LossSpec.of(model="gilbert_elliott", p_good_bad=0.05, p_bad_good=0.25))
+    ch = Channel(spec, lockstep=True, seed=1)
+    pos = np.zeros((41, 2))
+    held = []
+    for k in range(2000):
+        ch.send(0, k, float(k), list(range(41)), pos)
+        held.append(len(ch._bad))
+    assert max(held) <= 40 and abs(np.mean(held) / 40 - 0.05 / 0.30) < 0.02
