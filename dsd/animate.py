@@ -1,8 +1,9 @@
 """Animated deployments: frames of cells, GVD, robots and trajectories, and a GIF of them.
 
-One figure is drawn once (map, GVD, density); each frame only updates the cells, the robots
-and the trails, so a few hundred frames take seconds. Rendering happens after a run (``dsd
-run --animate``) or in the observer's own process (``dsd watch``), never in the run's loop.
+One figure is drawn once (map, axes, legend) and kept as pixels; each frame restores them and
+draws only the cells, the GVD and contours above them, the robots and the trails. Rendering
+happens after a run (``dsd run --animate``) or in the observer's own process (``dsd
+watch``), never in the run's loop.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from numpy.typing import NDArray
 
 from .environment import Environment
 from .methods import decision_environment, method_owner
-from .plotting import _background, _extent, _fig, _legend, _palette
+from .plotting import _background, _extent, _fig, _gvd_shown, _legend, _palette, _PixelView, _view
 from .progress import Progress
 
 __all__ = ["FrameRenderer", "write_gif"]
@@ -35,7 +36,7 @@ class FrameRenderer:
         self.plt, self.fig = _fig(env)
         self.ax = self.fig.add_subplot(111)
         self.fig.subplots_adjust(left=0.09, right=0.98, top=0.95, bottom=0.2)
-        _background(self.ax, env, vgvd=False, gvd_layer=True)
+        _background(self.ax, env, vgvd=False)
         from matplotlib.patches import Patch
 
         _legend(
@@ -45,8 +46,20 @@ class FrameRenderer:
             extra=[Patch(facecolor=(0.5, 0.5, 0.5, 0.4), label="a robot's cell, in its colour")],
         )
         self.pal = _palette(max(n, 1))
+        # each frame's cells, at the map's pixels with the GVD over them (one image: the GVD
+        # must lie above the cells, and every image a frame draws is resampled)
+        self._pal8 = np.rint(self.pal * 255).astype(np.uint8)
+        view = _view(env)
+        self._px = _PixelView.of(env, view)
+        self._gvd = None
+        shape, extent = env.shape, _extent(env)
+        if self._px is not None:
+            px = self._px
+            shape, extent = (px.r1 - px.r0, px.c1 - px.c0), px.extent
+            if env.gvd is not None:
+                self._gvd = px.cut(_gvd_shown(env, view))
         self.cells_img = self.ax.imshow(
-            np.zeros((*env.shape, 4)), extent=_extent(env), interpolation="nearest", zorder=1
+            np.zeros((*shape, 4), np.uint8), extent=extent, interpolation="nearest", zorder=1
         )
         self.trails = [
             self.ax.plot([], [], color=self.pal[i], lw=1.2, zorder=4)[0] for i in range(n)
@@ -66,6 +79,30 @@ class FrameRenderer:
             for i in range(n if n <= LABELLED_ROBOTS else 0)
         ]
         self.title = self.ax.set_title("")
+        # Blitting: the map, the axes and the legend are drawn once and kept as pixels; a
+        # frame restores them and draws only what lies above the map (its cells, the GVD and
+        # the contours over them, trails, robots, ids, title). Every artist drawn in full,
+        # each frame, took most of a GIF's time (its text and the map's image).
+        from matplotlib.axis import Axis
+        from matplotlib.spines import Spine
+
+        legend = self.ax.get_legend()
+        self._above = sorted(
+            (
+                a
+                for a in self.ax.get_children()
+                if a.get_zorder() >= 1
+                and a is not legend
+                and a is not self.ax.patch
+                and not isinstance(a, Axis | Spine)
+            ),
+            key=lambda a: a.get_zorder(),
+        )
+        self._spines = list(self.ax.spines.values())
+        for a in self._above:
+            a.set_animated(True)
+        self.fig.canvas.draw()
+        self._still = self.fig.canvas.copy_from_bbox(self.fig.bbox)
 
     def frame(
         self,
@@ -80,12 +117,16 @@ class FrameRenderer:
         n = len(points)
         live = [i for i in range(n) if alive is None or alive[i]]
         cells = [env.cell_of(points[i]) for i in live]
-        rgba = np.zeros((*env.shape, 4))
+        rgba = np.zeros((*env.shape, 4), np.uint8)
         if cells:
             owner, _ = method_owner(self.env_m, cells, self.method)
             ok = owner >= 0
-            rgba[ok] = self.pal[np.asarray(live)[owner[ok]]]
-            rgba[ok, 3] = 0.4
+            rgba[ok] = self._pal8[np.asarray(live)[owner[ok]]]
+            rgba[ok, 3] = 102  # 0.4 of 255
+        if self._px is not None:
+            rgba = self._px.cells(rgba)
+            if self._gvd is not None:
+                rgba[self._gvd] = (217, 13, 13, 255)  # the GVD's red, above the cells
         self.cells_img.set_data(rgba)
         for i in range(n):
             self.discs[i].center = (float(points[i][0]), float(points[i][1]))
@@ -96,8 +137,14 @@ class FrameRenderer:
             if trail is not None:
                 self.trails[i].set_data(trail[:, i, 0], trail[:, i, 1])
         self.title.set_text(title)
-        self.fig.canvas.draw()
-        buf = np.asarray(self.fig.canvas.buffer_rgba())
+        canvas = self.fig.canvas
+        canvas.restore_region(self._still)
+        for a in self._above:
+            self.ax.draw_artist(a)
+        for s in self._spines:  # the frame, over the cells at the axes' edge
+            self.ax.draw_artist(s)
+        canvas.blit(self.fig.bbox)  # a window shows it (a file canvas: nothing to do)
+        buf = np.asarray(canvas.buffer_rgba())
         return Image.fromarray(buf[..., :3].copy())
 
     def close(self) -> None:
@@ -146,10 +193,21 @@ def write_gif(
         r.close()
         if progress is not None:
             progress.done()
-    frames[0].save(
+    # One palette for every frame, from the first and the last (every robot's colour, its
+    # cells' and the map's are in both), each frame mapped to it without dithering: PIL's
+    # own median cut of each frame took most of a GIF's time.
+    from PIL import Image
+
+    w, h = frames[0].size
+    both = Image.new("RGB", (w, 2 * h))
+    both.paste(frames[0], (0, 0))
+    both.paste(frames[-1], (0, h))
+    palette = both.quantize(256, method=Image.Quantize.FASTOCTREE)
+    mapped = [f.quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
+    mapped[0].save(
         path,
         save_all=True,
-        append_images=frames[1:] + [frames[-1]] * int(fps),  # hold the last frame a second
+        append_images=mapped[1:] + [mapped[-1]] * int(fps),  # hold the last frame a second
         duration=int(1000 / fps),
         loop=0,
         optimize=True,

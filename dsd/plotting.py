@@ -6,6 +6,7 @@ All plots are in world coordinates: x along columns, y up, metres, origin lower-
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -61,6 +62,54 @@ _GVD_RED = (0.85, 0.05, 0.05)
 _VGVD_BLUE = (0.2, 0.6, 1.0, 0.35)
 
 
+@dataclass(frozen=True)
+class _PixelView:
+    """The part of the map image a figure shows (one pixel of slack each side): its pixel
+    rows ``r0:r1`` and columns ``c0:c1`` (row 0 at the top), the cell of each of them, and
+    its extent in metres."""
+
+    r0: int
+    r1: int
+    c0: int
+    c1: int
+    cell_rows: NDArray[np.int64]
+    cell_cols: NDArray[np.int64]
+    extent: tuple[float, float, float, float]
+
+    @classmethod
+    def of(
+        cls, env: Environment, view: tuple[tuple[float, float], tuple[float, float]]
+    ) -> _PixelView | None:
+        """None for an environment without a pixel map (it is drawn at cell resolution)."""
+        occ = env.occupancy
+        if occ is None or env.cell_px is None:
+            return None
+        res = occ.resolution
+        H, W = occ.shape
+        p = int(env.cell_px)
+        (x0, x1), (y0, y1) = view
+        c0, c1 = max(int(x0 / res) - 1, 0), min(int(np.ceil(x1 / res)) + 1, W)
+        r0, r1 = max(H - int(np.ceil(y1 / res)) - 1, 0), min(H - int(y0 / res) + 1, H)
+        # cell (r, c) covers rows r p .. (r + 1) p of the image padded to R p rows at the top
+        top = env.shape[0] * p - H
+        rows = (np.arange(r0, r1) + top) // p
+        cols = np.arange(c0, c1) // p
+        extent = (c0 * res, c1 * res, (H - r1) * res, (H - r0) * res)
+        return cls(r0, r1, c0, c1, rows, cols, extent)
+
+    def cells(self, per_cell: NDArray[Any]) -> NDArray[Any]:
+        """A per-cell array, ``(rows, cols, ...)``, at the view's pixels (each cell's value
+        repeated over its pixels: two ``repeat`` calls, far cheaper than fancy indexing)."""
+        r, c = self.cell_rows, self.cell_cols
+        rows = np.repeat(per_cell[r[0] : r[-1] + 1], np.bincount(r - r[0]), axis=0)
+        out: NDArray[Any] = np.repeat(rows[:, c[0] : c[-1] + 1], np.bincount(c - c[0]), axis=1)
+        return out
+
+    def cut(self, per_pixel: NDArray[Any]) -> NDArray[Any]:
+        """A per-pixel array of the whole image, cut to the view."""
+        return per_pixel[self.r0 : self.r1, self.c0 : self.c1]
+
+
 def _raster(
     env: Environment,
     view: tuple[tuple[float, float], tuple[float, float]],
@@ -74,33 +123,22 @@ def _raster(
 
     One image instead of a layer each: matplotlib resamples every image of a figure twice
     (``bbox_inches="tight"`` draws it once to measure), which was most of a figure's time."""
-    occ = env.occupancy
-    R = env.shape[0]
-    if occ is None or env.cell_px is None:
+    px = _PixelView.of(env, view)
+    if px is None:
         rgb = np.where(env.free, 1.0, 0.25)[..., None].repeat(3, axis=2)
         if cells is not None:
             a = cells[..., 3:]
             rgb = rgb * (1.0 - a) + cells[..., :3] * a
         return _to_uint8(rgb), _extent(env)
-    res = occ.resolution
-    H, W = occ.shape
-    p = int(env.cell_px)
-    (x0, x1), (y0, y1) = view
-    # the view in image pixels (row 0 at the top), one pixel of slack each side
-    c0, c1 = max(int(x0 / res) - 1, 0), min(int(np.ceil(x1 / res)) + 1, W)
-    r0, r1 = max(H - int(np.ceil(y1 / res)) - 1, 0), min(H - int(y0 / res) + 1, H)
-    rgb = np.where(occ.free[r0:r1, c0:c1], 1.0, 0.25)[..., None].repeat(3, axis=2)
+    assert env.occupancy is not None
+    rgb = np.where(px.cut(env.occupancy.free), 1.0, 0.25)[..., None].repeat(3, axis=2)
     if cells is not None:
-        # cell (r, c) covers rows r p .. (r + 1) p of the image padded to R p rows at the top
-        top = R * p - H
-        rows = (np.arange(r0, r1) + top) // p
-        cols = np.arange(c0, c1) // p
-        up = cells[rows[:, None], cols[None, :]]
+        up = px.cells(cells)
         a = up[..., 3:]
         rgb = rgb * (1.0 - a) + up[..., :3] * a
     if gvd and env.gvd is not None:
-        rgb[_gvd_shown(env, view)[r0:r1, c0:c1]] = _GVD_RED
-    return _to_uint8(rgb), (c0 * res, c1 * res, (H - r1) * res, (H - r0) * res)
+        rgb[px.cut(_gvd_shown(env, view))] = _GVD_RED
+    return _to_uint8(rgb), px.extent
 
 
 def _to_uint8(rgb: NDArray[np.float64]) -> NDArray[np.uint8]:
@@ -130,26 +168,15 @@ def _background(
     vgvd: bool = True,
     density: bool = True,
     cells: NDArray[np.float64] | None = None,
-    gvd_layer: bool = False,
 ) -> None:
-    """Map, VGVD cells (or ``cells``, an RGBA overlay per cell), GVD and density contours.
-
-    ``gvd_layer``: the GVD as an image of its own above everything at z-order 2 (for an
-    animation that redraws a cell overlay at z-order 1 under it every frame)."""
+    """Map, VGVD cells (or ``cells``, an RGBA overlay per cell), GVD and density contours."""
     R, C = env.shape
     view = _view(env)
     if vgvd and cells is None:
         cells = np.zeros((R, C, 4))
         cells[env.vgvd] = _VGVD_BLUE
-    img, extent = _raster(env, view, cells=cells, gvd=not gvd_layer)
+    img, extent = _raster(env, view, cells=cells, gvd=True)
     ax.imshow(img, extent=extent, interpolation="nearest", zorder=0)
-    if gvd_layer and env.gvd is not None and env.occupancy is not None:
-        mask = _gvd_shown(env, view)
-        res = env.occupancy.resolution
-        Hpx, Wpx = mask.shape
-        rgba = np.zeros((Hpx, Wpx, 4), dtype=np.uint8)
-        rgba[mask] = (217, 13, 13, 255)
-        ax.imshow(rgba, extent=(0, Wpx * res, 0, Hpx * res), interpolation="nearest", zorder=2)
     if density and float(env.density.max()) > float(env.density.min()):
         s = env.cell_size
         x = (np.arange(C) + 0.5) * s
