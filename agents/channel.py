@@ -162,6 +162,22 @@ class Channel:
         )
         return lost
 
+    def survives(self, src: int, dst: int, counter: int) -> bool:
+        """Whether the loss model keeps the copy of ``src``'s pose ``counter`` (its
+        how-many-th routed, from 0) to ``dst``, as :meth:`send` draws it. Only for a
+        memoryless model (:attr:`dsd.loss.LossModel.memoryless`): its fate is then the same
+        whenever and however often it is asked (scoped delivery asks it)."""
+        ls = self.faults.loss
+        model = LOSS_MODELS[ls.model]
+        if not model.memoryless:
+            raise ValueError(
+                f"loss model {ls.model!r} keeps state: its copies' fates are drawn in turn"
+            )
+        if model.perfect(ls.param):
+            return True
+        draws = LinkDraws(self.key, src, counter, [dst], first=STREAMS["loss"])
+        return not bool(model.draw(draws, ls.param, LinkFlags(), src, draws.receivers)[0])
+
     def line_of_sight(self, a: tuple[int, int], b: tuple[int, int]) -> bool:
         """Whether no opaque cell lies on the digital line between cells ``a`` and ``b``."""
         assert self._opaque is not None

@@ -16,24 +16,40 @@ virtual clocks, answered at once from the newest poses) and decides again; so it
 is the one it makes knowing every robot. Under the realtime clock, where nothing waits, the
 decision stands and is counted (``scope_short``).
 
-Only for links without faults (no loss, delay, duplication, range, partitions or line of
-sight): a faulty link's fate is drawn per copy from one stream, so cutting copies would
-change every later draw (issue 33's counter-based draws are the way to scope those too).
 Robots that stopped sending (crashed, frozen) are known by their last pose, as everyone
 knows them hearing everyone: a robot that comes within reach of one's last pose is told it,
 with its time, and forgets it when it would have.
+
+**Lossy links** (:func:`lossy_scopable`: a memoryless loss model, duplicates, no delay, no
+range, partitions or line of sight, no robot faults, the lockstep or virtual clock). A
+copy's fate is a pure function of its link and the sender's pose counter
+(:meth:`agents.channel.Channel.survives`), so the world need not make every copy to know
+what each robot would know hearing everyone: for robot ``i`` and a robot ``j`` near it, the
+newest of ``j``'s poses whose copy to ``i`` survives, if it is young enough not to have
+expired at ``i`` (``neighbour_timeout``; the start, which every robot knows, counts as
+delivered). That pose, not ``j``'s newest, decides whether ``j`` is in ``i``'s scope: it
+lies within the timeout's motion of ``j``'s newest, which bounds the search. A robot is then
+told, of the robots whose pose as it would know it lies within its scope, exactly that pose:
+what it would know of them hearing everyone, so its decisions are those of full knowledge
+under the same losses, as with perfect links. Each sender's poses are kept for the timeout.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from dsd.loss import LOSS_MODELS
+from dsd.scenario import FaultsSpec
+
 from .messages import Pose, PoseCopy
 
-__all__ = ["Scoped", "read_from", "scopable", "scope_slack"]
+__all__ = ["Fates", "Scoped", "lossy_scopable", "read_from", "scopable", "scope_slack"]
 
 
 def scope_slack(cell_size: float) -> float:
@@ -55,8 +71,8 @@ def read_from(
 
 
 def scopable(channel: object) -> bool:
-    """Whether a channel's links deliver every copy at once, unchanged, to every robot: the
-    only links scoped delivery is exact on (module docstring)."""
+    """Whether a channel's links deliver every copy at once, unchanged, to every robot
+    (scoped delivery is exact on them; on lossy ones too where :func:`lossy_scopable`)."""
     f = channel.faults  # type: ignore[attr-defined]
     return bool(
         channel._perfect  # type: ignore[attr-defined]
@@ -66,6 +82,41 @@ def scopable(channel: object) -> bool:
     )
 
 
+def lossy_scopable(faults: FaultsSpec, clock: str) -> bool:
+    """Whether scoped delivery can be exact on links with these faults (module docstring):
+    every copy's fate is its own (a memoryless loss model, duplication) and due at once, no
+    robot fault changes who hears whom, and the clock waits for a robot that asks for a
+    wider scope (lockstep, virtual)."""
+    d = faults.delay
+    return bool(
+        clock in ("lockstep", "virtual")
+        and LOSS_MODELS[faults.loss.model].memoryless
+        and d.fixed == 0
+        and d.jitter == "none"
+        and faults.range is None
+        and not faults.partitions
+        and not faults.line_of_sight
+        and not faults.events
+    )
+
+
+@dataclass(frozen=True)
+class Fates:
+    """What lossy links deliver (module docstring): ``survives(src, dst, counter)``, the
+    timeout after which a robot forgets a pose (``window``, in the clock's unit: iterations
+    under lockstep, seconds otherwise), and the farthest a robot moves in one unit
+    (``motion``, metres)."""
+
+    survives: Callable[[int, int, int], bool]
+    window: float
+    motion: float
+    lockstep: bool
+
+    def age(self, pose: Pose, k: int, now: float) -> float:
+        """How old ``pose`` is at iteration ``k`` / time ``now``, as a robot ages it."""
+        return float(k - pose.k) if self.lockstep else now - pose.time
+
+
 class Scoped:
     """The newest pose of every robot, what each robot has been told, and each robot's
     scope (module docstring). ``starts``: each robot's start as every robot knows it before
@@ -73,9 +124,16 @@ class Scoped:
     metres."""
 
     def __init__(
-        self, starts: list[tuple[tuple[int, int], tuple[float, float]] | None], cell_size: float
+        self,
+        starts: list[tuple[tuple[int, int], tuple[float, float]] | None],
+        cell_size: float,
+        fates: Fates | None = None,
     ) -> None:
         n = self.n = len(starts)
+        self.fates = fates
+        # lossy links: each sender's poses young enough to be known, with their counters
+        self.history: dict[int, deque[tuple[int, Pose]]] = {}
+        self.posts: dict[int, int] = {}
         self.slack = scope_slack(cell_size)
         # half a cell's diagonal: how far a robot's cell centre (which a decision's place
         # queries may use) is from its position
@@ -86,6 +144,7 @@ class Scoped:
         self.last: dict[int, Pose] = {
             j: Pose(j, 0, 0, 0.0, s[0], s[1]) for j, s in enumerate(starts) if s is not None
         }
+        self.start = dict(self.last)
         self._starts = sorted(self.last)
         self.reach = [math.inf] * n
         self.heard: list[dict[int, int]] = [{} for _ in range(n)]
@@ -110,6 +169,15 @@ class Scoped:
 
     def post(self, pose: Pose) -> None:
         """Robot ``pose.robot``'s newest pose, routed (to whoever it is in scope of)."""
+        if self.fates is not None:
+            j = pose.robot
+            counter = self.posts.get(j, 0)  # as the channel counts a sender's poses
+            self.posts[j] = counter + 1
+            kept = self.history.setdefault(j, deque())
+            kept.append((counter, pose))
+            f = self.fates
+            while len(kept) > 1 and f.age(kept[0][1], pose.k, pose.time) > f.window:
+                kept.popleft()  # expired wherever it went, whenever the robots decide
         old = self.last.get(pose.robot)
         if old is None or pose.seq > old.seq:
             self.last[pose.robot] = pose
@@ -142,28 +210,76 @@ class Scoped:
         # a robot exactly at the scope's edge is outside it (the robot tests ``<``)
         return [ids[k] for k in tree.query_ball_point(centre, radius)]
 
-    def _tell(self, heard: dict[int, int], inside: set[int]) -> list[PoseCopy]:
-        """The newest poses of the robots ``inside`` that a robot has not heard (``heard``:
-        what it has, updated), in id order."""
+    def _tell(
+        self, heard: dict[int, int], inside: set[int], known: dict[int, Pose] | None = None
+    ) -> list[PoseCopy]:
+        """The newest poses (or those ``known``) of the robots ``inside`` that a robot has
+        not heard (``heard``: what it has, updated), in id order."""
         out: list[PoseCopy] = []
         for j in sorted(inside):
-            p = self.last[j]
+            p = self.last[j] if known is None else known[j]
             if heard.get(j) != p.seq:
                 heard[j] = p.seq
                 out.append((p.robot, p.seq, p.k, p.time, p.cell, p.xy))
         return out
 
+    def _known(self, j: int, i: int, k: int, now: float) -> Pose | None:
+        """Lossy links: the pose of ``j`` that robot ``i`` would know at iteration ``k`` /
+        time ``now`` hearing everyone (None: none it has not forgotten)."""
+        f = self.fates
+        assert f is not None
+        for counter, pose in reversed(self.history.get(j, ())):
+            if f.age(pose, k, now) > f.window:
+                break
+            if f.survives(j, i, counter):
+                return pose
+        start = self.start.get(j)
+        if start is not None and f.age(start, k, now) <= f.window:
+            return start
+        return None
+
+    def _inside_lossy(
+        self, i: int, centre: tuple[float, float], scope: float, k: int, now: float
+    ) -> dict[int, Pose]:
+        """Lossy links: the robots whose pose as ``i`` would know it lies within ``scope``
+        of ``centre``, with that pose. A known pose lies within the timeout's motion of its
+        robot's newest, so only the robots that near are asked."""
+        f = self.fates
+        assert f is not None
+        finite = math.isfinite(scope)
+        near = self._senders(centre, scope + f.window * f.motion if finite else math.inf)
+        out: dict[int, Pose] = {}
+        for j in near:
+            if j == i:
+                continue
+            p = self._known(j, i, k, now)
+            if p is not None and (not finite or math.dist(p.xy, centre) <= scope):
+                out[j] = p
+        return out
+
     def cut(
-        self, i: int, centre: tuple[float, float], radius: float | None = None
+        self,
+        i: int,
+        centre: tuple[float, float],
+        radius: float | None = None,
+        *,
+        k: int = 0,
+        now: float = 0.0,
     ) -> tuple[tuple[PoseCopy, ...], float | None, tuple[int, ...] | None]:
-        """What robot ``i``, centred at ``centre``, is to be told now: the poses within its
-        scope (or ``radius``) that it lacks, the scope (None: everyone) and the robots it
-        knew that are out of it (None: none)."""
+        """What robot ``i``, centred at ``centre``, is to be told now (iteration ``k``, time
+        ``now``: lossy links age poses by them): the poses within its scope (or ``radius``)
+        that it lacks, the scope (None: everyone) and the robots it knew that are out of it
+        (None: none)."""
         scope = self.scope(i) if radius is None else radius
         heard = self.heard[i]
-        inside = set(self._senders(centre, scope))
-        inside.discard(i)
-        out = self._tell(heard, inside)
+        if self.fates is None:
+            inside = set(self._senders(centre, scope))
+            inside.discard(i)
+            out = self._tell(heard, inside)
+        else:
+            known = self._inside_lossy(i, centre, scope, k, now)
+            inside = set(known)
+            out = self._tell(heard, inside, known)
         gone = [j for j in heard if j not in inside]
         for j in gone:
             del heard[j]
@@ -180,6 +296,7 @@ class Scoped:
         those it was last told need hear only of the robots whose pose came since (in its
         scope: the new pose; out of it, but heard: gone), which one query over those poses
         finds; the others are cut whole. The answers are those of :meth:`cut`."""
+        assert self.fates is None, "lossy links are scoped under the waiting clocks only"
         posted = sorted(self._posted)
         self._posted = set()
         skipped = set(range(self.n)).difference(ids)

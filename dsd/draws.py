@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtri
 
-__all__ = ["LinkDraws", "link_key", "uniforms"]
+__all__ = ["LinkDraws", "link_key", "uniform_one", "uniforms"]
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -40,6 +40,31 @@ def _mix(x: NDArray[np.uint64]) -> NDArray[np.uint64]:
     z = (z ^ (z >> _S27)) * _M2
     out: NDArray[np.uint64] = z ^ (z >> _S31)
     return out
+
+
+_MASK = (1 << 64) - 1
+_GOLDEN_INT, _M1_INT, _M2_INT = int(_GOLDEN), int(_M1), int(_M2)
+
+
+def _mix_int(x: int) -> int:
+    """:func:`_mix` of one value, in Python integers (a one-copy draw: numpy's per-call cost
+    is most of it there); the same bits."""
+    z = (x + _GOLDEN_INT) & _MASK
+    z = ((z ^ (z >> 30)) * _M1_INT) & _MASK
+    z = ((z ^ (z >> 27)) * _M2_INT) & _MASK
+    return z ^ (z >> 31)
+
+
+def uniform_one(
+    key: int, src: int, dst: int, counter: int, stream: int, *, open_low: bool = False
+) -> float:
+    """:func:`uniforms` for one receiver, bit for bit."""
+    h = _mix_int((key & _MASK) ^ (src & _MASK))
+    h = _mix_int(h ^ (dst & _MASK))
+    h = _mix_int(h ^ (counter & _MASK))
+    h = _mix_int(h ^ (stream & _MASK))
+    top = float(h >> 11)
+    return (top + 0.5) * _UNIT if open_low else top * _UNIT
 
 
 def link_key(seed: int, salt: int = 0xC0FFEE) -> int:
@@ -82,6 +107,10 @@ class LinkDraws:
             raise ValueError(f"a link draw gives one value per receiver ({n}), not {size}")
         s = self.stream
         self.stream += 1
+        if n == 1:
+            dst = int(self.receivers[0])
+            u = uniform_one(self.key, self.src, dst, self.counter, s, open_low=open_low)
+            return np.array([u])
         return uniforms(self.key, self.src, self.receivers, self.counter, s, open_low=open_low)
 
     def random(self, size: int | None = None) -> NDArray[np.float64]:

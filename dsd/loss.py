@@ -35,6 +35,9 @@ class LossModel:
     mean: Callable[[Params], float]  # the long-run share of copies lost
     lossy: Callable[[Params], bool]  # whether it can lose a copy at all
     perfect: Callable[[Params], bool] = lambda p: False  # no draw needed at all
+    # whether a copy's fate depends on its own draws alone (no state kept between copies):
+    # then it can be drawn for any copy, at any time, in any order (scoped delivery does)
+    memoryless: bool = False
 
 
 #: every loss model, by name
@@ -76,6 +79,7 @@ register_loss_model(
         lambda p: p["p"],
         lambda p: p["p"] > 0,
         lambda p: p["p"] == 0,
+        memoryless=True,
     )
 )
 register_loss_model(

@@ -43,7 +43,7 @@ from ..channel import Channel
 from ..config import encode_bootstrap, run_config
 from ..mailbox import Mailbox
 from ..messages import Command, Deliver, Pose, Stop, Widen
-from ..scope import Scoped, scopable
+from ..scope import Fates, Scoped, lossy_scopable, scopable
 from . import inbox, results
 from .arena import Arena
 from .clocks import CLOCKS
@@ -136,14 +136,25 @@ class World:
         #: scoped delivery (:mod:`agents.scope`), where the links allow it; else every copy is the
         #: channel's
         self.scoped: Scoped | None = None
-        if scenario.runtime.delivery == "scoped" and scopable(self.channel):
+        lossy = lossy_scopable(scenario.faults, clock) and not scopable(self.channel)
+        if scenario.runtime.delivery == "scoped" and (scopable(self.channel) or lossy):
             em = self.env_m
             known: list[tuple[tuple[int, int], tuple[float, float]] | None] = []
             for r, c in starts:
                 cell = (int(r), int(c))
                 x, y = em.centre(cell)
                 known.append((cell, (float(x), float(y))) if em.free[cell] else None)
-            self.scoped = Scoped(known, em.cell_size)
+            fates = None
+            if lossy:
+                fates = Fates(
+                    self.channel.survives,
+                    window=self.cfg.neighbour_timeout,
+                    motion=(
+                        math.sqrt(2.0) * em.cell_size if clock == "lockstep" else self.cfg.speed
+                    ),
+                    lockstep=clock == "lockstep",
+                )
+            self.scoped = Scoped(known, em.cell_size, fates)
         self.roster = Roster(
             self.n,
             scenario.faults,
@@ -293,7 +304,7 @@ class World:
             )
         xy = self.arena.xy[j]
         centre = sc.centre(j, (float(xy[0]), float(xy[1])))
-        poses, scope, gone = sc.cut(j, centre, radius)
+        poses, scope, gone = sc.cut(j, centre, radius, k=self.k, now=now)
         sc.told[j] = (scope, centre if scope is not None else None)
         st = self.channel.stats
         st.copies += len(poses)

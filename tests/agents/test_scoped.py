@@ -1,7 +1,7 @@
 """Scoped delivery in the runtime (issue 33): with 40 robots on a real warehouse map each robot
 hears about half the others, and lockstep still equals the reference engine byte for byte
 (agents as tasks and as the tasks of host processes); the virtual clock gives the same run
-scoped as with every copy delivered."""
+scoped as with every copy delivered, and so do both clocks under loss and duplication."""
 
 from __future__ import annotations
 
@@ -66,10 +66,47 @@ async def test_scoped_virtual_equals_every_copy_delivered(tmp_path: Path) -> Non
     assert runs["scoped"].extra["scoped"]["agent_scope_short"] == 0
 
 
+@pytest.mark.slow
 @pytest.mark.asyncio
-async def test_faulty_links_are_not_scoped(tmp_path: Path) -> None:
-    """Loss draws one stream per copy: the world does not cut copies on such links."""
-    sc = load_scenario(crowded_warehouse(tmp_path, 6), ["run.max_iterations=3", "faults.loss=0.1"])
+@pytest.mark.parametrize("clock", ["lockstep", "virtual"])
+async def test_scoped_under_loss_equals_every_copy_delivered(clock: str, tmp_path: Path) -> None:
+    """Issue 33, items 1 and 4: with counter-based draws a copy's fate is its own, so the
+    world tells each robot, of the robots near it, the pose it would know hearing everyone
+    under the same losses (agents.scope, lossy links)."""
+    runs = {}
+    faults = ["faults.loss=0.25", "faults.duplicate=0.1"]
+    if clock == "virtual":
+        faults.append("runtime.max_time=6")
+    for delivery in ("scoped", "all"):
+        sc = _scenario(tmp_path, *faults, f"runtime.delivery={delivery}")
+        summary, world = await run_distributed(sc, out=tmp_path / delivery, clock=clock)
+        assert (world.scoped is not None) == (delivery == "scoped")
+        runs[delivery] = summary
+    assert _digest(tmp_path / "scoped") == _digest(tmp_path / "all")
+    assert runs["scoped"].H == runs["all"].H
+    messages = runs["all"].extra["messages"]
+    assert messages["lost"] > 0.2 * messages["copies"]  # the links were lossy
+    scoped = runs["scoped"].extra["scoped"]
+    assert scoped["agent_scope_short"] == 0 and scoped["widened"] > 0 and scoped["gone"] > 0
+    assert _cut(runs["scoped"]) < 0.6  # copies told per pose, against every copy made
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize(
+    "fault",
+    [
+        "faults.loss={model: gilbert_elliott, p_good_bad: 0.1, p_bad_good: 0.5}",
+        "faults.delay={fixed: 1}",
+        "faults.range=3.0",
+    ],
+)
+async def test_links_whose_copies_are_not_their_own_are_not_scoped(
+    fault: str, tmp_path: Path
+) -> None:
+    """A Gilbert-Elliott chain steps with every copy its link carries, a delay or a range
+    depends on when and where: the world makes every copy on such links."""
+    sc = load_scenario(crowded_warehouse(tmp_path, 6), ["run.max_iterations=3", fault])
     summary, world = await run_distributed(sc, out=None, clock="lockstep")
     assert world.scoped is None and "scoped" not in summary.extra
-    assert summary.extra["messages"]["copies"] == summary.extra["messages"]["sent"] * 5
+    m = summary.extra["messages"]
+    assert m["copies"] == m["sent"] * 5

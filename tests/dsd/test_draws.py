@@ -59,3 +59,17 @@ def test_the_distributions_have_their_moments(draw, mean: float, var: float | No
 def test_a_draw_must_be_one_value_per_receiver() -> None:
     with pytest.raises(ValueError, match="one value per receiver"):
         LinkDraws(1, 0, 0, [1, 2]).random(3)
+
+
+def test_one_receivers_draw_is_the_vectors_bit_for_bit() -> None:
+    from dsd.draws import uniform_one
+
+    key = link_key(21)
+    dst = np.array([0, 1, 2**40, 2**63 - 1])
+    for counter, stream in ((0, 0), (7, 3), (2**50, 31)):
+        many = uniforms(key, 5, dst, counter, stream)
+        one = [uniform_one(key, 5, int(d), counter, stream) for d in dst]
+        assert many.tolist() == one
+        assert uniforms(key, 5, dst, counter, stream, open_low=True).tolist() == [
+            uniform_one(key, 5, int(d), counter, stream, open_low=True) for d in dst
+        ]
