@@ -178,6 +178,54 @@ class Channel:
         draws = LinkDraws(self.key, src, counter, [dst], first=STREAMS["loss"])
         return not bool(model.draw(draws, ls.param, LinkFlags(), src, draws.receivers)[0])
 
+    def arrival(self, src: int, dst: int, counter: int, sent: float) -> float | None:
+        """When the copy of ``src``'s pose ``counter``, sent at ``sent``, first reaches
+        ``dst`` as :meth:`send` draws it (its duplicate's delay too), or None if it is lost.
+        For a memoryless loss model only (:meth:`survives`)."""
+        if not self.survives(src, dst, counter):
+            return None
+        f = self.faults
+
+        def draws(purpose: str) -> LinkDraws:
+            return LinkDraws(self.key, src, counter, [dst], first=STREAMS[purpose])
+
+        at = sent + float(self._delays(draws("delay"))[0])
+        if f.duplicate > 0 and draws("duplicate").random(1)[0] < f.duplicate:
+            at = min(at, sent + float(self._delays(draws("duplicate_delay"))[0]))
+        return at
+
+    def arrivals(
+        self,
+        srcs: NDArray[np.int64],
+        dst: int,
+        counters: NDArray[np.int64],
+        sents: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """:meth:`arrival` of several copies to ``dst`` at once (``inf``: lost), bit for bit."""
+        ls, f = self.faults.loss, self.faults
+        model = LOSS_MODELS[ls.model]
+        if not model.memoryless:
+            raise ValueError(
+                f"loss model {ls.model!r} keeps state: its copies' fates are drawn in turn"
+            )
+        n = len(srcs)
+        rec = np.full(n, dst, dtype=np.int64)
+
+        def draws(purpose: str) -> LinkDraws:
+            return LinkDraws(self.key, srcs, counters, rec, first=STREAMS[purpose])
+
+        at = sents + self._delays(draws("delay"))
+        if f.duplicate > 0:
+            twice = draws("duplicate").random(n) < f.duplicate
+            if twice.any():
+                at = np.where(
+                    twice, np.minimum(at, sents + self._delays(draws("duplicate_delay"))), at
+                )
+        if not model.perfect(ls.param):
+            lost = np.asarray(model.draw(draws("loss"), ls.param, LinkFlags(), -1, rec), dtype=bool)
+            at = np.where(lost, np.inf, at)
+        return at
+
     def line_of_sight(self, a: tuple[int, int], b: tuple[int, int]) -> bool:
         """Whether no opaque cell lies on the digital line between cells ``a`` and ``b``."""
         assert self._opaque is not None

@@ -20,15 +20,16 @@ Robots that stopped sending (crashed, frozen) are known by their last pose, as e
 knows them hearing everyone: a robot that comes within reach of one's last pose is told it,
 with its time, and forgets it when it would have.
 
-**Lossy links** (:func:`lossy_scopable`: a memoryless loss model, duplicates, no delay, no
+**Lossy links** (:func:`lossy_scopable`: a memoryless loss model, delay, duplicates, no
 range, partitions or line of sight, no robot faults, the lockstep or virtual clock). A
-copy's fate is a pure function of its link and the sender's pose counter
-(:meth:`agents.channel.Channel.survives`), so the world need not make every copy to know
+copy's fate and delay are a pure function of its link and the sender's pose counter
+(:meth:`agents.channel.Channel.arrivals`), so the world need not make every copy to know
 what each robot would know hearing everyone: for robot ``i`` and a robot ``j`` near it, the
-newest of ``j``'s poses whose copy to ``i`` survives, if it is young enough not to have
-expired at ``i`` (``neighbour_timeout``; the start, which every robot knows, counts as
-delivered). That pose, not ``j``'s newest, decides whether ``j`` is in ``i``'s scope: it
-lies within the timeout's motion of ``j``'s newest, which bounds the search. A robot is then
+newest (highest ``seq``) of ``j``'s poses whose copy to ``i`` survives and has arrived,
+if it is young enough not to have expired at ``i`` (``neighbour_timeout``; the start,
+which every robot knows, counts as delivered). That pose, not ``j``'s newest, decides
+whether ``j`` is in ``i``'s scope: it lies within the timeout's motion of ``j``'s newest,
+which bounds the search. A robot is then
 told, of the robots whose pose as it would know it lies within its scope, exactly that pose:
 what it would know of them hearing everyone, so its decisions are those of full knowledge
 under the same losses, as with perfect links. Each sender's poses are kept for the timeout.
@@ -42,6 +43,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from dsd.loss import LOSS_MODELS
@@ -84,15 +86,12 @@ def scopable(channel: object) -> bool:
 
 def lossy_scopable(faults: FaultsSpec, clock: str) -> bool:
     """Whether scoped delivery can be exact on links with these faults (module docstring):
-    every copy's fate is its own (a memoryless loss model, duplication) and due at once, no
-    robot fault changes who hears whom, and the clock waits for a robot that asks for a
+    every copy's fate and delay are its own (a memoryless loss model), no robot fault
+    changes who hears whom, and the clock waits for a robot that asks for a
     wider scope (lockstep, virtual)."""
-    d = faults.delay
     return bool(
         clock in ("lockstep", "virtual")
         and LOSS_MODELS[faults.loss.model].memoryless
-        and d.fixed == 0
-        and d.jitter == "none"
         and faults.range is None
         and not faults.partitions
         and not faults.line_of_sight
@@ -102,19 +101,25 @@ def lossy_scopable(faults: FaultsSpec, clock: str) -> bool:
 
 @dataclass(frozen=True)
 class Fates:
-    """What lossy links deliver (module docstring): ``survives(src, dst, counter)``, the
+    """What lossy links deliver (module docstring): ``arrivals(srcs, dst, counters,
+    sents)`` (when each of those copies first arrives at ``dst``; ``inf``: lost), the
     timeout after which a robot forgets a pose (``window``, in the clock's unit: iterations
     under lockstep, seconds otherwise), and the farthest a robot moves in one unit
     (``motion``, metres)."""
 
-    survives: Callable[[int, int, int], bool]
+    arrivals: Callable[
+        [NDArray[np.int64], int, NDArray[np.int64], NDArray[np.float64]], NDArray[np.float64]
+    ]
     window: float
     motion: float
     lockstep: bool
+    tick: float = 0.0  # seconds a world tick lasts (the virtual clock)
 
-    def age(self, pose: Pose, k: int, now: float) -> float:
-        """How old ``pose`` is at iteration ``k`` / time ``now``, as a robot ages it."""
-        return float(k - pose.k) if self.lockstep else now - pose.time
+    def age(self, pose: Pose, k: int) -> float:
+        """How old ``pose`` is to a robot at world tick (or iteration) ``k``: under the
+        virtual clock a robot ages what it knows from the time of the last tick it was told
+        of, ``k`` ticks, not from the moment it decides."""
+        return float(k - pose.k) if self.lockstep else k * self.tick - pose.time
 
 
 class Scoped:
@@ -132,8 +137,10 @@ class Scoped:
         n = self.n = len(starts)
         self.fates = fates
         # lossy links: each sender's poses young enough to be known, with their counters
-        self.history: dict[int, deque[tuple[int, Pose]]] = {}
+        self.history: dict[int, deque[tuple[int, Pose, float]]] = {}
         self.posts: dict[int, int] = {}
+        # per sender: each copy's arrival once drawn, by (counter, receiver)
+        self._drawn: dict[int, dict[tuple[int, int], float]] = {}
         self.slack = scope_slack(cell_size)
         # half a cell's diagonal: how far a robot's cell centre (which a decision's place
         # queries may use) is from its position
@@ -167,17 +174,22 @@ class Scoped:
         self.reach[i] = math.inf
         self._fresh.add(i)
 
-    def post(self, pose: Pose) -> None:
-        """Robot ``pose.robot``'s newest pose, routed (to whoever it is in scope of)."""
+    def post(self, pose: Pose, sent: float = 0.0) -> None:
+        """Robot ``pose.robot``'s newest pose, routed at ``sent`` (to whoever it is in scope
+        of)."""
         if self.fates is not None:
             j = pose.robot
             counter = self.posts.get(j, 0)  # as the channel counts a sender's poses
             self.posts[j] = counter + 1
             kept = self.history.setdefault(j, deque())
-            kept.append((counter, pose))
+            kept.append((counter, pose, sent))
             f = self.fates
-            while len(kept) > 1 and f.age(kept[0][1], pose.k, pose.time) > f.window:
+            while len(kept) > 1 and f.age(kept[0][1], pose.k) > f.window:
                 kept.popleft()  # expired wherever it went, whenever the robots decide
+            drawn = self._drawn.get(j)
+            if drawn is not None and len(drawn) > 64 * (len(kept) + 4):
+                oldest = kept[0][0]  # the copies of poses no robot can know any more go
+                self._drawn[j] = {key: v for key, v in drawn.items() if key[0] >= oldest}
         old = self.last.get(pose.robot)
         if old is None or pose.seq > old.seq:
             self.last[pose.robot] = pose
@@ -223,37 +235,78 @@ class Scoped:
                 out.append((p.robot, p.seq, p.k, p.time, p.cell, p.xy))
         return out
 
-    def _known(self, j: int, i: int, k: int, now: float) -> Pose | None:
-        """Lossy links: the pose of ``j`` that robot ``i`` would know at iteration ``k`` /
-        time ``now`` hearing everyone (None: none it has not forgotten)."""
+    def _arrivals_to(self, i: int, rows: list[tuple[int, int, Pose, float]]) -> list[float]:
+        """When each copy of ``rows`` (sender, counter, pose, sent) reaches robot ``i``
+        (``inf``: lost): drawn once per copy, the ones not yet drawn in one call."""
         f = self.fates
         assert f is not None
-        for counter, pose in reversed(self.history.get(j, ())):
-            if f.age(pose, k, now) > f.window:
-                break
-            if f.survives(j, i, counter):
-                return pose
-        start = self.start.get(j)
-        if start is not None and f.age(start, k, now) <= f.window:
-            return start
-        return None
+        out: list[float | None] = []
+        fresh: list[int] = []
+        for n, (j, counter, _p, _s) in enumerate(rows):
+            got = self._drawn.setdefault(j, {}).get((counter, i))
+            out.append(got)
+            if got is None:
+                fresh.append(n)
+        if fresh:
+            at = f.arrivals(
+                np.array([rows[n][0] for n in fresh], np.int64),
+                i,
+                np.array([rows[n][1] for n in fresh], np.int64),
+                np.array([rows[n][3] for n in fresh], np.float64),
+            ).tolist()
+            for n, a in zip(fresh, at, strict=True):
+                j, counter = rows[n][0], rows[n][1]
+                self._drawn[j][(counter, i)] = out[n] = a
+        return [math.inf if a is None else a for a in out]  # (None: none left, all drawn)
 
     def _inside_lossy(
         self, i: int, centre: tuple[float, float], scope: float, k: int, now: float
     ) -> dict[int, Pose]:
         """Lossy links: the robots whose pose as ``i`` would know it lies within ``scope``
-        of ``centre``, with that pose. A known pose lies within the timeout's motion of its
-        robot's newest, so only the robots that near are asked."""
+        of ``centre``, with that pose: of each robot near, the newest of its poses not yet
+        expired whose copy to ``i`` has arrived (its start if none). A known pose lies
+        within the timeout's motion of its robot's newest, so only the robots that near are
+        asked; their copies' arrivals are drawn newest first, one round per age, each round
+        in one call."""
         f = self.fates
         assert f is not None
         finite = math.isfinite(scope)
-        near = self._senders(centre, scope + f.window * f.motion if finite else math.inf)
+        near = [
+            j
+            for j in self._senders(centre, scope + f.window * f.motion if finite else math.inf)
+            if j != i
+        ]
+        known: dict[int, Pose] = {}
+        pending, depth = near, 0
+        while pending:
+            rows: list[tuple[int, int, Pose, float]] = []
+            for j in pending:
+                kept = self.history.get(j)
+                if kept is None or depth >= len(kept):
+                    continue
+                counter, pose, sent = kept[-1 - depth]
+                if f.age(pose, k) <= f.window:
+                    rows.append((j, counter, pose, sent))
+            if not rows:
+                break
+            at = self._arrivals_to(i, rows)
+            pending = []
+            # the first copy that has arrived, newest first, is the newest the robot has (a
+            # sender's seq grows with its counter; the robot keeps the highest it got)
+            for (j, _c, pose, _s), a in zip(rows, at, strict=True):
+                if a <= now + 1e-12:  # as the channel's queue hands it out
+                    known[j] = pose
+                else:
+                    pending.append(j)
+            depth += 1
         out: dict[int, Pose] = {}
         for j in near:
-            if j == i:
-                continue
-            p = self._known(j, i, k, now)
-            if p is not None and (not finite or math.dist(p.xy, centre) <= scope):
+            p = known.get(j)
+            if p is None:
+                p = self.start.get(j)
+                if p is None or f.age(p, k) > f.window:
+                    continue
+            if not finite or math.dist(p.xy, centre) <= scope:
                 out[j] = p
         return out
 

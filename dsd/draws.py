@@ -73,15 +73,24 @@ def link_key(seed: int, salt: int = 0xC0FFEE) -> int:
 
 
 def uniforms(
-    key: int, src: int, dst: ArrayLike, counter: int, stream: int, *, open_low: bool = False
+    key: int,
+    src: int | ArrayLike,
+    dst: ArrayLike,
+    counter: int | ArrayLike,
+    stream: int,
+    *,
+    open_low: bool = False,
 ) -> NDArray[np.float64]:
     """One uniform in [0, 1) per receiver of ``dst`` (in (0, 1) with ``open_low``): the draw
-    ``stream`` of the copy of ``src``'s message ``counter`` to that receiver."""
+    ``stream`` of the copy of ``src``'s message ``counter`` to that receiver (``src`` and
+    ``counter`` may be arrays beside ``dst``: a copy each)."""
     with np.errstate(over="ignore"):
         d = np.asarray(dst, dtype=np.int64).astype(np.uint64)
-        h = _mix(np.full(d.shape, key, dtype=np.uint64) ^ np.uint64(src & 0xFFFFFFFFFFFFFFFF))
+        s = np.asarray(src, dtype=np.int64).astype(np.uint64)
+        c = np.asarray(counter, dtype=np.int64).astype(np.uint64)
+        h = _mix(np.full(d.shape, key, dtype=np.uint64) ^ s)
         h = _mix(h ^ d)
-        h = _mix(h ^ np.uint64(counter & 0xFFFFFFFFFFFFFFFF))
+        h = _mix(h ^ c)
         h = _mix(h ^ np.uint64(stream & 0xFFFFFFFFFFFFFFFF))
     top = (h >> _S11).astype(np.float64)
     return (top + 0.5) * _UNIT if open_low else top * _UNIT
@@ -91,14 +100,29 @@ class LinkDraws:
     """The draws of one message's copies: ``src``'s message ``counter`` to each of
     ``receivers``, behind the part of :class:`numpy.random.Generator` that loss and jitter
     models call. Every call takes the next stream (from ``first``) and returns one value
-    per receiver, in the receivers' order; ``size`` must be their number.
-    """
+    per receiver, in the receivers' order; ``size`` must be their number. ``src`` and
+    ``counter`` may also be arrays beside ``receivers`` (copies of several messages, for a
+    memoryless model only: its ``src`` argument is then meaningless)."""
 
     def __init__(
-        self, key: int, src: int, counter: int, receivers: ArrayLike, *, first: int = 0
+        self,
+        key: int,
+        src: int | ArrayLike,
+        counter: int | ArrayLike,
+        receivers: ArrayLike,
+        *,
+        first: int = 0,
     ) -> None:
-        self.key, self.src, self.counter = int(key), int(src), int(counter)
+        self.key = int(key)
         self.receivers = np.asarray(receivers, dtype=np.int64).reshape(-1)
+        self._many = np.ndim(src) > 0 or np.ndim(counter) > 0
+        if self._many:
+            n = len(self.receivers)
+            self.srcs = np.broadcast_to(np.asarray(src, dtype=np.int64), (n,))
+            self.counters = np.broadcast_to(np.asarray(counter, dtype=np.int64), (n,))
+            self.src, self.counter = -1, -1
+        else:
+            self.src, self.counter = int(src), int(counter)  # type: ignore[arg-type]
         self.stream = int(first)
 
     def _next(self, size: int | None, *, open_low: bool = False) -> NDArray[np.float64]:
@@ -107,6 +131,10 @@ class LinkDraws:
             raise ValueError(f"a link draw gives one value per receiver ({n}), not {size}")
         s = self.stream
         self.stream += 1
+        if self._many:
+            return uniforms(
+                self.key, self.srcs, self.receivers, self.counters, s, open_low=open_low
+            )
         if n == 1:
             dst = int(self.receivers[0])
             u = uniform_one(self.key, self.src, dst, self.counter, s, open_low=open_low)

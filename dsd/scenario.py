@@ -244,13 +244,16 @@ class RuntimeSpec:
         default=60.0,
         metadata=num(lo=0.0, lo_open=True, hi=3600.0, help="s to wait for every agent to join"),
     )
-    delivery: Literal["scoped", "all"] = field(
-        default="scoped",
+    delivery: Literal["auto", "scoped", "all"] = field(
+        default="auto",
         metadata=one_of(
+            "auto",
             "scoped",
             "all",
-            help="scoped: each robot hears the robots within its decision's reach (links "
-            "without faults); all: every robot hears every robot",
+            help="scoped: each robot hears the robots within its decision's reach, on links "
+            "without faults and on lossy links whose copies' fates are their own (exact "
+            "either way); auto: scoped on links without faults only (on a few lossy robots "
+            "scoping costs the world more than it saves); all: every robot hears every robot",
         ),
     )
 

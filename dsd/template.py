@@ -56,7 +56,7 @@ run:
   stop: {{kind: rest}}      # rest (nothing moved) | motion: the paper's test, add threshold, window
 runtime:                  # the distributed runtime (dsd run --engine zenoh)
   clock: lockstep         # lockstep (exact) | virtual (asynchronous, replays) | realtime
-  delivery: scoped        # scoped (each robot hears the robots within its reach) | all
+  delivery: auto          # auto (scoped on links without faults) | scoped (lossy links too) | all
 faults: {{}}                # loss, delay, duplicate, range, partitions, robots, localization
 """
 

@@ -343,6 +343,7 @@ async def _decide(w: World, batch: list[tuple[float, int]], tick: int, t_tick: f
     before: dict[int, int] = {}
     for t, i in batch:
         w.now = t
+        w.asked_at[i] = t
         d = w.copies_due(i, t)
         before[i] = w._last_seq.get(i, -1)
         w.decisions += 1

@@ -136,8 +136,11 @@ class World:
         #: scoped delivery (:mod:`agents.scope`), where the links allow it; else every copy is the
         #: channel's
         self.scoped: Scoped | None = None
-        lossy = lossy_scopable(scenario.faults, clock) and not scopable(self.channel)
-        if scenario.runtime.delivery == "scoped" and (scopable(self.channel) or lossy):
+        # auto: on links without faults; scoped: on lossy links too, where it is exact
+        mode = scenario.runtime.delivery
+        perfect = scopable(self.channel)
+        lossy = mode == "scoped" and not perfect and lossy_scopable(scenario.faults, clock)
+        if (perfect and mode != "all") or lossy:
             em = self.env_m
             known: list[tuple[tuple[int, int], tuple[float, float]] | None] = []
             for r, c in starts:
@@ -147,12 +150,13 @@ class World:
             fates = None
             if lossy:
                 fates = Fates(
-                    self.channel.survives,
+                    self.channel.arrivals,
                     window=self.cfg.neighbour_timeout,
                     motion=(
                         math.sqrt(2.0) * em.cell_size if clock == "lockstep" else self.cfg.speed
                     ),
                     lockstep=clock == "lockstep",
+                    tick=1.0 / scenario.runtime.world_hz,
                 )
             self.scoped = Scoped(known, em.cell_size, fates)
         self.roster = Roster(
@@ -200,6 +204,9 @@ class World:
         self.ready = asyncio.Event()  # set once the world listens (agents may query)
         self.endpoint: list[str] = []
         self.cpus: list[int] | None = None  # the CPUs the run was kept to (agents.placement)
+        # the virtual clock: when each robot was last asked to decide (a widen answers as of
+        # then)
+        self.asked_at: dict[int, float] = {}
         # wall seconds of what a run does around its loop, by part (the launcher fills it)
         self.timing: dict[str, float] = {}
         self.processes: list[Any] = []  # the agent processes the launcher started, if any
@@ -288,7 +295,7 @@ class World:
         """Robot ``i``'s pose, sent at ``now``, on its way to the robots that hear it."""
         if self.scoped is not None:
             self.channel.stats.sent += 1
-            self.scoped.post(pose)
+            self.scoped.post(pose, now)
         else:
             self.channel.send(i, pose, now, self.roster.live(), self.arena.xy)
 
@@ -352,8 +359,11 @@ class World:
             self.drop("unexpected", f"robot {i}: widen for tick {msg.k} (now {self.k})")
             return
         self.scoped.widened += 1
-        d = self.copies_due(i, self.now, radius=max(msg.radius, self.scoped.scope(i)))
-        self.links.send(i, Deliver(msg.k, self.now, d.poses, d.scope, d.centre, d.gone))
+        # as of the moment it was asked to decide (the virtual clock asks a batch of robots
+        # at their own times; a copy due after its time had not reached it then)
+        at = self.asked_at.get(i, self.now)
+        d = self.copies_due(i, at, radius=max(msg.radius, self.scoped.scope(i)))
+        self.links.send(i, Deliver(msg.k, at, d.poses, d.scope, d.centre, d.gone))
 
     def H(self) -> float:
         return results.true_cost(self)

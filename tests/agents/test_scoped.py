@@ -70,13 +70,18 @@ async def test_scoped_virtual_equals_every_copy_delivered(tmp_path: Path) -> Non
 @pytest.mark.asyncio
 @pytest.mark.parametrize("clock", ["lockstep", "virtual"])
 async def test_scoped_under_loss_equals_every_copy_delivered(clock: str, tmp_path: Path) -> None:
-    """Issue 33, items 1 and 4: with counter-based draws a copy's fate is its own, so the
-    world tells each robot, of the robots near it, the pose it would know hearing everyone
-    under the same losses (agents.scope, lossy links)."""
+    """Issue 33, items 1 and 4: with counter-based draws a copy's fate and delay are its
+    own, so the world tells each robot, of the robots near it, the pose it would know
+    hearing everyone under the same losses and delays (agents.scope, lossy links)."""
     runs = {}
     faults = ["faults.loss=0.25", "faults.duplicate=0.1"]
-    if clock == "virtual":
-        faults.append("runtime.max_time=6")
+    if clock == "virtual":  # with a delay that reorders, robots deciding in batches
+        faults += [
+            "runtime.max_time=6",
+            "faults.delay={fixed: 0.05, jitter: exponential, mean: 0.2}",
+        ]
+    else:
+        faults.append("faults.delay={fixed: 1, jitter: uniform, low: 0, high: 2}")
     for delivery in ("scoped", "all"):
         sc = _scenario(tmp_path, *faults, f"runtime.delivery={delivery}")
         summary, world = await run_distributed(sc, out=tmp_path / delivery, clock=clock)
@@ -95,18 +100,26 @@ async def test_scoped_under_loss_equals_every_copy_delivered(clock: str, tmp_pat
 @pytest.mark.parametrize(
     "fault",
     [
-        "faults.loss={model: gilbert_elliott, p_good_bad: 0.1, p_bad_good: 0.5}",
-        "faults.delay={fixed: 1}",
-        "faults.range=3.0",
+        (
+            "faults.loss={model: gilbert_elliott, p_good_bad: 0.1, p_bad_good: 0.5}",
+            "lockstep",
+            "scoped",
+        ),
+        ("faults.range=3.0", "lockstep", "scoped"),
+        ("faults.loss=0.1", "realtime", "scoped"),
+        ("faults.loss=0.1", "lockstep", "auto"),  # lossy links are scoped only when asked
     ],
 )
 async def test_links_whose_copies_are_not_their_own_are_not_scoped(
-    fault: str, tmp_path: Path
+    fault: tuple[str, str, str], tmp_path: Path
 ) -> None:
-    """A Gilbert-Elliott chain steps with every copy its link carries, a delay or a range
-    depends on when and where: the world makes every copy on such links."""
-    sc = load_scenario(crowded_warehouse(tmp_path, 6), ["run.max_iterations=3", fault])
-    summary, world = await run_distributed(sc, out=None, clock="lockstep")
+    """A Gilbert-Elliott chain steps with every copy its link carries, a range depends on
+    where both robots were, and the realtime clock cannot wait for a robot to ask for a
+    wider scope: the world makes every copy on such links; and by default on lossy ones."""
+    what, clock, delivery = fault
+    more = ["run.max_iterations=3", "runtime.max_time=2", what, f"runtime.delivery={delivery}"]
+    sc = load_scenario(crowded_warehouse(tmp_path, 6), more)
+    summary, world = await run_distributed(sc, out=None, clock=clock)
     assert world.scoped is None and "scoped" not in summary.extra
     m = summary.extra["messages"]
     assert m["copies"] == m["sent"] * 5
