@@ -32,16 +32,13 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-import yaml
-from PIL import Image
-from scipy import ndimage as ndi
-
-from agents.launch import run_distributed
-from dsd import build_environment, load_scenario, parse_scenario, run_scenario_reference
-from dsd.scenario import Scenario
-
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from agents.launch import run_distributed  # noqa: E402
+from dsd import load_scenario, run_scenario_reference  # noqa: E402
+from dsd.scenario import Scenario  # noqa: E402
+from tests.conftest import open_floor  # noqa: E402
 
 
 def lockstep(repeat: int) -> dict:
@@ -101,54 +98,20 @@ def scale_scenario(
     delivery: str = "scoped",
     faults: dict | None = None,
 ) -> Path:
-    """A 200 x 200-cell open floor with pillars, n robots on a jittered lattice."""
-    rng = np.random.default_rng(seed)
-    px = 1000  # 5 px per cell
-    free = np.ones((px, px), bool)
-    free[:4, :] = free[-4:, :] = free[:, :4] = free[:, -4:] = False
-    for _ in range(60):
-        r, c = rng.integers(20, px - 40, 2)
-        free[r : r + rng.integers(10, 30), c : c + rng.integers(10, 30)] = False
-    Image.fromarray(np.where(free, 255, 0).astype(np.uint8)).save(tmp / "floor.png")
-    side = int(np.ceil(np.sqrt(n)))
-    xs = np.linspace(8, 192, side)
-    pts = [[float(x), float(y)] for y in xs for x in xs][:n]
-    doc0 = {
-        "units": "cells",
-        "map": {"image": str(tmp / "floor.png"), "resolution": 0.05},
-        "grid": {"cell_px": 5},
-        "density": {"kind": "uniform"},
-        "robots": {"radius": 0.08, "positions": [[100.0, 100.0]]},
+    """A 200 x 200-cell open floor with pillars, n robots on a jittered lattice
+    (:func:`tests.conftest.open_floor`), on the realtime clock for ``seconds``."""
+    runtime = {
+        "clock": "realtime",
+        "world_hz": 20,
+        "agent_hz": hz,
+        "max_time": seconds,
+        "settle_time": 5.0,
+        "join_timeout": 300,
+        "delivery": delivery,
     }
-    env = build_environment(parse_scenario(doc0))
-    # snap every lattice point to the nearest free cell (robots must start in free cells)
-    _, (ir, ic) = ndi.distance_transform_edt(~env.free, return_indices=True)
-    R = env.shape[0]
-    cells = []
-    for x, y in pts:
-        r, c = R - 1 - int(y), int(x)
-        cells.append([int(ir[r, c]), int(ic[r, c])])
-    doc = {
-        "name": f"scale_{n}",
-        "units": "cells",
-        "map": {"image": str(tmp / "floor.png"), "resolution": 0.05},
-        "grid": {"cell_px": 5},
-        "density": {"kind": "gaussian", "amplitude": 5, "center": [140, 60], "sigma": 50},
-        "robots": {"radius": 0.08, "cells": cells},
-        "runtime": {
-            "clock": "realtime",
-            "world_hz": 20,
-            "agent_hz": hz,
-            "max_time": seconds,
-            "settle_time": 5.0,
-            "join_timeout": 300,
-            "delivery": delivery,
-        },
-        **({"faults": faults} if faults else {}),
-    }
-    p = tmp / f"scale_{delivery}.yaml"
-    p.write_text(yaml.safe_dump(doc))
-    return p
+    return open_floor(
+        tmp, n, seed, runtime=runtime, faults=faults, name=f"scale_{n}", stem=f"scale_{delivery}"
+    )
 
 
 def _scale_run(sc: Scenario, n: int, agents: str) -> dict:

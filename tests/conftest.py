@@ -60,3 +60,65 @@ def crowded_warehouse(tmp: Path, n: int) -> Path:
     out = tmp / f"warehouse_{n}.yaml"
     out.write_text(yaml.safe_dump(doc))
     return out
+
+
+def open_floor(
+    tmp: Path,
+    n: int,
+    seed: int = 0,
+    *,
+    runtime: dict[str, Any] | None = None,
+    faults: dict[str, Any] | None = None,
+    name: str | None = None,
+    stem: str | None = None,
+) -> Path:
+    """A scenario (``tmp/<stem or name>.yaml``) of ``n`` robots on a 200 x 200-cell open
+    floor with 60 pillars (0.05 m/px, 5 px cells), the robots on a lattice snapped to free
+    cells, a gaussian density off the centre: the floor of ``bench/bench_runtime.py``'s
+    scale runs."""
+    import yaml
+    from scipy import ndimage as ndi
+
+    from dsd import build_environment, parse_scenario
+
+    rng = np.random.default_rng(seed)
+    px = 1000  # 5 px per cell
+    free = np.ones((px, px), bool)
+    free[:4, :] = free[-4:, :] = free[:, :4] = free[:, -4:] = False
+    for _ in range(60):
+        r, c = rng.integers(20, px - 40, 2)
+        free[r : r + rng.integers(10, 30), c : c + rng.integers(10, 30)] = False
+    write_png(tmp / "floor.png", free)
+    side = int(np.ceil(np.sqrt(n)))
+    xs = np.linspace(8, 192, side)
+    pts = [[float(x), float(y)] for y in xs for x in xs][:n]
+    doc0 = {
+        "units": "cells",
+        "map": {"image": str(tmp / "floor.png"), "resolution": 0.05},
+        "grid": {"cell_px": 5},
+        "density": {"kind": "uniform"},
+        "robots": {"radius": 0.08, "positions": [[100.0, 100.0]]},
+    }
+    env = build_environment(parse_scenario(doc0))
+    # snap every lattice point to the nearest free cell (robots must start in free cells)
+    _, (ir, ic) = ndi.distance_transform_edt(~env.free, return_indices=True)
+    R = env.shape[0]
+    cells = []
+    for x, y in pts:
+        r, c = R - 1 - int(y), int(x)
+        cells.append([int(ir[r, c]), int(ic[r, c])])
+    doc: dict[str, Any] = {
+        "name": name or f"floor_{n}",
+        "units": "cells",
+        "map": {"image": str(tmp / "floor.png"), "resolution": 0.05},
+        "grid": {"cell_px": 5},
+        "density": {"kind": "gaussian", "amplitude": 5, "center": [140, 60], "sigma": 50},
+        "robots": {"radius": 0.08, "cells": cells},
+    }
+    if runtime:
+        doc["runtime"] = runtime
+    if faults:
+        doc["faults"] = faults
+    p = tmp / f"{stem or doc['name']}.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    return p

@@ -205,6 +205,56 @@ def test_fifty_agents_on_two_hosts_equal_the_reference(tmp_path: Path) -> None:
     ).read_bytes()
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
+def test_three_hundred_robots_on_three_hosts_equal_the_reference(tmp_path: Path) -> None:
+    """Issue 33, item 5: a world and three host processes of 100 agents each, every one in
+    its own network namespace (four in all), joined only by veth links; lockstep with scoped
+    delivery gives the reference run byte for byte, and no robot hears every other."""
+    from agents.launch import span, split_hosts
+    from tests.conftest import open_floor
+
+    n = 300
+    runtime = {"clock": "lockstep", "join_timeout": 600, "step_timeout": 60}
+    scen = open_floor(tmp_path, n, runtime=runtime)
+    extra = ["run.max_iterations=15"]
+    with _hosts(3) as hosts:
+        (ns_w, _), *agent_hosts = hosts
+        world_cmd = _in(ns_w, "world", str(scen), "--listen", "tcp/0.0.0.0:7447", "--set", *extra)
+        world = _start([*world_cmd, "--run-id", "hosts300", "--out", str(tmp_path / "world")])
+        procs: list[subprocess.Popen[str]] = []
+        try:
+            assert world.stdout is not None
+            head: list[str] = []
+            while not any("--robots" in ln for ln in head) and len(head) < 60:
+                head.append(world.stdout.readline())
+            keys = tmp_path / "world" / "keys"
+            shares = [span(s) for s in split_hosts(range(n), 3)]
+            assert shares == ["0-99", "100-199", "200-299"]
+            for (ns, world_ip), share in zip(agent_hosts, shares, strict=True):
+                cmd = _in(ns, "agent", "--connect", f"tcp/{world_ip}:7447", "--run", "hosts300")
+                procs.append(_start([*cmd, "--robots", share, "--keys", str(keys)]))
+            out, _ = world.communicate(timeout=1000)
+            out = "".join(head) + out
+            assert world.returncode == 0, out
+            for p, share in zip(procs, shares, strict=True):
+                p_out, _ = p.communicate(timeout=120)
+                assert p.returncode == 0, p_out
+                assert f"agents {share} done" in p_out, p_out
+        finally:
+            _stop([world, *procs])
+    run_scenario_reference(load_scenario(scen, extra), tmp_path / "ref")
+    data = json.loads((tmp_path / "world" / "summary.json").read_text())
+    assert data["finished"] and data["iterations"] == 15
+    assert data["timeouts"] == 0, out  # a robot timed out: lockstep is no longer the reference
+    assert data["byes"] == list(range(n))
+    assert (tmp_path / "world" / "trajectories.csv").read_bytes() == (
+        tmp_path / "ref" / "trajectories.csv"
+    ).read_bytes()
+    m = data["messages"]
+    assert m["copies"] < 0.5 * m["sent"] * (n - 1)  # scoped: copies follow neighbourhoods
+
+
 def test_loopback_is_the_default_listen_endpoint() -> None:
     from agents.transport import open_bus
 
