@@ -163,6 +163,31 @@ def test_world_and_agents_on_two_hosts(two_hosts: tuple[str, str], tmp_path: Pat
     assert any((tmp_path / "watch").glob("frame_*.png"))
 
 
+def _hosts_run(
+    world: subprocess.Popen[str],
+    head: list[str],
+    agent_hosts: list[tuple[str, str]],
+    shares: list[str],
+    run: str,
+    keys: Path,
+    procs: list[subprocess.Popen[str]],
+    timeout: float,
+) -> str:
+    """Start a ``dsd agent --robots`` host per share, each in its namespace (added to
+    ``procs``), wait for the world and then the hosts to end well; the world's output."""
+    for (ns, world_ip), share in zip(agent_hosts, shares, strict=True):
+        cmd = _in(ns, "agent", "--connect", f"tcp/{world_ip}:7447", "--run", run)
+        procs.append(_start([*cmd, "--robots", share, "--keys", str(keys)]))
+    out, _ = world.communicate(timeout=timeout)
+    out = "".join(head) + out
+    assert world.returncode == 0, out
+    for p, share in zip(procs, shares, strict=True):
+        p_out, _ = p.communicate(timeout=120)
+        assert p.returncode == 0, p_out
+        assert f"agents {share} done" in p_out, p_out
+    return out
+
+
 @pytest.mark.slow
 def test_fifty_agents_on_two_hosts_equal_the_reference(tmp_path: Path) -> None:
     """``dsd agent --robots``: 25 agents per host process, each host in its own network
@@ -183,16 +208,7 @@ def test_fifty_agents_on_two_hosts_equal_the_reference(tmp_path: Path) -> None:
             shares = [ln.split("--robots ")[1].split()[0] for ln in head if "--robots" in ln]
             assert shares == ["0-24", "25-49"], "".join(head)
             keys = tmp_path / "world" / "keys"
-            for (ns, world_ip), share in zip(agent_hosts, shares, strict=True):
-                cmd = _in(ns, "agent", "--connect", f"tcp/{world_ip}:7447", "--run", "hosts50")
-                procs.append(_start([*cmd, "--robots", share, "--keys", str(keys)]))
-            out, _ = world.communicate(timeout=300)
-            out = "".join(head) + out
-            assert world.returncode == 0, out
-            for p, share in zip(procs, shares, strict=True):
-                p_out, _ = p.communicate(timeout=60)
-                assert p.returncode == 0, p_out
-                assert f"agents {share} done" in p_out, p_out
+            out = _hosts_run(world, head, agent_hosts, shares, "hosts50", keys, procs, 300)
         finally:
             _stop([world, *procs])
     run_scenario_reference(load_scenario(scen), tmp_path / "ref")
@@ -231,16 +247,7 @@ def test_three_hundred_robots_on_three_hosts_equal_the_reference(tmp_path: Path)
             keys = tmp_path / "world" / "keys"
             shares = [span(s) for s in split_hosts(range(n), 3)]
             assert shares == ["0-99", "100-199", "200-299"]
-            for (ns, world_ip), share in zip(agent_hosts, shares, strict=True):
-                cmd = _in(ns, "agent", "--connect", f"tcp/{world_ip}:7447", "--run", "hosts300")
-                procs.append(_start([*cmd, "--robots", share, "--keys", str(keys)]))
-            out, _ = world.communicate(timeout=1000)
-            out = "".join(head) + out
-            assert world.returncode == 0, out
-            for p, share in zip(procs, shares, strict=True):
-                p_out, _ = p.communicate(timeout=120)
-                assert p.returncode == 0, p_out
-                assert f"agents {share} done" in p_out, p_out
+            out = _hosts_run(world, head, agent_hosts, shares, "hosts300", keys, procs, 1000)
         finally:
             _stop([world, *procs])
     run_scenario_reference(load_scenario(scen, extra), tmp_path / "ref")
