@@ -162,38 +162,6 @@ class Channel:
         )
         return lost
 
-    def survives(self, src: int, dst: int, counter: int) -> bool:
-        """Whether the loss model keeps the copy of ``src``'s pose ``counter`` (its
-        how-many-th routed, from 0) to ``dst``, as :meth:`send` draws it. Only for a
-        memoryless model (:attr:`dsd.loss.LossModel.memoryless`): its fate is then the same
-        whenever and however often it is asked (scoped delivery asks it)."""
-        ls = self.faults.loss
-        model = LOSS_MODELS[ls.model]
-        if not model.memoryless:
-            raise ValueError(
-                f"loss model {ls.model!r} keeps state: its copies' fates are drawn in turn"
-            )
-        if model.perfect(ls.param):
-            return True
-        draws = LinkDraws(self.key, src, counter, [dst], first=STREAMS["loss"])
-        return not bool(model.draw(draws, ls.param, LinkFlags(), src, draws.receivers)[0])
-
-    def arrival(self, src: int, dst: int, counter: int, sent: float) -> float | None:
-        """When the copy of ``src``'s pose ``counter``, sent at ``sent``, first reaches
-        ``dst`` as :meth:`send` draws it (its duplicate's delay too), or None if it is lost.
-        For a memoryless loss model only (:meth:`survives`)."""
-        if not self.survives(src, dst, counter):
-            return None
-        f = self.faults
-
-        def draws(purpose: str) -> LinkDraws:
-            return LinkDraws(self.key, src, counter, [dst], first=STREAMS[purpose])
-
-        at = sent + float(self._delays(draws("delay"))[0])
-        if f.duplicate > 0 and draws("duplicate").random(1)[0] < f.duplicate:
-            at = min(at, sent + float(self._delays(draws("duplicate_delay"))[0]))
-        return at
-
     def arrivals(
         self,
         srcs: NDArray[np.int64],
@@ -201,7 +169,11 @@ class Channel:
         counters: NDArray[np.int64],
         sents: NDArray[np.float64],
     ) -> NDArray[np.float64]:
-        """:meth:`arrival` of several copies to ``dst`` at once (``inf``: lost), bit for bit."""
+        """When each copy ``srcs[i]``'s pose ``counters[i]`` (its how-many-th routed, from
+        0), sent at ``sents[i]``, first reaches ``dst`` as :meth:`send` draws it (its
+        duplicate's delay too; ``inf``: lost). Only for a memoryless loss model
+        (:attr:`dsd.loss.LossModel.memoryless`): a copy's fate is then the same whenever,
+        however often and beside whichever others it is asked (scoped delivery asks)."""
         ls, f = self.faults.loss, self.faults
         model = LOSS_MODELS[ls.model]
         if not model.memoryless:
@@ -225,6 +197,14 @@ class Channel:
             lost = np.asarray(model.draw(draws("loss"), ls.param, LinkFlags(), -1, rec), dtype=bool)
             at = np.where(lost, np.inf, at)
         return at
+
+    def count(self, src: int) -> int:
+        """A pose of ``src`` is routed: count it (``stats.sent``) and return its counter,
+        the how-many-th of ``src``'s poses it is, from 0, which keys its copies' draws."""
+        self.stats.sent += 1
+        counter = self._sent.get(src, 0)
+        self._sent[src] = counter + 1
+        return counter
 
     def line_of_sight(self, a: tuple[int, int], b: tuple[int, int]) -> bool:
         """Whether no opaque cell lies on the digital line between cells ``a`` and ``b``."""
@@ -264,9 +244,7 @@ class Channel:
     ) -> None:
         """Route one pose from ``src`` to every robot in ``receivers`` (sorted ids)."""
         f = self.faults
-        self.stats.sent += 1
-        counter = self._sent.get(src, 0)
-        self._sent[src] = counter + 1
+        counter = self.count(src)
         rec = [r for r in receivers if r != src]
         if not rec:
             return

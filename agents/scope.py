@@ -29,10 +29,10 @@ newest (highest ``seq``) of ``j``'s poses whose copy to ``i`` survives and has a
 if it is young enough not to have expired at ``i`` (``neighbour_timeout``; the start,
 which every robot knows, counts as delivered). That pose, not ``j``'s newest, decides
 whether ``j`` is in ``i``'s scope: it lies within the timeout's motion of ``j``'s newest,
-which bounds the search. A robot is then
-told, of the robots whose pose as it would know it lies within its scope, exactly that pose:
-what it would know of them hearing everyone, so its decisions are those of full knowledge
-under the same losses, as with perfect links. Each sender's poses are kept for the timeout.
+which bounds the search. A robot is then told, of the robots whose pose as it would know
+it lies within its scope, exactly that pose: what it would know of them hearing everyone,
+so its decisions are those of full knowledge under the same losses, as with perfect links.
+Each sender's poses are kept for the timeout.
 """
 
 from __future__ import annotations
@@ -138,7 +138,6 @@ class Scoped:
         self.fates = fates
         # lossy links: each sender's poses young enough to be known, with their counters
         self.history: dict[int, deque[tuple[int, Pose, float]]] = {}
-        self.posts: dict[int, int] = {}
         # per sender: each copy's arrival once drawn, by (counter, receiver)
         self._drawn: dict[int, dict[tuple[int, int], float]] = {}
         self.slack = scope_slack(cell_size)
@@ -174,13 +173,12 @@ class Scoped:
         self.reach[i] = math.inf
         self._fresh.add(i)
 
-    def post(self, pose: Pose, sent: float = 0.0) -> None:
+    def post(self, pose: Pose, sent: float = 0.0, counter: int = 0) -> None:
         """Robot ``pose.robot``'s newest pose, routed at ``sent`` (to whoever it is in scope
-        of)."""
+        of); ``counter``: the channel's count of it (:meth:`agents.channel.Channel.count`),
+        which keys its copies' draws on lossy links."""
         if self.fates is not None:
             j = pose.robot
-            counter = self.posts.get(j, 0)  # as the channel counts a sender's poses
-            self.posts[j] = counter + 1
             kept = self.history.setdefault(j, deque())
             kept.append((counter, pose, sent))
             f = self.fates
@@ -240,11 +238,11 @@ class Scoped:
         (``inf``: lost): drawn once per copy, the ones not yet drawn in one call."""
         f = self.fates
         assert f is not None
-        out: list[float | None] = []
-        fresh: list[int] = []
+        out: list[float] = []
+        fresh: list[int] = []  # the rows not drawn yet
         for n, (j, counter, _p, _s) in enumerate(rows):
             got = self._drawn.setdefault(j, {}).get((counter, i))
-            out.append(got)
+            out.append(math.nan if got is None else got)
             if got is None:
                 fresh.append(n)
         if fresh:
@@ -257,7 +255,7 @@ class Scoped:
             for n, a in zip(fresh, at, strict=True):
                 j, counter = rows[n][0], rows[n][1]
                 self._drawn[j][(counter, i)] = out[n] = a
-        return [math.inf if a is None else a for a in out]  # (None: none left, all drawn)
+        return out
 
     def _inside_lossy(
         self, i: int, centre: tuple[float, float], scope: float, k: int, now: float

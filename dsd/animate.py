@@ -17,7 +17,17 @@ from numpy.typing import NDArray
 
 from .environment import Environment
 from .methods import decision_environment, method_owner
-from .plotting import _background, _extent, _fig, _gvd_shown, _legend, _palette, _PixelView, _view
+from .plotting import (
+    _GVD_RED8,
+    _background,
+    _extent,
+    _fig,
+    _gvd_shown,
+    _legend,
+    _palette,
+    _PixelView,
+    _view,
+)
 from .progress import Progress
 
 __all__ = ["FrameRenderer", "write_gif"]
@@ -126,7 +136,7 @@ class FrameRenderer:
         if self._px is not None:
             rgba = self._px.cells(rgba)
             if self._gvd is not None:
-                rgba[self._gvd] = (217, 13, 13, 255)  # the GVD's red, above the cells
+                rgba[self._gvd] = (*_GVD_RED8, 255)  # the GVD's red, above the cells
         self.cells_img.set_data(rgba)
         for i in range(n):
             self.discs[i].center = (float(points[i][0]), float(points[i][1]))

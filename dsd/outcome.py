@@ -45,6 +45,7 @@ __all__ = [
     "RobotRecord",
     "format_ids",
     "last_of",
+    "motion_threshold",
     "outcome_line",
     "robot_records",
     "run_outcome",
@@ -139,13 +140,21 @@ class MotionTest(RestTest):
         return self._still_for(step, held)
 
 
-def stop_test(
-    kind: str, window: float, patience: float, threshold: float | None, cell_size: float
-) -> RestTest:
-    """The run's end test of ``run.stop.kind`` (``threshold`` None: 1.5 cell sizes)."""
-    if kind == "motion":
-        return MotionTest(window, patience, 1.5 * cell_size if threshold is None else threshold)
-    return RestTest(window, patience)
+def motion_threshold(stop: Any, cell_size: float) -> float | None:
+    """Metres a robot may move and still count as still under ``run.stop`` (a
+    :class:`dsd.scenario.StopSpec`): its ``threshold``, 1.5 cell sizes by default, for the
+    paper's test (``kind: motion``); None for the rest test (any move counts)."""
+    if stop.kind != "motion":
+        return None
+    return 1.5 * cell_size if stop.threshold is None else float(stop.threshold)
+
+
+def stop_test(stop: Any, window: float, patience: float, cell_size: float) -> RestTest:
+    """The run's end test of ``run.stop`` (a :class:`dsd.scenario.StopSpec`) over its
+    ``window``, or ``window`` where it gives none."""
+    w = window if stop.window is None else stop.window
+    threshold = motion_threshold(stop, cell_size)
+    return RestTest(w, patience) if threshold is None else MotionTest(w, patience, threshold)
 
 
 @dataclass(frozen=True)

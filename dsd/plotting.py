@@ -59,6 +59,7 @@ def _view(env: Environment) -> tuple[tuple[float, float], tuple[float, float]]:
 
 
 _GVD_RED = (0.85, 0.05, 0.05)
+_GVD_RED8 = tuple(round(255 * v) for v in _GVD_RED)  # the same, in 8 bits
 _VGVD_BLUE = (0.2, 0.6, 1.0, 0.35)
 
 
@@ -123,19 +124,16 @@ def _raster(
 
     One image instead of a layer each: matplotlib resamples every image of a figure twice
     (``bbox_inches="tight"`` draws it once to measure), which was most of a figure's time."""
-    px = _PixelView.of(env, view)
-    if px is None:
-        rgb = np.where(env.free, 1.0, 0.25)[..., None].repeat(3, axis=2)
-        if cells is not None:
-            a = cells[..., 3:]
-            rgb = rgb * (1.0 - a) + cells[..., :3] * a
-        return _to_uint8(rgb), _extent(env)
-    assert env.occupancy is not None
-    rgb = np.where(px.cut(env.occupancy.free), 1.0, 0.25)[..., None].repeat(3, axis=2)
+    px = _PixelView.of(env, view)  # None: no pixel map, drawn at cell resolution
+    occ = env.occupancy
+    free = env.free if px is None or occ is None else px.cut(occ.free)
+    rgb = np.where(free, 1.0, 0.25)[..., None].repeat(3, axis=2)
     if cells is not None:
-        up = px.cells(cells)
+        up = cells if px is None else px.cells(cells)
         a = up[..., 3:]
         rgb = rgb * (1.0 - a) + up[..., :3] * a
+    if px is None:
+        return _to_uint8(rgb), _extent(env)
     if gvd and env.gvd is not None:
         rgb[px.cut(_gvd_shown(env, view))] = _GVD_RED
     return _to_uint8(rgb), px.extent

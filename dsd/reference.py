@@ -149,13 +149,10 @@ def run_reference(
     run.H.append(H)
     if recorder is not None:
         recorder.sample(0, env.centres(cells), H)
-    stop = StopSpec() if stop is None else stop
-    window = convergence_window if stop.window is None else stop.window
     rest = stop_test(
-        stop.kind,
-        window,
+        StopSpec() if stop is None else stop,
+        convergence_window,
         convergence_window + 20 if patience is None else patience,
-        stop.threshold,
         env.cell_size,
     )
     caches = [PlanCache() for _ in idv]

@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dsd.methods import method_cost
-from dsd.outcome import stop_test
+from dsd.outcome import motion_threshold, stop_test
 
 from ..messages import Decide
 
@@ -120,10 +120,9 @@ async def _collect(w: World, store: dict[int, Any], k: int) -> None:
 async def lockstep(w: World) -> Outcome:
     rs = w.sc.run
     rest = stop_test(
-        rs.stop.kind,
-        rs.convergence_window if rs.stop.window is None else rs.stop.window,
+        rs.stop,
+        rs.convergence_window,
         rs.convergence_window + math.ceil(w.cfg.neighbour_timeout),
-        rs.stop.threshold,
         w.env.cell_size,
     )
     roster, arena = w.roster, w.arena
@@ -188,9 +187,7 @@ class _Floor:
         # threshold from where it was when the quiet began, not any motion
         stop = w.sc.run.stop
         self.settle = w.sc.runtime.settle_time if stop.window is None else stop.window
-        self.threshold: float | None = None
-        if stop.kind == "motion":
-            self.threshold = 1.5 * w.env.cell_size if stop.threshold is None else stop.threshold
+        self.threshold = motion_threshold(stop, w.env.cell_size)
         self._anchor: Any = None
         w.arena.start_realtime()
 

@@ -294,8 +294,7 @@ class World:
     def route(self, i: int, pose: Pose, now: float) -> None:
         """Robot ``i``'s pose, sent at ``now``, on its way to the robots that hear it."""
         if self.scoped is not None:
-            self.channel.stats.sent += 1
-            self.scoped.post(pose, now)
+            self.scoped.post(pose, now, self.channel.count(i))
         else:
             self.channel.send(i, pose, now, self.roster.live(), self.arena.xy)
 

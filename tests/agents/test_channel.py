@@ -164,3 +164,28 @@ def test_gilbert_elliott_keeps_a_flag_per_bad_link_not_an_n_by_n_array() -> None
         ch.send(0, k, float(k), list(range(41)), pos)
         held.append(len(ch._bad))
     assert max(held) <= 40 and abs(np.mean(held) / 40 - 0.05 / 0.30) < 0.02
+
+
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_arrivals_are_when_send_delivers_each_copy_first(lockstep: bool) -> None:
+    # scoped delivery on lossy links draws copies' fates through arrivals() instead of
+    # send(): the two must agree copy for copy (loss, delay, a duplicate's earlier arrival)
+    delay = DelaySpec.of(fixed=0.05, jitter="exponential", mean=0.2)
+    if lockstep:
+        delay = DelaySpec.of(fixed=1, jitter="uniform", low=0, high=2)
+    spec = FaultsSpec(loss=LossSpec.of(p=0.25), delay=delay, duplicate=0.3)
+    ch = Channel(spec, lockstep=lockstep, seed=5)
+    pos = np.zeros((6, 2))
+    sent = [0.1 * k for k in range(60)]
+    for k, t in enumerate(sent):
+        ch.send(2, k, t, list(range(6)), pos)
+    for dst in (0, 1, 3, 4, 5):
+        first: dict[int, float] = {}
+        for at, _order, payload in sorted(ch._queues.get(dst, [])):
+            first.setdefault(payload, at)  # type: ignore[arg-type]
+        want = [first.get(k, math.inf) for k in range(60)]
+        got = ch.arrivals(
+            np.full(60, 2, np.int64), dst, np.arange(60, dtype=np.int64), np.array(sent)
+        )
+        assert got.tolist() == want
+        assert math.inf in want and len(set(want)) > 20  # losses, and delays that differ

@@ -14,6 +14,7 @@ import pytest
 from dsd import load_scenario, run_scenario_reference
 from dsd.errors import ScenarioError
 from dsd.outcome import MotionTest, RestTest, stop_test
+from dsd.scenario import StopSpec
 
 ROOT = Path(__file__).resolve().parents[2]
 ROOM = ROOT / "scenarios" / "paper_simple_room.yaml"
@@ -58,9 +59,11 @@ def test_motion_within_the_threshold_is_rest_and_beyond_it_starts_again() -> Non
 
 
 def test_stop_test_picks_the_kind_and_a_threshold_of_one_and_a_half_cells() -> None:
-    assert type(stop_test("rest", 3, 20, None, 0.5)) is RestTest
-    m = stop_test("motion", 3, 20, None, 0.5)
-    assert isinstance(m, MotionTest) and m.threshold == 0.75
+    assert type(stop_test(StopSpec(), 3, 20, 0.5)) is RestTest
+    m = stop_test(StopSpec(kind="motion"), 3, 20, 0.5)
+    assert isinstance(m, MotionTest) and m.threshold == 0.75 and m.window == 3
+    m = stop_test(StopSpec(kind="motion", threshold=0.2, window=7), 3, 20, 0.5)
+    assert m.threshold == 0.2 and m.window == 7  # the spec's own, where it gives them
 
 
 @pytest.mark.parametrize(
