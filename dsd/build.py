@@ -26,6 +26,7 @@ __all__ = [
     "deadlock_patience",
     "decision_rule",
     "default_min_separation_px",
+    "density_cells",
     "frame_origin",
     "load_occupancy",
     "margin",
@@ -118,6 +119,54 @@ def frame_origin(scenario: Scenario, occ: OccupancyMap) -> tuple[float, float] |
     return (float(ox), float(oy))
 
 
+def density_cells(
+    scenario: Scenario,
+    dens: Density,
+    free: NDArray[np.bool_],
+    cell: float,
+    *,
+    cell_px: int | None,
+    map_shape: tuple[int, int] | None,
+    origin: tuple[float, float] | None,
+    key: str,
+) -> NDArray[np.float64]:
+    """``dens`` (in the scenario's units and frame) at every cell centre of a grid whose
+    free cells are ``free``.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``key``, if it cannot be evaluated, is zero on every free cell, or has
+        (almost) no mass on the map.
+    """
+    R, C = free.shape
+    if scenario.units == "cells":
+        dens = _scale_density(dens, cell)
+    if origin is not None:
+        dens = _shift_density(dens, -origin[0], -origin[1])
+    try:
+        phi = density_grid(dens, R, C, cell, cell_px=cell_px, map_shape=map_shape)
+    except MapError as err:
+        raise ScenarioError(str(err), file=scenario.file, key=key) from err
+    if not np.any(phi[free] > 0):
+        raise ScenarioError(
+            "the density is zero on every free cell: nothing to cover",
+            file=scenario.file,
+            key=key,
+        )
+    peak = _density_peak(dens)
+    on_map = float(phi[free].max())
+    if peak > 0 and on_map < 1e-6 * peak:
+        raise ScenarioError(
+            f"the density has (almost) no mass on the map: its largest value on a free cell "
+            f"is {on_map:.3g}, {on_map / peak:.1e} of its peak {peak:g}; is a centre outside "
+            f"the map ({C * cell:.2f} x {R * cell:.2f} m)?",
+            file=scenario.file,
+            key=key,
+        )
+    return phi
+
+
 def build_environment(scenario: Scenario) -> Environment:
     """Map -> GVD (image resolution) -> grid graph and VGVD -> density -> Environment.
 
@@ -180,33 +229,17 @@ def build_environment(scenario: Scenario) -> Environment:
         # cleaning freed pixels: clearance is measured against the map as loaded
         edt_raw, _ = obstacle_distance(occ.raw_free)
         clearance_px = centre_clearance(edt_raw[1:-1, 1:-1], p)
-    R, C = cg.free.shape
-    dens = scenario.density.density
-    if scenario.units == "cells":
-        dens = _scale_density(dens, cell)
     origin = frame_origin(scenario, occ)
-    if origin is not None:
-        dens = _shift_density(dens, -origin[0], -origin[1])
-    try:
-        phi = density_grid(dens, R, C, cell, cell_px=p, map_shape=occ.shape)
-    except MapError as err:
-        raise ScenarioError(str(err), file=scenario.file, key="density") from err
-    if not np.any(phi[cg.free] > 0):
-        raise ScenarioError(
-            "the density is zero on every free cell: nothing to cover",
-            file=scenario.file,
-            key="density",
-        )
-    peak = _density_peak(dens)
-    on_map = float(phi[cg.free].max())
-    if peak > 0 and on_map < 1e-6 * peak:
-        raise ScenarioError(
-            f"the density has (almost) no mass on the map: its largest value on a free cell "
-            f"is {on_map:.3g}, {on_map / peak:.1e} of its peak {peak:g}; is a centre outside "
-            f"the map ({C * cell:.2f} x {R * cell:.2f} m)?",
-            file=scenario.file,
-            key="density",
-        )
+    phi = density_cells(
+        scenario,
+        scenario.density.density,
+        cg.free,
+        cell,
+        cell_px=p,
+        map_shape=occ.shape,
+        origin=origin,
+        key="density",
+    )
     try:
         return Environment(
             free=cg.free,

@@ -90,6 +90,12 @@ class RestTest:
     def reset(self) -> None:
         self.still = 0.0
 
+    def changed(self, k: int) -> None:
+        """The world changed at ``k`` (:mod:`dsd.timeline`), or will change later: nothing
+        before counts, as if every robot had moved."""
+        self.still = 0.0
+        self.last_move = k
+
     def update(
         self, k: int, *, moved: bool, held: bool, step: float = 1.0, xy: ArrayLike | None = None
     ) -> str | None:
@@ -122,6 +128,10 @@ class MotionTest(RestTest):
         super().__init__(window, patience)
         self.threshold = threshold
         self._anchor: np.ndarray | None = None
+
+    def changed(self, k: int) -> None:
+        super().changed(k)
+        self._anchor = None  # the window begins after the change
 
     def update(
         self, k: int, *, moved: bool, held: bool, step: float = 1.0, xy: ArrayLike | None = None

@@ -29,6 +29,7 @@ from .methods import METHODS, decision_environment, method_cost
 from .outcome import HELD_MODES, Outcome, last_of, run_outcome, stop_test
 from .record import RunRecorder, Summary
 from .scenario import Scenario, StopSpec, fault_keys
+from .timeline import Timeline, scenario_timeline
 
 log = logging.getLogger("dsd")
 
@@ -72,6 +73,11 @@ class ReferenceRun:
     iterations_to_converge: int | None = None
     interrupted: bool = False
     outcome: Outcome | None = None
+    #: the environment in force at the end (the one the run started in, unless the world
+    #: changed: :mod:`dsd.timeline`)
+    env: Environment | None = None
+    #: the world's epochs (:mod:`dsd.timeline`), from a scenario
+    world: Timeline | None = None
 
     @property
     def iterations(self) -> int:
@@ -132,6 +138,7 @@ def run_reference(
     on_iteration: Callable[[int, list[tuple[int, int]], float], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     stop: StopSpec | None = None,
+    timeline: Timeline | None = None,
 ) -> ReferenceRun:
     """Run synchronous rounds until the robots rest or ``max_iterations``.
 
@@ -139,7 +146,9 @@ def run_reference(
     ``convergence_window`` iterations). ``patience`` (default ``convergence_window + 20``, the
     lockstep runtime's default neighbour timeout) is how long positions may stand still while a
     robot is held back before the run ends as deadlocked. ``recorder`` (if given) gets one
-    sample per iteration; ``on_iteration(k, cells, H)`` is called after each.
+    sample per iteration; ``on_iteration(k, cells, H)`` is called after each. ``timeline``
+    (:mod:`dsd.timeline`, over ``env``) changes the world while the robots run: iteration
+    ``k`` decides, and measures H*, in the environment in force at ``k``.
     """
     idv = list(range(len(starts))) if ids is None else [int(i) for i in ids]
     cells = [tuple(c) for c in starts]
@@ -156,10 +165,16 @@ def run_reference(
         env.cell_size,
     )
     caches = [PlanCache() for _ in idv]
+    tl = Timeline(env) if timeline is None else timeline
+    epoch = 0
     for it in range(1, max_iterations + 1):
         if should_stop is not None and should_stop():
             run.interrupted = True
             break
+        if tl.epoch_at(it) != epoch:
+            epoch = tl.epoch_at(it)
+            env = tl.env(epoch)
+            caches = [PlanCache() for _ in idv]  # a plan is exact in the world it was made in
         decisions = decide_all(env, cells, idv, rule, caches, round=it)  # type: ignore[arg-type]
         new = [d.target for d in decisions]
         moved = any(a != b for a, b in zip(new, cells, strict=True))
@@ -173,10 +188,13 @@ def run_reference(
         if on_iteration is not None:
             on_iteration(it, list(cells), H)  # type: ignore[arg-type]
         held = any(d.mode in HELD_MODES for d in decisions)
-        if rest.update(it, moved=moved, held=held, xy=env.centres(cells)) is not None:
+        if not tl.settled(it):
+            rest.changed(it)  # no rest before the world's last change
+        elif rest.update(it, moved=moved, held=held, xy=env.centres(cells)) is not None:
             run.at_rest = True
             run.iterations_to_converge = rest.last_move
             break
+    run.env = env
     run.outcome = run_outcome(
         env,
         run.cells[-1],
@@ -225,6 +243,7 @@ def run_scenario_reference(
         log.warning("%s: %s", scenario.name, w)
     rule = decision_rule(scenario, env)
     ids = list(range(len(starts)))
+    truth = scenario_timeline(scenario, env)
     rec = RunRecorder(
         env,
         scenario_name=scenario.name,
@@ -236,9 +255,11 @@ def run_scenario_reference(
     )
     rec.progress = progress
     run = ReferenceRun()
+    denv = decision_environment(env, scenario.method)
+    world = truth.on(denv)
     try:
         run = run_reference(
-            decision_environment(env, scenario.method),
+            denv,
             starts,
             rule,
             ids=ids,
@@ -248,6 +269,7 @@ def run_scenario_reference(
             recorder=rec,
             should_stop=should_stop,
             stop=scenario.run.stop,
+            timeline=world,
         )
     except KeyboardInterrupt:
         rec.finish(
@@ -255,13 +277,20 @@ def run_scenario_reference(
         )
         raise
     assert run.outcome is not None
+    run.env = truth.at(run.iterations)  # the true environment in force at the end
+    run.world = truth
     summary = rec.finish(
         converged=run.converged,
         iterations_to_converge=run.iterations_to_converge,
         finished=not run.interrupted,
         stop_reason=run.outcome.name,
         outcome=run.outcome,
-        extra={"method": scenario.method, "graph": graph_stats(env), "warnings": warns},
+        extra={
+            "method": scenario.method,
+            "graph": graph_stats(env),
+            "warnings": warns,
+            **({"world_changes": world.world_changes(run.iterations)} if world.changes else {}),
+        },
     )
     return summary, run, env
 

@@ -29,7 +29,9 @@ from .schema import Section, flag, num, number, one_of, read_field, read_spec, s
 
 __all__ = [
     "DelaySpec",
+    "DensityMoves",
     "DensitySpec",
+    "DensityStep",
     "FaultsSpec",
     "GridSpec",
     "GvdSpec",
@@ -108,11 +110,41 @@ class MetricSpec:
 
 
 @dataclass(frozen=True)
+class DensityMoves:
+    """``density.moves:`` — a gaussian's centre follows a path (:mod:`dsd.timeline`), in the
+    scenario's ``units``: from ``center`` through every point of ``path`` at ``speed`` per
+    iteration, from iteration ``start``; the density in force changes every ``every``
+    iterations (default: the iterations the centre takes to cross one cell)."""
+
+    path: tuple[tuple[float, float], ...]
+    speed: float = field(metadata=num(lo=0.0, lo_open=True, hi=1e6, help="units per iteration"))
+    start: int = field(default=0, metadata=whole(lo=0, hi=10**7, help="iteration"))
+    every: int | None = field(
+        default=None, metadata=whole(lo=1, hi=10**7, none=True, help="iterations")
+    )
+
+
+@dataclass(frozen=True)
+class DensityStep:
+    """One entry of ``density.schedule:``: from iteration ``at`` on, ``density`` is in force."""
+
+    at: int = field(metadata=whole(lo=1, hi=10**7, help="iteration"))
+    density: Density
+
+
+@dataclass(frozen=True)
 class DensitySpec:
     """``density:`` — phi, in the scenario's ``units`` (converted when the environment is
-    built)."""
+    built); with ``moves`` or ``schedule``, the density changes while the robots run."""
 
     density: Density
+    moves: DensityMoves | None = None
+    schedule: tuple[DensityStep, ...] = ()
+
+    @property
+    def changes(self) -> bool:
+        """Whether the density in force changes during a run."""
+        return self.moves is not None or bool(self.schedule)
 
 
 @dataclass(frozen=True)
@@ -456,7 +488,42 @@ class Scenario:
         return len(self.robots.starts)
 
 
-def _read_density(sec: Section) -> Density:
+def _read_density_spec(sec: Section) -> DensitySpec:
+    """``density:``: the density, and how it changes (``moves``, ``schedule``)."""
+    moves, steps = sec.raw("moves", None), sec.raw("schedule", None)
+    if moves is not None and steps is not None:
+        raise sec.err("schedule", "give `moves` or `schedule`, not both")
+    spec = DensitySpec(_read_density(sec, done=False))
+    if moves is not None:
+        if not isinstance(spec.density, Gaussian):
+            raise sec.err("moves", "only a gaussian density moves (kind: gaussian)")
+        ms = sec.section("moves")
+        path = ms.raw("path")
+        if not isinstance(path, list) or not path:
+            raise ms.err("path", "must be a non-empty list of [x, y] points (units)")
+        pts = tuple(ms.pair(p, f"{ms._k('path')}[{i}]") for i, p in enumerate(path))
+        mv = DensityMoves(
+            pts, *(read_field(ms, DensityMoves, k) for k in ("speed", "start", "every"))
+        )
+        ms.done()
+        spec = dataclasses.replace(spec, moves=mv)
+    if steps is not None:
+        if not isinstance(steps, list) or not steps:
+            raise sec.err("schedule", "must be a non-empty list of {at, density} entries")
+        out: list[DensityStep] = []
+        for i, item in enumerate(steps):
+            st = Section(item, sec.file, f"{sec._k('schedule')}[{i}]")
+            at = read_field(st, DensityStep, "at")
+            if out and at <= out[-1].at:
+                raise st.err("at", f"must come after the entry before ({out[-1].at}), got {at}")
+            out.append(DensityStep(at, _read_density(st.section("density"))))
+            st.done()
+        spec = dataclasses.replace(spec, schedule=tuple(out))
+    sec.done()
+    return spec
+
+
+def _read_density(sec: Section, *, done: bool = True) -> Density:
     kind = sec.choice("kind", ("gaussian", "uniform", "mixture", "image"))
     if kind == "uniform":
         d: Density = Uniform(read_field(sec, Uniform, "value"))
@@ -479,7 +546,8 @@ def _read_density(sec: Section) -> Density:
         d = Mixture(tuple(parts))
     else:
         d = ImageDensity(sec.path("image"), read_field(sec, ImageDensity, "scale"))
-    sec.done()
+    if done:
+        sec.done()
     return d
 
 
@@ -759,7 +827,7 @@ def parse_scenario(doc: Any, file: Path | None = None) -> Scenario:
     if w1 < w2:
         raise ms.err("w1", f"must be at least w2 ({w2}), the paper takes W1 >> W2; got {w1}")
     ms.done()
-    density = DensitySpec(_read_density(top.section("density")))
+    density = _read_density_spec(top.section("density"))
     robots = _read_robots(top.section("robots"))
     rs = top.section("run", required=False)
     run = read_spec(rs, RunSpec, done=False)

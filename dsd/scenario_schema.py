@@ -18,6 +18,8 @@ from .loss import LOSS_MODELS
 from .methods import METHODS
 from .scenario import (
     ROBOT_ACTIONS,
+    DensityMoves,
+    DensityStep,
     FaultsSpec,
     GridSpec,
     GvdSpec,
@@ -101,7 +103,29 @@ def _density_schema() -> dict[str, Any]:
         },
         ["kind", "image"],
     )
-    return {"oneOf": [g, u, mix, img], "description": "phi, where coverage matters"}
+    one = {"oneOf": [g, u, mix, img]}
+    # how the density changes while the robots run (dsd.timeline): a gaussian that moves,
+    # or any density with a schedule of others (not both)
+    moves = _obj(
+        {
+            "path": {"type": "array", "items": _PAIR, "minItems": 1},
+            **{k: field_schema(DensityMoves, k) for k in ("speed", "start", "every")},
+        },
+        ["path", "speed"],
+    )
+    step = _obj({"at": field_schema(DensityStep, "at"), "density": one}, ["at", "density"])
+    schedule = {"type": "array", "items": step, "minItems": 1}
+    null = {"type": "null"}
+    moving = _with(g, moves={"anyOf": [moves, null]})
+    moving["oneOf"] = g["oneOf"]
+    return {
+        "oneOf": [_with(x, schedule={"anyOf": [schedule, null]}) for x in (moving, u, mix, img)],
+        "not": {  # not both
+            "properties": {"moves": {"type": "object"}, "schedule": {"type": "array"}},
+            "required": ["moves", "schedule"],
+        },
+        "description": "phi, where coverage matters; with moves or schedule, it changes",
+    }
 
 
 def _robots_schema() -> dict[str, Any]:

@@ -213,9 +213,11 @@ def num(
     return {"key": ("number", {"lo": lo, "hi": hi, "lo_open": lo_open, "allow_none": none}, help)}
 
 
-def whole(*, lo: int | None = None, hi: int | None = None, help: str = "") -> dict[str, Any]:
-    """Metadata of a whole-number key."""
-    return {"key": ("number", {"lo": lo, "hi": hi, "integer": True}, help)}
+def whole(
+    *, lo: int | None = None, hi: int | None = None, none: bool = False, help: str = ""
+) -> dict[str, Any]:
+    """Metadata of a whole-number key (``none``: null is allowed, meaning "derive it")."""
+    return {"key": ("number", {"lo": lo, "hi": hi, "integer": True, "allow_none": none}, help)}
 
 
 def one_of(*choices: str, help: str = "") -> dict[str, Any]:

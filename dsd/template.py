@@ -43,6 +43,11 @@ density:                  # where coverage matters: uniform | gaussian | mixture
   amplitude: 1.0
   center: [{cx:.2f}, {cy:.2f}]     # metres (units)
   sigma: {sigma:.2f}               # metres; or variance, or [sx, sy]
+  # moves:                # the centre walks a path while the robots run (gaussian only):
+  #   path: [[x, y], ...] #   from center through these points (units)
+  #   speed: 0.05         #   units per iteration; start: 0, every: null (a cell's travel)
+  # schedule:             # or: densities that take over, each from its iteration on
+  #   - {{at: 200, density: {{kind: uniform}}}}
 robots:
   radius: {radius}             # metres
   margin: null            # m beyond 2 r in the collision rule (default: 2 sqrt(2) cells)

@@ -56,6 +56,8 @@ _KEYS = [
     "faults.localization.sigma", "faults.delay.fixed", "map.resolution", "map.mode",
     "map.negate", "map.speckle_px", "faults.loss.p", "faults.loss.model",
     "faults.loss.p_bad_good", "density.value", "faults.partitions",
+    "density.moves.speed", "density.moves.start", "density.moves.every",
+    "density.moves.path", "density.moves", "density.schedule", "density.moves.x",
     "grid.cell_pxx", "runtime.clok", "faults.los", "bogus",  # unknown keys
 ]  # fmt: skip
 _VALUES = st.one_of(
@@ -86,14 +88,14 @@ def _set(doc: dict[str, Any], key: str, value: Any) -> None:
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    st.sampled_from(["maze", "paper_office", "depot"]),
+    st.sampled_from(["maze", "paper_office", "depot", "moving_density"]),
     st.lists(st.tuples(st.sampled_from(_KEYS), _VALUES), min_size=1, max_size=3),
 )
 def test_the_schema_and_the_loader_accept_and_refuse_alike(
     base: str, changes: list[tuple[str, Any]]
 ) -> None:
     doc = copy.deepcopy(_doc(base))
-    if base == "paper_office":
+    if base in ("paper_office", "moving_density"):
         doc["density"].pop("variance", None)  # a sigma to fuzz, not both
         doc["density"]["sigma"] = 3.5
     for key, value in changes:
