@@ -8,7 +8,7 @@ watch``), never in the run's loop.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +27,7 @@ from .plotting import (
     _palette,
     _PixelView,
     _view,
+    density_contours,
 )
 from .progress import Progress
 
@@ -113,6 +114,23 @@ class FrameRenderer:
             a.set_animated(True)
         self.fig.canvas.draw()
         self._still = self.fig.canvas.copy_from_bbox(self.fig.bbox)
+        self._density = env.density
+        self._contours = next((a for a in self._above if _is_contours(a)), None)
+
+    def set_density(self, env: Environment) -> None:
+        """Draw the density of ``env`` (the world in force, when it changes: dsd.timeline)
+        from the next frame on."""
+        if env.density is self._density:
+            return
+        self._density = env.density
+        if self._contours is not None:
+            self._above.remove(self._contours)
+            self._contours.remove()
+        self._contours = density_contours(self.ax, env)
+        if self._contours is not None:
+            self._contours.set_animated(True)
+            self._above.append(self._contours)
+            self._above.sort(key=lambda a: a.get_zorder())
 
     def frame(
         self,
@@ -161,6 +179,12 @@ class FrameRenderer:
         self.plt.close(self.fig)
 
 
+def _is_contours(artist: Any) -> bool:
+    from matplotlib.contour import ContourSet
+
+    return isinstance(artist, ContourSet)
+
+
 def write_gif(
     env: Environment,
     path: Path,
@@ -175,10 +199,13 @@ def write_gif(
     H: Sequence[float] | None = None,
     name: str = "",
     progress: Progress | None = None,
+    world: Callable[[int], Environment] | None = None,
 ) -> Path:
     """Write ``path`` (a GIF) from recorded positions (samples x robots x 2, metres); each
     frame's title gives the scenario ``name``, the time and the deployment cost ``H``.
-    ``progress``: updated with the frames drawn so far."""
+    ``progress``: updated with the frames drawn so far. ``world(k)``: the environment in
+    force at sample ``k``, where the world changes (:mod:`dsd.timeline`): each frame draws
+    its density."""
     pos = np.asarray(positions, dtype=np.float64)
     T = pos.shape[0]
     picks = np.unique(np.linspace(0, T - 1, min(T, max_frames)).round().astype(int))
@@ -188,6 +215,8 @@ def write_gif(
         for done, k in enumerate(picks):
             if progress is not None:
                 progress.update(f"frame {done + 1} of {len(picks)}")
+            if world is not None:
+                r.set_density(world(int(k)))
             label = f"t = {times[k]:.1f} s" if times is not None else f"iteration {k}"
             cost = f", deployment cost (H*) {H[k]:.4g}" if H is not None else ""
             head = f"{name}: " if name else ""

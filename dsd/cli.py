@@ -257,8 +257,17 @@ def run_reference(args: argparse.Namespace) -> int:
     finally:
         bar.done()
     positions = [env.centres(c) for c in run.cells]
+    # the environment in force at each iteration, where the world changes
+    in_force = run.world.at if run.world is not None and run.world.changes else None
     write_figures(
-        env, out, summary, positions, sc.robots.radius, sc.method, getattr(args, "figures", ())
+        env,
+        out,
+        summary,
+        positions,
+        sc.robots.radius,
+        sc.method,
+        getattr(args, "figures", ()),
+        final=run.env,
     )
     if getattr(args, "animate", False):
         from .animate import write_gif
@@ -272,6 +281,7 @@ def run_reference(args: argparse.Namespace) -> int:
             H=summary.H,
             name=sc.name,
             progress=Progress("dsd: drawing deployment.gif"),
+            world=in_force,
         )
     write_recording(
         getattr(args, "mcap", None),
@@ -283,6 +293,7 @@ def run_reference(args: argparse.Namespace) -> int:
         started=started,
         scenario=sc.file,
         modes=[None] + [[d.mode for d in ds] for ds in run.decisions],
+        world=in_force,
     )
     if not summary.finished:
         print(
@@ -339,7 +350,7 @@ def reference_runner(force: bool) -> Runner:
         prepare_out(out, force)
         summary, ref, env = run_scenario_reference(sc, out)
         positions = [env.centres(c) for c in ref.cells]
-        write_figures(env, out, summary, positions, sc.robots.radius, sc.method)
+        write_figures(env, out, summary, positions, sc.robots.radius, sc.method, final=ref.env)
         return summary, positions, env
 
     return run

@@ -175,16 +175,24 @@ def _background(
         cells[env.vgvd] = _VGVD_BLUE
     img, extent = _raster(env, view, cells=cells, gvd=True)
     ax.imshow(img, extent=extent, interpolation="nearest", zorder=0)
-    if density and float(env.density.max()) > float(env.density.min()):
-        s = env.cell_size
-        x = (np.arange(C) + 0.5) * s
-        y = (R - np.arange(R) - 0.5) * s
-        ax.contour(x, y, env.density, levels=6, colors="darkorange", linewidths=0.7, zorder=3)
+    if density:
+        density_contours(ax, env)
     (x0, x1), (y0, y1) = view
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
     _frame_axes(ax, env)
+
+
+def density_contours(ax, env: Environment) -> Any:
+    """The density's contours (None for a density without any)."""
+    if not float(env.density.max()) > float(env.density.min()):
+        return None
+    R, C = env.shape
+    s = env.cell_size
+    x = (np.arange(C) + 0.5) * s
+    y = (R - np.arange(R) - 0.5) * s
+    return ax.contour(x, y, env.density, levels=6, colors="darkorange", linewidths=0.7, zorder=3)
 
 
 def _legend(ax, env: Environment, *, vgvd: bool = True, extra: Sequence = ()) -> None:

@@ -7,8 +7,10 @@ under ``frame: map`` the ROS map frame's origin is in the channel metadata):
 ==================  =====================  ==================================================
 topic               schema                 what
 ==================  =====================  ==================================================
-``/map``            foxglove.Grid          once: per cell ``occupied`` (uint8 0/1), ``vgvd``
-                                           (uint8 0/1), ``density`` (float32, phi)
+``/map``            foxglove.Grid          at the start and at every change of the world
+                                           (dsd.timeline): per cell ``occupied`` (uint8
+                                           0/1), ``vgvd`` (uint8 0/1), ``density``
+                                           (float32, phi in force)
 ``/gvd``            foxglove.Grid          once: the GVD at image resolution (uint8 0/1)
 ``/robots``         foxglove.SceneUpdate   per sample: each robot's disc (a cylinder of its
                                            radius) and its id; a crashed robot is deleted
@@ -25,7 +27,7 @@ the reference engine, seconds since the start under the realtime clock.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -170,8 +172,8 @@ class FoxgloveScene:
         self.ch[topic].log(msg, log_time=_ns(self.epoch + t))
         self.counts[topic] += 1
 
-    def environment(self, t: float) -> None:
-        """The map (occupancy, VGVD, density) and the GVD, at time ``t``."""
+    def environment(self, t: float, *, gvd: bool = True) -> None:
+        """The map (occupancy, VGVD, density) and (``gvd``) the GVD, at time ``t``."""
         env, m = self.env, self.m
         layers: list[tuple[str, NDArray[Any]]] = [
             ("occupied", (~env.free).astype(np.uint8)),
@@ -179,9 +181,9 @@ class FoxgloveScene:
             ("density", env.density.astype(np.float32)),
         ]
         self._log("/map", _grid(m, self.epoch + t, env.cell_size, layers), t)
-        if env.gvd is not None and env.occupancy is not None:
-            gvd = [("gvd", env.gvd.mask.astype(np.uint8))]
-            self._log("/gvd", _grid(m, self.epoch + t, env.occupancy.resolution, gvd), t)
+        if gvd and env.gvd is not None and env.occupancy is not None:
+            mask = [("gvd", env.gvd.mask.astype(np.uint8))]
+            self._log("/gvd", _grid(m, self.epoch + t, env.occupancy.resolution, mask), t)
 
     def sample(
         self,
@@ -271,11 +273,13 @@ def write_mcap(
     ids: Sequence[int] | None = None,
     epoch: float = 0.0,
     metadata: Mapping[str, str] | None = None,
+    world: Callable[[int], Environment] | None = None,
 ) -> dict[str, int]:
     """Write the run (one sample per entry of ``positions``) to ``path``; returns the number
     of messages per topic. ``epoch``: the Unix time of the run's time 0 (log times are
     ``epoch + t``); ``metadata``: written as one metadata record named ``dsd`` (scenario,
-    seed, version, ...)."""
+    seed, version, ...); ``world(k)``: the environment in force at sample ``k`` where the
+    world changes (:mod:`dsd.timeline`): ``/map`` is written again at each change."""
     fg = _sdk()
     n_samples = len(positions)
     if n_samples == 0:
@@ -292,6 +296,9 @@ def write_mcap(
             writer.write_metadata("dsd", {str(k): str(v) for k, v in metadata.items()})
         scene.environment(ts[0])
         for k in range(n_samples):
+            if world is not None and world(k).density is not scene.env.density:
+                scene.env = world(k)
+                scene.environment(ts[k], gvd=False)
             scene.sample(
                 k,
                 ts[k],

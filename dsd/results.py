@@ -26,12 +26,15 @@ def write_figures(
     radius: float,
     method: str = "gvd",
     formats: Sequence[str] = (),
+    *,
+    final: Environment | None = None,
 ) -> list[Path]:
     """Write :data:`RUN_FIGURES` from the recorded positions (metres); returns their paths.
+    ``final``: the environment in force at the end, where the world changed
+    (:mod:`dsd.timeline`; ``env`` is the start's).
 
     The tessellations are the ``method``'s own cells (:mod:`dsd.methods`). ``formats``:
     also each figure as PDF and/or SVG beside its PNG (``--figures png,pdf``)."""
-    env_m = decision_environment(env, method)
     pos = np.asarray(positions, dtype=np.float64)
     title = summary.scenario
     clock = summary.extra.get("clock", "lockstep")  # the reference engine's: iterations
@@ -48,12 +51,13 @@ def write_figures(
         also=formats,
     )
     for name, k in (("tessellation_initial.png", 0), ("tessellation_final.png", -1)):
-        cells = [env.cell_of(p) for p in pos[k]]
-        owner, H = method_owner(env_m, cells, method)
+        at = env if k == 0 or final is None else final
+        cells = [at.cell_of(p) for p in pos[k]]
+        owner, H = method_owner(decision_environment(at, method), cells, method)
         it = 0 if k == 0 else len(pos) - 1
         what = METHODS[method].cells_label or f"{method} cells"
         plot_tessellation(
-            env,
+            at,
             out / name,
             owner=owner,
             cells=cells,

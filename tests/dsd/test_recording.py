@@ -99,3 +99,37 @@ def test_the_shipped_foxglove_layout_is_made_from_the_topics_it_shows() -> None:
     text = json.dumps(doc)
     shown = {t for t in TOPICS if f'"{t}' in text}  # a topic, or a path into one
     assert shown == set(TOPICS) - {"/robots/poses"}  # the discs show where robots are
+
+
+def test_a_recording_carries_the_density_as_it_changes(tmp_path: Path) -> None:
+    # issue 36: /map again at every change of the world, with the density then in force
+    import numpy as np
+    import yaml
+
+    from agents.cli import main
+
+    doc = yaml.safe_load((SCENARIOS / "paper_simple_room.yaml").read_text())
+    doc["map"]["image"] = str((SCENARIOS / doc["map"]["image"]).resolve())
+    still, moved = dict(doc["density"]), {**doc["density"], "center": [10, 10]}
+    doc["density"]["schedule"] = [
+        {"at": 30, "density": moved},
+        {"at": 60, "density": still},
+    ]
+    p = tmp_path / "room.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    argv = ["run", str(p), "--engine", "reference", "--out", str(tmp_path / "run")]
+    assert main([*argv, "--mcap", str(tmp_path / "run.mcap")]) == 0
+    _, msgs = _read(tmp_path / "run.mcap")
+    t0 = msgs["/robots/poses"][0][0]
+    assert [(t - t0) // 10**9 for t, _ in msgs["/map"]] == [0, 30, 60]
+    assert len(msgs["/gvd"]) == 1  # the roadmap did not change
+
+    def peak(grid) -> tuple[int, int]:  # type: ignore[no-untyped-def]
+        field = next(f for f in grid.fields if f.name == "density")
+        vals = np.frombuffer(grid.data, np.uint8).reshape(-1, grid.cell_stride)
+        phi = vals[:, field.offset : field.offset + 4].copy().view(np.float32).ravel()
+        k = int(np.argmax(phi))
+        return divmod(k, grid.column_count)
+
+    first, second, third = (peak(g) for _, g in msgs["/map"])
+    assert first == third != second
