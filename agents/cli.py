@@ -177,9 +177,12 @@ def _distributed(
                 sc.robots.radius,
                 sc.method,
                 getattr(args, "figures", ()),
+                final=w.env_now,
             )
         raise
     rec = world.recorder
+    # the environment in force at each recorded sample, where the world changes
+    in_force = (lambda k: world.truth_at(rec.times[k])) if world.world.changes else None
     drawn = time.perf_counter()
     write_figures(
         world.env,
@@ -189,6 +192,7 @@ def _distributed(
         sc.robots.radius,
         sc.method,
         getattr(args, "figures", ()),
+        final=world.env_now,
     )
     drawn = time.perf_counter() - drawn
     extra: list[tuple[str, float]] = []
@@ -207,6 +211,7 @@ def _distributed(
             H=summary.H,
             name=sc.name,
             progress=core_cli.Progress("dsd: drawing deployment.gif"),
+            world=in_force,
         )
         extra.append(("deployment.gif", time.perf_counter() - gif))
     recorded = time.perf_counter()
@@ -222,6 +227,7 @@ def _distributed(
         times=rec.times if clock != "lockstep" else None,
         alive=rec.alive,
         modes=rec.modes,
+        world=in_force,
     )
     if getattr(args, "mcap", None):
         extra.append(("the recording", time.perf_counter() - recorded))
@@ -382,7 +388,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             run_distributed(sc, out=out, clock=clock or sc.runtime.clock, agents=args.agents)
         )
         pos = world.recorder.positions
-        write_figures(world.env, out, summary, pos, sc.robots.radius, sc.method)
+        write_figures(
+            world.env, out, summary, pos, sc.robots.radius, sc.method, final=world.env_now
+        )
         return summary, pos, world.env
 
     return core_cli.compare_command(args, run, "s" if clock != "lockstep" else "iterations")

@@ -26,7 +26,15 @@ from dsd.scenario import DelaySpec, Scenario
 
 from .messages import SCHEMA_VERSION, MessageError
 
-__all__ = ["RunConfig", "decode_bootstrap", "encode_bootstrap", "mean_delay", "run_config"]
+__all__ = [
+    "RunConfig",
+    "decode_bootstrap",
+    "decode_change",
+    "encode_bootstrap",
+    "encode_change",
+    "mean_delay",
+    "run_config",
+]
 
 MAX_BOOTSTRAP_BYTES = 512 << 20
 
@@ -216,3 +224,33 @@ def decode_bootstrap(payload: bytes) -> tuple[Environment, RunConfig]:
     if "view" in d:
         env = _view(d["view"], env)
     return env, cfg
+
+
+def encode_change(epoch: int, env: Environment) -> bytes:
+    """Epoch ``epoch`` of a world that changes (:mod:`dsd.timeline`), as a robot asks for
+    it: what differs from the bootstrap's environment (the density, exactly)."""
+    d = {"v": SCHEMA_VERSION, "t": "change", "epoch": int(epoch), "density": _arr(env.density)}
+    return msgpack.packb(d, use_bin_type=True)
+
+
+def decode_change(payload: bytes, env: Environment, epoch: int) -> Environment:
+    """``env`` as epoch ``epoch`` makes it; :class:`MessageError` if the payload is not that
+    epoch's change of a grid of ``env``'s shape."""
+    from dsd.errors import DsdError
+    from dsd.timeline import with_density
+
+    if len(payload) > MAX_BOOTSTRAP_BYTES:
+        raise MessageError("change reply too large")
+    try:
+        d = msgpack.unpackb(payload, raw=False, strict_map_key=True, max_array_len=16)
+    except Exception as err:
+        raise MessageError(f"change reply is not msgpack: {type(err).__name__}") from err
+    if not isinstance(d, dict) or d.get("v") != SCHEMA_VERSION or d.get("t") != "change":
+        raise MessageError("not a change reply of this schema version")
+    if d.get("epoch") != epoch:
+        raise MessageError(f"change reply for epoch {d.get('epoch')!r:.20}, asked for {epoch}")
+    phi = _unarr(d.get("density"), "density", "<f8", env.shape)
+    try:
+        return with_density(env, phi)
+    except DsdError as err:
+        raise MessageError(f"change reply: {err}") from err

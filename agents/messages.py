@@ -16,14 +16,16 @@ cmd        robot -> world robot, seq, k, target [r, c], mode, by (optional robot
 widen      robot -> world robot, k, radius: send me every pose within radius (its decision
                           read farther than the last deliver's scope)
 bye        robot -> world robot, stats {str: int}
-tick       world -> robot k, time, cell, xy (the robot's true pose: its localisation)
+tick       world -> robot k, time, cell, xy (the robot's true pose: its localisation),
+                          epoch (optional: the world's epoch in force, dsd.timeline; a
+                          robot that does not have it asks the world for it)
 deliver    world -> robot k, time, poses [[src, seq, k_sent, time_sent, r, c, x, y], ...],
                           and with scoped delivery scope (metres), centre [x, y] and gone
                           [src, ...]: the robot now knows the newest pose of every robot
                           within scope of centre, and forgets the robots of gone
 decide     world -> robot k, time, n, tick (a tick), poses, scope, centre, gone (as
-                          deliver's): virtual clock, decide now from these and what
-                          arrived before
+                          deliver's), epoch (as a tick's): virtual clock, decide now from
+                          these and what arrived before
 stop       world -> robot reason
 state      world -> all   k, time, cells [[r, c], ...], xy [[x, y], ...], alive [bool], H,
                           modes (optional: each robot's last decision mode, "" for none)
@@ -228,6 +230,8 @@ def _metres(v: Any, k: str) -> float:
 #: metres, or None (left out): unbounded
 Metres = Field(_metres, optional=True)
 MaybeXY = Field(_xy, list, optional=True)
+#: the epoch of the world in force (:mod:`dsd.timeline`); left out while it is the first
+Epoch = Field(lambda v, k: _int_of(v, k, 0, 2**31), optional=True)
 Robots = Field(
     lambda v, k: tuple(_int_of(i, k, 0, _MAX_ID) for i in _list_of(v, k)), list, optional=True
 )
@@ -386,6 +390,8 @@ class Tick:
     time: Annotated[float, Number]
     cell: Annotated[tuple[int, int], CellF]
     xy: Annotated[tuple[float, float], XY]
+    # the world's epoch in force (None: the first), in a world that changes
+    epoch: Annotated[int | None, Epoch] = None
 
 
 PoseCopy = tuple[int, int, int, float, tuple[int, int], tuple[float, float]]
@@ -433,6 +439,7 @@ class Decide:
     scope: Annotated[float | None, Metres] = None
     centre: Annotated[tuple[float, float] | None, MaybeXY] = None
     gone: Annotated[tuple[int, ...] | None, Robots] = None
+    epoch: Annotated[int | None, Epoch] = None  # the world's epoch at ``time``, as a tick's
 
     def deliver(self) -> Deliver:
         """The pose copies as the ``deliver`` they stand for."""

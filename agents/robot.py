@@ -34,6 +34,7 @@ from . import keys
 from .auth import ALIVE, LinkGuard, seal_counted, unseal, unseal_counted
 from .belief import Fix, Track
 from .bus import Bus
+from .changes import fetch_epoch
 from .config import RunConfig, decode_bootstrap
 from .mailbox import Mailbox
 from .messages import (
@@ -219,6 +220,7 @@ class RobotAgent:
         self.robot = int(robot)
         self.bootstrap_timeout = bootstrap_timeout
         self.env: Environment | None = None
+        self.epoch = 0  # the world's epoch self.env is of (dsd.timeline)
         self.cfg: RunConfig | None = None
         self.neighbours: Neighbours | None = None  # what it knows of the others (bootstrap)
         self.stats = {
@@ -559,6 +561,22 @@ class RobotAgent:
         )
         return True
 
+    async def _enter(self, epoch: int | None) -> None:
+        """Before deciding: take the world's epoch ``epoch`` (from a tick), asking the world
+        for it if it is not the one this robot has (:mod:`agents.changes`)."""
+        if epoch is None or epoch == self.epoch or self.env is None:
+            return
+        env = await asyncio.to_thread(
+            fetch_epoch, self.bus, self.run_id, self.robot, self.key, self.env, epoch
+        )
+        if env is None:
+            self.stats["epoch_missed"] = self.stats.get("epoch_missed", 0) + 1
+            log.warning("robot %d: no answer for the world's epoch %d", self.robot, epoch)
+            return
+        self.env, self.epoch = env, epoch
+        self.plans = PlanCache()  # a plan is exact in the world it was made in
+        self.stats["epochs"] = self.stats.get("epochs", 0) + 1
+
     # -- clocks ---------------------------------------------------------------------------
     async def _lockstep(self, box: Mailbox[bytes]) -> None:
         while True:
@@ -570,6 +588,7 @@ class RobotAgent:
                     self.seq += 1
                     assert self.cell is not None and self.xy is not None
                     self._up(Pose(self.robot, self.seq, msg.k, msg.time, self.cell, self.xy))
+                    await self._enter(msg.epoch)
                 elif isinstance(msg, Deliver):
                     self._nb().learn(msg)
                     if msg.k == self.k and self.cell is not None and self._decided_k != self.k:
@@ -599,6 +618,7 @@ class RobotAgent:
                 elif isinstance(msg, Decide):
                     self._on_tick(msg.tick)
                     self._nb().learn(msg.deliver())
+                    await self._enter(msg.epoch)
                     if self.cell is None or self.xy is None:
                         continue  # an old tick: nothing to decide from
                     self.seq += 1
@@ -634,7 +654,8 @@ class RobotAgent:
                 for data in await box.get_all(max(left, 0.0)):
                     msg = self._take(data)
                     if isinstance(msg, Tick):
-                        self._on_tick(msg)
+                        if self._on_tick(msg):
+                            await self._enter(msg.epoch)
                     elif isinstance(msg, Deliver):
                         self._nb().learn(msg)
                     elif isinstance(msg, Stop):

@@ -134,8 +134,9 @@ async def lockstep(w: World) -> Outcome:
         live = roster.live()
         if not roster.in_arena() and not roster.pending_faults():
             return False, None, "no robot left"
+        w.enter(k)
         for i in live:
-            w.links.send(i, w.localiser.tick(i, k, float(k)))
+            w.links.send(i, w.tick_for(i, k, float(k)))
         await _collect(w, w.poses, k)
         live = roster.live()
         for i in live:
@@ -164,7 +165,9 @@ async def lockstep(w: World) -> Outcome:
         w.publish_state(H)
         w.checkpoint()
         moved = arena.cells != before or len(roster.fault_log) != before_faults
-        if not moved and roster.pending_faults():
+        if not w.world.settled(k):
+            rest.changed(k)  # no rest before the world's last change (dsd.timeline)
+        elif not moved and roster.pending_faults():
             rest.reset()  # not at rest while faults are still to come
         elif rest.update(k, moved=moved, held=w.held(), xy=arena.xy) is not None:
             return True, rest.last_move, "at rest"
@@ -200,6 +203,8 @@ class _Floor:
         roster, arena = w.roster, w.arena
         n_faults = len(roster.fault_log)
         w.apply_events()
+        rnd = w.round_of(w.now)
+        w.enter(rnd)
         for i in roster.live():
             cmd = w.cmds.pop(i, None)
             if cmd is None:
@@ -225,13 +230,14 @@ class _Floor:
             if a is None or float(np.hypot(*(xy - a).T).max(initial=0.0)) > self.threshold:
                 self._anchor = xy.copy()
                 self.last_activity = w.now
-        if roster.pending_faults():
-            self.last_activity = w.now  # not at rest while faults are still to come
+        if roster.pending_faults() or not w.world.settled(rnd):
+            # not at rest while faults, or changes of the world, are still to come
+            self.last_activity = w.now
         if tick % self.sample_every == 0:
             cells_now = arena.cells_now(lockstep=False)
             ids = roster.in_arena()
-            key = (tuple(ids), tuple(cells_now[i] for i in ids))
-            if key != self._H_key:  # H* depends on the cells only: unchanged, not recomputed
+            key = (tuple(ids), tuple(cells_now[i] for i in ids), w.epoch)
+            if key != self._H_key:  # H* depends on the cells (and the world) only
                 self._H_key = key
                 self._H = method_cost(w.env_m, list(key[1]), ids, w.method)
             H = self._H
@@ -345,7 +351,10 @@ async def _decide(w: World, batch: list[tuple[float, int]], tick: int, t_tick: f
         before[i] = w._last_seq.get(i, -1)
         w.decisions += 1
         loc = w.localiser.tick(i, tick, t_tick)
-        w.links.send(i, Decide(tick, t, w.decisions, loc, d.poses, d.scope, d.centre, d.gone))
+        epoch = w.world.epoch_at(w.round_of(t)) if w.world.changes else None
+        w.links.send(
+            i, Decide(tick, t, w.decisions, loc, d.poses, d.scope, d.centre, d.gone, epoch)
+        )
     await _wait_for(
         w,
         lambda: [

@@ -24,6 +24,7 @@ are final: "closed" is not "flushed").
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 import math
 import time
@@ -31,18 +32,20 @@ from pathlib import Path
 from typing import Any
 
 from dsd.build import build_environment, start_cells, start_warnings
+from dsd.environment import Environment
 from dsd.errors import DsdError
 from dsd.methods import decision_environment
 from dsd.outcome import HELD_MODES, format_ids
 from dsd.record import RunRecorder, Summary
 from dsd.scenario import Scenario
+from dsd.timeline import scenario_timeline
 
 from .. import keys
 from ..bus import Bus
 from ..channel import Channel
-from ..config import encode_bootstrap, run_config
+from ..config import encode_bootstrap, encode_change, run_config
 from ..mailbox import Mailbox
-from ..messages import Command, Deliver, Pose, Stop, Widen
+from ..messages import Command, Deliver, Pose, Stop, Tick, Widen
 from ..scope import Fates, Scoped, lossy_scopable, scopable
 from . import inbox, results
 from .arena import Arena
@@ -125,6 +128,13 @@ class World:
         # the robots decide on the method's environment; the world measures on the true one
         self.env_m = decision_environment(self.env, self.method)
         self.boot = encode_bootstrap(self.env_m, self.cfg)
+        #: the world's epochs (dsd.timeline): the truth's and the decisions' environments
+        self.world = scenario_timeline(scenario, self.env)
+        self.world_m = self.world.on(self.env_m)
+        self.epoch = 0
+        self.env_now = self.env  # the truth in force (self.env: the scenario's, epoch 0)
+        self._changes: dict[int, bytes] = {}  # each epoch's answer, once asked for
+        self.change_asks: dict[int, int] = {}  # how many times each epoch was asked for
         self._view_boot: bytes | None = None
         self.faults = scenario.faults
         self.drop = DropLog()
@@ -334,7 +344,7 @@ class World:
         if sc is None:
             for j in live:
                 self.deliver(j, k, now, always=False)
-                self.links.send(j, self.localiser.tick(j, k, now))
+                self.links.send(j, self.tick_for(j, k, now))
             return
         xy = self.arena.xy
         told = {j: sc.told[j] for j in live}
@@ -348,7 +358,7 @@ class World:
             if poses or gone or told[j] != sc.told[j]:
                 centre = centres[j] if scope is not None else None
                 self.links.send(j, Deliver(k, now, poses, scope, centre, gone))
-            self.links.send(j, self.localiser.tick(j, k, now))
+            self.links.send(j, self.tick_for(j, k, now))
 
     def widen(self, i: int, msg: Widen) -> None:
         """Robot ``i`` decided from too narrow a scope: send it every pose within its
@@ -366,6 +376,49 @@ class World:
 
     def H(self) -> float:
         return results.true_cost(self)
+
+    def enter(self, iteration: int) -> bool:
+        """Put the world in the epoch in force at ``iteration`` (a round, under the realtime
+        and virtual clocks); True if that changed it."""
+        e = self.world.epoch_at(iteration)
+        if e == self.epoch:
+            return False
+        self.epoch = e
+        self.env_now = self.world.env(e)
+        self.env_m = self.world_m.env(e)
+        return True
+
+    def round_of(self, t: float) -> int:
+        """The round (the iteration a world that changes counts in) at clock time ``t``:
+        the iteration itself under lockstep, else as a robot counts it
+        (:meth:`agents.robot.RobotAgent._round`)."""
+        if self.clock == "lockstep":
+            return int(t)
+        return int(t * self.cfg.speed / self.env.cell_size)
+
+    def truth_at(self, t: float) -> Environment:
+        """The true environment in force at clock time ``t`` (a recorded sample's)."""
+        return self.world.at(self.round_of(t))
+
+    def tick_for(self, i: int, k: int, t: float) -> Tick:
+        """Robot ``i``'s tick ``k`` at ``t``: its localisation, and the epoch in force in a
+        world that changes."""
+        tick = self.localiser.tick(i, k, t)
+        if self.world.changes:
+            tick = dataclasses.replace(tick, epoch=self.world.epoch_at(self.round_of(t)))
+        return tick
+
+    def change(self, epoch: int) -> bytes | None:
+        """The answer to a robot asking for ``epoch`` (None for one not yet reached)."""
+        if not 0 < epoch <= self.epoch:
+            return None
+        self.change_asks[epoch] = self.change_asks.get(epoch, 0) + 1
+        got = self._changes.get(epoch)
+        if got is None:
+            got = self._changes[epoch] = encode_change(epoch, self.world_m.env(epoch))
+            while len(self._changes) > 4:
+                del self._changes[next(iter(self._changes))]
+        return got
 
     def view_boot(self) -> bytes:
         """The bootstrap with the map's pixels and GVD, for observers (made once, when the

@@ -31,7 +31,7 @@ def handle(w: World, item: tuple[Any, ...]) -> None:
         if item[2] is not None and bytes(item[2]) == VIEW_QUERY:
             item[1](w.view_boot())  # an observer's: the map as drawn, GVD and all
         else:
-            w.links.answer(item[1], item[2], w.boot)
+            w.links.answer(item[1], item[2], w.boot, w.change)
     elif kind in ("join", "leave"):
         _token(w, kind, item[1])
     else:

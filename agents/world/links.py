@@ -127,11 +127,19 @@ class Links:
             return
         self.box.put(("query", reply, payload), len(payload or b""))
 
-    def answer(self, reply: Callable[[bytes], None], payload: bytes | None, boot: bytes) -> None:
+    def answer(
+        self,
+        reply: Callable[[bytes], None],
+        payload: bytes | None,
+        boot: bytes,
+        change: Callable[[int], bytes | None] | None = None,
+    ) -> None:
         """Answer a map query (on the loop): sealed for a robot, public for anyone else. A
         robot's ``<id>/<nonce>/alive`` asks only whether this world is still there (its
         world token went, which a stranger can fake): the answer is :data:`ALIVE`, sealed
-        over the nonce, so that only this world can give it."""
+        over the nonce, so that only this world can give it. ``<id>/<nonce>/epoch/<e>``
+        asks for epoch ``e`` of a world that changes (``change(e)``, None if there is no
+        such epoch yet: then nothing is answered), sealed over ``epoch/<e>`` too."""
         rid, nonce, ping = None, "", False
         if payload:
             try:
@@ -142,6 +150,9 @@ class Links:
             nonce, _, what = nonce.partition("/")
             ping = what == "alive"
             rid = keys.parse_robot_id(head)
+            if what.startswith("epoch/"):
+                self._answer_change(reply, rid, nonce, what, change)
+                return
         if ping:
             key = None
             if self.keys is not None and rid is not None and 0 <= rid < self.n:
@@ -159,6 +170,24 @@ class Links:
             reply(seal(self.keys[rid], topic, bases + boot))
         else:
             reply(boot)
+
+    def _answer_change(
+        self,
+        reply: Callable[[bytes], None],
+        rid: int | None,
+        nonce: str,
+        what: str,
+        change: Callable[[int], bytes | None] | None,
+    ) -> None:
+        e = what[len("epoch/") :]
+        body = change(int(e)) if change is not None and e.isdigit() and len(e) < 10 else None
+        if body is None:
+            self.drop("unexpected", f"a query for epoch {e[:12]!r}, which this world has not")
+            return
+        key = None
+        if self.keys is not None and rid is not None and 0 <= rid < self.n:
+            key = self.keys[rid]
+        reply(seal(key, f"{keys.env(self.run)}/{nonce[:64]}/{what}", body))
 
     def take(self, rid: int, ctr: int) -> bool:
         """Whether counter ``ctr`` of robot ``rid`` is newer than the last one taken (the

@@ -85,6 +85,10 @@ def summarise(
             "agent_scope_short": _agent_sum(w, "scope_short"),
             "agent_left_scope": _agent_sum(w, "left_scope"),
         }
+    if w.world.changes:  # issue 36: what changed, up to where the run got
+        extra["world_changes"] = w.world_m.world_changes(w.world.starts[w.epoch])
+        for c in extra["world_changes"]:
+            c["clients_asked"] = w.change_asks.get(c["epoch"], 0)
     if lags.size:
         extra["tick_lag_s"] = {
             "p50": float(np.percentile(lags, 50)),
