@@ -94,11 +94,21 @@ def main() -> int:
     args = ap.parse_args()
     if args.compare:
         a, b = (json.loads(p.read_text()) for p in args.compare)
-        diff = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+        both = a.keys() & b.keys()
+        diff = sorted(k for k in both if a[k] != b[k])
+        new, gone = sorted(b.keys() - a.keys()), sorted(a.keys() - b.keys())
         for k in diff:
-            print(f"differs: {k}: {a.get(k)} -> {b.get(k)}")
-        print(f"{len(a.keys() & b.keys()) - len(diff)} equal, {len(diff)} different")
-        return 1 if diff else 0
+            print(f"differs: {k}: {a[k]} -> {b[k]}")
+        for k in new:
+            print(f"new: {k}")
+        for k in gone:
+            print(f"gone: {k}")
+        print(
+            f"{len(both) - len(diff)} equal, {len(diff)} different"
+            + (f", {len(new)} new" if new else "")
+            + (f", {len(gone)} gone" if gone else "")
+        )
+        return 1 if diff or gone else 0
     if args.out is None:
         ap.error("give OUT.json or --compare BEFORE AFTER")
     shipped = sorted(p.stem for p in (ROOT / "scenarios").glob("*.yaml"))
