@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from dsd import cli as core_cli
+from dsd.clocks import clock_spec
 from dsd.errors import DsdError
 from dsd.limits import MAX_ROBOTS, check_count
 from dsd.record import Summary
@@ -206,7 +207,7 @@ def _distributed(
             rec.positions,
             sc.robots.radius,
             method=sc.method,
-            times=rec.times if clock != "lockstep" else None,
+            times=None if clock_spec(clock).stepped else rec.times,
             alive=rec.alive,
             H=summary.H,
             name=sc.name,
@@ -224,7 +225,7 @@ def _distributed(
         sc.method,
         started=started,
         scenario=sc.file,
-        times=rec.times if clock != "lockstep" else None,
+        times=None if clock_spec(clock).stepped else rec.times,
         alive=rec.alive,
         modes=rec.modes,
         world=in_force,
@@ -242,7 +243,7 @@ def _parts(world: World, summary: Summary, figures: float) -> list[tuple[str, fl
     loop = float(summary.extra.get("loop_s", 0.0))
     what = "the run"
     ht = summary.extra.get("H_t") or ()
-    if world.clock != "lockstep" and ht and loop > 0:
+    if not world.spec.stepped and ht and loop > 0:
         what = f"the run ({ht[-1]:.1f} s simulated, {ht[-1] / loop:.1f} per wall second)"
     parts = [("the map and world", world.timing.get("map", 0.0))]
     if "kernels" in world.timing:
@@ -393,7 +394,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         )
         return summary, pos, world.env
 
-    return core_cli.compare_command(args, run, "s" if clock != "lockstep" else "iterations")
+    return core_cli.compare_command(args, run, clock_spec(clock).unit if clock else "s")
 
 
 def _cmd_watch(args: argparse.Namespace) -> int:

@@ -18,6 +18,7 @@ import msgpack
 import numpy as np
 
 from dsd.build import margin as scenario_margin
+from dsd.clocks import clock_spec
 from dsd.environment import Environment
 from dsd.gvd import GvdResult
 from dsd.limits import MAX_MAP_PIXELS
@@ -86,7 +87,7 @@ def run_config(
     else:
         # long enough that loss alone rarely expires a neighbour (at 30 % loss, 20 copies
         # in a row are lost with probability 3e-11), plus three mean delays
-        base = 20.0 if clock == "lockstep" else 3.0
+        base = 20.0 if clock_spec(clock).stepped else 3.0
         timeout = base + 3.0 * mean_delay(scenario.faults.delay)
     return RunConfig(
         run=run,

@@ -32,6 +32,7 @@ from typing import Any
 
 import yaml
 
+from dsd.clocks import clock_spec
 from dsd.errors import DsdError
 from dsd.limits import read_limited
 from dsd.record import write_summary
@@ -224,7 +225,7 @@ class _Cluster:
 
 def _history(summary: dict[str, Any], clock: str) -> tuple[list[float], list[float]]:
     H = [float(h) for h in summary.get("H", [])]
-    t = summary.get("H_t") if clock != "lockstep" else None
+    t = summary.get("H_t") if not clock_spec(clock).stepped else None
     if not t or len(t) != len(H):
         t = list(range(len(H)))
     return [float(x) for x in t], H

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from dsd.clocks import clock_spec
 from dsd.decision import RobotView
 from dsd.environment import Environment
 
@@ -78,7 +79,7 @@ class Neighbours:
 
     def expire(self, now_k: int, now_t: float) -> None:
         lim = self.cfg.neighbour_timeout
-        lockstep = self.cfg.clock == "lockstep"
+        lockstep = clock_spec(self.cfg.clock).stepped
         for src in list(self.known):
             kn = self.known[src]
             age = (now_k - kn.k_sent) if lockstep else (now_t - kn.time_sent)
@@ -92,7 +93,7 @@ class Neighbours:
         Lockstep: at most one cell step (``sqrt(2) s``) per iteration of age. Realtime: at
         most the world's speed limit times the age. The collision rule inflates its disc by
         this much, so old information is used conservatively."""
-        if self.cfg.clock == "lockstep":
+        if clock_spec(self.cfg.clock).stepped:
             return max(now_k - kn.k_sent, 0) * math.sqrt(2.0) * self.env.cell_size
         return max(now_t - kn.time_sent, 0.0) * self.cfg.speed
 

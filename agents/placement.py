@@ -27,6 +27,7 @@ import os
 from collections.abc import Collection, Iterator
 from typing import Literal
 
+from dsd.clocks import clock_spec
 from dsd.errors import DsdError
 
 __all__ = ["CpuSpec", "choose_cpus", "confined", "parse_cpus", "parse_ranges"]
@@ -93,7 +94,7 @@ def choose_cpus(
     if allowed is None or spec == "all":
         return None
     if spec == "auto":
-        if clock not in ("lockstep", "virtual") or agents != "tasks":
+        if not clock_spec(clock).waits or agents != "tasks":
             return None
         if slot is not None:
             return frozenset({allowed[slot % len(allowed)]})

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from dsd.clocks import CLOCK_SPECS, clock_spec
 from dsd.decision import Deadband, DecisionRule, PlanCache, RobotView, decide
 from dsd.environment import Environment
 from dsd.errors import DsdError
@@ -339,7 +340,7 @@ class RobotAgent:
                     if sigma > 0:
                         self.belief = (
                             Fix(self.env)
-                            if self.cfg.clock == "lockstep"
+                            if clock_spec(self.cfg.clock).stepped
                             else Track(self.env, sigma, self.cfg.speed)
                         )
                     return
@@ -364,13 +365,14 @@ class RobotAgent:
             raise AgentError(
                 f"robot {self.robot} is not in run {self.run_id} ({self.cfg.n_robots} robots)"
             )
-        loops = {"lockstep": self._lockstep, "virtual": self._virtual, "realtime": self._realtime}
-        clock_loop = loops.get(self.cfg.clock)
-        if clock_loop is None:  # it used to run the realtime loop for any name it did not know
+        spec = CLOCK_SPECS.get(self.cfg.clock)
+        if spec is None:  # it used to run the realtime loop for any name it did not know
             raise AgentError(
                 f"robot {self.robot}: the world runs the clock {self.cfg.clock!r}, which this "
-                f"agent does not know ({', '.join(loops)}): is dsd on this host older?"
+                f"agent does not know ({', '.join(CLOCK_SPECS)}): is dsd on this host older?"
             )
+        loops = {"deliver": self._lockstep, "decide": self._virtual, "timer": self._realtime}
+        clock_loop = loops[spec.decides_on]
         loop = asyncio.get_running_loop()
         box: Mailbox[bytes] = Mailbox(loop, maxlen=4096)
         self.box = box
@@ -540,9 +542,10 @@ class RobotAgent:
         iteration under lockstep; under the realtime clock, the time one step takes at the
         speed limit, counted from the start (every robot counts it alike from world time)."""
         assert self.cfg is not None and self.env is not None
-        if self.cfg.clock == "lockstep":
-            return self.k
-        return int(self.now * self.cfg.speed / self.env.cell_size)
+        spec = clock_spec(self.cfg.clock)
+        return (
+            self.k if spec.stepped else spec.round_of(self.now, self.cfg.speed, self.env.cell_size)
+        )
 
     def _on_tick(self, msg: Tick) -> bool:
         """Take the world's pose for us; False for an old tick (a replay), which is ignored."""

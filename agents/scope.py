@@ -46,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from dsd.clocks import clock_spec
 from dsd.loss import LOSS_MODELS
 from dsd.scenario import FaultsSpec
 
@@ -90,7 +91,7 @@ def lossy_scopable(faults: FaultsSpec, clock: str) -> bool:
     changes who hears whom, and the clock waits for a robot that asks for a
     wider scope (lockstep, virtual)."""
     return bool(
-        clock in ("lockstep", "virtual")
+        clock_spec(clock).waits
         and LOSS_MODELS[faults.loss.model].memoryless
         and faults.range is None
         and not faults.partitions

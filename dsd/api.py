@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .clocks import clock_spec
 from .environment import Environment
 from .errors import DsdError
 from .record import Summary
@@ -86,7 +87,7 @@ class Result:
         ah.plot(self.times, self.H)
         # the reference engine's and lockstep's samples are iterations, the other clocks'
         # seconds
-        timed = self.summary.extra.get("clock", "lockstep") != "lockstep"
+        timed = not clock_spec(self.summary.extra.get("clock", "lockstep")).stepped
         ah.set_xlabel("time (s)" if timed else "iteration")
         ah.set_ylabel("deployment cost H* (lower is better)")
         ah.grid(alpha=0.3)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from .clocks import clock_spec
 from .errors import DsdError
 from .progress import Progress
 
@@ -323,7 +324,7 @@ def run_progress(bar: Progress, clock: str) -> Callable[[int, float, float], Non
     time off lockstep) and H*."""
 
     def show(k: int, t: float, H: float) -> None:
-        when = f"iteration {k}" if clock == "lockstep" else f"t = {t:.1f} s"
+        when = f"iteration {k}" if clock_spec(clock).stepped else f"t = {t:.1f} s"
         bar.update(f"{when}, H* {H:.4g}")
 
     return show

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .clocks import clock_spec
 from .environment import Environment
 from .methods import METHODS, decision_environment, method_owner
 from .plotting import plot_cost, plot_tessellation, plot_trajectories
@@ -38,7 +39,7 @@ def write_figures(
     pos = np.asarray(positions, dtype=np.float64)
     title = summary.scenario
     clock = summary.extra.get("clock", "lockstep")  # the reference engine's: iterations
-    timed = clock != "lockstep" and len(summary.extra.get("H_t", ())) == len(summary.H)
+    timed = not clock_spec(clock).stepped and len(summary.extra.get("H_t", ())) == len(summary.H)
     conv: float | None = summary.iterations_to_converge if summary.converged else None
     if timed and summary.converged:
         conv = summary.extra.get("converged_at_s")

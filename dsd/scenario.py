@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from ._yaml import load_yaml
+from .clocks import CLOCK_SPECS
 from .density import Density, Gaussian, ImageDensity, Mixture, Uniform
 from .errors import ScenarioError
 from .jitter import JITTERS
@@ -233,7 +234,7 @@ class RuntimeSpec:
 
     clock: Literal["lockstep", "realtime", "virtual"] = field(
         default="lockstep",
-        metadata=one_of("lockstep", "realtime", "virtual", help="--clock overrides"),
+        metadata=one_of(*CLOCK_SPECS, help="--clock overrides"),
     )
     world_hz: float = field(
         default=20.0, metadata=num(lo=1.0, hi=1000.0, help="realtime: kinematics rate")

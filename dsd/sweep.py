@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from ._yaml import load_yaml
+from .clocks import CLOCK_SPECS
 from .errors import ScenarioError, file_problem
 from .overrides import apply_overrides, set_dotted
 from .scenario import parse_scenario
@@ -202,10 +203,10 @@ def parse_sweep(doc: Any, file: Path | None = None, overrides: Sequence[str] = (
     if not isinstance(base_doc, dict):
         raise _err(base, "", "a scenario must be a mapping")
     _absolute_paths(base_doc, base.parent)
-    clock = top.choice("clock", ("lockstep", "realtime", "virtual"), "lockstep")
+    clock = top.choice("clock", tuple(CLOCK_SPECS), "lockstep")
     engine = top.choice("engine", ("zenoh", "reference"), "zenoh")
     agents = top.choice("agents", ("tasks", "processes"), "tasks")
-    if engine == "reference" and clock != "lockstep":
+    if engine == "reference" and not CLOCK_SPECS[clock].stepped:
         raise _err(file, "clock", "the reference engine has synchronous rounds: use lockstep")
     reps = int(top.number("repetitions", 1, lo=1, hi=10_000, integer=True))
     seed0 = int(top.number("seed", 0, lo=0, hi=2**62, integer=True))

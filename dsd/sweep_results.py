@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from .clocks import clock_spec
 from .sweep import Sweep, SweepRun, label
 
 __all__ = [
@@ -71,7 +72,7 @@ def result_row(
         row["status"] = "missing"
         return row
     m = summary.get("messages", {})
-    if run.clock != "lockstep":
+    if not clock_spec(run.clock).stepped:
         ttc = summary.get("converged_at_s")
     else:
         ttc = summary.get("iterations_to_converge")
@@ -129,7 +130,7 @@ def _stats(vals: list[float]) -> str:
 
 def write_summary_md(path: Path, sweep: Sweep, rows: Sequence[dict[str, Any]]) -> None:
     """Medians and spreads ([min, max]) per point."""
-    unit = "s" if sweep.clock != "lockstep" else "iterations"
+    unit = clock_spec(sweep.clock).unit
     lines = [
         f"# Sweep `{sweep.name}`",
         "",
@@ -221,7 +222,7 @@ def plot_sweep(
     done = [r for r in rows if r.get("status") == "finished"]
     from matplotlib.lines import Line2D
 
-    unit = "s" if sweep.clock != "lockstep" else "iterations"
+    unit = clock_spec(sweep.clock).unit
     for axis, values in sweep.axes.items():
         labels = [label(v) for v in values]
         split, series, over = axis_series(sweep.axes, axis)

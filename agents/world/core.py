@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from dsd.build import build_environment, start_cells, start_warnings
+from dsd.clocks import CLOCK_SPECS
 from dsd.environment import Environment
 from dsd.errors import DsdError
 from dsd.methods import decision_environment
@@ -103,8 +104,12 @@ class World:
         secret: bytes | None = None,
         inline: bool = False,
     ) -> None:
-        if clock not in CLOCKS:
-            raise WorldError(f"clock must be one of {', '.join(CLOCKS)}, got {clock!r}")
+        if clock not in CLOCKS or clock not in CLOCK_SPECS:
+            names = ", ".join(c for c in CLOCKS if c in CLOCK_SPECS)
+            raise WorldError(f"clock must be one of {names}, got {clock!r}")
+        #: what differs between clocks (dsd.clocks)
+        self.spec = CLOCK_SPECS[clock]
+        spec = self.spec
         self.sc = scenario
         self.bus = bus
         self.run_id = keys.check_run_id(run)
@@ -140,7 +145,7 @@ class World:
         self.drop = DropLog()
         self.links = Links(bus, self.run_id, self.n, secret, self.drop)
         self.channel = Channel(
-            scenario.faults, lockstep=clock == "lockstep", seed=self.seed, n=self.n, env=self.env
+            scenario.faults, lockstep=spec.stepped, seed=self.seed, n=self.n, env=self.env
         )
         self.arena = Arena(self.env, [(int(r), int(c)) for r, c in starts], scenario.robots.radius)
         #: scoped delivery (:mod:`agents.scope`), where the links allow it; else every copy is the
@@ -162,10 +167,8 @@ class World:
                 fates = Fates(
                     self.channel.arrivals,
                     window=self.cfg.neighbour_timeout,
-                    motion=(
-                        math.sqrt(2.0) * em.cell_size if clock == "lockstep" else self.cfg.speed
-                    ),
-                    lockstep=clock == "lockstep",
+                    motion=(math.sqrt(2.0) * em.cell_size if spec.stepped else self.cfg.speed),
+                    lockstep=spec.stepped,
                     tick=1.0 / scenario.runtime.world_hz,
                 )
             self.scoped = Scoped(known, em.cell_size, fates)
@@ -175,9 +178,9 @@ class World:
             join_timeout=scenario.runtime.join_timeout,
             actuator=actuator,
             channel=self.channel,
-            beat_lease=BEAT_LEASE if clock == "realtime" else WAITED_BEAT_LEASE,
+            beat_lease=BEAT_LEASE if spec.wall else WAITED_BEAT_LEASE,
         )
-        keep = 4 if clock == "lockstep" else max(64, int(5 * scenario.runtime.world_hz))
+        keep = 4 if spec.stepped else max(64, int(5 * scenario.runtime.world_hz))
         self.localiser = Localiser(
             self.env,
             self.arena,
@@ -195,7 +198,7 @@ class World:
             out=out,
             seed=self.seed,
         )
-        if clock != "lockstep":  # times in seconds; a grid step takes a cell at the speed
+        if not spec.stepped:  # times in seconds; a grid step takes a cell at the speed
             self.recorder.time_unit = "s"
             self.recorder.step_time = self.env.cell_size / self.cfg.speed
         self.invalid_commands = 0
@@ -294,7 +297,7 @@ class World:
             cause=cause,
             k=self.k,
             now=self.now,
-            cells=self.arena.cells_now(lockstep=self.clock == "lockstep"),
+            cells=self.arena.cells_now(lockstep=self.spec.stepped),
         )
 
     def apply_events(self) -> None:
@@ -392,9 +395,7 @@ class World:
         """The round (the iteration a world that changes counts in) at clock time ``t``:
         the iteration itself under lockstep, else as a robot counts it
         (:meth:`agents.robot.RobotAgent._round`)."""
-        if self.clock == "lockstep":
-            return int(t)
-        return int(t * self.cfg.speed / self.env.cell_size)
+        return self.spec.round_of(t, self.cfg.speed, self.env.cell_size)
 
     def truth_at(self, t: float) -> Environment:
         """The true environment in force at clock time ``t`` (a recorded sample's)."""

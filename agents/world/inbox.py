@@ -108,7 +108,7 @@ def _one(w: World, rid: int, key: str, msg: Any, lie: bool) -> None:
         )
     elif isinstance(msg, Pose):
         w._last_seq[rid] = msg.seq
-        if w.clock == "realtime":  # routed at once, sent now
+        if w.spec.wall:  # routed at once, sent now
             w.route(rid, msg, w.now)
         else:
             w.poses[rid] = msg

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from dsd.clocks import clock_spec
 from dsd.decision import STAY_MODES
 from dsd.environment import Environment
 
@@ -86,7 +87,7 @@ class Localiser:
         if self.sigma <= 0:
             return p.cell == cell and p.xy == xy
         slack = 8.0 * self.sigma
-        if self.clock != "lockstep":
+        if not clock_spec(self.clock).stepped:
             slack += math.sqrt(2.0) * self.env.cell_size
         if math.hypot(p.xy[0] - truth[0], p.xy[1] - truth[1]) > slack:
             return False
@@ -131,7 +132,7 @@ def hold_reach(cfg: RunConfig, cell_size: float, clock: str) -> float:
     the clocks that run on, how far both can move between the decision and its check
     (a second at the speed limit)."""
     step = math.sqrt(2.0) * cell_size
-    if clock == "lockstep":
+    if clock_spec(clock).stepped:
         age = cfg.neighbour_timeout * step
         lag = 0.0
     else:

@@ -68,25 +68,27 @@ async def test_world_and_agents_on_the_in_memory_bus() -> None:
 async def test_a_new_clock_is_one_registration() -> None:
     # issue 11: a clock is a loop over the world's parts, registered by name
     from agents.world.clocks import CLOCKS, lockstep
+    from dsd.clocks import CLOCK_SPECS
 
     async def three_rounds(w: World) -> tuple[bool, int | None, str]:
         """Lockstep, but only three iterations (a toy)."""
         w.sc = dataclasses.replace(w.sc, run=dataclasses.replace(w.sc.run, max_iterations=3))
         return await lockstep(w)
 
+    # a clock is a spec (what differs between clocks, dsd.clocks) and a loop
+    CLOCK_SPECS["three_rounds"] = dataclasses.replace(CLOCK_SPECS["lockstep"], name="three_rounds")
     CLOCKS["three_rounds"] = three_rounds
     try:
         sc = load_scenario(SCENARIOS / "maze.yaml")
         net = MemoryNetwork()
         world = World(sc, net.bus(), run="mem", clock="three_rounds", out=None, seed=0)
-        # its agents decide as under lockstep: the bootstrap tells them the clock's name
-        world.cfg = dataclasses.replace(world.cfg, clock="lockstep")
-        world.boot = encode_bootstrap(world.env_m, world.cfg)
+        # its agents read the same spec: they decide on each deliver, as under lockstep
+        assert world.cfg.clock == "three_rounds"
         summary = await run_in_memory(net, world)
         ref, _ = reference("maze")
         assert summary.H == ref.H[:4] and summary.outcome == "max_iterations"
     finally:
-        del CLOCKS["three_rounds"]
+        del CLOCKS["three_rounds"], CLOCK_SPECS["three_rounds"]
     with pytest.raises(DsdError, match="clock must be one of lockstep, realtime"):
         World(sc, MemoryNetwork().bus(), run="m", clock="three_rounds", out=None, seed=0)
 
