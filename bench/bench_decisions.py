@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-import agents.robot as robot_mod
+import agents.mind as mind_mod
 from agents.launch import run_distributed
 from dsd import cost, fields, load_scenario
 from dsd.decision import PlanCache, decide
@@ -38,24 +38,24 @@ def record(scenario: str, seed: int) -> tuple[list[tuple[Any, ...]], float, floa
     """Every agent decision of one virtual run, with the run's loop and decision seconds."""
     log: list[tuple[Any, ...]] = []
     spent = [0.0]
-    original = robot_mod.RobotAgent._decide
+    original = mind_mod.Mind.decide
 
-    def recording(self: robot_mod.RobotAgent, **kw: Any) -> Any:
-        me, nbs = self._views()
-        rnd = self._round()
+    def recording(self: mind_mod.Mind, **kw: Any) -> Any:
+        me, nbs = self.views()
+        rnd = self.round()
         t = time.perf_counter()
         cmd = original(self, **kw)
         spent[0] += time.perf_counter() - t
-        if isinstance(cmd, robot_mod.Command):  # (not a request for a wider scope)
+        if isinstance(cmd, mind_mod.Command):  # (not a request for a wider scope)
             log.append((self.env, self.rule, me, nbs, rnd, (cmd.target, cmd.mode, cmd.by)))
         return cmd
 
     sc = load_scenario(ROOT / "scenarios" / f"{scenario}.yaml", FAULTS)
-    robot_mod.RobotAgent._decide = recording  # type: ignore[method-assign]
+    mind_mod.Mind.decide = recording  # type: ignore[method-assign]
     try:
         s, _ = asyncio.run(run_distributed(sc, out=None, clock="virtual", seed=seed))
     finally:
-        robot_mod.RobotAgent._decide = original  # type: ignore[method-assign]
+        mind_mod.Mind.decide = original  # type: ignore[method-assign]
     return log, float(s.extra["loop_s"]), spent[0]
 
 

@@ -394,7 +394,7 @@ class World:
     def round_of(self, t: float) -> int:
         """The round (the iteration a world that changes counts in) at clock time ``t``:
         the iteration itself under lockstep, else as a robot counts it
-        (:meth:`agents.robot.RobotAgent._round`)."""
+        (:meth:`agents.mind.Mind.round`)."""
         return self.spec.round_of(t, self.cfg.speed, self.env.cell_size)
 
     def truth_at(self, t: float) -> Environment:

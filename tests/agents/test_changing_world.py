@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 import zenoh
 
+from agents.boot import fetch_epoch
 from agents.bus import MemoryNetwork
-from agents.changes import fetch_epoch
 from agents.config import encode_change
 from agents.launch import run_distributed
 from agents.world import World

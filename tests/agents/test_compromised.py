@@ -141,11 +141,12 @@ async def test_a_robot_that_says_it_yields_to_a_far_robot_blames_nobody(
 
     def lying(self: RobotAgent, **kw: bool) -> object:
         cmd = orig(self, **kw)
-        if self.robot != 1 or self.xy is None or not isinstance(cmd, Command):
+        m = self.mind
+        if self.robot != 1 or m is None or m.xy is None or not isinstance(cmd, Command):
             return cmd
-        known = self._nb().known
-        far = max(known, key=lambda j: math.dist(known[j].xy, self.xy), default=0)
-        return Command(1, cmd.seq, cmd.k, self.cell, "yield", far)
+        known, xy = m.neighbours.known, m.xy
+        far = max(known, key=lambda j: math.dist(known[j].xy, xy), default=0)
+        return Command(1, cmd.seq, cmd.k, m.cell, "yield", far)
 
     monkeypatch.setattr(RobotAgent, "_decide", lying)
     sc = load_scenario(SCENARIOS / "paper_office.yaml")

@@ -338,7 +338,7 @@ async def test_a_late_agent_is_timed_out_and_the_world_says_so(
     late, send = 2, RobotAgent._command
 
     def command(self: RobotAgent, cmd: Any, pose: Any = None) -> None:
-        if self.robot == late and self.k == 3:
+        if self.robot == late and self.mind is not None and self.mind.k == 3:
             asyncio.get_running_loop().call_later(2.0, send, self, cmd, pose)
         else:
             send(self, cmd, pose)

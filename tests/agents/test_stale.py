@@ -7,20 +7,19 @@ import math
 from pathlib import Path
 
 from agents.bus import MemoryNetwork
-from agents.neighbours import Known, Neighbours
-from agents.robot import RobotAgent
+from agents.mind import Mind
+from agents.neighbours import Known
 from agents.world import World
 from dsd import DecisionRule, decide
 from tests.agents.helpers import variant
 
 
-def agent_for(tmp: Path, clock: str) -> RobotAgent:
+def agent_for(tmp: Path, clock: str) -> Mind:
+    """Robot 0's mind (no network: a mind has no I/O) in the maze's world."""
     sc = variant(tmp, "maze")
     world = World(sc, MemoryNetwork().bus(), run="stale", clock=clock, out=None, seed=0)
-    a = RobotAgent(MemoryNetwork().bus(), run="stale", robot=0)
-    a.env, a.cfg = world.env, dataclasses.replace(world.cfg, clock=clock)
-    a.neighbours = Neighbours(0, a.env, a.cfg, a.stats)
-    return a
+    stats = {"expired": 0, "stale": 0, "duplicate": 0, "copies": 0}
+    return Mind(0, world.env, dataclasses.replace(world.cfg, clock=clock), stats)
 
 
 def test_uncertainty_is_speed_times_age(tmp_path: Path) -> None:
@@ -52,7 +51,7 @@ def test_a_stale_neighbour_blocks_a_move_a_fresh_one_does_not(tmp_path: Path) ->
     p = env.centre(a.cell)
     a.xy = (float(p[0]), float(p[1]))
     rule = DecisionRule(radius=cfg.radius, margin=cfg.margin)
-    me, _ = a._views()
+    me, _ = a.views()
     step = decide(env, me, [], rule).proposed
     assert step is not None
     u = env.centre(step) - p
@@ -66,6 +65,6 @@ def test_a_stale_neighbour_blocks_a_move_a_fresh_one_does_not(tmp_path: Path) ->
     stale = dataclasses.replace(fresh, time_sent=10.0 - env.cell_size / cfg.speed)  # 1 cell
     for kn, blocked in ((fresh, False), (stale, True)):
         a.neighbours.known = {1: kn}
-        me, nbs = a._views()
+        me, nbs = a.views()
         d = decide(env, me, nbs, rule)
         assert (d.mode == "blocked") == blocked, (kn, d.mode)

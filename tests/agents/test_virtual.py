@@ -106,11 +106,12 @@ async def test_zero_delay_one_decision_per_tick_is_lockstep_in_phase_order(
     orig = robot_mod.RobotAgent._decide
 
     def spy(self: robot_mod.RobotAgent, **kw: bool) -> object:
-        nb = self._nb()
-        known = {j: kn.k_sent for j, kn in nb.known.items()}
+        m = self.mind
+        assert m is not None
+        known = {j: kn.k_sent for j, kn in m.neighbours.known.items()}
         out = orig(self, **kw)
         if isinstance(out, robot_mod.Command):  # (not a request for a wider scope)
-            seen.append((self.robot, self.k, known))
+            seen.append((self.robot, m.k, known))
         return out
 
     monkeypatch.setattr(robot_mod.RobotAgent, "_decide", spy)
