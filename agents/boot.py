@@ -215,8 +215,8 @@ def fetch_epoch(
     *,
     timeout: float = 2.0,
 ) -> Environment | None:
-    """(Blocking.) ``env`` as the world's epoch ``epoch`` makes it, asked of the world; None
-    if no genuine answer came within ``timeout`` s."""
+    """(Blocking.) ``env`` (the bootstrap's environment) as the world's epoch ``epoch``
+    makes it, asked of the world; None if no genuine answer came within ``timeout`` s."""
     what = f"epoch/{int(epoch)}"
     nonce = secrets.token_hex(8)
     topic = f"{keys.env(run)}/{nonce}/{what}"

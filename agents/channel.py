@@ -133,9 +133,8 @@ class Channel:
             raise ValueError("line_of_sight needs the environment")
         self._env = env
         self._opaque: NDArray[np.bool_] | None = None
-        if env is not None and faults.line_of_sight:
-            cl = env.clearance
-            self._opaque = (cl <= 0.0) if np.isfinite(cl).all() else ~env.free
+        if env is not None:
+            self.on_map(env)
         # A perfect link (no loss, delay or duplication): every copy is due at once, and
         # nothing is drawn.
         d = faults.delay
@@ -143,6 +142,15 @@ class Channel:
             faults.loss.perfect and d.fixed == 0 and d.jitter == "none" and faults.duplicate == 0
         )
         self._los: dict[tuple[tuple[int, int], tuple[int, int]], bool] = {}
+
+    def on_map(self, env: Environment) -> None:
+        """The map in force is ``env``'s from now on (a world that changes: a closed door
+        blocks the line of sight too)."""
+        self._env = env
+        if self.faults.line_of_sight:
+            cl = env.clearance
+            self._opaque = (cl <= 0.0) if np.isfinite(cl).all() else ~env.free
+            self._los = {}
 
     # -- draws ----------------------------------------------------------------------------
     def _delays(self, draws: LinkDraws) -> NDArray[np.float64]:

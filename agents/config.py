@@ -227,18 +227,37 @@ def decode_bootstrap(payload: bytes) -> tuple[Environment, RunConfig]:
     return env, cfg
 
 
-def encode_change(epoch: int, env: Environment) -> bytes:
+def encode_change(epoch: int, env: Environment, base: Environment) -> bytes:
     """Epoch ``epoch`` of a world that changes (:mod:`dsd.timeline`), as a robot asks for
-    it: what differs from the bootstrap's environment (the density, exactly)."""
-    d = {"v": SCHEMA_VERSION, "t": "change", "epoch": int(epoch), "density": _arr(env.density)}
+    it: what differs from ``base``, the bootstrap's environment: the density, exactly, if
+    it differs, and where the map changed, the window of cells that holds every change of
+    the grid, the VGVD, the edges and the clearance."""
+    d: dict[str, Any] = {"v": SCHEMA_VERSION, "t": "change", "epoch": int(epoch)}
+    if env.density is not base.density and not np.array_equal(env.density, base.density):
+        d["density"] = _arr(env.density)
+    if env.free is not base.free:
+        differ = np.zeros(env.shape, bool)
+        for name in _MAP_LAYERS:
+            differ |= getattr(env, name) != getattr(base, name)
+        rows, cols = np.flatnonzero(differ.any(axis=1)), np.flatnonzero(differ.any(axis=0))
+        if rows.size:
+            r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+            d["window"] = [r0, r1, c0, c1]
+            for name in _MAP_LAYERS:
+                d[name] = _arr(np.ascontiguousarray(getattr(env, name)[r0:r1, c0:c1]))
     return msgpack.packb(d, use_bin_type=True)
 
 
-def decode_change(payload: bytes, env: Environment, epoch: int) -> Environment:
-    """``env`` as epoch ``epoch`` makes it; :class:`MessageError` if the payload is not that
-    epoch's change of a grid of ``env``'s shape."""
+#: the cell layers a change of the map rewrites (each a window onto the bootstrap's)
+_MAP_LAYERS = ("free", "vgvd", "edges", "clearance")
+_LAYER_DTYPES = {"free": "|b1", "vgvd": "|b1", "edges": "|u1", "clearance": "<f8"}
+
+
+def decode_change(payload: bytes, base: Environment, epoch: int) -> Environment:
+    """``base`` (the bootstrap's environment) as epoch ``epoch`` makes it;
+    :class:`MessageError` if the payload is not that epoch's change of a grid of
+    ``base``'s shape."""
     from dsd.errors import DsdError
-    from dsd.timeline import with_density
 
     if len(payload) > MAX_BOOTSTRAP_BYTES:
         raise MessageError("change reply too large")
@@ -250,8 +269,25 @@ def decode_change(payload: bytes, env: Environment, epoch: int) -> Environment:
         raise MessageError("not a change reply of this schema version")
     if d.get("epoch") != epoch:
         raise MessageError(f"change reply for epoch {d.get('epoch')!r:.20}, asked for {epoch}")
-    phi = _unarr(d.get("density"), "density", "<f8", env.shape)
+    layers: dict[str, Any] = {}
+    if "density" in d:
+        layers["density"] = _unarr(d["density"], "density", "<f8", base.shape)
+    if "window" in d:
+        w = d["window"]
+        R, C = base.shape
+        if (
+            not isinstance(w, list)
+            or len(w) != 4
+            or not all(isinstance(v, int) and not isinstance(v, bool) for v in w)
+            or not (0 <= w[0] < w[1] <= R and 0 <= w[2] < w[3] <= C)
+        ):
+            raise MessageError(f"change reply has a bad window {w!r:.40}")
+        r0, r1, c0, c1 = w
+        for name in _MAP_LAYERS:
+            full = getattr(base, name).copy()
+            full[r0:r1, c0:c1] = _unarr(d.get(name), name, _LAYER_DTYPES[name], (r1 - r0, c1 - c0))
+            layers[name] = full
     try:
-        return with_density(env, phi)
+        return dataclasses.replace(base, **layers)
     except DsdError as err:
         raise MessageError(f"change reply: {err}") from err

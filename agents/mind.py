@@ -50,6 +50,7 @@ class Mind:
 
     def __init__(self, robot: int, env: Environment, cfg: RunConfig, stats: dict[str, int]) -> None:
         self.robot = int(robot)
+        self.base = env  # the bootstrap's: a change of the world is sent against it
         self.env = env
         self.epoch = 0  # the world's epoch env is of (dsd.timeline)
         self.cfg = cfg
@@ -94,8 +95,12 @@ class Mind:
         return Pose(self.robot, self.seq, self.k, self.now, self.cell, self.xy)
 
     def enter(self, env: Environment, epoch: int) -> None:
-        """Decide from now on in the world's epoch ``epoch``, whose environment is ``env``."""
+        """Decide from now on in the world's epoch ``epoch``, whose environment is ``env``
+        (on a new map, what it knows of the others is read on that map too)."""
         self.env, self.epoch = env, epoch
+        self.neighbours.env = env
+        if self.belief is not None:
+            self.belief.env = env
         self.plans = PlanCache()  # a plan is exact in the world it was made in
         self.stats["epochs"] = self.stats.get("epochs", 0) + 1
 

@@ -237,7 +237,7 @@ class RobotAgent:
         if epoch is None or epoch == m.epoch:
             return
         env = await asyncio.to_thread(
-            fetch_epoch, self.bus, self.run_id, self.robot, self.key, m.env, epoch
+            fetch_epoch, self.bus, self.run_id, self.robot, self.key, m.base, epoch
         )
         if env is None:
             self.stats["epoch_missed"] = self.stats.get("epoch_missed", 0) + 1

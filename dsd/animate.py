@@ -216,7 +216,11 @@ def write_gif(
             if progress is not None:
                 progress.update(f"frame {done + 1} of {len(picks)}")
             if world is not None:
-                r.set_density(world(int(k)))
+                now = world(int(k))
+                if now.free is not r.env.free:  # a new map: drawn anew
+                    r.close()
+                    r = FrameRenderer(now, pos.shape[1], radius, method)
+                r.set_density(now)
             label = f"t = {times[k]:.1f} s" if times is not None else f"iteration {k}"
             cost = f", deployment cost (H*) {H[k]:.4g}" if H is not None else ""
             head = f"{name}: " if name else ""

@@ -27,6 +27,7 @@ __all__ = [
     "decision_rule",
     "default_min_separation_px",
     "density_cells",
+    "environment_on",
     "frame_origin",
     "load_occupancy",
     "margin",
@@ -175,7 +176,18 @@ def build_environment(scenario: Scenario) -> Environment:
     ScenarioError
         If the map cannot be read or holds no space for a robot, naming file and key.
     """
-    occ = load_occupancy(scenario)
+    return environment_on(scenario, load_occupancy(scenario))
+
+
+def environment_on(scenario: Scenario, occ: OccupancyMap) -> Environment:
+    """:func:`build_environment` on the occupancy ``occ`` (the scenario's map as loaded, or
+    as a change of the world left it: :mod:`dsd.timeline`).
+
+    Raises
+    ------
+    ScenarioError
+        If the map holds no space for a robot, naming file and key.
+    """
     res = occ.resolution
     p = scenario.grid.cell_px
     cell = p * res

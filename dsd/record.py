@@ -243,6 +243,13 @@ class RunRecorder:
                 ["iteration", "t", "robot", "x", "y", "row", "col", "on_vgvd", "H"]
             )
 
+    def world(self, env: Environment) -> None:
+        """From the next sample on, measure in ``env`` (the map in force, where the world
+        changes: :mod:`dsd.timeline`): clearance, collisions with the map and the VGVD."""
+        if env.occupancy is not self.env.occupancy:
+            self._exact = exact_clearance(env)
+        self.env = env
+
     # -- samples ----------------------------------------------------------------------
     def _measure_clearance(
         self, pts: NDArray[np.float64], cells: list[tuple[int, int]], idx: list[int]

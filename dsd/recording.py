@@ -11,7 +11,8 @@ topic               schema                 what
                                            (dsd.timeline): per cell ``occupied`` (uint8
                                            0/1), ``vgvd`` (uint8 0/1), ``density``
                                            (float32, phi in force)
-``/gvd``            foxglove.Grid          once: the GVD at image resolution (uint8 0/1)
+``/gvd``            foxglove.Grid          at the start and at every change of the map: the
+                                           GVD at image resolution (uint8 0/1)
 ``/robots``         foxglove.SceneUpdate   per sample: each robot's disc (a cylinder of its
                                            radius) and its id; a crashed robot is deleted
 ``/robots/poses``   foxglove.PosesInFrame  per sample: every robot in the run, in id order
@@ -296,9 +297,13 @@ def write_mcap(
             writer.write_metadata("dsd", {str(k): str(v) for k, v in metadata.items()})
         scene.environment(ts[0])
         for k in range(n_samples):
-            if world is not None and world(k).density is not scene.env.density:
-                scene.env = world(k)
-                scene.environment(ts[k], gvd=False)
+            now = None if world is None else world(k)
+            if now is not None and (
+                now.density is not scene.env.density or now.free is not scene.env.free
+            ):
+                new_map = now.free is not scene.env.free
+                scene.env = now
+                scene.environment(ts[k], gvd=new_map)
             scene.sample(
                 k,
                 ts[k],

@@ -171,10 +171,12 @@ def run_reference(
         if should_stop is not None and should_stop():
             run.interrupted = True
             break
-        if tl.epoch_at(it) != epoch:
-            epoch = tl.epoch_at(it)
+        if tl.advance(it, cells):  # type: ignore[arg-type]
+            epoch = tl.epoch
             env = tl.env(epoch)
             caches = [PlanCache() for _ in idv]  # a plan is exact in the world it was made in
+            if recorder is not None:
+                recorder.world(env)  # safety is measured against the map in force
         decisions = decide_all(env, cells, idv, rule, caches, round=it)  # type: ignore[arg-type]
         new = [d.target for d in decisions]
         moved = any(a != b for a, b in zip(new, cells, strict=True))
@@ -256,7 +258,7 @@ def run_scenario_reference(
     rec.progress = progress
     run = ReferenceRun()
     denv = decision_environment(env, scenario.method)
-    world = truth.on(denv)
+    world = truth.on(denv, lambda e: decision_environment(e, scenario.method))
     try:
         run = run_reference(
             denv,
@@ -289,7 +291,7 @@ def run_scenario_reference(
             "method": scenario.method,
             "graph": graph_stats(env),
             "warnings": warns,
-            **({"world_changes": world.world_changes(run.iterations)} if world.changes else {}),
+            **({"world_changes": world.world_changes()} if world.changes else {}),
         },
     )
     return summary, run, env

@@ -29,6 +29,7 @@ from .schema import REQUIRED as _REQUIRED
 from .schema import Section, flag, num, number, one_of, read_field, read_spec, short, whole
 
 __all__ = [
+    "MAP_CHANGES",
     "DelaySpec",
     "DensityMoves",
     "DensitySpec",
@@ -37,6 +38,7 @@ __all__ = [
     "GridSpec",
     "GvdSpec",
     "LossSpec",
+    "MapChange",
     "MapSpec",
     "MetricSpec",
     "PartitionSpec",
@@ -55,8 +57,21 @@ Units = Literal["cells", "m"]
 
 
 @dataclass(frozen=True)
+class MapChange:
+    """One entry of ``map.changes:`` — from iteration ``at`` on, the rectangle ``rect``
+    (``[x0, y0, x1, y1]`` in the scenario's ``units`` and ``frame``) is occupied
+    (``occupy``), free (``clear``) or as the map was loaded (``restore``: a door that opens
+    again): the pixels whose centres lie in it (:mod:`dsd.timeline`)."""
+
+    at: int = field(metadata=whole(lo=1, hi=10**7, help="iteration"))
+    kind: Literal["occupy", "clear", "restore"]
+    rect: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
 class MapSpec:
-    """``map:`` — the occupancy image (``image``) or a ROS map YAML (``ros``)."""
+    """``map:`` — the occupancy image (``image``) or a ROS map YAML (``ros``); ``changes``:
+    how it changes while the robots run."""
 
     path: Path
     ros: bool
@@ -73,6 +88,7 @@ class MapSpec:
         default=DEFAULT_SPECKLE_PX,
         metadata=whole(lo=0, help="> 0 removes obstacle blobs that small (off)"),
     )
+    changes: tuple[MapChange, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -571,6 +587,43 @@ def _read_gaussian(sec: Section) -> Gaussian:
     return Gaussian(amp, x0, y0, sx, sy)
 
 
+#: what a map change does to its rectangle
+MAP_CHANGES = ("occupy", "clear", "restore")
+
+
+def _read_map_changes(sec: Section) -> tuple[MapChange, ...]:
+    items = sec.raw("changes", None)
+    if items is None:
+        return ()
+    if not isinstance(items, list) or not items:
+        raise sec.err("changes", "must be a non-empty list of {at, occupy | clear} entries")
+    out: list[MapChange] = []
+    for i, item in enumerate(items):
+        st = Section(item, sec.file, f"{sec._k('changes')}[{i}]")
+        at = read_field(st, MapChange, "at")
+        if out and at < out[-1].at:
+            raise st.err("at", f"must not come before the entry before ({out[-1].at}), got {at}")
+        given = [k for k in MAP_CHANGES if st.has(k)]
+        if len(given) != 1:
+            raise ScenarioError(
+                "give exactly one of `occupy`, `clear` or `restore` (a rectangle [x0, y0, x1, y1])",
+                file=st.file,
+                key=st.key,
+            )
+        kind: Literal["occupy", "clear", "restore"] = given[0]  # type: ignore[assignment]
+        val = st.raw(kind)
+        key = st._k(kind)
+        if not isinstance(val, list) or len(val) != 4:
+            raise st.err(kind, f"must be a rectangle [x0, y0, x1, y1], got {short(val)}")
+        x0, y0 = st.pair(val[:2], key)
+        x1, y1 = st.pair(val[2:], key)
+        if not (x0 < x1 and y0 < y1):
+            raise st.err(kind, f"needs x0 < x1 and y0 < y1, got {short(val)}")
+        st.done()
+        out.append(MapChange(at, kind, (x0, y0, x1, y1)))
+    return tuple(out)
+
+
 def _read_map(sec: Section) -> MapSpec:
     if sec.has("image") == sec.has("ros"):
         raise ScenarioError(
@@ -588,7 +641,12 @@ def _read_map(sec: Section) -> MapSpec:
                 f"names an image ({ros.name}); point it at the map's ROS YAML file{hint}, "
                 "or give a plain image as `map.image` with its `resolution`",
             )
-        spec = MapSpec(path=ros, ros=True, speckle_px=read_field(sec, MapSpec, "speckle_px"))
+        spec = MapSpec(
+            path=ros,
+            ros=True,
+            speckle_px=read_field(sec, MapSpec, "speckle_px"),
+            changes=_read_map_changes(sec),
+        )
         for k in ("resolution", "negate", "occupied_thresh", "free_thresh", "mode"):
             if sec.has(k):
                 raise sec.err(k, "comes from the ROS map file; do not set it here")
@@ -606,6 +664,7 @@ def _read_map(sec: Section) -> MapSpec:
             free_thresh=fre,
             mode=read_field(sec, MapSpec, "mode"),
             speckle_px=read_field(sec, MapSpec, "speckle_px"),
+            changes=_read_map_changes(sec),
         )
     sec.done()
     return spec

@@ -17,12 +17,14 @@ from .jitter import JITTERS
 from .loss import LOSS_MODELS
 from .methods import METHODS
 from .scenario import (
+    MAP_CHANGES,
     ROBOT_ACTIONS,
     DensityMoves,
     DensityStep,
     FaultsSpec,
     GridSpec,
     GvdSpec,
+    MapChange,
     MapSpec,
     MetricSpec,
     RobotsSpec,
@@ -69,7 +71,25 @@ def _map_schema() -> dict[str, Any]:
         {"ros": {"type": "string", "description": "a ROS map_server YAML"}, "speckle_px": speckle},
         ["ros"],
     )
-    return {"oneOf": [image, ros], "description": "the occupancy map"}
+    rect = {"type": "array", "items": _NUM, "minItems": 4, "maxItems": 4}
+    change = {
+        "type": "object",
+        "properties": {
+            "at": field_schema(MapChange, "at"),
+            **{k: rect for k in MAP_CHANGES},
+        },
+        "required": ["at"],
+        "additionalProperties": False,
+        "oneOf": [{"required": [k]} for k in MAP_CHANGES],
+    }
+    changes = {
+        "anyOf": [{"type": "array", "items": change, "minItems": 1}, {"type": "null"}],
+        "description": "rectangles that become occupied, free or as loaded, from an iteration on",
+    }
+    return {
+        "oneOf": [_with(image, changes=changes), _with(ros, changes=changes)],
+        "description": "the occupancy map",
+    }
 
 
 def _density_schema() -> dict[str, Any]:

@@ -29,6 +29,9 @@ units: m                  # positions in metres (cells: [row, col] grid cells)
 method: gvd               # gvd (the paper) | geodesic | euclidean
 map:
 {map_block}
+  # changes:              # the map while the robots run: a rectangle [x0, y0, x1, y1] (units)
+  #   - {{at: 100, occupy: [1.0, 2.0, 1.2, 3.0]}}    #   becomes occupied (a door closes),
+  #   - {{at: 300, restore: [1.0, 2.0, 1.2, 3.0]}}   #   as loaded again; or clear: free
 grid:
   cell_px: {cell_px}              # image pixels per grid cell
 gvd:

@@ -36,12 +36,21 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .build import density_cells
+from .build import density_cells, environment_on
 from .density import Density, Gaussian
 from .environment import Environment
-from .scenario import DensityMoves, Scenario
+from .errors import ScenarioError
+from .maps import OccupancyMap
+from .scenario import DensityMoves, MapChange, Scenario
 
-__all__ = ["Epoch", "Timeline", "path_point", "scenario_timeline", "with_density"]
+__all__ = [
+    "Epoch",
+    "Timeline",
+    "changed_occupancy",
+    "path_point",
+    "scenario_timeline",
+    "with_density",
+]
 
 #: how many epochs' environments a timeline keeps made
 _KEEP = 3
@@ -49,12 +58,15 @@ _KEEP = 3
 
 @dataclass(frozen=True)
 class Epoch:
-    """One change of the world: from iteration ``at`` on, the density ``make()`` returns
-    (cells of the environment's grid, non-negative) is in force; ``what`` says it in words."""
+    """One change of the world, in force from iteration ``at`` on (or later: a change of
+    the map waits for the robots, :meth:`Timeline.advance`): the density ``make()``
+    returns (None: the density before stays), on the map of version ``map_version``
+    (:attr:`Timeline.maps`); ``what`` says it in words."""
 
     at: int
     what: str
-    make: Callable[[], NDArray[np.float64]]
+    make: Callable[[], NDArray[np.float64]] | None = None
+    map_version: int = 0
 
 
 def with_density(env: Environment, density: NDArray[np.float64]) -> Environment:
@@ -64,43 +76,103 @@ def with_density(env: Environment, density: NDArray[np.float64]) -> Environment:
 
 class Timeline:
     """The epochs of one run's world over ``base`` (epoch 0); see the module docstring.
+    ``maps[j - 1]()`` makes the environment of map version ``j`` (its density is the
+    scenario's; an epoch puts its own in).
 
     Raises
     ------
     ValueError
-        If the epochs do not start after iteration 0, each after the one before.
+        If the epochs do not start after iteration 0, in order, or name a map version
+        there is none of.
     """
 
-    def __init__(self, base: Environment, epochs: Sequence[Epoch] = ()) -> None:
-        starts = [0] + [e.at for e in epochs]
-        if any(b <= a for a, b in itertools.pairwise(starts)):
-            raise ValueError(f"epochs must start after iteration 0, in order: {starts}")
+    def __init__(
+        self,
+        base: Environment,
+        epochs: Sequence[Epoch] = (),
+        maps: Sequence[Callable[[], Environment]] = (),
+    ) -> None:
+        planned = [0] + [e.at for e in epochs]
+        if any(b < a for a, b in itertools.pairwise(planned)) or (epochs and planned[1] < 1):
+            raise ValueError(f"epochs must start after iteration 0, in order: {planned}")
+        if any(not 0 <= e.map_version <= len(maps) for e in epochs):
+            raise ValueError("an epoch names a map version there is none of")
         self.base = base
         self.epochs = list(epochs)
-        self.starts = starts
+        self.maps = list(maps)
+        #: when each epoch was planned to start, and (``starts``) when each epoch the run
+        #: has entered did
+        self.planned = planned
+        self.starts = [0]
+        # the epoch whose density each epoch has (0: the scenario's)
+        self._dens = [0]
+        for i, ep in enumerate(self.epochs, start=1):
+            self._dens.append(i if ep.make is not None else self._dens[-1])
         self._made: OrderedDict[int, Environment] = OrderedDict()  # the last few made
+        self._map_envs: dict[int, Environment] = {0: base}
         #: what each epoch changed, filled as a run reaches it (``world_changes``)
         self.log: dict[int, dict[str, Any]] = {}
 
     def __len__(self) -> int:
-        return len(self.starts)
+        return len(self.planned)
 
     @property
     def changes(self) -> bool:
         """Whether the world changes at all."""
         return bool(self.epochs)
 
+    @property
+    def epoch(self) -> int:
+        """The last epoch entered."""
+        return len(self.starts) - 1
+
     def epoch_at(self, iteration: int) -> int:
-        """The epoch in force at ``iteration``."""
+        """The epoch in force at ``iteration`` (of those entered so far)."""
         return bisect.bisect_right(self.starts, iteration) - 1
+
+    def advance(self, iteration: int, cells: Sequence[tuple[int, int]] = ()) -> bool:
+        """Enter every epoch due by ``iteration`` whose map has a free cell for each robot
+        standing in ``cells``; True if one was entered. A change of the map that would put
+        an obstacle where a robot stands waits, iteration by iteration, until none does
+        (every epoch after it waits too): the world never drops a wall on a robot."""
+        entered = False
+        while self.epoch + 1 < len(self.planned) and self.planned[self.epoch + 1] <= iteration:
+            nxt = self.epoch + 1
+            if self.changes_map(nxt):
+                free = self.map_env(self.epochs[nxt - 1].map_version).free
+                if not all(free[c] for c in cells):
+                    break
+            self.starts.append(iteration)
+            entered = True
+        return entered
+
+    def changes_map(self, epoch: int) -> bool:
+        """Whether ``epoch`` changes the map (not only the density)."""
+        before = self.epochs[epoch - 2].map_version if epoch > 1 else 0
+        return epoch > 0 and self.epochs[epoch - 1].map_version != before
 
     def settled(self, iteration: int) -> bool:
         """Whether the last change came before ``iteration``: a run may come to rest from
         here on (not while a change is still to come, nor in the iteration of one)."""
-        return iteration > self.starts[-1]
+        return self.epoch + 1 == len(self.planned) and iteration > self.starts[-1]
+
+    def map_env(self, version: int) -> Environment:
+        """The environment of map version ``version`` (made once), with the scenario's
+        density."""
+        got = self._map_envs.get(version)
+        if got is None:
+            t0 = time.perf_counter()
+            got = self._map_envs[version] = self.maps[version - 1]()
+            self.map_seconds[version] = time.perf_counter() - t0
+        return got
+
+    @property
+    def map_seconds(self) -> dict[int, float]:
+        """The seconds each map version took to make (GVD, grid and all)."""
+        return self.__dict__.setdefault("_map_s", {})
 
     def density(self, epoch: int) -> NDArray[np.float64]:
-        """The density of ``epoch`` (made anew for an epoch not kept)."""
+        """The density of ``epoch``."""
         return self.env(epoch).density
 
     def env(self, epoch: int) -> Environment:
@@ -112,21 +184,34 @@ class Timeline:
         if got is not None:
             self._made.move_to_end(epoch)
             return got
-        if not 0 < epoch < len(self.starts):
-            raise IndexError(f"no epoch {epoch} (the world has {len(self.starts)})")
+        if not 0 < epoch < len(self.planned):
+            raise IndexError(f"no epoch {epoch} (the world has {len(self.planned)})")
         t0 = time.perf_counter()
-        phi = self.epochs[epoch - 1].make()
-        env = with_density(self.base, phi)
+        ep = self.epochs[epoch - 1]
+        on = self.map_env(ep.map_version)
+        d = self._dens[epoch]
+        if d == 0:
+            env = on if on.density is self.base.density else with_density(on, self.base.density)
+        else:
+            env = with_density(on, self.epochs[d - 1].make())  # type: ignore[misc]
         if epoch not in self.log:
-            before = self.env(epoch - 1).density
-            free = self.base.free
-            self.log[epoch] = {
+            before = self.env(epoch - 1)
+            row: dict[str, Any] = {
                 "epoch": epoch,
-                "iteration": self.starts[epoch],
-                "what": self.epochs[epoch - 1].what,
-                "cells_changed": int(np.count_nonzero((phi != before) & free)),
+                "iteration": self.starts[epoch] if epoch < len(self.starts) else None,
+                "planned": self.planned[epoch],
+                "what": ep.what,
+                "cells_changed": int(
+                    np.count_nonzero((env.density != before.density) & env.free)
+                    + np.count_nonzero(env.free != before.free)
+                ),
                 "update_s": round(time.perf_counter() - t0, 6),
             }
+            if self.changes_map(epoch):
+                row["free_cells_changed"] = int(np.count_nonzero(env.free != before.free))
+                row["vgvd_cells_changed"] = int(np.count_nonzero(env.vgvd != before.vgvd))
+                row["gvd_update_s"] = round(self.map_seconds.get(ep.map_version, 0.0), 6)
+            self.log[epoch] = row
         self._made[epoch] = env
         while len(self._made) > _KEEP:
             self._made.popitem(last=False)
@@ -136,23 +221,29 @@ class Timeline:
         """The environment in force at ``iteration``."""
         return self.env(self.epoch_at(iteration))
 
-    def on(self, base: Environment) -> Timeline:
-        """The same epochs over another environment of the same grid (the method's
-        decision environment: :func:`dsd.methods.decision_environment`)."""
+    def on(self, base: Environment, method: Callable[[Environment], Environment]) -> Timeline:
+        """The same epochs over ``base``, the method's decision environment of this one's
+        (``method``: :func:`dsd.methods.decision_environment` for the run's method), which
+        it makes of every map version too."""
         if base is self.base:
             return self
-        return Timeline(base, self.epochs)
+        maps = [lambda v=v: method(self.map_env(v)) for v in range(1, len(self.maps) + 1)]
+        out = Timeline(base, self.epochs, maps)
+        out.starts = self.starts  # one world: entering an epoch in one enters it in both
+        return out
 
-    def world_changes(self, upto: int | None = None) -> list[dict[str, Any]]:
-        """What changed, epoch by epoch, up to iteration ``upto`` (every epoch if None):
+    def world_changes(self) -> list[dict[str, Any]]:
+        """What changed, epoch by epoch, for every epoch the run entered:
         ``summary.json``'s ``world_changes``."""
         out = []
         for e in range(1, len(self.starts)):
-            if upto is not None and self.starts[e] > upto:
-                break
-            if e not in self.log:
+            if e not in self.log or self.log[e]["iteration"] is None:
+                self.log.pop(e, None)
                 self.env(e)
-            out.append(self.log[e])
+            row = dict(self.log[e])
+            row["iteration"] = self.starts[e]
+            row["waited"] = self.starts[e] - self.planned[e]
+            out.append(row)
         return out
 
 
@@ -189,6 +280,54 @@ def _moving(g: Gaussian, mv: DensityMoves, cell_units: float) -> list[tuple[int,
     return out
 
 
+def changed_occupancy(
+    scenario: Scenario, occ: OccupancyMap, changes: Sequence[MapChange], cell_size: float
+) -> OccupancyMap:
+    """``occ`` with ``changes`` made, in order (the scenario's units and frame).
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``map.changes[i]``, for a rectangle that covers no pixel of the map.
+    """
+    free = occ.free.copy()
+    raw = None if occ.raw_free is None else occ.raw_free.copy()
+    occupied = None if occ.occupied is None else occ.occupied.copy()
+    H, W = free.shape
+    res = occ.resolution
+    f = cell_size if scenario.units == "cells" else 1.0
+    ox, oy = (occ.origin[0], occ.origin[1]) if scenario.frame == "map" else (0.0, 0.0)
+    for ch in changes:
+        x0, y0, x1, y1 = (v * f for v in ch.rect)
+        x0, x1, y0, y1 = x0 - ox, x1 - ox, y0 - oy, y1 - oy
+        # the pixels whose centres lie in the rectangle
+        c0, c1 = max(math.ceil(x0 / res - 0.5), 0), min(math.floor(x1 / res - 0.5), W - 1)
+        r0, r1 = max(math.ceil(H - 0.5 - y1 / res), 0), min(math.floor(H - 0.5 - y0 / res), H - 1)
+        if c0 > c1 or r0 > r1:
+            i = scenario.map.changes.index(ch)
+            raise ScenarioError(
+                f"the rectangle {list(ch.rect)} covers no pixel of the map "
+                f"({W * res:.2f} x {H * res:.2f} m at {res:g} m/px)",
+                file=scenario.file,
+                key=f"map.changes[{i}].{ch.kind}",
+            )
+        block = (slice(r0, r1 + 1), slice(c0, c1 + 1))
+        if ch.kind == "restore":  # as loaded
+            free[block] = occ.free[block]
+            if raw is not None and occ.raw_free is not None:
+                raw[block] = occ.raw_free[block]
+            if occupied is not None and occ.occupied is not None:
+                occupied[block] = occ.occupied[block]
+            continue
+        to = ch.kind == "clear"
+        free[block] = to
+        if raw is not None:
+            raw[block] = to
+        if occupied is not None:
+            occupied[block] = not to
+    return dataclasses.replace(occ, free=free, raw_free=raw, occupied=occupied)
+
+
 def scenario_timeline(scenario: Scenario, env: Environment) -> Timeline:
     """The epochs of ``scenario``'s world over ``env`` (built from it:
     :func:`dsd.build.build_environment`); one epoch, ``env``, if nothing changes.
@@ -197,12 +336,21 @@ def scenario_timeline(scenario: Scenario, env: Environment) -> Timeline:
     ------
     ScenarioError
         Naming the key, if a density of an epoch is zero on every free cell, or is not on
-        the map (each is evaluated once here, so a bad one fails at load time).
+        the map, or a map as a change leaves it holds no space for a robot (each is made
+        once here, so a bad one fails at load time).
     """
     spec = scenario.density
-    if not spec.changes:
+    mapch = scenario.map.changes
+    if not spec.changes and not mapch:
         return Timeline(env)
     occ = env.occupancy
+    if mapch and (occ is None or scenario.gvd.roadmap is not None or scenario.method != "gvd"):
+        raise ScenarioError(
+            "a map that changes needs the gvd method with the GVD as its roadmap (not "
+            "gvd.roadmap), on a map image",
+            file=scenario.file,
+            key="map.changes",
+        )
     cell_units = 1.0 if scenario.units == "cells" else env.cell_size
 
     def maker(d: Density, key: str) -> Callable[[], NDArray[np.float64]]:
@@ -220,15 +368,38 @@ def scenario_timeline(scenario: Scenario, env: Environment) -> Timeline:
 
         return make
 
-    epochs: list[Epoch] = []
+    # (iteration, what, density maker or None for a map change); a map change first on ties
+    plan: list[tuple[int, int, str, Callable[[], NDArray[np.float64]] | None]] = []
     if spec.moves is not None:
         assert isinstance(spec.density, Gaussian)
         for at, g in _moving(spec.density, spec.moves, cell_units):
             what = f"density: the gaussian's centre at ({g.x0:.3f}, {g.y0:.3f}) {scenario.units}"
-            epochs.append(Epoch(at, what, maker(g, "density.moves")))
+            plan.append((at, 1, what, maker(g, "density.moves")))
     for i, step in enumerate(spec.schedule):
         what = f"density: schedule[{i}] ({type(step.density).__name__.lower()})"
-        epochs.append(Epoch(step.at, what, maker(step.density, f"density.schedule[{i}].density")))
+        plan.append((step.at, 1, what, maker(step.density, f"density.schedule[{i}].density")))
+    for ch in mapch:
+        plan.append((ch.at, 0, f"map: {ch.kind} {list(ch.rect)} {scenario.units}", None))
+    plan.sort(key=lambda p: (p[0], p[1]))
+    epochs: list[Epoch] = []
+    version = 0
+    for at, is_density, what, make in plan:
+        version += 1 - is_density
+        epochs.append(Epoch(at, what, make, version))
     for ep in epochs:
-        ep.make()  # each one evaluated once: a bad density fails at load time
-    return Timeline(env, epochs)
+        if ep.make is not None:
+            ep.make()  # each one evaluated once: a bad density fails at load time
+
+    def map_maker(v: int) -> Callable[[], Environment]:
+        def make() -> Environment:
+            assert occ is not None
+            return environment_on(
+                scenario, changed_occupancy(scenario, occ, mapch[:v], env.cell_size)
+            )
+
+        return make
+
+    tl = Timeline(env, epochs, [map_maker(v) for v in range(1, len(mapch) + 1)])
+    for v in range(1, len(mapch) + 1):
+        tl.map_env(v)  # made once here: a map that holds no robot fails at load time
+    return tl

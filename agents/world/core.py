@@ -135,7 +135,7 @@ class World:
         self.boot = encode_bootstrap(self.env_m, self.cfg)
         #: the world's epochs (dsd.timeline): the truth's and the decisions' environments
         self.world = scenario_timeline(scenario, self.env)
-        self.world_m = self.world.on(self.env_m)
+        self.world_m = self.world.on(self.env_m, lambda e: decision_environment(e, self.method))
         self.epoch = 0
         self.env_now = self.env  # the truth in force (self.env: the scenario's, epoch 0)
         self._changes: dict[int, bytes] = {}  # each epoch's answer, once asked for
@@ -381,14 +381,23 @@ class World:
         return results.true_cost(self)
 
     def enter(self, iteration: int) -> bool:
-        """Put the world in the epoch in force at ``iteration`` (a round, under the realtime
-        and virtual clocks); True if that changed it."""
-        e = self.world.epoch_at(iteration)
-        if e == self.epoch:
+        """Put the world in the epoch due at ``iteration`` (a round, under the realtime and
+        virtual clocks), where the robots in the arena let it (:meth:`Timeline.advance`: no
+        wall drops on a robot); True if that changed it. A new map is the truth from here
+        on: moves are checked, and safety measured, against it."""
+        cells = self.arena.cells_now(lockstep=self.spec.stepped)
+        if not self.world.advance(iteration, [cells[i] for i in self.roster.in_arena()]):
             return False
+        e = self.world.epoch
+        before = self.env_now
         self.epoch = e
         self.env_now = self.world.env(e)
         self.env_m = self.world_m.env(e)
+        if self.env_now.free is not before.free:  # the map changed
+            self.arena.env = self.env_now
+            self.localiser.env = self.env_now
+            self.channel.on_map(self.env_now)
+        self.recorder.world(self.env_now)
         return True
 
     def round_of(self, t: float) -> int:
@@ -416,7 +425,9 @@ class World:
         self.change_asks[epoch] = self.change_asks.get(epoch, 0) + 1
         got = self._changes.get(epoch)
         if got is None:
-            got = self._changes[epoch] = encode_change(epoch, self.world_m.env(epoch))
+            got = self._changes[epoch] = encode_change(
+                epoch, self.world_m.env(epoch), self.world_m.base
+            )
             while len(self._changes) > 4:
                 del self._changes[next(iter(self._changes))]
         return got

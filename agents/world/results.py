@@ -86,7 +86,7 @@ def summarise(
             "agent_left_scope": _agent_sum(w, "left_scope"),
         }
     if w.world.changes:  # issue 36: what changed, up to where the run got
-        extra["world_changes"] = w.world_m.world_changes(w.world.starts[w.epoch])
+        extra["world_changes"] = w.world_m.world_changes()
         for c in extra["world_changes"]:
             c["clients_asked"] = w.change_asks.get(c["epoch"], 0)
     if lags.size:

@@ -33,7 +33,7 @@ def _forged(env, payload: bytes | None) -> bytes:  # type: ignore[no-untyped-def
     what = (payload or b"").decode("ascii", "replace").split("/")
     epoch = int(what[3]) if len(what) == 4 and what[3].isdigit() else 1
     fake = with_density(env, np.full(env.shape, 1.0))
-    return encode_change(epoch, fake) + secrets.token_bytes(16)
+    return encode_change(epoch, fake, env) + secrets.token_bytes(16)
 
 
 class Forger:
@@ -147,3 +147,27 @@ async def test_a_robot_takes_only_the_worlds_sealed_epoch(tmp_path: Path) -> Non
     # the forged answers were well formed: only their tags gave them away
     body = _forged(world.env_m, asked[-1])[:-16]
     assert msgpack.unpackb(body)["t"] == "change"
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_a_door_that_closes_and_opens_in_lockstep_is_the_reference_run(
+    tmp_path: Path,
+) -> None:
+    # issue 36, item 1: the new map reaches the agents as a tagged window of cells, and
+    # they re-deploy on it as the reference engine's robots do, byte for byte
+    sc = load_scenario(SCENARIOS / "door_closes.yaml")
+    summary, world = await run_distributed(sc, out=tmp_path / "run", clock="lockstep")
+    ref, _, _ = run_scenario_reference(sc, tmp_path / "ref")
+    assert (tmp_path / "run" / "trajectories.csv").read_bytes() == (
+        tmp_path / "ref" / "trajectories.csv"
+    ).read_bytes()
+    assert summary.converged and summary.collisions == 0 and summary.interferences == 0
+    assert summary.min_clearance_m == ref.min_clearance_m >= sc.robots.radius
+    changes = summary.extra["world_changes"]
+    assert [c["iteration"] for c in changes] == [30, 160]
+    assert all(c["clients_asked"] == sc.n_robots for c in changes)
+    # what a robot is sent is the window of cells the door changed, not the map
+    change = world.change(1)
+    assert change is not None and len(change) < 0.1 * len(world.boot)
+    assert world.arena.env is world.env_now  # moves are checked on the map in force

@@ -133,3 +133,26 @@ def test_a_recording_carries_the_density_as_it_changes(tmp_path: Path) -> None:
 
     first, second, third = (peak(g) for _, g in msgs["/map"])
     assert first == third != second
+
+
+def test_a_recording_carries_the_map_as_it_changes(tmp_path: Path) -> None:
+    # issue 36: /map and /gvd again when a door closes and when it opens
+    import numpy as np
+
+    from agents.cli import main
+
+    out = tmp_path / "run"
+    argv = ["run", str(SCENARIOS / "door_closes.yaml"), "--engine", "reference", "--out", str(out)]
+    assert main([*argv, "--mcap", str(tmp_path / "run.mcap")]) == 0
+    _, msgs = _read(tmp_path / "run.mcap")
+    t0 = msgs["/robots/poses"][0][0]
+    assert [(t - t0) // 10**9 for t, _ in msgs["/map"]] == [0, 30, 160]
+    assert [(t - t0) // 10**9 for t, _ in msgs["/gvd"]] == [0, 30, 160]
+
+    def occupied(grid) -> np.ndarray:  # type: ignore[no-untyped-def]
+        field = next(f for f in grid.fields if f.name == "occupied")
+        vals = np.frombuffer(grid.data, np.uint8).reshape(-1, grid.cell_stride)
+        return vals[:, field.offset].copy()
+
+    before, shut, opened = (occupied(g) for _, g in msgs["/map"])
+    assert (shut > before).sum() > 0 and np.array_equal(before, opened)

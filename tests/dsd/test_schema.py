@@ -58,6 +58,7 @@ _KEYS = [
     "faults.loss.p_bad_good", "density.value", "faults.partitions",
     "density.moves.speed", "density.moves.start", "density.moves.every",
     "density.moves.path", "density.moves", "density.schedule", "density.moves.x",
+    "map.changes",
     "grid.cell_pxx", "runtime.clok", "faults.los", "bogus",  # unknown keys
 ]  # fmt: skip
 _VALUES = st.one_of(
@@ -88,7 +89,7 @@ def _set(doc: dict[str, Any], key: str, value: Any) -> None:
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    st.sampled_from(["maze", "paper_office", "depot", "moving_density"]),
+    st.sampled_from(["maze", "paper_office", "depot", "moving_density", "door_closes"]),
     st.lists(st.tuples(st.sampled_from(_KEYS), _VALUES), min_size=1, max_size=3),
 )
 def test_the_schema_and_the_loader_accept_and_refuse_alike(

@@ -37,7 +37,13 @@ def test_a_moving_gaussian_walks_its_path_one_cell_per_epoch() -> None:
     tl = scenario_timeline(sc, env)
     # 30 + 90 + 26 cells of path at a quarter of a cell per iteration, re-evaluated every
     # 4 iterations (the time to cross one cell)
-    assert tl.starts == list(range(0, 585, 4))
+    assert tl.planned == list(range(0, 585, 4))
+    assert not tl.settled(585)  # no epoch entered yet
+    assert tl.advance(584) and tl.starts == [0] + [584] * 146  # all due by 584, at once
+    tl = scenario_timeline(sc, env)
+    for k in range(1, 586):
+        tl.advance(k)
+    assert tl.starts == tl.planned
     assert tl.settled(585) and not tl.settled(584) and tl.epoch_at(583) == 145
     R, C = env.shape
     s = env.cell_size
