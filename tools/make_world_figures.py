@@ -1,11 +1,12 @@
-"""Draw the figures of a world that changes (issue 36): ``docs/figures/moving_density_frames.png``
-(the office's robots following the density, four moments side by side) and
-``docs/figures/moving_density.gif`` (the whole run, 48 frames).
+"""Draw the figures of a world that changes (issue 36): for ``scenarios/moving_density.yaml``
+(the office's robots following the density) and ``scenarios/door_closes.yaml`` (a door that
+closes and opens again), four moments side by side (``docs/figures/<name>_frames.png``) and
+the whole run (``docs/figures/<name>.gif``, 48 frames).
 
     python tools/make_world_figures.py
 
-From the reference engine on ``scenarios/moving_density.yaml``; every frame draws the density
-in force at its iteration (:mod:`dsd.timeline`). Takes about half a minute.
+From the reference engine; every frame draws the map and the density in force at its
+iteration (:mod:`dsd.timeline`). Takes about a minute.
 """
 
 from __future__ import annotations
@@ -24,35 +25,42 @@ from dsd.animate import FrameRenderer, write_gif  # noqa: E402
 OUT = ROOT / "docs" / "figures"
 
 
-def main() -> None:
-    sc = load_scenario(ROOT / "scenarios" / "moving_density.yaml")
+def figures(name: str, picks: list[int], crop: float = 1.0) -> None:
+    """``docs/figures/<name>_frames.png`` (the frames at ``picks``, -1 the last; the top
+    ``crop`` of each) and ``docs/figures/<name>.gif`` (48 frames) of the reference run."""
+    sc = load_scenario(ROOT / "scenarios" / f"{name}.yaml")
     summary, run, env = run_scenario_reference(sc, None)
     world = run.world
     assert world is not None
     pos = np.asarray([env.centres(c) for c in run.cells])
-    last = len(pos) - 1
-    picks = [0, 150, 400, last]
-    r = FrameRenderer(env, pos.shape[1], sc.robots.radius)
+    picks = [len(pos) - 1 if k < 0 else k for k in picks]
+    frames = []
+    r = None
     try:
-        frames = []
         for k in picks:
-            r.set_density(world.at(k))
-            frames.append(
-                r.frame(pos[k], pos[: k + 1], None, f"iteration {k}, H* {summary.H[k]:.3g}")
-            )
+            now = world.at(k)
+            if r is None or now.free is not r.env.free:  # a new map: drawn anew
+                if r is not None:
+                    r.close()
+                r = FrameRenderer(now, pos.shape[1], sc.robots.radius)
+            r.set_density(now)
+            title = f"iteration {k}, H* {summary.H[k]:.3g}"
+            frames.append(r.frame(pos[k], pos[: k + 1], None, title))
     finally:
-        r.close()
+        if r is not None:
+            r.close()
     from PIL import Image
 
     w, h = frames[0].size
+    h = int(h * crop)
     strip = Image.new("RGB", (w * len(frames), h), "white")
     for i, f in enumerate(frames):
-        strip.paste(f, (i * w, 0))
+        strip.paste(f.crop((0, 0, w, h)), (i * w, 0))
     strip = strip.resize((strip.width // 2, strip.height // 2), Image.LANCZOS)
-    strip.save(OUT / "moving_density_frames.png", optimize=True)
+    strip.save(OUT / f"{name}_frames.png", optimize=True)
     write_gif(
         env,
-        OUT / "moving_density.gif",
+        OUT / f"{name}.gif",
         list(pos),
         sc.robots.radius,
         H=summary.H,
@@ -60,7 +68,12 @@ def main() -> None:
         max_frames=48,
         world=world.at,
     )
-    print(f"wrote {OUT / 'moving_density_frames.png'} and {OUT / 'moving_density.gif'}")
+    print(f"wrote {OUT / f'{name}_frames.png'} and {OUT / f'{name}.gif'}")
+
+
+def main() -> None:
+    figures("moving_density", [0, 150, 400, -1])
+    figures("door_closes", [0, 29, 120, -1])
 
 
 if __name__ == "__main__":
