@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -525,16 +525,10 @@ def _read_density_spec(sec: Section) -> DensitySpec:
         ms.done()
         spec = dataclasses.replace(spec, moves=mv)
     if steps is not None:
-        if not isinstance(steps, list) or not steps:
-            raise sec.err("schedule", "must be a non-empty list of {at, density} entries")
-        out: list[DensityStep] = []
-        for i, item in enumerate(steps):
-            st = Section(item, sec.file, f"{sec._k('schedule')}[{i}]")
-            at = read_field(st, DensityStep, "at")
-            if out and at <= out[-1].at:
-                raise st.err("at", f"must come after the entry before ({out[-1].at}), got {at}")
-            out.append(DensityStep(at, _read_density(st.section("density"))))
-            st.done()
+        out = [
+            DensityStep(at, _read_density(st.section("density")))
+            for st, at in _timed(sec, "schedule", DensityStep, "{at, density}", strictly=True)
+        ]
         spec = dataclasses.replace(spec, schedule=tuple(out))
     sec.done()
     return spec
@@ -591,18 +585,34 @@ def _read_gaussian(sec: Section) -> Gaussian:
 MAP_CHANGES = ("occupy", "clear", "restore")
 
 
-def _read_map_changes(sec: Section) -> tuple[MapChange, ...]:
-    items = sec.raw("changes", None)
-    if items is None:
-        return ()
+def _timed(
+    sec: Section, name: str, cls: type, what: str, *, strictly: bool
+) -> Iterator[tuple[Section, int]]:
+    """Each entry of the list ``name`` (of ``what`` entries), as a section and its ``at``
+    (``cls``'s field), in order of ``at`` (``strictly``: none at the same iteration); each
+    section is checked for unknown keys once the caller has read it."""
+    items = sec.raw(name)
     if not isinstance(items, list) or not items:
-        raise sec.err("changes", "must be a non-empty list of {at, occupy | clear} entries")
-    out: list[MapChange] = []
+        raise sec.err(name, f"must be a non-empty list of {what} entries")
+    last = None
     for i, item in enumerate(items):
-        st = Section(item, sec.file, f"{sec._k('changes')}[{i}]")
-        at = read_field(st, MapChange, "at")
-        if out and at < out[-1].at:
-            raise st.err("at", f"must not come before the entry before ({out[-1].at}), got {at}")
+        st = Section(item, sec.file, f"{sec._k(name)}[{i}]")
+        at = read_field(st, cls, "at")
+        if last is not None and (at <= last if strictly else at < last):
+            order = "come after" if strictly else "not come before"
+            raise st.err("at", f"must {order} the entry before ({last}), got {at}")
+        last = at
+        yield st, at
+        st.done()
+
+
+def _read_map_changes(sec: Section) -> tuple[MapChange, ...]:
+    if sec.raw("changes", None) is None:
+        return ()
+    out: list[MapChange] = []
+    for st, at in _timed(
+        sec, "changes", MapChange, "{at, occupy | clear | restore}", strictly=False
+    ):
         given = [k for k in MAP_CHANGES if st.has(k)]
         if len(given) != 1:
             raise ScenarioError(
@@ -619,7 +629,6 @@ def _read_map_changes(sec: Section) -> tuple[MapChange, ...]:
         x1, y1 = st.pair(val[2:], key)
         if not (x0 < x1 and y0 < y1):
             raise st.err(kind, f"needs x0 < x1 and y0 < y1, got {short(val)}")
-        st.done()
         out.append(MapChange(at, kind, (x0, y0, x1, y1)))
     return tuple(out)
 

@@ -38,3 +38,15 @@ def until_iteration(world: Any, k: int, *, timeout: float = 60.0, poll: float = 
     while world.k < k and time.monotonic() < deadline:
         time.sleep(poll)
     return world.k >= k
+
+
+def client_of(world: Any) -> Any:
+    """A keyless Zenoh client session on ``world``'s endpoint (a stranger's, for attacks),
+    with multicast scouting off."""
+    import zenoh
+
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"client"')
+    cfg.insert_json5("connect/endpoints", str(world.endpoint).replace("'", '"'))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(cfg)

@@ -22,6 +22,7 @@ from agents.launch import run_distributed
 from agents.world import World
 from dsd import load_scenario, run_scenario_reference
 from dsd.timeline import with_density
+from tests.agents.helpers import client_of
 from tests.conftest import SCENARIOS
 
 FAST = ["density.moves.speed=1"]
@@ -41,11 +42,7 @@ class Forger:
     well-formed change of its own making."""
 
     def __init__(self, world: World) -> None:
-        cfg = zenoh.Config()
-        cfg.insert_json5("mode", '"client"')
-        cfg.insert_json5("connect/endpoints", str(world.endpoint).replace("'", '"'))
-        cfg.insert_json5("scouting/multicast/enabled", "false")
-        self.session = zenoh.open(cfg)
+        self.session = client_of(world)
         self.env = world.env_m
         self.answered = 0
         self.queryable = self.session.declare_queryable("dsd/*/world/env", self._answer)

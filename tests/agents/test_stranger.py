@@ -29,6 +29,7 @@ from agents import keys
 from agents.launch import run_distributed
 from agents.world import World
 from dsd import Scenario, Summary, load_scenario, run_scenario_reference
+from tests.agents.helpers import client_of
 from tests.agents.test_virtual import _behaviour
 from tests.conftest import SCENARIOS
 
@@ -41,11 +42,7 @@ class Stranger:
     every robot's liveliness tokens declared and withdrawn."""
 
     def __init__(self, world: World) -> None:
-        cfg = zenoh.Config()
-        cfg.insert_json5("mode", '"client"')
-        cfg.insert_json5("connect/endpoints", str(world.endpoint).replace("'", '"'))
-        cfg.insert_json5("scouting/multicast/enabled", "false")
-        self.session = zenoh.open(cfg)
+        self.session = client_of(world)
         self.world = world
         self.answered = 0
         self.withdrawn = threading.Event()
