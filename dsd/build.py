@@ -12,7 +12,7 @@ from .density import Density, Gaussian, Mixture, density_grid
 from .environment import Environment
 from .errors import DsdError, MapError, ScenarioError
 from .grid import centre_clearance, discretise
-from .gvd import compute_gvd, obstacle_distance
+from .gvd import Distance, compute_gvd, obstacle_distance
 from .limits import CELL_BYTES, MAX_CELLS
 from .maps import OccupancyMap, load_image, load_ros_map
 from .passages import lost_passages, passage_splits
@@ -179,9 +179,12 @@ def build_environment(scenario: Scenario) -> Environment:
     return environment_on(scenario, load_occupancy(scenario))
 
 
-def environment_on(scenario: Scenario, occ: OccupancyMap) -> Environment:
+def environment_on(
+    scenario: Scenario, occ: OccupancyMap, *, distance: Distance | None = None
+) -> Environment:
     """:func:`build_environment` on the occupancy ``occ`` (the scenario's map as loaded, or
-    as a change of the world left it: :mod:`dsd.timeline`).
+    as a change of the world left it: :mod:`dsd.timeline`); ``distance``: the transforms of
+    ``occ.free``, made already (:func:`dsd.gvd.updated_distance`).
 
     Raises
     ------
@@ -214,7 +217,11 @@ def environment_on(scenario: Scenario, occ: OccupancyMap) -> Environment:
     if sep is None:
         sep = default_min_separation_px(radius_px)
     gvd = compute_gvd(
-        occ.free, robot_radius_px=radius_px, min_separation_px=sep, prune_px=prune_m / res
+        occ.free,
+        robot_radius_px=radius_px,
+        min_separation_px=sep,
+        prune_px=prune_m / res,
+        distance=distance,
     )
     if scenario.gvd.roadmap is not None:
         try:

@@ -40,6 +40,7 @@ from .build import density_cells, environment_on
 from .density import Density, Gaussian
 from .environment import Environment
 from .errors import ScenarioError
+from .gvd import Distance, updated_distance
 from .maps import OccupancyMap
 from .scenario import DensityMoves, MapChange, Scenario
 
@@ -390,16 +391,31 @@ def scenario_timeline(scenario: Scenario, env: Environment) -> Timeline:
         if ep.make is not None:
             ep.make()  # each one evaluated once: a bad density fails at load time
 
+    # each map's distance transforms, updated from the map before where a change reaches
+    # (dsd.gvd.updated_distance: equal to computing them anew); the maps are made in order
+    dists: dict[int, Distance] = {}
+
+    def distance(v: int, free: NDArray[np.bool_]) -> Distance:
+        if v == 0:
+            return Distance.of(free)
+        before = dists.pop(v - 1, None)
+        if before is None:
+            assert occ is not None
+            prev = changed_occupancy(scenario, occ, mapch[: v - 1], env.cell_size)
+            before = distance(v - 1, prev.free)
+        return updated_distance(before, free)
+
     def map_maker(v: int) -> Callable[[], Environment]:
         def make() -> Environment:
             assert occ is not None
-            return environment_on(
-                scenario, changed_occupancy(scenario, occ, mapch[:v], env.cell_size)
-            )
+            now = changed_occupancy(scenario, occ, mapch[:v], env.cell_size)
+            dists[v] = distance(v, now.free)
+            return environment_on(scenario, now, distance=dists[v])
 
         return make
 
     tl = Timeline(env, epochs, [map_maker(v) for v in range(1, len(mapch) + 1)])
     for v in range(1, len(mapch) + 1):
         tl.map_env(v)  # made once here: a map that holds no robot fails at load time
+    dists.clear()  # (twelve bytes a pixel: not kept once every map is made)
     return tl
