@@ -8,7 +8,7 @@ change closes one door (a rectangle of wall) picked at random from the seed, on 
 changes before it left, as a run's changes pile up. For each one both ways run in this
 process, one after the other: the baseline, :func:`dsd.gvd.compute_gvd` on the new map (its
 distance and feature transforms computed anew), and the update,
-:func:`dsd.gvd.updated_distance` from the map before, then ``compute_gvd`` from those
+:func:`dsd.distance.updated_distance` from the map before, then ``compute_gvd`` from those
 transforms. Both give the same GVD, checked every time; the ratio is baseline over update,
 for the transforms alone and for the whole GVD. The stages after the transforms (thinning,
 the repair of the GVD's components, empty cycles, spurs) are global and run in full either
@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 from bench_scale import rooms_image
 
-from dsd.gvd import Distance, compute_gvd, updated_distance
+from dsd.distance import Distance, updated_distance
+from dsd.gvd import compute_gvd
 
 ROOT = Path(__file__).resolve().parents[1]
 ROOM, WALL, DOOR = 250, 10, 50  # px, as bench_bigmap's building

@@ -8,11 +8,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .decision import DecisionRule, default_margin
-from .density import Density, Gaussian, Mixture, density_grid
+from .density import Density, density_grid, peak_of, scaled, shifted
+from .distance import Distance, obstacle_distance
 from .environment import Environment
 from .errors import DsdError, MapError, ScenarioError
 from .grid import centre_clearance, discretise
-from .gvd import Distance, compute_gvd, obstacle_distance
+from .gvd import compute_gvd
 from .limits import CELL_BYTES, MAX_CELLS
 from .maps import OccupancyMap, load_image, load_ros_map
 from .passages import lost_passages, passage_splits
@@ -70,32 +71,6 @@ def load_occupancy(scenario: Scenario) -> OccupancyMap:
         ) from err
 
 
-def _scale_density(d: Density, f: float) -> Density:
-    if isinstance(d, Gaussian):
-        return Gaussian(d.amplitude, d.x0 * f, d.y0 * f, d.sigma_x * f, d.sigma_y * f)
-    if isinstance(d, Mixture):
-        return Mixture(tuple(_scale_density(c, f) for c in d.components))  # type: ignore[misc]
-    return d
-
-
-def _density_peak(d: Density) -> float:
-    """The largest value a Gaussian or uniform density (or a mixture of them) takes
-    anywhere; 0 where that is not known (an image)."""
-    if isinstance(d, Gaussian):
-        return float(d.amplitude)
-    if isinstance(d, Mixture):
-        return max((_density_peak(c) for c in d.components), default=0.0)
-    return float(getattr(d, "value", 0.0))
-
-
-def _shift_density(d: Density, dx: float, dy: float) -> Density:
-    if isinstance(d, Gaussian):
-        return Gaussian(d.amplitude, d.x0 + dx, d.y0 + dy, d.sigma_x, d.sigma_y)
-    if isinstance(d, Mixture):
-        return Mixture(tuple(_shift_density(c, dx, dy) for c in d.components))  # type: ignore[misc]
-    return d
-
-
 def frame_origin(scenario: Scenario, occ: OccupancyMap) -> tuple[float, float] | None:
     """Where the scenario's frame puts the image's lower-left corner: the map's ROS origin
     under ``frame: map``, else ``None`` (the image frame).
@@ -142,9 +117,9 @@ def density_cells(
     """
     R, C = free.shape
     if scenario.units == "cells":
-        dens = _scale_density(dens, cell)
+        dens = scaled(dens, cell)
     if origin is not None:
-        dens = _shift_density(dens, -origin[0], -origin[1])
+        dens = shifted(dens, -origin[0], -origin[1])
     try:
         phi = density_grid(dens, R, C, cell, cell_px=cell_px, map_shape=map_shape)
     except MapError as err:
@@ -155,7 +130,7 @@ def density_cells(
             file=scenario.file,
             key=key,
         )
-    peak = _density_peak(dens)
+    peak = peak_of(dens)
     on_map = float(phi[free].max())
     if peak > 0 and on_map < 1e-6 * peak:
         raise ScenarioError(
@@ -184,7 +159,7 @@ def environment_on(
 ) -> Environment:
     """:func:`build_environment` on the occupancy ``occ`` (the scenario's map as loaded, or
     as a change of the world left it: :mod:`dsd.timeline`); ``distance``: the transforms of
-    ``occ.free``, made already (:func:`dsd.gvd.updated_distance`).
+    ``occ.free``, made already (:func:`dsd.distance.updated_distance`).
 
     Raises
     ------

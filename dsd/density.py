@@ -24,6 +24,9 @@ __all__ = [
     "Mixture",
     "Uniform",
     "density_grid",
+    "peak_of",
+    "scaled",
+    "shifted",
 ]
 
 
@@ -131,3 +134,31 @@ def density_grid(
     if not np.all(np.isfinite(out)) or np.any(out < 0):
         raise MapError("density must be finite and non-negative everywhere")
     return out
+
+
+def scaled(d: Density, f: float) -> Density:
+    """``d`` with every length (centres, sigmas) times ``f`` (cells to metres)."""
+    if isinstance(d, Gaussian):
+        return Gaussian(d.amplitude, d.x0 * f, d.y0 * f, d.sigma_x * f, d.sigma_y * f)
+    if isinstance(d, Mixture):
+        return Mixture(tuple(scaled(c, f) for c in d.components))  # type: ignore[misc]
+    return d
+
+
+def peak_of(d: Density) -> float:
+    """The largest value a Gaussian or uniform density (or a mixture of them) takes
+    anywhere; 0 where that is not known (an image)."""
+    if isinstance(d, Gaussian):
+        return float(d.amplitude)
+    if isinstance(d, Mixture):
+        return max((peak_of(c) for c in d.components), default=0.0)
+    return float(getattr(d, "value", 0.0))
+
+
+def shifted(d: Density, dx: float, dy: float) -> Density:
+    """``d`` moved by ``(dx, dy)`` (into another frame)."""
+    if isinstance(d, Gaussian):
+        return Gaussian(d.amplitude, d.x0 + dx, d.y0 + dy, d.sigma_x, d.sigma_y)
+    if isinstance(d, Mixture):
+        return Mixture(tuple(shifted(c, dx, dy) for c in d.components))  # type: ignore[misc]
+    return d

@@ -38,9 +38,9 @@ from numpy.typing import NDArray
 
 from .build import density_cells, environment_on
 from .density import Density, Gaussian
+from .distance import Distance, updated_distance
 from .environment import Environment
 from .errors import ScenarioError
-from .gvd import Distance, updated_distance
 from .maps import OccupancyMap
 from .scenario import DensityMoves, MapChange, Scenario
 
@@ -392,7 +392,7 @@ def scenario_timeline(scenario: Scenario, env: Environment) -> Timeline:
             ep.make()  # each one evaluated once: a bad density fails at load time
 
     # each map's distance transforms, updated from the map before where a change reaches
-    # (dsd.gvd.updated_distance: equal to computing them anew); the maps are made in order
+    # (dsd.distance.updated_distance: equal to computing them anew); the maps are made in order
     dists: dict[int, Distance] = {}
 
     def distance(v: int, free: NDArray[np.bool_]) -> Distance:

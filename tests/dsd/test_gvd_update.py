@@ -1,6 +1,6 @@
 """The incremental GVD (issue 36, item 1): after a change of the map, the distance and
 feature transforms are recomputed only where the change can reach
-(:func:`dsd.gvd.updated_distance`), and the GVD made from them equals the GVD of the new map
+(:func:`dsd.distance.updated_distance`), and the GVD made from them equals the GVD of the new map
 computed anew, on random changes of every shipped map."""
 
 from __future__ import annotations
@@ -10,7 +10,8 @@ import pytest
 
 from dsd import load_scenario
 from dsd.build import default_min_separation_px, load_occupancy
-from dsd.gvd import Distance, compute_gvd, updated_distance
+from dsd.distance import Distance, updated_distance
+from dsd.gvd import compute_gvd
 from tests.conftest import SCENARIOS
 
 SHIPPED = [
