@@ -52,10 +52,6 @@ class Distance:
         return cls(free, edt, feat)
 
 
-#: rows of the image scanned at a time for the pixels a change can reach (bounds the memory)
-_BAND = 512
-
-
 def updated_distance(d: Distance, free: NDArray[np.bool_]) -> Distance:
     """The transforms of ``free`` (the map of ``d`` changed somewhere), equal to
     :meth:`Distance.of` ``(free)``, recomputed only where a change can reach.
@@ -79,21 +75,8 @@ def updated_distance(d: Distance, free: NDArray[np.bool_]) -> Distance:
     r0, r1, c0, c1 = int(rows[0]) + 1, int(rows[-1]) + 2, int(cols[0]) + 1, int(cols[-1]) + 2
     fr, fc = d.feat
     R, C = d.edt.shape
-    cc = np.arange(C, dtype=np.int64)
-    dc = np.maximum(np.maximum(c0 - cc, cc - (c1 - 1)), 0) ** 2
-    reach_r = np.zeros(R, bool)
-    reach_c = np.zeros(C, bool)
-    for a in range(0, R, _BAND):
-        b = min(a + _BAND, R)
-        rr = np.arange(a, b, dtype=np.int64)[:, None]
-        fra, fca = fr[a:b].astype(np.int64), fc[a:b].astype(np.int64)
-        old = (rr - fra) ** 2 + (cc[None, :] - fca) ** 2
-        dr = np.maximum(np.maximum(r0 - rr, rr - (r1 - 1)), 0) ** 2
-        hit = (dr + dc[None, :] <= old) | ((fra >= r0) & (fra < r1) & (fca >= c0) & (fca < c1))
-        reach_r[a:b] |= hit.any(axis=1)
-        reach_c |= hit.any(axis=0)
-    hr, hc = np.flatnonzero(reach_r), np.flatnonzero(reach_c)
-    br0, br1, bc0, bc1 = int(hr[0]), int(hr[-1]) + 1, int(hc[0]), int(hc[-1]) + 1
+    # (never empty: the changed pixels themselves are reached)
+    br0, br1, bc0, bc1 = (int(v) for v in _reached(fr, fc, r0, r1, c0, c1))
     padded = np.zeros((R, C), dtype=bool)
     padded[1:-1, 1:-1] = free
     pr, pc = np.mgrid[br0:br1, bc0:bc1]
@@ -133,6 +116,34 @@ def updated_distance(d: Distance, free: NDArray[np.bool_]) -> Distance:
     # (the kernel measures from the window's own indices: features shifted to match)
     edt[br0:br1, bc0:bc1] = _edt_from_features(gr - br0, gc - bc0)
     return Distance(free, edt, feat)
+
+
+@njit(cache=True, parallel=True)
+def _reached(fr, fc, r0, r1, c0, c1):
+    """The box ``(rows, cols)`` half-open of every pixel the change in the box
+    ``[r0, r1) x [c0, c1)`` can reach: its distance to the box is at most its distance to
+    its nearest obstacle (ties included), or that obstacle is in the box."""
+    R, C = fr.shape
+    lo = np.full(R, C, np.int64)  # per row, the first and last column reached
+    hi = np.full(R, -1, np.int64)
+    for r in prange(R):
+        dr = max(r0 - r, r - (r1 - 1), 0)
+        for c in range(C):
+            a, b = fr[r, c], fc[r, c]
+            dc = max(c0 - c, c - (c1 - 1), 0)
+            near = (r - a) * (r - a) + (c - b) * (c - b)
+            if dr * dr + dc * dc <= near or (r0 <= a < r1 and c0 <= b < c1):
+                if lo[r] == C:
+                    lo[r] = c
+                hi[r] = c
+    br0, br1, bc0, bc1 = R, 0, C, 0
+    for r in range(R):
+        if hi[r] >= 0:
+            br0 = min(br0, r)
+            br1 = r + 1
+            bc0 = min(bc0, lo[r])
+            bc1 = max(bc1, hi[r] + 1)
+    return br0, br1, bc0, bc1
 
 
 @njit(cache=True, parallel=True)
