@@ -386,7 +386,11 @@ class World:
         wall drops on a robot); True if that changed it. A new map is the truth from here
         on: moves are checked, and safety measured, against it."""
         cells = self.arena.cells_now(lockstep=self.spec.stepped)
-        if not self.world.advance(iteration, [cells[i] for i in self.roster.in_arena()]):
+        held = [cells[i] for i in self.roster.in_arena()]
+        if not self.spec.stepped and self.arena.goal:
+            # a disc on its way between two cells covers some of both
+            held += [self.arena.goal[i] for i in self.roster.in_arena()]
+        if not self.world.advance(iteration, held):
             return False
         e = self.world.epoch
         before = self.env_now

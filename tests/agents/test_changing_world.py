@@ -168,3 +168,20 @@ async def test_a_door_that_closes_and_opens_in_lockstep_is_the_reference_run(
     change = world.change(1)
     assert change is not None and len(change) < 0.1 * len(world.boot)
     assert world.arena.env is world.env_now  # moves are checked on the map in force
+
+
+@pytest.mark.slow
+@pytest.mark.asyncio
+async def test_the_virtual_clock_redeploys_when_the_door_closes_and_opens(tmp_path: Path) -> None:
+    sc = load_scenario(SCENARIOS / "door_closes.yaml")
+    summary, world = await run_distributed(sc, out=tmp_path / "run", clock="virtual")
+    assert summary.converged and summary.collisions == 0 and summary.interferences == 0
+    assert summary.min_clearance_m >= sc.robots.radius  # on the map in force at every step
+    # the changes came with the rounds (a step's time at the speed limit), none waited
+    assert [(c["iteration"], c["waited"]) for c in summary.extra["world_changes"]] == [
+        (30, 0),
+        (160, 0),
+    ]
+    assert world.env_now.free is world.world.map_env(2).free  # the door is open again
+    stats = [b.stats for b in world.roster.byes.values()]
+    assert all(s.get("epochs") == 2 and "epoch_missed" not in s for s in stats)
