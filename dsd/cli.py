@@ -194,6 +194,34 @@ def prepare_out(out: Path, force: bool) -> None:
         raise DsdError(f"{out}: cannot write results there ({err.strerror or err})") from err
 
 
+def _inspect_changes(sc: Scenario, env: Environment, out: Path) -> None:
+    """``dsd inspect`` of a map that changes: each map as a change leaves it
+    (``inspect_map_<i>.png``), and a line per change."""
+    from .plotting import plot_environment
+    from .timeline import scenario_timeline
+
+    if not sc.map.changes:
+        return
+    tl = scenario_timeline(sc, env)  # (a bad change fails here, naming its key)
+    before = env
+    for v, ch in enumerate(sc.map.changes, start=1):
+        now = tl.map_env(v)
+        png = out / f"inspect_map_{v}.png"
+        plot_environment(
+            now,
+            png,
+            radius=sc.robots.radius,
+            title=f"{sc.name}: the map from iteration {ch.at} ({ch.kind} {list(ch.rect)})",
+        )
+        changed = int((now.free != before.free).sum())
+        print(
+            f"map change {v} at iteration {ch.at}: {ch.kind} {list(ch.rect)} {sc.units}, "
+            f"{changed} free cells changed, its GVD and grid in {tl.map_seconds[v]:.2f} s; "
+            f"wrote {png}"
+        )
+        before = now
+
+
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from .build import build_environment, check_starts
     from .plotting import plot_environment
@@ -223,6 +251,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     stats["robots_on_vgvd"] = int(sum(bool(env.vgvd[c]) for c in cells))
     print(json.dumps(stats, indent=2))
     print(f"wrote {png}")
+    _inspect_changes(sc, env, out)
     for p in problems:
         print(f"dsd: error: {p}", file=sys.stderr)
     if problems:

@@ -151,3 +151,15 @@ def test_changes_out_of_order_and_other_methods_are_refused(tmp_path: Path) -> N
         scenario_timeline(sc, build_environment(sc))
     assert err.value.key == "map.changes"
     assert dataclasses.replace(sc, method="gvd").map.changes  # (the changes were read)
+
+
+def test_inspect_draws_each_map_a_change_leaves(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from agents.cli import main
+
+    assert main(["inspect", str(SCENARIOS / "door_closes.yaml"), "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "map change 1 at iteration 30: occupy" in out and "map change 2 at iteration 160" in out
+    for name in ("inspect.png", "inspect_map_1.png", "inspect_map_2.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
