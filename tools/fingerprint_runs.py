@@ -36,7 +36,7 @@ from dsd import load_scenario, run_scenario_reference  # noqa: E402
 _TIMING = {
     *("wall_s", "run_s", "loop_s", "tick_lag_s", "cpus", "run_id"),
     *("world_mailbox_high_water", "world_received"),
-    "update_s",  # world_changes: the seconds an epoch took to compute
+    *("update_s", "gvd_update_s"),  # world_changes: seconds an epoch, a map took to make
 }
 
 
