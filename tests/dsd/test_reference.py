@@ -53,13 +53,20 @@ def test_every_shipped_scenario_converges_safely(path: Path) -> None:
     assert summary.collisions == 0
     assert summary.min_pair_distance_m >= 2 * sc.robots.radius
     assert summary.min_clearance_m >= sc.robots.radius
-    # every robot ends on the VGVD
-    assert all(env.vgvd[c] for c in run.cells[-1])
+    # every robot ends on the VGVD (of the map in force at the end, where the world changes)
+    world = run.world
+    assert world is not None
+    assert all(world.at(run.iterations).vgvd[c] for c in run.cells[-1])
     assert summary.H_final < summary.H[0]
     # once every robot is on the VGVD nobody gives way and H* never increases (the
-    # dead-band; dsd.decision, items 3, 6 and 7)
-    first_all_on = next(k for k, cells in enumerate(run.cells) if all(env.vgvd[c] for c in cells))
-    for k in range(first_all_on + 1, len(run.H)):
+    # dead-band; dsd.decision, items 3, 6 and 7), within each epoch of a world that changes
+    # (a change of the density or the map changes H* itself: dsd.timeline)
+    for k in range(1, len(run.H)):
+        here = world.at(k)
+        if world.epoch_at(k) != world.epoch_at(k - 1):
+            continue
+        if not all(here.vgvd[c] for c in run.cells[k - 1]):
+            continue
         assert not any(d.mode == "yield" for d in run.decisions[k - 1]), k
         assert run.H[k] <= run.H[k - 1] * (1 + 1e-9), k
 
