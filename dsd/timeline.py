@@ -1,4 +1,5 @@
-"""A world that changes while the robots run: the density in force, epoch by epoch.
+"""A world that changes while the robots run: the density and the map in force, epoch by
+epoch.
 
 A run's world is a list of *epochs*. Epoch 0 is the scenario's environment; epoch ``e > 0``
 is in force from iteration ``at`` up to the next epoch's: the decisions of that iteration
@@ -12,13 +13,18 @@ Where epochs come from (``density:`` in a scenario, :class:`~dsd.scenario.Densit
 - ``moves``: a gaussian whose centre follows a path at a speed; the density in force is
   re-evaluated every ``every`` iterations (by default, the iterations the centre takes to
   cross one cell), and once more when the centre reaches the path's end;
-- ``schedule``: densities of any kind, each in force from its iteration on.
+- ``schedule``: densities of any kind, each in force from its iteration on;
+- ``map.changes``: rectangles that become occupied, free or as loaded. Each makes a map
+  version, built once at load time as a scenario's map is (:func:`dsd.build.environment_on`),
+  its distance transforms updated from the version before
+  (:func:`dsd.distance.updated_distance`). A change of the map that would leave a robot on a
+  cell no longer free waits until none stands there (:meth:`Timeline.advance`).
 
 An epoch keeps how to make its density, not the density: the environment of an epoch is
 made when a run first reaches it (:meth:`Timeline.env`), shares every array but the density
-with epoch 0's, and only the last few are kept, so a density that moves a thousand times on
-a large map costs one grid at a time. A run with a changing world does not end at rest
-before the last change (:meth:`Timeline.settled`); it counts a change as motion.
+with its map version's, and only the last few are kept, so a density that moves a thousand
+times on a large map costs one grid at a time. A run with a changing world does not end at
+rest before the last change (:meth:`Timeline.settled`); it counts a change as motion.
 """
 
 from __future__ import annotations
@@ -111,7 +117,9 @@ class Timeline:
             self._dens.append(i if ep.make is not None else self._dens[-1])
         self._made: OrderedDict[int, Environment] = OrderedDict()  # the last few made
         self._map_envs: dict[int, Environment] = {0: base}
-        #: what each epoch changed, filled as a run reaches it (``world_changes``)
+        #: the seconds each map version took to make (GVD, grid and all)
+        self.map_seconds: dict[int, float] = {}
+        #: what each epoch changed, logged when it is first made (``world_changes``)
         self.log: dict[int, dict[str, Any]] = {}
 
     def __len__(self) -> int:
@@ -167,15 +175,6 @@ class Timeline:
             self.map_seconds[version] = time.perf_counter() - t0
         return got
 
-    @property
-    def map_seconds(self) -> dict[int, float]:
-        """The seconds each map version took to make (GVD, grid and all)."""
-        return self.__dict__.setdefault("_map_s", {})
-
-    def density(self, epoch: int) -> NDArray[np.float64]:
-        """The density of ``epoch``."""
-        return self.env(epoch).density
-
     def env(self, epoch: int) -> Environment:
         """The environment of ``epoch``; the first time, it is made and what changed from
         the epoch before is logged."""
@@ -198,9 +197,6 @@ class Timeline:
         if epoch not in self.log:
             before = self.env(epoch - 1)
             row: dict[str, Any] = {
-                "epoch": epoch,
-                "iteration": self.starts[epoch] if epoch < len(self.starts) else None,
-                "planned": self.planned[epoch],
                 "what": ep.what,
                 "cells_changed": int(
                     np.count_nonzero((env.density != before.density) & env.free)
@@ -238,13 +234,11 @@ class Timeline:
         ``summary.json``'s ``world_changes``."""
         out = []
         for e in range(1, len(self.starts)):
-            if e not in self.log or self.log[e]["iteration"] is None:
-                self.log.pop(e, None)
+            if e not in self.log:
                 self.env(e)
-            row = dict(self.log[e])
-            row["iteration"] = self.starts[e]
-            row["waited"] = self.starts[e] - self.planned[e]
-            out.append(row)
+            start, planned = self.starts[e], self.planned[e]
+            when = {"epoch": e, "iteration": start, "planned": planned}
+            out.append({**when, **self.log[e], "waited": start - planned})
         return out
 
 
@@ -298,14 +292,13 @@ def changed_occupancy(
     res = occ.resolution
     f = cell_size if scenario.units == "cells" else 1.0
     ox, oy = (occ.origin[0], occ.origin[1]) if scenario.frame == "map" else (0.0, 0.0)
-    for ch in changes:
+    for i, ch in enumerate(changes):  # (a prefix of the scenario's: i is its index there)
         x0, y0, x1, y1 = (v * f for v in ch.rect)
         x0, x1, y0, y1 = x0 - ox, x1 - ox, y0 - oy, y1 - oy
         # the pixels whose centres lie in the rectangle
         c0, c1 = max(math.ceil(x0 / res - 0.5), 0), min(math.floor(x1 / res - 0.5), W - 1)
         r0, r1 = max(math.ceil(H - 0.5 - y1 / res), 0), min(math.floor(H - 0.5 - y0 / res), H - 1)
         if c0 > c1 or r0 > r1:
-            i = scenario.map.changes.index(ch)
             raise ScenarioError(
                 f"the rectangle {list(ch.rect)} covers no pixel of the map "
                 f"({W * res:.2f} x {H * res:.2f} m at {res:g} m/px)",
@@ -391,31 +384,24 @@ def scenario_timeline(scenario: Scenario, env: Environment) -> Timeline:
         if ep.make is not None:
             ep.make()  # each one evaluated once: a bad density fails at load time
 
-    # each map's distance transforms, updated from the map before where a change reaches
-    # (dsd.distance.updated_distance: equal to computing them anew); the maps are made in order
-    dists: dict[int, Distance] = {}
-
-    def distance(v: int, free: NDArray[np.bool_]) -> Distance:
-        if v == 0:
-            return Distance.of(free)
-        before = dists.pop(v - 1, None)
-        if before is None:
-            assert occ is not None
-            prev = changed_occupancy(scenario, occ, mapch[: v - 1], env.cell_size)
-            before = distance(v - 1, prev.free)
-        return updated_distance(before, free)
+    # the last map made and its distance transforms: each map's are updated from the one
+    # before's where a change reaches (dsd.distance.updated_distance: equal to computing
+    # them anew), so the maps are made in order, here
+    chain: list[tuple[int, Distance]] = []
 
     def map_maker(v: int) -> Callable[[], Environment]:
         def make() -> Environment:
             assert occ is not None
+            done, before = chain.pop() if chain else (0, Distance.of(occ.free))
+            assert done == v - 1, "maps are made in order"
             now = changed_occupancy(scenario, occ, mapch[:v], env.cell_size)
-            dists[v] = distance(v, now.free)
-            return environment_on(scenario, now, distance=dists[v])
+            chain.append((v, updated_distance(before, now.free)))
+            return environment_on(scenario, now, distance=chain[-1][1])
 
         return make
 
     tl = Timeline(env, epochs, [map_maker(v) for v in range(1, len(mapch) + 1)])
     for v in range(1, len(mapch) + 1):
         tl.map_env(v)  # made once here: a map that holds no robot fails at load time
-    dists.clear()  # (twelve bytes a pixel: not kept once every map is made)
+    chain.clear()  # (twelve bytes a pixel: not kept once every map is made)
     return tl

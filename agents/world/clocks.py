@@ -351,7 +351,7 @@ async def _decide(w: World, batch: list[tuple[float, int]], tick: int, t_tick: f
         before[i] = w._last_seq.get(i, -1)
         w.decisions += 1
         loc = w.localiser.tick(i, tick, t_tick)
-        epoch = w.world.epoch_at(w.round_of(t)) if w.world.changes else None
+        epoch = w.epoch if w.world.changes else None
         w.links.send(
             i, Decide(tick, t, w.decisions, loc, d.poses, d.scope, d.centre, d.gone, epoch)
         )

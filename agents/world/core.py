@@ -136,7 +136,6 @@ class World:
         #: the world's epochs (dsd.timeline): the truth's and the decisions' environments
         self.world = scenario_timeline(scenario, self.env)
         self.world_m = self.world.on(self.env_m, lambda e: decision_environment(e, self.method))
-        self.epoch = 0
         self.env_now = self.env  # the truth in force (self.env: the scenario's, epoch 0)
         self._changes: dict[int, bytes] = {}  # each epoch's answer, once asked for
         self.change_asks: dict[int, int] = {}  # how many times each epoch was asked for
@@ -394,7 +393,6 @@ class World:
             return False
         e = self.world.epoch
         before = self.env_now
-        self.epoch = e
         self.env_now = self.world.env(e)
         self.env_m = self.world_m.env(e)
         if self.env_now.free is not before.free:  # the map changed
@@ -403,6 +401,11 @@ class World:
             self.channel.on_map(self.env_now)
         self.recorder.world(self.env_now)
         return True
+
+    @property
+    def epoch(self) -> int:
+        """The world's epoch in force (:mod:`dsd.timeline`)."""
+        return self.world.epoch
 
     def round_of(self, t: float) -> int:
         """The round (the iteration a world that changes counts in) at clock time ``t``:
@@ -416,10 +419,10 @@ class World:
 
     def tick_for(self, i: int, k: int, t: float) -> Tick:
         """Robot ``i``'s tick ``k`` at ``t``: its localisation, and the epoch in force in a
-        world that changes."""
+        world that changes (the world enters an epoch before it tells anyone of its time)."""
         tick = self.localiser.tick(i, k, t)
         if self.world.changes:
-            tick = dataclasses.replace(tick, epoch=self.world.epoch_at(self.round_of(t)))
+            tick = dataclasses.replace(tick, epoch=self.epoch)
         return tick
 
     def change(self, epoch: int) -> bytes | None:
