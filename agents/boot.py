@@ -28,6 +28,7 @@ import secrets
 import threading
 import time
 import weakref
+from collections.abc import Callable
 
 import numpy as np
 
@@ -47,6 +48,7 @@ __all__ = [
     "AgentError",
     "BootCache",
     "Booted",
+    "ask_world",
     "bootstrap",
     "fetch_epoch",
     "warm_up",
@@ -125,6 +127,42 @@ class BootCache:
 Booted = tuple[Environment, RunConfig, tuple[int, int] | None]
 
 
+def ask_world(
+    bus: Bus,
+    run: str,
+    robot: int,
+    key: bytes | None,
+    what: str = "",
+    *,
+    timeout: float,
+    good: Callable[[bytes], bool] = lambda body: True,
+) -> list[bytes | None]:
+    """(Blocking.) The answers to robot ``robot``'s query ``<id>/<nonce>[/<what>]`` on the
+    map's key, over a fresh nonce: each reply's body if its tag is right over that nonce
+    (and ``what``), else None. Every reply is read (a stranger's queryable may answer too:
+    issue 34), up to the first right one whose body is ``good``; each is unsealed once (the
+    bootstrap's is the whole map: megabytes to hash)."""
+    where = keys.env(run)
+    nonce = secrets.token_hex(8)
+    tail = f"/{what}" if what else ""
+    topic = f"{where}/{nonce}{tail}"
+    opened: dict[int, bytes | None] = {}
+
+    def body(data: bytes) -> bytes | None:
+        if id(data) not in opened:
+            opened[id(data)] = unseal(key, topic, data)
+        return opened[id(data)]
+
+    def right(data: bytes) -> bool:
+        b = body(data)
+        return b is not None and good(b)
+
+    replies = bus.query(
+        where, timeout=timeout, payload=f"{robot}/{nonce}{tail}".encode(), accept=right
+    )
+    return [body(data) for data in replies]
+
+
 async def bootstrap(
     bus: Bus,
     run: str,
@@ -144,26 +182,10 @@ async def bootstrap(
         If no world answered with the right tag within ``timeout``.
     """
     deadline = time.monotonic() + timeout
-    where = keys.env(run)
     while True:
         # a fresh nonce per query: the answer is sealed over it, so it cannot be an old one
-        nonce = secrets.token_hex(8)
-        topic = f"{where}/{nonce}"
-        # every reply is read (a stranger's queryable may answer too: issue 34), up to the
-        # first whose tag is right; each is unsealed once, there (the genuine one is the
-        # whole map: megabytes to hash)
-        opened: dict[int, bytes | None] = {}
-
-        def tagged(data: bytes, topic: str = topic, opened: dict = opened) -> bool:
-            if id(data) not in opened:
-                opened[id(data)] = unseal(key, topic, data)
-            return opened[id(data)] is not None
-
-        replies = await asyncio.to_thread(
-            bus.query, where, timeout=2.0, payload=f"{robot}/{nonce}".encode(), accept=tagged
-        )
-        for data in replies:
-            body = opened[id(data)] if id(data) in opened else unseal(key, topic, data)
+        bodies = await asyncio.to_thread(ask_world, bus, run, robot, key, timeout=2.0)
+        for body in bodies:
             if body is None:
                 log.warning("robot %d: bootstrap reply with a wrong tag, ignored", robot)
                 continue
@@ -185,24 +207,19 @@ async def bootstrap(
                 )
                 log.warning("robot %d: bad bootstrap reply: %s%s", robot, err, hint)
         if time.monotonic() > deadline:
-            raise AgentError(f"robot {robot}: no world answered on {where} within {timeout:g} s")
+            raise AgentError(
+                f"robot {robot}: no world answered on {keys.env(run)} within {timeout:g} s"
+            )
         await asyncio.sleep(0.2)  # retry: the world may not be up yet (not a sync)
 
 
 def world_answers(bus: Bus, run: str, robot: int, key: bytes | None) -> bool:
     """(Blocking.) Whether the world answers an ``alive`` query with its tag, over a fresh
     nonce: the proof that it is there, which its liveliness token is not."""
-    where = keys.env(run)
-    nonce = secrets.token_hex(8)
-    topic = f"{where}/{nonce}/alive"
-
-    def genuine(data: bytes) -> bool:
-        return unseal(key, topic, data) == ALIVE
-
-    replies = bus.query(
-        where, timeout=ALIVE_TIMEOUT, payload=f"{robot}/{nonce}/alive".encode(), accept=genuine
+    bodies = ask_world(
+        bus, run, robot, key, "alive", timeout=ALIVE_TIMEOUT, good=lambda b: b == ALIVE
     )
-    return any(map(genuine, replies))
+    return ALIVE in bodies
 
 
 def fetch_epoch(
@@ -217,21 +234,7 @@ def fetch_epoch(
 ) -> Environment | None:
     """(Blocking.) ``env`` (the bootstrap's environment) as the world's epoch ``epoch``
     makes it, asked of the world; None if no genuine answer came within ``timeout`` s."""
-    what = f"epoch/{int(epoch)}"
-    nonce = secrets.token_hex(8)
-    topic = f"{keys.env(run)}/{nonce}/{what}"
-    opened: dict[int, bytes | None] = {}
-
-    def genuine(data: bytes) -> bool:
-        if id(data) not in opened:
-            opened[id(data)] = unseal(key, topic, data)
-        return opened[id(data)] is not None
-
-    replies = bus.query(
-        keys.env(run), timeout=timeout, payload=f"{robot}/{nonce}/{what}".encode(), accept=genuine
-    )
-    for data in replies:
-        body = opened[id(data)] if id(data) in opened else unseal(key, topic, data)
+    for body in ask_world(bus, run, robot, key, f"epoch/{int(epoch)}", timeout=timeout):
         if body is None:
             log.warning("robot %d: an answer for epoch %d with a wrong tag, ignored", robot, epoch)
             continue
