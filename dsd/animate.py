@@ -117,6 +117,16 @@ class FrameRenderer:
         self._density = env.density
         self._contours = next((a for a in self._above if _is_contours(a)), None)
 
+    def in_world(self, env: Environment) -> FrameRenderer:
+        """A renderer for the frames to come in ``env``, the world in force where it changes
+        (:mod:`dsd.timeline`): this one with ``env``'s density, or, on a new map, a new one
+        (this one closed)."""
+        if env.free is self.env.free:
+            self.set_density(env)
+            return self
+        self.close()
+        return FrameRenderer(env, len(self.discs), self.radius, self.method)
+
     def set_density(self, env: Environment) -> None:
         """Draw the density of ``env`` (the world in force, when it changes: dsd.timeline)
         from the next frame on."""
@@ -216,11 +226,7 @@ def write_gif(
             if progress is not None:
                 progress.update(f"frame {done + 1} of {len(picks)}")
             if world is not None:
-                now = world(int(k))
-                if now.free is not r.env.free:  # a new map: drawn anew
-                    r.close()
-                    r = FrameRenderer(now, pos.shape[1], radius, method)
-                r.set_density(now)
+                r = r.in_world(world(int(k)))
             label = f"t = {times[k]:.1f} s" if times is not None else f"iteration {k}"
             cost = f", deployment cost (H*) {H[k]:.4g}" if H is not None else ""
             head = f"{name}: " if name else ""

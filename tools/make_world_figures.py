@@ -35,20 +35,14 @@ def figures(name: str, picks: list[int], crop: float = 1.0) -> None:
     pos = np.asarray([env.centres(c) for c in run.cells])
     picks = [len(pos) - 1 if k < 0 else k for k in picks]
     frames = []
-    r = None
+    r = FrameRenderer(env, pos.shape[1], sc.robots.radius)
     try:
         for k in picks:
-            now = world.at(k)
-            if r is None or now.free is not r.env.free:  # a new map: drawn anew
-                if r is not None:
-                    r.close()
-                r = FrameRenderer(now, pos.shape[1], sc.robots.radius)
-            r.set_density(now)
+            r = r.in_world(world.at(k))
             title = f"iteration {k}, H* {summary.H[k]:.3g}"
             frames.append(r.frame(pos[k], pos[: k + 1], None, title))
     finally:
-        if r is not None:
-            r.close()
+        r.close()
     from PIL import Image
 
     w, h = frames[0].size
