@@ -166,14 +166,12 @@ def run_reference(
     )
     caches = [PlanCache() for _ in idv]
     tl = Timeline(env) if timeline is None else timeline
-    epoch = 0
     for it in range(1, max_iterations + 1):
         if should_stop is not None and should_stop():
             run.interrupted = True
             break
         if tl.advance(it, cells):  # type: ignore[arg-type]
-            epoch = tl.epoch
-            env = tl.env(epoch)
+            env = tl.env(tl.epoch)
             caches = [PlanCache() for _ in idv]  # a plan is exact in the world it was made in
             if recorder is not None:
                 recorder.world(env)  # safety is measured against the map in force
